@@ -1,0 +1,1 @@
+"""trustpatrol agents package."""

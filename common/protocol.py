@@ -1,0 +1,94 @@
+"""The contract between the pure protocol cores and the drivers that run them.
+
+A core (a robot, the authority) is a plain object driven by three calls, each given the sim time ``now``:
+
+- ``on_message(msg, now)``: a decoded message arrived for it;
+- ``on_timer(now)``: the time it asked for with ``next_deadline()`` has come;
+- ``next_deadline()``: the earliest sim time at which it wants ``on_timer`` (None: no timer).
+
+Each call returns a list of actions: ``Send`` (publish a message on a channel, to one receiver or to
+all) or ``Ask`` (a request/response the driver carries out; the answer comes back through
+``on_message``). The cores never see key expressions, sockets, event loops or clocks: the Zenoh shell
+maps channels to keys (``common/keys.py``), the in-process driver delivers them in memory.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol, TypeVar
+
+import msgspec
+
+#: Channels a core may send on. Directed channels need a receiver.
+BROADCAST_CHANNELS = frozenset({"visit", "pose", "observation", "heartbeat", "assignment", "control"})
+DIRECTED_CHANNELS = frozenset({"task", "ack", "assist"})
+#: Request/response targets served by the authority.
+ASK_TARGETS = frozenset({"trust", "assist"})
+
+
+@dataclass(frozen=True, slots=True)
+class Send:
+    """Publish ``msg`` on ``channel``; ``to`` names the receiver of a directed channel."""
+
+    channel: str
+    msg: Any
+    to: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.channel in DIRECTED_CHANNELS:
+            if not self.to:
+                raise ValueError(f"channel {self.channel!r} needs a receiver")
+        elif self.channel in BROADCAST_CHANNELS:
+            if self.to is not None:
+                raise ValueError(f"channel {self.channel!r} is a broadcast, got receiver {self.to!r}")
+        else:
+            raise ValueError(f"unknown channel {self.channel!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class Ask:
+    """Ask the authority's ``target`` queryable; the answer is fed back with ``on_message``."""
+
+    target: str
+    msg: Any
+
+    def __post_init__(self) -> None:
+        if self.target not in ASK_TARGETS:
+            raise ValueError(f"unknown ask target {self.target!r}")
+
+
+Action = Send | Ask
+
+
+class Core(Protocol):
+    """What every protocol core offers its driver."""
+
+    @property
+    def node_id(self) -> str: ...
+
+    def on_message(self, msg: Any, now: float) -> list[Action]: ...
+
+    def on_timer(self, now: float) -> list[Action]: ...
+
+    def next_deadline(self) -> float | None: ...
+
+
+M = TypeVar("M", bound=msgspec.Struct)
+
+
+class Stamper:
+    """Gives one sender's messages their ``sender`` and a per-sender sequence number."""
+
+    def __init__(self, sender: str, first_seq: int = 0) -> None:
+        self.sender = sender
+        self._next = first_seq
+
+    @property
+    def next_seq(self) -> int:
+        return self._next
+
+    def make(self, cls: type[M], t: float, **fields: Any) -> M:
+        """Build a ``cls`` message stamped with this sender, the next sequence number and sim time ``t``."""
+        msg = cls(sender=self.sender, seq=self._next, t=t, **fields)
+        self._next += 1
+        return msg

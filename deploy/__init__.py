@@ -1,0 +1,1 @@
+"""trustpatrol deploy package."""
