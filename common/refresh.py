@@ -1,0 +1,320 @@
+"""Refresh statistics: the performance monitor's arithmetic (paper Section IV.C, Fig. 2 and 3).
+
+Definitions used here (times are sim seconds; ``now`` is always an argument):
+
+* The *refresh* of a node is the time between two successive visits to it, by any robot (the
+  literature's idleness). Every node starts with its last visit at the run start ``t0``, so a node never
+  visited has the *open gap* ``now - t0``; in general the open gap of a node is ``now - last_visit``.
+  A visit at ``t`` completes the refresh sample ``t - last_visit`` and resets the node.
+* ``M_k^r`` (``running_max``): the maximum of (a) the refresh samples completed by robot r's last k
+  visits to nodes that were assigned to r at the time of the visit (a deque of length k, so an old large
+  sample drops out once r has made k newer visits), and (b) the open gaps, at ``now``, of every node
+  currently assigned to r. Part (b) makes a node that is not being visited at all show a growing refresh.
+  A visit by a robot to a node it does not own refreshes the node but does not enter that robot's window.
+  ``M_k^R`` (``team_running_max``) is the maximum of ``M_k^r`` over the robots.
+* ``A_k^v`` (``node_average_refresh``, Fig. 3): for node v and a patrol period P, the mean of the
+  values {refresh samples of v completed in the half-open window (now - P, now]} plus the open gap
+  ``now - last_visit(v)``. The open gap is always counted, as the node's current refresh: a node with no
+  visit in the window gets its open gap alone (which is then > P), and a neglected node's average grows
+  with time. The price is a small phase-dependent downward bias for a well-patrolled node (the gap is
+  between 0 and one cycle), the same for every robot, so the leave-one-out comparison stays fair.
+* ``A_k^r`` (``average_refresh``, eq. 5): the mean of ``A_k^v`` over the nodes currently assigned to r
+  (each node counts once, however often it was visited). A robot with no nodes gives 0.0.
+
+``leave_one_out_threshold`` implements eq. 4/5: mean + rho * sigma over the reference robots (the
+caller passes the trusted set) other than the judged robot. Leaving the robot out matters: with it in
+its own statistics an outlier inflates both mean and sigma and hides itself. ``sigma_floor`` bounds
+sigma below by ``sigma_floor * |mean|``: a team of identical simulated robots has sigma = 0, and without a
+floor a robot 0.1 % slower than the others would exceed the threshold. 0.0 gives the paper's rule
+exactly; 0.05 (threshold at least 15 % above the mean with rho = 3) is the recommended config value.
+"""
+
+from __future__ import annotations
+
+import bisect
+import logging
+import math
+from collections import deque
+from collections.abc import Iterable, Mapping
+
+import numpy as np
+
+logger = logging.getLogger(__name__)
+
+_WHERE = "common/refresh.py"
+
+
+class RefreshError(ValueError):
+    """Bad input to the refresh tracker."""
+
+
+class UnknownNodeError(RefreshError, KeyError):
+    """A node id that the tracker does not hold."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""
+
+
+class OutOfOrderVisitError(RefreshError):
+    """A visit or query time earlier than recorded history."""
+
+
+def _finite(name: str, value: float) -> float:
+    value = float(value)
+    if not math.isfinite(value):
+        raise RefreshError(f"{_WHERE}: {name} must be finite, got {value!r}")
+    return value
+
+
+def _robot_id(robot: str) -> str:
+    if not isinstance(robot, str) or not robot:
+        raise RefreshError(f"{_WHERE}: robot id must be a non-empty str, got {robot!r}")
+    return robot
+
+
+class RefreshTracker:
+    """Per-node visit history, node ownership and per-robot windows of the last k owned visits."""
+
+    def __init__(self, nodes: Iterable[int], t0: float, window_visits: int = 8) -> None:
+        """Start every node with its last visit at ``t0`` and no owner.
+
+        Args:
+            nodes: Node ids of the patrol graph.
+            t0: Run start time.
+            window_visits: k, the number of a robot's last owned visits in ``running_max``; >= 1.
+
+        Raises:
+            RefreshError: a node id is not an int or is repeated, t0 is not finite, or k < 1.
+        """
+        self.t0 = _finite("t0", t0)
+        if isinstance(window_visits, bool) or not isinstance(window_visits, int) or window_visits < 1:
+            raise RefreshError(f"{_WHERE}: window_visits must be an int >= 1, got {window_visits!r}")
+        self.window_visits = window_visits
+        self._last: dict[int, float] = {}
+        for node in nodes:
+            if isinstance(node, bool) or not isinstance(node, (int, np.integer)):
+                raise RefreshError(f"{_WHERE}: node id must be an int, got {node!r}")
+            node = int(node)
+            if node in self._last:
+                raise RefreshError(f"{_WHERE}: node {node} is given twice")
+            self._last[node] = self.t0
+        self._times: dict[int, list[float]] = {v: [] for v in self._last}
+        self._refresh: dict[int, list[float]] = {v: [] for v in self._last}
+        self._owner: dict[int, str | None] = {v: None for v in self._last}
+        self._windows: dict[str, deque[tuple[float, int, float]]] = {}
+        self._robot_max: dict[str, float] = {}
+        self._robot_sum: dict[str, float] = {}
+        self._robot_n: dict[str, int] = {}
+        self._max_sample = 0.0
+        self._latest = self.t0
+
+    # --- input -------------------------------------------------------------------------------
+
+    def _node(self, node: int) -> int:
+        try:
+            if node in self._last:
+                return int(node)
+        except TypeError:
+            pass
+        raise UnknownNodeError(f"{_WHERE}: unknown node {node!r}")
+
+    def _check_now(self, now: float) -> float:
+        now = _finite("now", now)
+        if now < self._latest:
+            raise OutOfOrderVisitError(
+                f"{_WHERE}: query time now={now!r} is earlier than the latest recorded visit {self._latest!r}"
+            )
+        return now
+
+    def record_visit(self, node: int, robot: str, t: float) -> float:
+        """Record that ``robot`` visited ``node`` at time ``t``.
+
+        The visit always refreshes the node; its sample enters the robot's window of last k visits only
+        when the node is assigned to that robot.
+
+        Returns:
+            The refresh sample ``t - last_visit(node)``.
+
+        Raises:
+            UnknownNodeError: the node is not in the graph.
+            OutOfOrderVisitError: ``t`` is earlier than the node's last visit.
+            RefreshError: bad robot id or non-finite ``t``.
+        """
+        node = self._node(node)
+        robot = _robot_id(robot)
+        t = _finite("visit time t", t)
+        last = self._last[node]
+        if t < last:
+            raise OutOfOrderVisitError(
+                f"{_WHERE}: visit of node {node} by {robot} at t={t!r} is earlier than its last visit {last!r}"
+            )
+        sample = t - last
+        self._last[node] = t
+        self._times[node].append(t)
+        self._refresh[node].append(sample)
+        self._max_sample = max(self._max_sample, sample)
+        self._latest = max(self._latest, t)
+        if self._owner[node] == robot:
+            window = self._windows.get(robot)
+            if window is None:
+                window = self._windows[robot] = deque(maxlen=self.window_visits)
+            window.append((t, node, sample))
+            self._robot_max[robot] = max(self._robot_max.get(robot, 0.0), sample)
+            self._robot_sum[robot] = self._robot_sum.get(robot, 0.0) + sample
+            self._robot_n[robot] = self._robot_n.get(robot, 0) + 1
+        return sample
+
+    def assign(self, node: int, robot: str) -> None:
+        """Make ``robot`` the owner of ``node`` (replacing any previous owner)."""
+        node = self._node(node)
+        self._owner[node] = _robot_id(robot)
+
+    # --- state -------------------------------------------------------------------------------
+
+    def owner(self, node: int) -> str | None:
+        """The robot ``node`` is assigned to, or None."""
+        return self._owner[self._node(node)]
+
+    def nodes_of(self, robot: str) -> list[int]:
+        """The nodes currently assigned to ``robot``, sorted."""
+        return sorted(v for v, r in self._owner.items() if r == robot)
+
+    def robots(self) -> list[str]:
+        """Robots that own a node or have an owned visit in their window, sorted."""
+        names = {r for r in self._owner.values() if r is not None} | set(self._windows)
+        return sorted(names)
+
+    def last_visit(self, node: int) -> float:
+        """Time of the last visit to ``node`` (``t0`` if never visited)."""
+        return self._last[self._node(node)]
+
+    def open_gap(self, node: int, now: float) -> float:
+        """The refresh ``node`` is accumulating: ``now - last_visit(node)``."""
+        node = self._node(node)
+        return self._check_now(now) - self._last[node]
+
+    def node_refresh_samples(self, node: int) -> list[tuple[float, float]]:
+        """Every completed refresh sample of ``node`` as (visit time, refresh), in time order."""
+        node = self._node(node)
+        return list(zip(self._times[node], self._refresh[node]))
+
+    def window(self, robot: str) -> list[tuple[float, int, float]]:
+        """The robot's last k owned visits as (time, node, refresh), oldest first."""
+        return list(self._windows.get(robot, ()))
+
+    # --- statistics ------------------------------------------------------------------------
+
+    def running_max(self, robot: str, now: float) -> float:
+        """M_k^r: max of the robot's window samples and the open gaps of its current nodes (0.0 if none)."""
+        now = self._check_now(now)
+        values = [sample for _, _, sample in self._windows.get(robot, ())]
+        values.extend(now - self._last[v] for v in self.nodes_of(robot))
+        return max(values, default=0.0)
+
+    def team_running_max(self, now: float) -> float:
+        """M_k^R: the maximum of ``running_max`` over the robots (0.0 if there are none)."""
+        now = self._check_now(now)
+        return max((self.running_max(r, now) for r in self.robots()), default=0.0)
+
+    def _node_average(self, node: int, now: float, period: float) -> float:
+        times = self._times[node]
+        start = bisect.bisect_right(times, now - period)
+        values = self._refresh[node][start:]
+        return (sum(values) + (now - self._last[node])) / (len(values) + 1)
+
+    def _check_period(self, period: float) -> float:
+        period = _finite("period", period)
+        if period <= 0.0:
+            raise RefreshError(f"{_WHERE}: period must be > 0, got {period!r}")
+        return period
+
+    def node_average_refresh(self, node: int, now: float, period: float) -> float:
+        """A_k^v: mean of v's samples completed in (now - period, now] and its open gap at now."""
+        node = self._node(node)
+        return self._node_average(node, self._check_now(now), self._check_period(period))
+
+    def average_refresh(self, robot: str, now: float, period: float) -> float:
+        """A_k^r: mean of ``node_average_refresh`` over the robot's current nodes (0.0 if it has none)."""
+        now = self._check_now(now)
+        period = self._check_period(period)
+        nodes = self.nodes_of(robot)
+        if not nodes:
+            return 0.0
+        return sum(self._node_average(v, now, period) for v in nodes) / len(nodes)
+
+    def max_refresh_overall(self, now: float) -> float:
+        """Max over every completed sample of the run and every node's open gap at ``now``."""
+        now = self._check_now(now)
+        return max(self._max_sample, max((now - t for t in self._last.values()), default=0.0))
+
+    def robot_max_refresh_overall(self, robot: str, now: float) -> float:
+        """Max over the whole run of the robot's owned-visit samples and its current nodes' open gaps.
+
+        Owned visits are visits to nodes assigned to the robot at the time (the same visits that enter
+        its window); 0.0 if there are none and it owns no node.
+        """
+        now = self._check_now(now)
+        gaps = (now - self._last[v] for v in self.nodes_of(robot))
+        return max(self._robot_max.get(robot, 0.0), max(gaps, default=0.0))
+
+    def robot_avg_refresh_overall(self, robot: str, now: float) -> float:
+        """Mean over the whole run of the robot's owned-visit samples.
+
+        A robot that has completed no owned visit gets the mean open gap of its current nodes instead
+        (so a robot that never moved does not look perfect); NaN if it also owns no node.
+        """
+        now = self._check_now(now)
+        n = self._robot_n.get(robot, 0)
+        if n:
+            return self._robot_sum[robot] / n
+        gaps = [now - self._last[v] for v in self.nodes_of(robot)]
+        return sum(gaps) / len(gaps) if gaps else math.nan
+
+
+def leave_one_out_threshold(
+    values: Mapping[str, float],
+    robot: str,
+    reference: Iterable[str],
+    rho: float = 3.0,
+    ddof: int = 0,
+    sigma_floor: float = 0.0,
+) -> float | None:
+    """Threshold of eq. 4/5: mean + rho * sigma of ``values`` over ``reference`` robots other than ``robot``.
+
+    Args:
+        values: Statistic per robot (M_k^r or A_k^r); must hold every reference robot.
+        robot: The robot being judged; left out of the statistics.
+        reference: The robots to compare against (the caller passes the trusted set).
+        rho: Number of standard deviations, >= 0 (paper: 3).
+        ddof: Delta degrees of freedom of the standard deviation (0: population, 1: sample).
+        sigma_floor: sigma is ``max(std, sigma_floor * |mean|)``, >= 0; keeps a team of identical
+            robots (std 0) from flagging a robot that is marginally slower. 0.0 is the paper's rule.
+
+    Returns:
+        The threshold, or None when fewer than 2 reference robots remain (no judgement possible).
+
+    Raises:
+        RefreshError: a reference robot has no value, a value is not finite, or a parameter is bad.
+    """
+    rho = _finite("rho", rho)
+    sigma_floor = _finite("sigma_floor", sigma_floor)
+    if rho < 0.0:
+        raise RefreshError(f"{_WHERE}: rho must be >= 0, got {rho!r}")
+    if sigma_floor < 0.0:
+        raise RefreshError(f"{_WHERE}: sigma_floor must be >= 0, got {sigma_floor!r}")
+    if isinstance(ddof, bool) or not isinstance(ddof, int) or ddof < 0:
+        raise RefreshError(f"{_WHERE}: ddof must be an int >= 0, got {ddof!r}")
+    others = sorted({r for r in reference if r != robot})
+    if len(others) < 2:
+        return None
+    if ddof >= len(others):
+        raise RefreshError(f"{_WHERE}: ddof={ddof} needs more than {len(others)} reference robots")
+    sample = []
+    for r in others:
+        if r not in values:
+            raise RefreshError(f"{_WHERE}: reference robot {r!r} has no value")
+        sample.append(_finite(f"value of {r}", values[r]))
+    arr = np.asarray(sample, dtype=float)
+    mean = float(arr.mean())
+    sigma = max(float(arr.std(ddof=ddof)), sigma_floor * abs(mean))
+    return mean + rho * sigma

@@ -1,0 +1,449 @@
+"""Beta-model trust (paper Section IV.B, eq. 1-3; the mechanism of TRAVOS).
+
+Each robot has a record of positive and negative observations. The record's evidence defines a
+Beta(alpha, beta) belief about the robot behaving well; its trust value is the expected value
+``tau = alpha / (alpha + beta)`` (eq. 1-2) and its confidence ``gamma`` is the probability mass of
+that Beta distribution within ``tau +- eps`` (eq. 3), the window clipped to [0, 1].
+
+Confidence is computed with the regularized incomplete beta function,
+``betainc(a, b, hi) - betainc(a, b, lo)``. This equals eq. 3 (the normalising integral of eq. 3 is
+the complete beta function B(a, b)) but, unlike the literal ratio of two integrals, it does not
+overflow: the literal form gives NaN from about alpha = beta = 540, this one stays finite for counts
+beyond 1e9.
+
+Dimensions (paper IV.B, last paragraph, and IV.C: "a mixture of weights for each"). Observations are
+filed under a dimension (only ``"refresh"`` in this project). The weights of
+``TrustParams.dimension_weights`` are normalised to sum to 1 over the dimensions of that map, and the
+record's Beta parameters pool the weighted evidence::
+
+    alpha = prior_alpha + sum_d w_d * positive_d
+    beta  = prior_beta  + sum_d w_d * negative_d      (sum_d w_d = 1)
+
+This keeps a single Beta distribution, so tau and gamma keep their meaning (a linear mix of per-dimension
+tau values would have no confidence), and with one dimension it is exactly the paper's model. A
+dimension's weight scales how much one of its observations counts as evidence; a dimension with
+weight 0 is recorded (for reporting) but does not move trust. Observing a dimension that is not in the
+weights map is an error, so a misspelt dimension cannot silently carry no weight.
+
+Membership with hysteresis. The paper's rule (untrusted iff tau < theta_tau and gamma > theta_gamma)
+applied at every observation lets one positive observation clear a robot whose trust is still far below
+the threshold, only because the extra observation moves tau and so lowers gamma: from
+(alpha, beta) = (11, 36), eps 0.1, theta_gamma 0.9, gamma is 0.902 at tau 0.234; one positive gives
+(12, 36), tau 0.25 and gamma 0.897 < 0.9, so the AND rule would call the robot trusted again. The paper
+says instead that "a succession of positive observations" moves an untrusted agent back. This module
+therefore keeps a membership state per robot and moves it as follows:
+
+* trusted -> untrusted when ``tau < theta_tau and gamma > theta_gamma`` (the paper's condition);
+* untrusted -> trusted only when ``tau >= recover_tau`` (default 0.5 = theta_tau), whatever gamma is.
+
+So confidence is needed to condemn a robot but not to keep it condemned; getting back requires the
+evidence itself to turn (with the defaults, as many positive as negative observations in all).
+``recover_tau`` must be at least ``theta_tau``, otherwise a robot could recover while it still meets
+the condemning condition. Every robot starts trusted with the prior (1, 1) (tau 0.5, gamma 0.2).
+
+Per-observer counts are kept beside the pooled ones (who reported what), for reporting and for a later
+trust-weighted reputation; they do not change alpha and beta.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+
+from scipy.special import betainc
+
+logger = logging.getLogger(__name__)
+
+_WHERE = "common/trust.py"
+
+DEFAULT_DIMENSION = "refresh"
+DEFAULT_OBSERVER = "authority"
+
+
+class TrustError(ValueError):
+    """Bad input to the trust model."""
+
+
+class UnknownRobotError(TrustError, KeyError):
+    """A robot id that the ledger does not hold."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""
+
+
+def _positive_finite(name: str, value: float) -> float:
+    value = float(value)
+    if not math.isfinite(value) or value <= 0.0:
+        raise TrustError(f"{_WHERE}: {name} must be finite and > 0, got {value!r}")
+    return value
+
+
+def expected_trust(alpha: float, beta: float) -> float:
+    """Trust value tau = alpha / (alpha + beta) (eq. 1); TrustError unless both are finite and > 0."""
+    a = _positive_finite("alpha", alpha)
+    b = _positive_finite("beta", beta)
+    return a / (a + b)
+
+
+def confidence(alpha: float, beta: float, eps: float) -> float:
+    """Confidence gamma: the Beta(alpha, beta) mass within tau +- eps, limits clipped to [0, 1] (eq. 3).
+
+    Computed as ``betainc(alpha, beta, hi) - betainc(alpha, beta, lo)``; finite for counts of 1e6 and more.
+
+    Raises:
+        TrustError: alpha, beta or eps is not finite or not > 0.
+    """
+    a = _positive_finite("alpha", alpha)
+    b = _positive_finite("beta", beta)
+    e = _positive_finite("eps", eps)
+    tau = a / (a + b)
+    lo = max(0.0, tau - e)
+    hi = min(1.0, tau + e)
+    upper = 1.0 if hi >= 1.0 else float(betainc(a, b, hi))
+    lower = 0.0 if lo <= 0.0 else float(betainc(a, b, lo))
+    gamma = upper - lower
+    if not math.isfinite(gamma):  # pragma: no cover - betainc is finite on (0, 1) for finite a, b
+        raise TrustError(f"{_WHERE}: confidence is not finite for alpha={a!r}, beta={b!r}, eps={e!r}")
+    return min(1.0, max(0.0, gamma))
+
+
+def _normalise_weights(
+    weights: Mapping[str, float] | Iterable[tuple[str, float]],
+) -> tuple[tuple[str, float], ...]:
+    pairs = list(weights.items()) if isinstance(weights, Mapping) else [tuple(p) for p in weights]
+    if not pairs:
+        raise TrustError(f"{_WHERE}: dimension_weights must name at least one dimension")
+    seen: dict[str, float] = {}
+    for name, w in pairs:
+        if not isinstance(name, str) or not name:
+            raise TrustError(f"{_WHERE}: dimension_weights has a bad dimension name {name!r}")
+        if name in seen:
+            raise TrustError(f"{_WHERE}: dimension_weights names {name!r} twice")
+        w = float(w)
+        if not math.isfinite(w) or w < 0.0:
+            raise TrustError(f"{_WHERE}: dimension_weights[{name!r}] must be finite and >= 0, got {w!r}")
+        seen[name] = w
+    if sum(seen.values()) <= 0.0:
+        raise TrustError(f"{_WHERE}: dimension_weights must have a positive sum")
+    return tuple(sorted(seen.items()))
+
+
+@dataclass(frozen=True)
+class TrustParams:
+    """Parameters of the trust model.
+
+    Attributes:
+        eps: Half-width of the confidence window around tau (eq. 3), in (0, 1).
+        theta_tau: Trust threshold; untrusted requires tau < theta_tau (paper: 0.5).
+        theta_gamma: Confidence threshold; untrusted requires gamma > theta_gamma, in [0, 1).
+        recover_tau: An untrusted robot is trusted again once tau >= recover_tau; in [theta_tau, 1).
+        prior_alpha: Prior positive count (paper: uniform prior, 1).
+        prior_beta: Prior negative count (paper: uniform prior, 1).
+        dimension_weights: Weight per trust dimension; a Mapping is accepted and stored as a sorted
+            tuple of (name, weight) pairs so that the parameters stay hashable. See ``weights``.
+    """
+
+    eps: float = 0.1
+    theta_tau: float = 0.5
+    theta_gamma: float = 0.9
+    recover_tau: float = 0.5
+    prior_alpha: float = 1.0
+    prior_beta: float = 1.0
+    dimension_weights: Mapping[str, float] | tuple[tuple[str, float], ...] = field(
+        default=((DEFAULT_DIMENSION, 1.0),)
+    )
+
+    def __post_init__(self) -> None:
+        for name, lo, hi, lo_open in (
+            ("eps", 0.0, 1.0, True),
+            ("theta_tau", 0.0, 1.0, True),
+            ("theta_gamma", 0.0, 1.0, False),
+            ("recover_tau", float(self.theta_tau), 1.0, False),
+        ):
+            value = float(getattr(self, name))
+            if not (lo < value < hi if lo_open else lo <= value < hi):
+                span = f"{'(' if lo_open else '['}{lo!r}, {hi!r})"
+                raise TrustError(f"{_WHERE}: TrustParams.{name} must be in {span}, got {value!r}")
+            object.__setattr__(self, name, value)
+        for name in ("prior_alpha", "prior_beta"):
+            object.__setattr__(self, name, _positive_finite(f"TrustParams.{name}", getattr(self, name)))
+        object.__setattr__(self, "dimension_weights", _normalise_weights(self.dimension_weights))
+
+    def weights(self) -> dict[str, float]:
+        """The dimension weights normalised to sum to 1."""
+        pairs: tuple[tuple[str, float], ...] = self.dimension_weights  # type: ignore[assignment]
+        total = sum(w for _, w in pairs)
+        return {name: w / total for name, w in pairs}
+
+
+@dataclass(frozen=True)
+class TrustSnapshot:
+    """One robot's trust state at one moment."""
+
+    robot: str
+    alpha: float
+    beta: float
+    tau: float
+    gamma: float
+    trusted: bool
+
+
+@dataclass(frozen=True)
+class Transition:
+    """A change of membership: ``to_trusted`` is True for untrusted -> trusted."""
+
+    robot: str
+    to_trusted: bool
+    tau: float
+    gamma: float
+
+
+class TrustRecord:
+    """One robot's evidence and its trusted/untrusted membership (with hysteresis, see module doc)."""
+
+    def __init__(self, robot: str, params: TrustParams | None = None) -> None:
+        """Start a record at the prior, trusted.
+
+        Args:
+            robot: Robot id (``r1`` .. ``rN``).
+            params: Trust parameters; defaults to ``TrustParams()``.
+        """
+        self.robot = robot
+        self.params = params if params is not None else TrustParams()
+        self._weights = self.params.weights()
+        # (observer, dimension) -> [positive weight, negative weight]
+        self._counts: dict[tuple[str, str], list[float]] = {}
+        self._n = 0
+        self._trusted = True
+
+    def observe(
+        self,
+        positive: bool,
+        *,
+        weight: float = 1.0,
+        observer: str = DEFAULT_OBSERVER,
+        dimension: str = DEFAULT_DIMENSION,
+    ) -> None:
+        """Add one observation and update membership.
+
+        Args:
+            positive: True adds to the positive (alpha) count, False to the negative (beta) count.
+            weight: Evidence carried by this observation, finite and > 0.
+            observer: Who made the observation (kept for reporting and reputation).
+            dimension: Trust dimension; must be a key of ``params.dimension_weights``.
+
+        Raises:
+            TrustError: bad weight, unknown dimension or empty observer.
+        """
+        w = float(weight)
+        if not math.isfinite(w) or w <= 0.0:
+            raise TrustError(f"{_WHERE}: observation weight for {self.robot} must be finite and > 0, got {w!r}")
+        if dimension not in self._weights:
+            raise TrustError(
+                f"{_WHERE}: unknown trust dimension {dimension!r} for {self.robot} "
+                f"(known: {', '.join(sorted(self._weights))})"
+            )
+        if not isinstance(observer, str) or not observer:
+            raise TrustError(f"{_WHERE}: observer of an observation of {self.robot} must be a non-empty str")
+        cell = self._counts.setdefault((observer, dimension), [0.0, 0.0])
+        cell[0 if positive else 1] += w
+        self._n += 1
+        self._update_membership()
+
+    def _update_membership(self) -> None:
+        if self._trusted and self.untrusted_condition():
+            self._trusted = False
+        elif not self._trusted and self.tau >= self.params.recover_tau:
+            self._trusted = True
+
+    def counts(self, *, dimension: str | None = None, observer: str | None = None) -> tuple[float, float]:
+        """Raw (positive, negative) observation weight, optionally restricted to a dimension and/or observer.
+
+        These are the sums of observation weights before dimension weighting and without the prior.
+        """
+        pos = neg = 0.0
+        for (obs, dim), (p, n) in self._counts.items():
+            if (dimension is None or dim == dimension) and (observer is None or obs == observer):
+                pos += p
+                neg += n
+        return pos, neg
+
+    def observers(self) -> frozenset[str]:
+        """Everyone who has reported an observation of this robot."""
+        return frozenset(obs for obs, _ in self._counts)
+
+    @property
+    def n_observations(self) -> int:
+        """Number of observations recorded (regardless of weight)."""
+        return self._n
+
+    def _pooled(self, index: int) -> float:
+        return sum(self._weights[dim] * cell[index] for (_, dim), cell in self._counts.items())
+
+    @property
+    def alpha(self) -> float:
+        """prior_alpha + sum over dimensions of normalised weight x positive count."""
+        return self.params.prior_alpha + self._pooled(0)
+
+    @property
+    def beta(self) -> float:
+        """prior_beta + sum over dimensions of normalised weight x negative count."""
+        return self.params.prior_beta + self._pooled(1)
+
+    @property
+    def tau(self) -> float:
+        """Trust value (eq. 1)."""
+        return expected_trust(self.alpha, self.beta)
+
+    @property
+    def gamma(self) -> float:
+        """Confidence in tau (eq. 3) with ``params.eps``."""
+        return confidence(self.alpha, self.beta, self.params.eps)
+
+    @property
+    def trusted(self) -> bool:
+        """Current membership (hysteresis applied)."""
+        return self._trusted
+
+    def untrusted_condition(self) -> bool:
+        """The paper's condition: tau < theta_tau and gamma > theta_gamma (membership may differ)."""
+        return self.tau < self.params.theta_tau and self.gamma > self.params.theta_gamma
+
+    def snapshot(self) -> TrustSnapshot:
+        """The current state as an immutable value."""
+        a, b = self.alpha, self.beta
+        tau, gamma = expected_trust(a, b), confidence(a, b, self.params.eps)
+        return TrustSnapshot(self.robot, a, b, tau, gamma, self._trusted)
+
+
+class TrustLedger:
+    """The trust authority's bookkeeping: one record per robot, the trusted/untrusted sets, the Assistors."""
+
+    def __init__(self, robots: Iterable[str], params: TrustParams | None = None) -> None:
+        """Create trusted records at the prior for every robot.
+
+        Args:
+            robots: Robot ids; kept in the given order for ``snapshots``.
+            params: Trust parameters; defaults to ``TrustParams()``.
+
+        Raises:
+            TrustError: a robot id is empty, not a str, or repeated.
+        """
+        self.params = params if params is not None else TrustParams()
+        self._records: dict[str, TrustRecord] = {}
+        for robot in robots:
+            if not isinstance(robot, str) or not robot:
+                raise TrustError(f"{_WHERE}: robot id must be a non-empty str, got {robot!r}")
+            if robot in self._records:
+                raise TrustError(f"{_WHERE}: robot id {robot!r} is given twice")
+            self._records[robot] = TrustRecord(robot, self.params)
+        self._assisting: dict[str, set[str]] = {}
+
+    @property
+    def robots(self) -> tuple[str, ...]:
+        """All robot ids, in construction order."""
+        return tuple(self._records)
+
+    def _get(self, robot: str) -> TrustRecord:
+        try:
+            return self._records[robot]
+        except (KeyError, TypeError):
+            raise UnknownRobotError(
+                f"{_WHERE}: unknown robot {robot!r} (known: {', '.join(self._records)})"
+            ) from None
+
+    def observe(
+        self,
+        robot: str,
+        positive: bool,
+        *,
+        weight: float = 1.0,
+        observer: str = DEFAULT_OBSERVER,
+        dimension: str = DEFAULT_DIMENSION,
+    ) -> Transition | None:
+        """Record an observation of ``robot``.
+
+        Returns:
+            A ``Transition`` when the robot's membership changed, else None.
+
+        Raises:
+            UnknownRobotError: the robot is not in the ledger.
+            TrustError: bad weight, dimension or observer.
+        """
+        record = self._get(robot)
+        before = record.trusted
+        record.observe(positive, weight=weight, observer=observer, dimension=dimension)
+        if record.trusted == before:
+            return None
+        snap = record.snapshot()
+        state = "trusted" if snap.trusted else "untrusted"
+        logger.info("%s became %s (tau=%.3f gamma=%.3f)", robot, state, snap.tau, snap.gamma)
+        return Transition(robot=robot, to_trusted=snap.trusted, tau=snap.tau, gamma=snap.gamma)
+
+    def trusted(self) -> frozenset[str]:
+        """The trusted set T."""
+        return frozenset(r for r, rec in self._records.items() if rec.trusted)
+
+    def untrusted(self) -> frozenset[str]:
+        """The untrusted set (Upsilon)."""
+        return frozenset(r for r, rec in self._records.items() if not rec.trusted)
+
+    def is_trusted(self, robot: str) -> bool:
+        """Whether ``robot`` is in T. Raises UnknownRobotError for an unknown id."""
+        return self._get(robot).trusted
+
+    def record(self, robot: str) -> TrustRecord:
+        """The live record of ``robot``. Raises UnknownRobotError for an unknown id."""
+        return self._get(robot)
+
+    def snapshots(self) -> list[TrustSnapshot]:
+        """Snapshots of every robot, in construction order."""
+        return [rec.snapshot() for rec in self._records.values()]
+
+    # --- Assistors (paper IV.D): an assisting robot is not penalised for its longer refresh ---
+
+    def add_assistor(self, robot: str, assisted: str) -> None:
+        """Note that ``robot`` assists ``assisted`` (idempotent); TrustError if they are the same."""
+        self._get(robot)
+        self._get(assisted)
+        if robot == assisted:
+            raise TrustError(f"{_WHERE}: robot {robot!r} cannot assist itself")
+        self._assisting.setdefault(robot, set()).add(assisted)
+
+    def remove_assistor(self, robot: str, assisted: str | None = None) -> None:
+        """Stop ``robot`` assisting ``assisted``, or anyone when ``assisted`` is None (idempotent)."""
+        self._get(robot)
+        if assisted is not None:
+            self._get(assisted)
+        helped = self._assisting.get(robot)
+        if helped is None:
+            return
+        if assisted is None:
+            helped.clear()
+        else:
+            helped.discard(assisted)
+        if not helped:
+            del self._assisting[robot]
+
+    def release_assisted(self, assisted: str) -> frozenset[str]:
+        """End every robot's assistance of ``assisted`` (its tasks returned); returns those robots."""
+        helpers = self.assisted_by(assisted)
+        for robot in helpers:
+            self.remove_assistor(robot, assisted)
+        return helpers
+
+    def assistors(self) -> frozenset[str]:
+        """Robots currently assisting at least one other robot."""
+        return frozenset(self._assisting)
+
+    def assisting(self, robot: str) -> frozenset[str]:
+        """Whom ``robot`` assists."""
+        self._get(robot)
+        return frozenset(self._assisting.get(robot, ()))
+
+    def assisted_by(self, robot: str) -> frozenset[str]:
+        """Who assists ``robot``."""
+        self._get(robot)
+        return frozenset(r for r, helped in self._assisting.items() if robot in helped)
