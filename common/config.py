@@ -1,0 +1,350 @@
+"""Scenario configuration: TOML decoded into frozen msgspec Structs that reject unknown keys.
+
+Every field has a default (documented by the comment beside it), so an empty TOML file is the paper's
+setup; ``deploy/scenarios/museum.toml`` spells every value out with the reason for each choice the paper
+leaves open. Errors are :class:`ConfigError` with one line naming the source, the field path and the
+problem, e.g. ``museum.toml: $.robots.speed: expected a number > 0, got -1``.
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+import logging
+import os
+import re
+import sys
+from pathlib import Path
+from typing import Annotated, Any, Literal, Mapping, get_args
+
+import msgspec
+import msgspec.inspect as mi
+import msgspec.structs
+import msgspec.toml
+
+logger = logging.getLogger(__name__)
+
+__all__ = [
+    "STRATEGIES",
+    "ConfigError",
+    "MapConfig",
+    "RobotsConfig",
+    "MonitorConfig",
+    "TrustConfig",
+    "LocalConfig",
+    "Scenario",
+    "load_scenario",
+    "parse_scenario",
+    "with_overrides",
+    "override",
+    "default_scenario_path",
+]
+
+_FMAX = sys.float_info.max  # msgspec bounds must be finite; le=max float also rejects inf and NaN
+
+Pos = Annotated[float, msgspec.Meta(gt=0.0, le=_FMAX)]
+NonNeg = Annotated[float, msgspec.Meta(ge=0.0, le=_FMAX)]
+Prob = Annotated[float, msgspec.Meta(gt=0.0, lt=1.0)]
+RobotId = Annotated[str, msgspec.Meta(pattern=r"^r[1-9][0-9]*$")]
+Name = Annotated[str, msgspec.Meta(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")]
+
+Strategy = Literal["naive", "central", "local", "all-perform", "threshold"]
+STRATEGIES: tuple[str, ...] = get_args(Strategy)
+
+
+class ConfigError(ValueError):
+    """An invalid scenario: the message is one line naming the source, the field path and the problem."""
+
+
+class MapConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """The patrol graph."""
+
+    kind: Literal["museum", "file"] = "museum"  # the paper's 8-room museum, or a patrolling_sim .graph file
+    file: str = ""  # graph file, relative to the TOML's folder; required iff kind = "file"
+    d: Pos | None = None  # museum: horizontal/vertical edge length in a room (m); None = generator default
+    h: Pos | None = None  # museum: diagonal edge length in a room (m); None = generator default
+    l: Pos | None = None  # museum: corridor edge between adjacent rooms (m); None = generator default  # noqa: E741
+
+
+class RobotsConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """The team, its kinematics and the poor performers."""
+
+    count: Annotated[int, msgspec.Meta(ge=1)] = 8  # paper: 8 robots, one room each
+    speed: Pos = 0.25  # max forward speed of a normal robot (m/s), paper
+    turn_rate: Pos = 1.5  # max yaw rate (rad/s); paper silent, typical TurtleBot navigation limit
+    poor: list[RobotId] = msgspec.field(default_factory=lambda: ["r3"])  # poor performers, paper: robot 3
+    poor_onset_s: NonNeg = 0.0  # sim time the poor performers start performing poorly (s)
+    poor_speed_mean: Pos = 0.15  # poor performer's max speed ~ N(mean, std), resampled per visit (paper)
+    poor_speed_std: NonNeg = 0.10  # paper
+    poor_speed_min: Pos = 0.03  # samples are clipped to [min, max]: no stall, no reversing
+    poor_speed_max: Pos = 0.25  # the normal speed: a poor performer is never faster than a good one
+    pose_rate_hz: Pos = 2.0  # pose messages per sim second (trajectory figures)
+    slowdown_rate_per_h: NonNeg = 0.0  # transient slowdowns of good robots (localization errors), per sim hour
+    slowdown_factor: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = 0.5  # speed multiplier while slowed
+    slowdown_duration_s: NonNeg = 60.0  # length of one slowdown (sim s)
+
+
+class MonitorConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """The performance monitor (paper Section IV.C, eq. 4 and 5)."""
+
+    window_visits: Annotated[int, msgspec.Meta(ge=1)] = 8  # k: visits in the running-max window
+    rho: NonNeg = 3.0  # thresholds are mean + rho * sigma (paper: rho = 3)
+    sigma_ddof: Annotated[int, msgspec.Meta(ge=0, le=1)] = 0  # 0 = population std, 1 = sample std
+    sigma_floor: NonNeg = 0.05  # sigma >= sigma_floor * leave-one-out mean (relative, dimensionless)
+    patrol_period_factor: Pos = 1.25  # P = expected max refresh of the largest partition * this
+    expected_cycle_factor: Pos = 1.3  # local monitor: E(MaxCycle) = expected good cycle * this
+    startup_grace_periods: Annotated[int, msgspec.Meta(ge=0)] = 1  # no observations during the first n * P
+
+
+class TrustConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """The beta trust model (paper eq. 1-3) and the untrusted-set rule."""
+
+    eps: Annotated[float, msgspec.Meta(gt=0.0, le=0.5)] = 0.1  # gamma = Beta mass within tau +- eps
+    theta_tau: Prob = 0.5  # untrusted iff tau < theta_tau and gamma > theta_gamma (paper: 0.5)
+    theta_gamma: Prob = 0.9  # confidence needed to declare a robot untrusted
+    recover_tau: Prob = 0.5  # hysteresis: an untrusted robot rejoins T only once tau >= recover_tau
+
+
+class LocalConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """The local observation and assignment strategy (paper Fig. 3)."""
+
+    coordination: Literal["first", "none"] = "first"  # "first": assist only if no other neighbour does
+    query_period_factor: Pos = 1.0  # robots query the trust authority every P * this
+    reporter_weighting: bool = False  # weight observations by the reporter's trust (paper's extension)
+
+
+class Scenario(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """One run's complete configuration."""
+
+    name: Name = "museum"  # scenario name (used in run ids)
+    seed: Annotated[int, msgspec.Meta(ge=0)] = 1  # seed of the run's single random generator
+    strategy: Strategy = "central"  # task reassignment strategy
+    duration_s: Pos = 1800.0  # sim seconds (paper: "over 30 minutes")
+    time_scale: Pos = 60.0  # sim seconds per wall second in distributed runs
+    map: MapConfig = msgspec.field(default_factory=MapConfig)
+    robots: RobotsConfig = msgspec.field(default_factory=RobotsConfig)
+    monitor: MonitorConfig = msgspec.field(default_factory=MonitorConfig)
+    trust: TrustConfig = msgspec.field(default_factory=TrustConfig)
+    local: LocalConfig = msgspec.field(default_factory=LocalConfig)
+
+
+# ----------------------------------------------------------------------------------------- errors
+
+_AT = re.compile(r"^(?P<body>.*?)(?: - at `(?P<path>\$[^`]*)`)?$", re.DOTALL)
+_UNKNOWN = re.compile(r"^Object contains unknown field `(?P<field>[^`]*)`$")
+_EXPECTED = re.compile(r"^Expected `(?P<type>[^`]*)`(?P<rest>.*?)(?:, got `(?P<got>[^`]*)`)?$", re.DOTALL)
+_ENUM = re.compile(r"^Invalid enum value (?P<value>.*)$")
+_TOKEN = re.compile(r"\.([^.\[]+)|\[(\d+)\]")
+_NOUNS = {
+    "float": "a number",
+    "float | null": "a number",
+    "int": "an integer",
+    "str": "a string",
+    "bool": "a boolean",
+    "object": "a table",
+    "array": "an array",
+    "null": "nothing",
+}
+_MISSING = object()
+
+
+def _tokens(path: str) -> list[str | int]:
+    return [name if name is not None and name != "" else int(index) for name, index in _TOKEN.findall(path)]
+
+
+def _value_at(raw: Any, path: str) -> Any:
+    node = raw
+    for tok in _tokens(path):
+        try:
+            node = node[tok]
+        except (KeyError, IndexError, TypeError):
+            return _MISSING
+    return node
+
+
+def _choices_at(path: str) -> tuple[Any, ...]:
+    info: Any = mi.type_info(Scenario)
+    for tok in _tokens(path):
+        while isinstance(info, mi.UnionType):
+            info = next((t for t in info.types if not isinstance(t, mi.NoneType)), info.types[0])
+        if isinstance(info, mi.StructType) and isinstance(tok, str):
+            info = next((f.type for f in info.fields if f.encode_name == tok), None)
+        elif isinstance(info, (mi.ListType, mi.TupleType)) and isinstance(tok, int):
+            info = info.item_type if isinstance(info, mi.ListType) else info.item_types[tok]
+        else:
+            return ()
+    return tuple(info.values) if isinstance(info, mi.LiteralType) else ()
+
+
+def _show(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, dict):
+        return "a table"
+    return repr(value)
+
+
+def _describe(err: msgspec.ValidationError, raw: Any) -> str:
+    """Rewrites a msgspec validation message as ``$.path: problem``."""
+    m = _AT.match(str(err))
+    body, path = (m.group("body"), m.group("path") or "$") if m else (str(err), "$")
+    if unknown := _UNKNOWN.match(body):
+        return f"unknown field {unknown.group('field')!r} in {path}"
+    value = _value_at(raw, path)
+    if enum := _ENUM.match(body):
+        choices = ", ".join(repr(c) for c in _choices_at(path))
+        return f"{path}: expected one of {choices}, got {enum.group('value')}"
+    if expected := _EXPECTED.match(body):
+        noun = _NOUNS.get(expected.group("type"), f"`{expected.group('type')}`")
+        rest = expected.group("rest")
+        if "e+308" in rest:  # the finiteness bound stands for "finite", not for a number to quote
+            rest = re.sub(r",? ?[<>]= -?1\.7976931348623157e\+308", "", rest)
+            noun = f"a finite {noun.removeprefix('a ').removeprefix('an ')}"
+        rest = re.sub(r"(?<![\d.])(\d+)\.0(?![\d])", r"\1", rest)
+        if value is not _MISSING:
+            got = _show(value)
+        else:
+            got_type = expected.group("got")
+            got = _NOUNS.get(got_type, got_type) if got_type else "an invalid value"
+        return f"{path}: expected {noun}{rest}, got {got}"
+    return f"{path}: {body[:1].lower()}{body[1:]}"
+
+
+def _check(s: Scenario, source: str) -> None:
+    """Cross-field validation (what per-field constraints cannot express)."""
+
+    def fail(path: str, problem: str) -> None:
+        raise ConfigError(f"{source}: {path}: {problem}")
+
+    r = s.robots
+    seen: set[str] = set()
+    for i, rid in enumerate(r.poor):
+        if int(rid[1:]) > r.count:
+            fail(f"$.robots.poor[{i}]", f"{rid!r} is not a robot of this scenario (r1..r{r.count})")
+        if rid in seen:
+            fail(f"$.robots.poor[{i}]", f"duplicate robot {rid!r}")
+        seen.add(rid)
+    if not r.poor_speed_min <= r.poor_speed_mean <= r.poor_speed_max:
+        fail(
+            "$.robots.poor_speed_mean",
+            "expected poor_speed_min <= poor_speed_mean <= poor_speed_max, "
+            f"got {r.poor_speed_min} <= {r.poor_speed_mean} <= {r.poor_speed_max}",
+        )
+    mp = s.map
+    if mp.kind == "file" and not mp.file:
+        fail("$.map.file", "required when map.kind = 'file'")
+    if mp.kind != "file" and mp.file:
+        fail("$.map.file", f"only allowed when map.kind = 'file', got kind {mp.kind!r}")
+    if mp.kind != "museum":
+        for name in ("d", "h", "l"):
+            if getattr(mp, name) is not None:
+                fail(f"$.map.{name}", f"only applies to map.kind = 'museum', got kind {mp.kind!r}")
+    if s.trust.recover_tau < s.trust.theta_tau:
+        fail(
+            "$.trust.recover_tau",
+            f"expected >= trust.theta_tau ({s.trust.theta_tau}), got {s.trust.recover_tau}",
+        )
+
+
+def _convert(raw: Any, source: str, *, strict: bool = True) -> Scenario:
+    try:
+        scenario = msgspec.convert(raw, Scenario, strict=strict)
+    except msgspec.ValidationError as err:
+        raise ConfigError(f"{source}: {_describe(err, raw)}") from None
+    _check(scenario, source)
+    return scenario
+
+
+# ----------------------------------------------------------------------------------------- API
+
+
+def parse_scenario(text: str, source: str = "<string>", *, base_dir: str | os.PathLike[str] | None = None) -> Scenario:
+    """Decodes and validates a scenario from TOML text.
+
+    Args:
+        text: the TOML document.
+        source: name used in error messages (usually the file name).
+        base_dir: folder that a relative ``map.file`` is relative to; it is made absolute against it.
+            None leaves ``map.file`` as written.
+
+    Raises:
+        ConfigError: invalid TOML, an unknown key, a value of the wrong type or out of range, or
+            inconsistent fields.
+    """
+    try:
+        scenario = msgspec.toml.decode(text, type=Scenario)
+    except msgspec.ValidationError as err:
+        raise ConfigError(f"{source}: {_describe(err, msgspec.toml.decode(text))}") from None
+    except msgspec.DecodeError as err:
+        raise ConfigError(f"{source}: invalid TOML: {err}") from None
+    _check(scenario, source)
+    if base_dir is not None and scenario.map.file and not os.path.isabs(scenario.map.file):
+        resolved = os.path.normpath(os.path.join(os.fspath(base_dir), scenario.map.file))
+        scenario = msgspec.structs.replace(scenario, map=msgspec.structs.replace(scenario.map, file=resolved))
+    return scenario
+
+
+def load_scenario(path: str | os.PathLike[str]) -> Scenario:
+    """Loads a scenario TOML file; a relative ``map.file`` becomes absolute against the file's folder.
+
+    Raises:
+        ConfigError: the file cannot be read, is invalid (see :func:`parse_scenario`), or names a
+            ``map.file`` that does not exist.
+    """
+    source = os.fspath(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{source}: cannot read: {getattr(err, 'strerror', None) or err}") from None
+    scenario = parse_scenario(text, source, base_dir=Path(path).parent)
+    if scenario.map.file and not os.path.isfile(scenario.map.file):
+        raise ConfigError(f"{source}: $.map.file: no such file {scenario.map.file!r}")
+    logger.debug("loaded scenario %r from %s", scenario.name, source)
+    return scenario
+
+
+def with_overrides(scenario: Scenario, **fields: Any) -> Scenario:
+    """Replaces top-level fields (``strategy="local"``, ``robots=RobotsConfig(...)``) and validates again.
+
+    Raises:
+        ConfigError: an unknown field, or a resulting scenario that is invalid.
+    """
+    try:
+        replaced = msgspec.structs.replace(scenario, **fields)
+    except TypeError:
+        unknown = sorted(set(fields) - set(Scenario.__struct_fields__))
+        raise ConfigError(f"override: unknown field {unknown[0]!r} in $") from None
+    raw = msgspec.to_builtins(replaced)
+    return _convert(raw, "override")
+
+
+def override(
+    scenario: Scenario, updates: Mapping[str, Any], *, strict: bool = True, source: str = "override"
+) -> Scenario:
+    """Applies dotted-key overrides, e.g. ``{"robots.count": 16, "strategy": "local"}``, and validates again.
+
+    Args:
+        scenario: the base scenario.
+        updates: dotted field path -> new value (a value may itself be a Struct or a dict for a section).
+        strict: False lets strings convert to numbers and booleans (``"16"`` -> 16), for command lines.
+        source: name used in error messages.
+
+    Raises:
+        ConfigError: an unknown key, a wrong value, or a resulting scenario that is invalid.
+    """
+    raw = msgspec.to_builtins(scenario)
+    for key, value in updates.items():
+        parts = key.split(".")
+        node = raw
+        for depth, part in enumerate(parts[:-1]):
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                path = "$." + ".".join(parts[: depth + 1])
+                raise ConfigError(f"{source}: {path}: not a table, cannot set {key!r}")
+            node = child
+        node[parts[-1]] = msgspec.to_builtins(value)
+    return _convert(raw, source, strict=strict)
+
+
+def default_scenario_path() -> Path:
+    """Path of the shipped ``deploy/scenarios/museum.toml`` (the paper's setup)."""
+    return Path(str(importlib.resources.files("deploy.scenarios").joinpath("museum.toml")))

@@ -1,0 +1,348 @@
+"""The one wire schema of trustpatrol: tagged msgspec Structs encoded as MessagePack.
+
+Every message derives from :class:`Message` (``sender``, ``seq``, ``t``) and carries an explicit,
+stable, short tag in the ``type`` field, so a single :data:`AnyMessage` union decodes any of them.
+Rules for changing this module (msgspec "Schema evolution"):
+
+* never change or reuse a tag, never rename, retype or remove a field;
+* new fields go at the end of a Struct and always have a default;
+* unknown fields are ignored on decode (``forbid_unknown_fields=False``), so an older process can read
+  a newer peer's messages and vice versa;
+* no numpy values in wire types: plain ``int``, ``float``, ``str``, ``bool``, lists and tuples.
+
+Constraints are declared with :class:`msgspec.Meta` and enforced by the decoder only (msgspec does not
+validate on construction): a receiver rejects negative, NaN or infinite times, empty or malformed ids and
+negative node ids with :class:`MessageDecodeError`.
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+from types import MappingProxyType
+from typing import Annotated, Any, Literal, Mapping, TypeVar, Union
+
+import msgspec
+
+__all__ = [
+    "ID_PATTERN",
+    "Message",
+    "VisitReport",
+    "Ack",
+    "TrustObservation",
+    "TrustQuery",
+    "TrustEntry",
+    "TrustAnswer",
+    "ReassignTask",
+    "ReturnAllTasks",
+    "AssistingNeighbour",
+    "AssistClaim",
+    "AssistGrant",
+    "Assignment",
+    "RunStart",
+    "RunStop",
+    "Heartbeat",
+    "Ready",
+    "Pose",
+    "AnyMessage",
+    "TAGS",
+    "MessageDecodeError",
+    "encode",
+    "decode",
+    "decode_as",
+    "to_builtins",
+]
+
+ID_PATTERN = r"^[A-Za-z0-9_.-]+$"
+"""Pattern of every id on the wire (robots ``r1``..``rN``, ``authority``, run ids)."""
+
+_FMAX = sys.float_info.max  # msgspec bounds must be finite: le=max float rejects +inf (and NaN)
+
+Id = Annotated[str, msgspec.Meta(min_length=1, max_length=64, pattern=ID_PATTERN)]
+OptionalId = Annotated[str, msgspec.Meta(max_length=64, pattern=r"^[A-Za-z0-9_.-]*$")]  # "" = none
+NodeId = Annotated[int, msgspec.Meta(ge=0)]
+Count = Annotated[int, msgspec.Meta(ge=0)]
+SimTime = Annotated[float, msgspec.Meta(ge=0.0, le=_FMAX)]  # sim seconds, finite, >= 0
+Finite = Annotated[float, msgspec.Meta(ge=-_FMAX, le=_FMAX)]  # any finite float (NaN fails both bounds)
+PositiveFinite = Annotated[float, msgspec.Meta(gt=0.0, le=_FMAX)]
+Unit = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]  # a probability
+Text = Annotated[str, msgspec.Meta(max_length=256)]  # free-form short text (reasons, states)
+
+
+class Message(msgspec.Struct, frozen=True, tag_field="type", forbid_unknown_fields=False):
+    """Base of every wire message (never sent itself).
+
+    Attributes:
+        sender: id of the sending process (``r3``, ``authority``, ...).
+        seq: per-sender sequence number, >= 0; ``(sender, seq)`` identifies a message for :class:`Ack`.
+        t: sim time in seconds at which the message was produced, finite and >= 0.
+    """
+
+    sender: Id
+    seq: Count
+    t: SimTime
+
+
+class VisitReport(Message, tag="visit"):
+    """The sender visited ``node`` at time ``t``."""
+
+    node: NodeId
+
+
+class Ack(Message, tag="ack"):
+    """Acknowledges the message ``(of_sender, of_seq)``."""
+
+    of_sender: Id
+    of_seq: Count
+
+
+class TrustObservation(Message, tag="observation"):
+    """One positive (alpha) or negative (beta) observation of ``subject`` for the trust model."""
+
+    subject: Id
+    positive: bool
+    weight: PositiveFinite = 1.0
+    dimension: Annotated[str, msgspec.Meta(min_length=1, max_length=64)] = "refresh"
+
+
+class TrustQuery(Message, tag="trust_query"):
+    """Asks the trust authority for the trust records of ``subjects`` (empty = all robots)."""
+
+    subjects: list[Id] = []
+
+
+class TrustEntry(msgspec.Struct, frozen=True, forbid_unknown_fields=False):
+    """One robot's trust record inside a :class:`TrustAnswer` (not a message by itself).
+
+    Attributes:
+        robot: the robot this record is about.
+        alpha: positive evidence (prior 1), > 0.
+        beta: negative evidence (prior 1), > 0.
+        tau: expected trust alpha / (alpha + beta).
+        gamma: confidence, the Beta(alpha, beta) mass within tau +- eps.
+        trusted: membership of the trusted set T (False = in the untrusted set).
+        assisted_by: robots currently annotated as assisting this robot.
+        nodes: nodes currently owned by this robot.
+    """
+
+    robot: Id
+    alpha: PositiveFinite
+    beta: PositiveFinite
+    tau: Unit
+    gamma: Unit
+    trusted: bool
+    assisted_by: list[Id] = []
+    nodes: list[NodeId] = []
+
+
+class TrustAnswer(Message, tag="trust_answer"):
+    """The trust authority's answer to a :class:`TrustQuery`."""
+
+    entries: list[TrustEntry]
+
+
+class ReassignTask(Message, tag="reassign"):
+    """``node`` moves from ``from_robot`` to ``to_robot``."""
+
+    node: NodeId
+    from_robot: Id
+    to_robot: Id
+    reason: Text = ""
+
+
+class ReturnAllTasks(Message, tag="return_all"):
+    """The original tasks ``nodes`` of owner ``robot`` return to it."""
+
+    robot: Id
+    nodes: list[NodeId]
+
+
+class AssistingNeighbour(Message, tag="assisting"):
+    """The sender assists ``assisted`` by patrolling ``node`` (``active=False``: assistance ended)."""
+
+    assisted: Id
+    node: NodeId
+    active: bool = True
+
+
+class AssistClaim(Message, tag="assist_claim"):
+    """The sender asks the authority for the right to assist ``assisted`` at ``node`` (local coordination)."""
+
+    assisted: Id
+    node: NodeId
+
+
+class AssistGrant(Message, tag="assist_grant"):
+    """The authority's answer to an :class:`AssistClaim`; ``holder`` is the robot holding the right ("" = none)."""
+
+    assisted: Id
+    node: NodeId
+    granted: bool
+    holder: OptionalId = ""
+
+
+class Assignment(Message, tag="assignment"):
+    """The authority's current owner table as ``(node, robot)`` pairs, with a monotonic ``version``."""
+
+    owners: list[tuple[NodeId, Id]]
+    version: Count
+
+
+class RunStart(Message, tag="run_start"):
+    """Starts a run: sim time 0 is ``epoch_wall`` (unix seconds); sim runs ``time_scale`` x wall time."""
+
+    run_id: Id
+    epoch_wall: Finite
+    time_scale: PositiveFinite
+    duration_s: PositiveFinite
+    strategy: Annotated[str, msgspec.Meta(min_length=1, max_length=64)]
+
+
+class RunStop(Message, tag="run_stop"):
+    """Stops the run."""
+
+    reason: Text = ""
+
+
+class Heartbeat(Message, tag="heartbeat"):
+    """Liveness signal of the sender."""
+
+    state: Text = "ok"
+
+
+class Ready(Message, tag="ready"):
+    """The sender process is up and subscribed."""
+
+    role: Literal["robot", "authority"]
+    pid: Count
+
+
+class Pose(Message, tag="pose"):
+    """The sender's pose in the map frame: metres and radians."""
+
+    x: Finite
+    y: Finite
+    theta: Finite
+
+
+AnyMessage = Union[
+    VisitReport,
+    Ack,
+    TrustObservation,
+    TrustQuery,
+    TrustAnswer,
+    ReassignTask,
+    ReturnAllTasks,
+    AssistingNeighbour,
+    AssistClaim,
+    AssistGrant,
+    Assignment,
+    RunStart,
+    RunStop,
+    Heartbeat,
+    Ready,
+    Pose,
+]
+
+_TYPES: tuple[type[Message], ...] = AnyMessage.__args__  # type: ignore[attr-defined]
+
+
+def _build_tags() -> Mapping[str, type[Message]]:
+    tags: dict[str, type[Message]] = {}
+    for cls in _TYPES:
+        tag = cls.__struct_config__.tag
+        if not isinstance(tag, str) or tag in tags or tag == cls.__name__:
+            raise RuntimeError(f"messages: {cls.__name__} needs its own explicit string tag, got {tag!r}")
+        tags[tag] = cls
+    return MappingProxyType(tags)
+
+
+TAGS: Mapping[str, type[Message]] = _build_tags()
+"""Wire tag -> message class (read-only)."""
+
+_ENCODER = msgspec.msgpack.Encoder()
+_DECODER = msgspec.msgpack.Decoder(AnyMessage)
+
+M = TypeVar("M", bound=Message)
+
+
+class MessageDecodeError(ValueError):
+    """Bytes that are not a valid message.
+
+    Attributes:
+        reason: short machine-friendly cause: ``"not msgpack"``, ``"not a message"`` (valid msgpack but not
+            a map), ``"unknown type"`` (missing or unknown tag), ``"invalid field: <path>"`` or
+            ``"wrong type"`` (from :func:`decode_as`).
+        detail: the underlying decoder's message.
+    """
+
+    def __init__(self, reason: str, detail: str = "") -> None:
+        super().__init__(f"{reason} ({detail})" if detail else reason)
+        self.reason = reason
+        self.detail = detail
+
+
+_AT = re.compile(r"^(?P<body>.*?)(?: - at `\$(?P<path>[^`]*)`)?$", re.DOTALL)
+_MISSING = re.compile(r"^Object missing required field `(?P<field>[^`]*)`$")
+
+
+def _classify(err: msgspec.ValidationError) -> MessageDecodeError:
+    text = str(err)
+    m = _AT.match(text)
+    body, path = (m.group("body"), m.group("path") or "") if m else (text, "")
+    missing = _MISSING.match(body)
+    if missing:
+        path = f"{path}.{missing.group('field')}"
+    if path == ".type":
+        return MessageDecodeError("unknown type", text)
+    if not path:
+        return MessageDecodeError("not a message", text)
+    return MessageDecodeError(f"invalid field: {path.lstrip('.')}", text)
+
+
+def encode(msg: Message) -> bytes:
+    """Encodes a message to MessagePack bytes (no validation: constraints are checked on decode)."""
+    return _ENCODER.encode(msg)
+
+
+def decode(data: bytes | bytearray | memoryview) -> AnyMessage:
+    """Decodes and validates one message of any type.
+
+    Args:
+        data: MessagePack bytes as produced by :func:`encode`.
+
+    Returns:
+        The message, an instance of one of the :data:`TAGS` classes.
+
+    Raises:
+        MessageDecodeError: the bytes are not a valid message (see its ``reason``).
+        TypeError: ``data`` is not bytes-like.
+    """
+    try:
+        return _DECODER.decode(data)
+    except msgspec.ValidationError as err:
+        raise _classify(err) from None
+    except msgspec.DecodeError as err:
+        raise MessageDecodeError("not msgpack", str(err)) from None
+
+
+def decode_as(data: bytes | bytearray | memoryview, cls: type[M]) -> M:
+    """Decodes a message that must be of type ``cls``.
+
+    Raises:
+        MessageDecodeError: invalid message, or a valid one of another type (``reason == "wrong type"``).
+        TypeError: ``cls`` is not one of the wire types.
+    """
+    if cls not in _TYPES:
+        raise TypeError(f"decode_as: {cls!r} is not a wire message type")
+    msg = decode(data)
+    if not isinstance(msg, cls):
+        raise MessageDecodeError(
+            "wrong type", f"expected {cls.__struct_config__.tag!r}, got {msg.__struct_config__.tag!r}"
+        )
+    return msg
+
+
+def to_builtins(msg: Message) -> dict[str, Any]:
+    """The message as a plain dict (with its ``type`` tag) for logs and JSON."""
+    return msgspec.to_builtins(msg)
