@@ -1,0 +1,126 @@
+"""The ``trustpatrol`` command line: one entry point, one sub-command per job."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+
+class CliError(Exception):
+    """A user error: printed as one line, exit code 2."""
+
+
+def _graph_report(graph, robots: int | None, speed: float) -> list[str]:
+    from common.partition import chain_partition, cyclic_partition, room_partition
+    from common.route import plan_route
+
+    info = graph.summary()
+    lines = [f"graph {graph.source}: {info['nodes']} nodes, {info['edges']} edges, "
+             f"{len(graph.rooms())} rooms, bounding box "
+             f"{info['width']:.1f} m x {info['height']:.1f} m"]
+    rooms = graph.rooms()
+    if rooms:
+        partition = room_partition(graph)
+        lines.append("room partition (one robot per room, closed loop at "
+                     f"{speed:g} m/s):")
+        for robot in partition.robots():
+            nodes = partition.blocks[robot]
+            route = plan_route(graph, nodes)
+            lines.append(f"  {robot}: nodes {list(route.order)}  loop {route.length:.2f} m  "
+                         f"refresh {route.length / speed:.1f} s")
+        team = len(partition.robots())
+    else:
+        team = robots or 4
+        partition = chain_partition(graph, [f"r{i}" for i in range(1, team + 1)],
+                                    {f"r{i}": speed for i in range(1, team + 1)})
+        lines.append(f"chain partition for {team} robots at {speed:g} m/s:")
+        for robot in partition.robots():
+            route = plan_route(graph, partition.blocks[robot])
+            lines.append(f"  {robot}: {len(route.order)} nodes  loop {route.length:.2f} m  "
+                         f"refresh {route.length / speed:.1f} s")
+    speeds = {r: speed for r in partition.robots()}
+    cyclic = cyclic_partition(graph, partition.robots())
+    tour = plan_route(graph, graph.nodes)
+    lines.append(f"expected max refresh: {partition.strategy} partition "
+                 f"{partition.expected_max_refresh(graph, speeds):.1f} s, "
+                 f"cyclic tour ({tour.length:.2f} m, {team} robots evenly spaced) "
+                 f"{cyclic.expected_max_refresh(graph, speeds):.1f} s")
+    return lines
+
+
+def cmd_graph(args: argparse.Namespace) -> int:
+    from common.graph import PatrolGraph
+    from common.museum import museum_graph
+
+    if args.source == "museum":
+        params = {k: v for k, v in (("d", args.d), ("h", args.h), ("l", args.l)) if v is not None}
+        try:
+            graph = museum_graph(**params)
+        except ValueError as err:
+            raise CliError(f"museum: {err}") from err
+    else:
+        if any(v is not None for v in (args.d, args.h, args.l)):
+            raise CliError("--d/--h/--l only apply to the generated museum")
+        path = Path(args.source)
+        if not path.exists():
+            raise CliError(f"{path}: no such graph file")
+        graph = PatrolGraph.load(path)
+    if args.json:
+        out = Path(args.json)
+        graph.save_json(out)
+        print(f"wrote {out}")
+    for line in _graph_report(graph, args.robots, args.speed):
+        print(line)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="trustpatrol", description=__doc__)
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    graph = sub.add_parser("graph", help="generate the museum map or summarise a graph file")
+    graph.add_argument("source", help="'museum' or a graph file (.json node-link or patrolling_sim .graph)")
+    graph.add_argument("--json", metavar="PATH", help="also write the graph as node-link JSON")
+    graph.add_argument("--d", type=float, help="museum: in-room horizontal/vertical edge length (m)")
+    graph.add_argument("--h", type=float, help="museum: in-room diagonal edge length (m)")
+    graph.add_argument("--l", type=float, help="museum: corridor edge length (m)")
+    graph.add_argument("--robots", type=int, help="team size for graphs without rooms (chain partition)")
+    graph.add_argument("--speed", type=float, default=0.25, help="robot speed for refresh figures (m/s)")
+    graph.set_defaults(func=cmd_graph)
+
+    demo = sub.add_parser("demo", help="the main job: the museum experiment in miniature")
+    demo.set_defaults(func=cmd_demo)
+    return parser
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from common.museum import museum_graph
+
+    for line in _graph_report(museum_graph(), None, 0.25):
+        print(line)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return args.func(args)
+    except CliError as err:
+        print(f"trustpatrol: error: {err}", file=sys.stderr)
+        return 2
+    except ValueError as err:  # GraphFileError, ConfigError: already one line naming file and field
+        print(f"trustpatrol: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
