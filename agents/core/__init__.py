@@ -1,0 +1,21 @@
+"""Pure robot cores: kinematics, the patrol robot and its local neighbour monitor (no I/O, no clock)."""
+
+from __future__ import annotations
+
+from agents.core.kinematics import DWELL_ANGLE, KinematicsError, Leg, Pose2D, plan_leg, spin_leg
+from agents.core.local_monitor import LocalMonitor, LocalMonitorError, neighbours_of
+from agents.core.robot_core import RobotCore, RobotCoreError
+
+__all__ = [
+    "DWELL_ANGLE",
+    "KinematicsError",
+    "Leg",
+    "LocalMonitor",
+    "LocalMonitorError",
+    "Pose2D",
+    "RobotCore",
+    "RobotCoreError",
+    "neighbours_of",
+    "plan_leg",
+    "spin_leg",
+]
