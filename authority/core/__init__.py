@@ -1,0 +1,8 @@
+"""The trust authority's pure core: ledger, central monitor (paper Fig. 2), owner table and records."""
+
+from __future__ import annotations
+
+from authority.core.authority_core import ACTING_STRATEGIES, AUTHORITY_ID, AuthorityCore, AuthorityError
+from authority.core.records import RunRecords
+
+__all__ = ["ACTING_STRATEGIES", "AUTHORITY_ID", "AuthorityCore", "AuthorityError", "RunRecords"]

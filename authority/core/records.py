@@ -1,0 +1,280 @@
+"""The authority's run records and summary: plain rows in memory, CSV-ready; no file I/O (the shell writes files).
+
+Rows are appended in the order the authority processed them. ``visits`` keeps every accepted visit report,
+including *late* ones (a report older than the node's latest recorded visit, possible when reports from two
+robots cross on the network): a late visit's refresh is computed against the visit just before it in time
+order, using this module's own sorted per-node visit times (the refresh tracker only accepts visits in
+order). The refresh already logged for the visit after it is not rewritten: the log is an append-only record
+of what the authority computed when each report arrived.
+"""
+
+from __future__ import annotations
+
+import bisect
+import logging
+import math
+from collections.abc import Iterable, Iterator
+from dataclasses import astuple, dataclass, field, fields
+from typing import TYPE_CHECKING, Any
+
+from common.partition import robot_sort_key
+
+if TYPE_CHECKING:
+    from authority.core.authority_core import AuthorityCore
+
+logger = logging.getLogger(__name__)
+
+__all__ = [
+    "VisitRow",
+    "TrustRow",
+    "ReassignmentRow",
+    "TransitionRow",
+    "MonitorRow",
+    "TeamRow",
+    "RunRecords",
+    "VISIT_COLUMNS",
+    "TRUST_COLUMNS",
+    "REASSIGNMENT_COLUMNS",
+    "TRANSITION_COLUMNS",
+    "MONITOR_COLUMNS",
+    "TEAM_COLUMNS",
+    "to_csv_rows",
+    "build_summary",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class VisitRow:
+    """One accepted visit report: ``refresh_s`` is the time since the node's previous visit (or run start)."""
+
+    t: float
+    robot: str
+    node: int
+    refresh_s: float
+    late: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class TrustRow:
+    """One robot's trust state at time ``t``."""
+
+    t: float
+    robot: str
+    alpha: float
+    beta: float
+    tau: float
+    gamma: float
+    trusted: bool
+
+
+@dataclass(frozen=True, slots=True)
+class ReassignmentRow:
+    """``node`` moved from ``from_robot`` to ``to_robot`` at ``t`` (``reason``: untrusted, returned, ...)."""
+
+    t: float
+    node: int
+    from_robot: str
+    to_robot: str
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class TransitionRow:
+    """A change of trust membership (``to_trusted`` True: untrusted -> trusted)."""
+
+    t: float
+    robot: str
+    to_trusted: bool
+    tau: float
+    gamma: float
+
+
+@dataclass(frozen=True, slots=True)
+class MonitorRow:
+    """One robot's line of one central-monitor period (paper Fig. 2).
+
+    Attributes:
+        t: time of the period's end.
+        robot: the robot judged.
+        max_refresh_s: M_k^r.
+        avg_refresh_s: A_k^r over the last period.
+        theta_m: leave-one-out threshold on M (None: fewer than two other trusted robots).
+        theta_a: leave-one-out threshold on A (None likewise).
+        observation: ``"negative"``, ``"positive"`` or ``"none"``.
+        excused: M exceeded its threshold but the robot is an assistor, so no negative was given.
+        trusted: membership after this period's observation.
+    """
+
+    t: float
+    robot: str
+    max_refresh_s: float
+    avg_refresh_s: float
+    theta_m: float | None
+    theta_a: float | None
+    observation: str
+    excused: bool
+    trusted: bool
+
+
+@dataclass(frozen=True, slots=True)
+class TeamRow:
+    """The team's running max refresh M_k^R at a period tick ``t``."""
+
+    t: float
+    running_max_s: float
+
+
+VISIT_COLUMNS = ("t", "robot", "node", "refresh_s")
+TRUST_COLUMNS = ("t", "robot", "alpha", "beta", "tau", "gamma", "trusted")
+REASSIGNMENT_COLUMNS = ("t", "node", "from", "to", "reason")
+TRANSITION_COLUMNS = ("t", "robot", "to_trusted", "tau", "gamma")
+MONITOR_COLUMNS = tuple(f.name for f in fields(MonitorRow))
+TEAM_COLUMNS = ("t", "running_max_s")
+
+
+def _cell(value: object) -> object:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float) and not math.isfinite(value):
+        return ""
+    return value
+
+
+def to_csv_rows(rows: Iterable[object], columns: tuple[str, ...] | None = None) -> Iterator[list[object]]:
+    """Rows as lists for ``csv.writer``, header first.
+
+    Each row contributes its fields in declaration order, truncated to ``len(columns)`` (so ``VisitRow`` gives
+    the four visits.csv columns without its ``late`` flag). Booleans become ``true``/``false``, None and
+    non-finite floats an empty cell.
+
+    Args:
+        rows: records of one of this module's row types.
+        columns: header; defaults to the row type's field names (the first row decides).
+    """
+    iterator = iter(rows)
+    first = next(iterator, None)
+    if columns is None:
+        columns = tuple(f.name for f in fields(first)) if first is not None else ()
+    yield list(columns)
+    if first is None:
+        return
+    width = len(columns)
+    yield [_cell(v) for v in astuple(first)[:width]]
+    for row in iterator:
+        yield [_cell(v) for v in astuple(row)[:width]]
+
+
+@dataclass
+class RunRecords:
+    """Everything the authority records during a run (appended in processing order)."""
+
+    t0: float = 0.0
+    visits: list[VisitRow] = field(default_factory=list)
+    trust: list[TrustRow] = field(default_factory=list)
+    reassignments: list[ReassignmentRow] = field(default_factory=list)
+    transitions: list[TransitionRow] = field(default_factory=list)
+    monitor: list[MonitorRow] = field(default_factory=list)
+    team: list[TeamRow] = field(default_factory=list)
+    _node_times: dict[int, list[float]] = field(default_factory=dict, repr=False)
+
+    def add_visit(self, t: float, robot: str, node: int) -> VisitRow:
+        """Log a visit; its refresh is ``t`` minus the latest logged visit of ``node`` at or before ``t``.
+
+        A visit earlier than the node's latest logged visit is marked ``late``; a visit at exactly the same
+        time as the latest one is not late (its refresh is 0).
+        """
+        times = self._node_times.setdefault(node, [])
+        late = bool(times) and t < times[-1]
+        i = bisect.bisect_right(times, t)
+        previous = times[i - 1] if i > 0 else self.t0
+        times.insert(i, t)
+        row = VisitRow(t=t, robot=robot, node=node, refresh_s=t - previous, late=late)
+        self.visits.append(row)
+        return row
+
+    def last_visit(self, node: int) -> float:
+        """Latest logged visit time of ``node`` (``t0`` if none)."""
+        times = self._node_times.get(node)
+        return times[-1] if times else self.t0
+
+    def visit_times(self, node: int) -> list[float]:
+        """Every logged visit time of ``node``, sorted."""
+        return list(self._node_times.get(node, ()))
+
+    def csv_tables(self) -> dict[str, list[list[object]]]:
+        """Every table as CSV rows (header first), keyed by file name."""
+        return {
+            "visits.csv": list(to_csv_rows(self.visits, VISIT_COLUMNS)),
+            "trust.csv": list(to_csv_rows(self.trust, TRUST_COLUMNS)),
+            "reassignments.csv": list(to_csv_rows(self.reassignments, REASSIGNMENT_COLUMNS)),
+            "transitions.csv": list(to_csv_rows(self.transitions, TRANSITION_COLUMNS)),
+            "monitor.csv": list(to_csv_rows(self.monitor, MONITOR_COLUMNS)),
+            "team.csv": list(to_csv_rows(self.team, TEAM_COLUMNS)),
+        }
+
+
+def _num(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def build_summary(core: AuthorityCore, now: float) -> dict[str, Any]:
+    """The authority's run summary as plain JSON-ready values (NaN becomes None).
+
+    Keys: ``strategy``, ``patrol_period_s``, ``max_refresh_s`` (every completed refresh and every open gap
+    at ``now``), ``running_max_mean_s`` and ``running_max_std_s`` (mean and population std of the team's
+    running max refresh M_k^R sampled at every period tick: the paper's bar chart), ``visits``, ``assignment_version``, ``robots`` (per id: ``nodes``, ``original_nodes``,
+    ``max_refresh_s``, ``avg_refresh_s``, ``alpha``, ``beta``, ``tau``, ``gamma``, ``trusted``,
+    ``poor_performer``, ``assisting``, ``assisted_by``), ``reassignments`` (``t, node, from, to, reason``),
+    ``transitions`` (``t, robot, to_trusted, tau, gamma``) and ``counters`` (``rejected`` by reason,
+    ``duplicates``, ``late_visits``, ``retransmissions``, ``given_up``, ``outstanding``, ``ignored`` by message
+    type, and every other event counter of the core).
+    """
+    tracker, ledger = core.tracker, core.ledger
+    robots: dict[str, Any] = {}
+    for r in core.robots:
+        s = ledger.record(r).snapshot()
+        robots[r] = {
+            "nodes": core.nodes_of(r),
+            "original_nodes": list(core.original_nodes(r)),
+            "max_refresh_s": _num(tracker.robot_max_refresh_overall(r, now)),
+            "avg_refresh_s": _num(tracker.robot_avg_refresh_overall(r, now)),
+            "alpha": s.alpha, "beta": s.beta, "tau": s.tau, "gamma": s.gamma, "trusted": s.trusted,
+            "poor_performer": r in core.poor,
+            "assisting": sorted(ledger.assisting(r), key=robot_sort_key),
+            "assisted_by": sorted(ledger.assisted_by(r), key=robot_sort_key),
+        }
+    counters: dict[str, Any] = {
+        "rejected": dict(sorted(core.rejected.items())),
+        "duplicates": core.dedup.duplicates,
+        "late_visits": core.counters["late_visits"],
+        "retransmissions": core.sender.retransmissions,
+        "given_up": core.sender.given_up,
+        "outstanding": core.sender.outstanding,
+        "ignored": dict(sorted(core.ignored.items())),
+    }
+    counters.update({k: v for k, v in sorted(core.counters.items()) if k not in counters})
+    records = core.records
+    team = [row.running_max_s for row in records.team]
+    mean = sum(team) / len(team) if team else math.nan
+    std = math.sqrt(sum((x - mean) ** 2 for x in team) / len(team)) if team else math.nan
+    return {
+        "strategy": core.strategy,
+        "patrol_period_s": core.period,
+        "max_refresh_s": _num(tracker.max_refresh_overall(now)),
+        "running_max_mean_s": _num(mean),
+        "running_max_std_s": _num(std),
+        "visits": len(records.visits),
+        "assignment_version": core.version,
+        "robots": robots,
+        "reassignments": [
+            {"t": x.t, "node": x.node, "from": x.from_robot, "to": x.to_robot, "reason": x.reason}
+            for x in records.reassignments
+        ],
+        "transitions": [
+            {"t": x.t, "robot": x.robot, "to_trusted": x.to_trusted, "tau": x.tau, "gamma": x.gamma}
+            for x in records.transitions
+        ],
+        "counters": counters,
+    }
