@@ -170,6 +170,11 @@ def to_me(run: str, receiver: str, kind: str) -> str:
     )
 
 
+def all_direct(run: str, kind: str) -> str:
+    """Subscriber pattern for one directed kind between any two parties: ``.../from/*/to/*/<kind>``."""
+    return f"{run_prefix(run)}/from/*/to/*/{_kind(kind, DIRECT_KINDS, 'direct')}"
+
+
 def alive_all(run: str) -> str:
     """Liveliness pattern for every participant of a run: ``.../alive/*``."""
     return f"{run_prefix(run)}/{ALIVE_KIND}/*"

@@ -94,16 +94,89 @@ def build_parser() -> argparse.ArgumentParser:
     graph.add_argument("--speed", type=float, default=0.25, help="robot speed for refresh figures (m/s)")
     graph.set_defaults(func=cmd_graph)
 
-    demo = sub.add_parser("demo", help="the main job: the museum experiment in miniature")
+    run = sub.add_parser("run", help="one run of a strategy (router, authority, one process per robot)")
+    _add_run_arguments(run)
+    run.set_defaults(func=cmd_run)
+
+    demo = sub.add_parser("demo", help="the main job: the museum with a poor performer, central strategy")
+    demo.add_argument("--out", default="runs/demo", help="run folder (default runs/demo)")
     demo.set_defaults(func=cmd_demo)
     return parser
 
 
-def cmd_demo(args: argparse.Namespace) -> int:
-    from common.museum import museum_graph
+STRATEGY_CHOICES = ("naive", "central", "local", "all-perform", "threshold")
 
-    for line in _graph_report(museum_graph(), None, 0.25):
-        print(line)
+
+def _add_run_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", help="scenario TOML (default: the shipped museum.toml)")
+    p.add_argument("--strategy", choices=STRATEGY_CHOICES, help="overrides the scenario's strategy")
+    p.add_argument("--robots", type=int, help="team size (robots.count)")
+    p.add_argument("--poor", help="comma-separated poor performers, e.g. r3 ('' for none)")
+    p.add_argument("--duration", type=float, help="sim seconds (duration_s)")
+    p.add_argument("--time-scale", type=float, help="sim seconds per wall second")
+    p.add_argument("--seed", type=int, help="random seed")
+    p.add_argument("--out", required=True, help="run folder to write results into")
+    p.add_argument("--router", help="endpoint of an existing Zenoh router (default: start one)")
+    p.add_argument("--driver", choices=("zenoh", "inprocess"), default="zenoh",
+                   help="zenoh: separate processes; inprocess: one process, virtual time")
+    p.add_argument("--quiet", action="store_true", help="do not echo the processes' output")
+
+
+def scenario_from_args(args: argparse.Namespace):
+    from common.config import default_scenario_path, load_scenario, override
+
+    scenario = load_scenario(args.config or default_scenario_path())
+    updates: dict[str, object] = {}
+    for field, value in (("strategy", args.strategy), ("robots.count", args.robots),
+                         ("duration_s", args.duration), ("time_scale", args.time_scale), ("seed", args.seed)):
+        if value is not None:
+            updates[field] = value
+    if args.poor is not None:
+        updates["robots.poor"] = [p.strip() for p in args.poor.split(",") if p.strip()]
+    return override(scenario, updates, source="command line") if updates else scenario
+
+
+def execute_run(scenario, out: Path, *, driver: str, router: str | None, echo: bool) -> dict:
+    if driver == "inprocess":
+        from deploy.inprocess import InProcessRun
+
+        return InProcessRun(scenario).run().write(out)
+    from deploy.launcher import LaunchError, launch
+
+    try:
+        return launch(scenario, out, router=router, echo=echo)
+    except LaunchError as err:
+        raise CliError(str(err)) from err
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from deploy.report import human_summary
+
+    out = Path(args.out)
+    if out.exists() and any(out.iterdir()):
+        raise CliError(f"--out {out}: folder exists and is not empty")
+    scenario = scenario_from_args(args)
+    summary = execute_run(scenario, out, driver=args.driver, router=args.router, echo=not args.quiet)
+    print("\n".join(human_summary(summary)))
+    print(f"results in {out}/ (summary.json, visits.csv, trust.csv, robots/)")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    import shutil
+
+    from common.config import default_scenario_path, load_scenario, override
+    from deploy.report import human_summary
+
+    out = Path(args.out)
+    if out.exists():
+        shutil.rmtree(out)
+    scenario = override(load_scenario(default_scenario_path()), {"strategy": "central"})
+    print(f"museum, 8 robot processes + authority + router, poor performer {scenario.robots.poor}, "
+          f"{scenario.duration_s:.0f} sim s at {scenario.time_scale:g}x")
+    summary = execute_run(scenario, out, driver="zenoh", router=None, echo=False)
+    print("\n".join(human_summary(summary)))
+    print(f"results in {out}/")
     return 0
 
 

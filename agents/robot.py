@@ -1,0 +1,99 @@
+"""One robot as its own OS process: the pure ``RobotCore`` inside a Zenoh shell.
+
+    python -m agents --id r3 --router tcp/127.0.0.1:7447 --run-id RUN --scenario RUN/scenario.json --out RUN
+
+It prints ``ready <id> pid=<pid>`` once its subscriptions and liveliness token are declared, waits for the
+authority's RunStart, patrols until the run's sim duration, delivers what is still unacknowledged, writes
+``robots/<id>.csv`` (its ground truth), ``robots/<id>_poses.csv`` and ``robots/<id>.json``, and exits 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import os
+import sys
+import time
+from pathlib import Path
+
+from agents.core.robot_core import RobotCore
+from common import keys
+from common.msgbus import MessageBus
+from common.runfiles import load_run_scenario
+from common.shell import CoreShell, install_stop_signals
+from common.world import build_world
+from deploy import results
+
+log = logging.getLogger("agents.robot")
+
+#: Wall seconds a finished robot keeps resending unacknowledged messages before it gives up.
+FLUSH_TIMEOUT_S = 5.0
+
+
+async def run_robot(args: argparse.Namespace) -> int:
+    scenario = load_run_scenario(Path(args.scenario))
+    world = build_world(scenario)
+    if args.id not in world.robots:
+        print(f"robot: --id {args.id!r} is not in the team {world.robots}", file=sys.stderr)
+        return 2
+    core = RobotCore(args.id, world.graph, world.partition, scenario)
+    out = Path(args.out)
+    async with MessageBus.open(connect=[args.router], name=args.id) as mbus:
+        run = args.run_id
+        shell = CoreShell(core, mbus, run)
+        shell.listen(keys.control(run))
+        shell.listen(keys.assignment(run))
+        shell.listen(keys.to_me(run, args.id, "task"))
+        shell.listen(keys.to_me(run, args.id, "ack"))
+        if scenario.strategy == "local":
+            shell.listen(keys.all_from(run, "visit"))
+        mbus.bus.declare_token(keys.alive(run, args.id))
+        install_stop_signals(shell, args.id)
+        print(f"ready {args.id} pid={os.getpid()}", flush=True)
+        try:
+            while not shell.stopping:
+                until = core.duration if core.started else None
+                if not await shell.step(until=until):
+                    break
+            if not shell.stopping and core.started:
+                await _flush(shell, core)
+        finally:
+            results.write_robot(out, core, pid=os.getpid(),
+                                bus_counters={**mbus.counters, "ask_failures": shell.ask_failures})
+            await shell.aclose()
+    log.info("%s: done, %d visits", args.id, len(core.visit_log))
+    return 0
+
+
+async def _flush(shell: CoreShell, core: RobotCore) -> None:
+    """Resend what the authority has not acknowledged yet, until it has or the time is up."""
+    deadline = time.monotonic() + FLUSH_TIMEOUT_S
+    await shell.execute(core.flush(shell.now()))
+    while core.reliable.outstanding and time.monotonic() < deadline and not shell.stopping:
+        await shell.drain_step(min(0.5, deadline - time.monotonic()))
+        if core.reliable.outstanding and core.reliable.next_deadline() is not None:
+            due = core.on_timer(max(shell.now(), core.reliable.next_deadline()))
+            await shell.execute(due)
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="python -m agents", description="one trustpatrol robot")
+    parser.add_argument("--id", required=True, help="robot id, r1..rN")
+    parser.add_argument("--router", required=True, help="Zenoh endpoint of the router, e.g. tcp/127.0.0.1:7447")
+    parser.add_argument("--run-id", required=True, help="run id (namespaces every key)")
+    parser.add_argument("--scenario", required=True, help="the run's scenario.json (written by the launcher)")
+    parser.add_argument("--out", required=True, help="run folder to write robots/<id>.* into")
+    parser.add_argument("-v", "--verbose", action="store_true")
+    return parser.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
+                        format=f"%(levelname)s {args.id} %(name)s: %(message)s")
+    try:
+        return asyncio.run(run_robot(args))
+    except ValueError as err:
+        print(f"robot {args.id}: error: {err}", file=sys.stderr)
+        return 2

@@ -1,0 +1,211 @@
+"""The launcher: router, authority and one OS process per robot, docker-compose style on one machine.
+
+It starts the router (unless an endpoint is given), the authority and the robots, waits for each to print
+its ready line, lets the run play out (the processes end themselves after the sim duration), stops
+whatever is left (SIGINT, then SIGTERM, then SIGKILL), and merges the per-process files into
+``summary.json``. Every child's output is echoed with its name in front; a child that dies is reported
+by name with its exit code and the tail of its output.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import os
+import signal
+import socket
+import sys
+import time
+import uuid
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from common.config import Scenario
+from common.runfiles import write_run_scenario
+from common.world import robot_ids
+from deploy import results
+
+log = logging.getLogger(__name__)
+
+READY_TIMEOUT_S = 60.0
+STOP_STEPS = ((signal.SIGINT, 5.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0))
+TAIL_LINES = 30
+
+
+class LaunchError(RuntimeError):
+    """A run that could not start or did not end well; the message names the process."""
+
+
+@dataclass
+class Child:
+    """One child process and what it printed."""
+
+    name: str
+    proc: asyncio.subprocess.Process
+    echo: bool
+    ready: asyncio.Event = field(default_factory=asyncio.Event)
+    ready_line: str = ""
+    tail: deque[str] = field(default_factory=lambda: deque(maxlen=TAIL_LINES))
+    reader: asyncio.Task[None] | None = None
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    async def read_output(self) -> None:
+        assert self.proc.stdout is not None
+        async for raw in self.proc.stdout:
+            line = raw.decode(errors="replace").rstrip("\n")
+            self.tail.append(line)
+            if not self.ready.is_set() and (line.startswith("ready ") or line.startswith("router ready ")):
+                self.ready_line = line
+                self.ready.set()
+            if self.echo:
+                print(f"[{self.name}] {line}", flush=True)
+
+    def describe_exit(self) -> str:
+        tail = "\n".join(f"    {line}" for line in self.tail) or "    (no output)"
+        return f"{self.name} (pid {self.pid}) exited with code {self.proc.returncode}; last output:\n{tail}"
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+async def spawn(name: str, argv: list[str], *, echo: bool) -> Child:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = await asyncio.create_subprocess_exec(
+        *argv, stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.PIPE,
+        stderr=asyncio.subprocess.STDOUT, env=env, start_new_session=True)
+    child = Child(name, proc, echo)
+    child.reader = asyncio.create_task(child.read_output(), name=f"read {name}")
+    return child
+
+
+async def wait_ready(children: list[Child], timeout: float) -> None:
+    """Wait until every child printed its ready line; name the first that died or did not."""
+    deadline = time.monotonic() + timeout
+    for child in children:
+        ready = asyncio.create_task(child.ready.wait())
+        exited = asyncio.create_task(child.proc.wait())
+        done, _ = await asyncio.wait({ready, exited}, timeout=max(0.0, deadline - time.monotonic()),
+                                     return_when=asyncio.FIRST_COMPLETED)
+        ready.cancel()
+        exited.cancel()
+        if child.ready.is_set():
+            continue
+        if child.proc.returncode is not None:
+            await child.reader
+            raise LaunchError(f"{child.describe_exit()}\n(before reporting ready)")
+        raise LaunchError(f"{child.name} (pid {child.pid}) did not report ready within {timeout:.0f} s")
+
+
+async def stop(child: Child) -> int | None:
+    """SIGINT, then SIGTERM, then SIGKILL, each after its timeout; returns the exit code."""
+    for sig, grace in STOP_STEPS:
+        if child.proc.returncode is not None:
+            break
+        try:
+            child.proc.send_signal(sig)
+        except ProcessLookupError:
+            break
+        try:
+            await asyncio.wait_for(child.proc.wait(), grace)
+        except TimeoutError:
+            log.warning("%s did not stop on %s", child.name, sig.name)
+    if child.reader is not None:
+        try:
+            await asyncio.wait_for(child.reader, 2.0)
+        except TimeoutError:
+            child.reader.cancel()
+    return child.proc.returncode
+
+
+@dataclass
+class Launch:
+    """One multi-process run."""
+
+    scenario: Scenario
+    out: Path
+    router: str | None = None
+    echo: bool = True
+    run_id: str = field(default_factory=lambda: f"run-{uuid.uuid4().hex[:10]}")
+    children: dict[str, Child] = field(default_factory=dict)
+
+    def _python(self, module: str, *args: str) -> list[str]:
+        return [sys.executable, "-m", module, *args]
+
+    async def run(self) -> dict[str, Any]:
+        self.out.mkdir(parents=True, exist_ok=True)
+        scenario_path = self.out / "scenario.json"
+        write_run_scenario(scenario_path, self.scenario)
+        started = time.monotonic()
+        try:
+            endpoint = self.router or await self._start_router()
+            common = ["--router", endpoint, "--run-id", self.run_id, "--scenario", str(scenario_path),
+                      "--out", str(self.out)]
+            authority = await spawn("authority", self._python("authority", *common), echo=self.echo)
+            self.children["authority"] = authority
+            await wait_ready([authority], READY_TIMEOUT_S)
+            robots = robot_ids(self.scenario.robots.count)
+            for rid in robots:
+                self.children[rid] = await spawn(rid, self._python("agents", "--id", rid, *common),
+                                                 echo=self.echo)
+            await wait_ready([self.children[r] for r in robots], READY_TIMEOUT_S)
+            await self._watch(authority, robots)
+        finally:
+            codes = await asyncio.gather(*(stop(c) for c in self.children.values()))
+            for child, code in zip(self.children.values(), codes):
+                log.debug("%s exit code %s", child.name, code)
+        wall = time.monotonic() - started
+        meta = {"driver": "zenoh", "run_id": self.run_id, "wall_s": wall, "seed": self.scenario.seed,
+                "duration_s": self.scenario.duration_s, "time_scale": self.scenario.time_scale,
+                "router": self.router or "embedded", "processes": {
+                    name: {"pid": c.pid, "exit_code": c.proc.returncode} for name, c in self.children.items()}}
+        return results.merge_summary(self.out, meta)
+
+    async def _start_router(self) -> str:
+        for _attempt in range(3):
+            endpoint = f"tcp/127.0.0.1:{free_port()}"
+            child = await spawn("router", self._python("deploy.router", "--listen", endpoint), echo=self.echo)
+            try:
+                await wait_ready([child], READY_TIMEOUT_S)
+            except LaunchError as err:  # the port was taken between our probe and its bind
+                log.warning("router did not start on %s: %s", endpoint, err)
+                await stop(child)
+                continue
+            self.children["router"] = child
+            return endpoint
+        raise LaunchError("router: could not start on a free loopback port after 3 tries")
+
+    async def _watch(self, authority: Child, robots: list[str]) -> None:
+        """Wait for the run to end; a process that dies with an error ends it with a LaunchError."""
+        budget = self.scenario.duration_s / self.scenario.time_scale + READY_TIMEOUT_S + 30.0
+        deadline = time.monotonic() + budget
+        waits = {asyncio.create_task(c.proc.wait()): c for name, c in self.children.items() if name != "router"}
+        try:
+            while waits:
+                done, _ = await asyncio.wait(set(waits), timeout=max(0.0, deadline - time.monotonic()),
+                                             return_when=asyncio.FIRST_COMPLETED)
+                if not done:
+                    raise LaunchError(f"the run did not end within {budget:.0f} wall s; still running: "
+                                      f"{', '.join(c.name for c in waits.values())}")
+                for task in done:
+                    child = waits.pop(task)
+                    if child.reader is not None:
+                        await child.reader
+                    if child.proc.returncode != 0:
+                        raise LaunchError(f"{child.describe_exit()}")
+                    log.debug("%s finished", child.name)
+        finally:
+            for task in waits:
+                task.cancel()
+
+
+def launch(scenario: Scenario, out: Path, *, router: str | None = None, echo: bool = True) -> dict[str, Any]:
+    """Run ``scenario`` as separate processes and return its summary."""
+    return asyncio.run(Launch(scenario, out, router=router, echo=echo).run())
