@@ -77,7 +77,7 @@ class RobotsConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_o
     poor_speed_std: NonNeg = 0.10  # paper
     poor_speed_min: Pos = 0.03  # samples are clipped to [min, max]: no stall, no reversing
     poor_speed_max: Pos = 0.25  # the normal speed: a poor performer is never faster than a good one
-    pose_rate_hz: Pos = 2.0  # pose messages per sim second (trajectory figures)
+    pose_rate_hz: Pos = 1.0  # pose messages per sim second (trajectory figures)
     slowdown_rate_per_h: NonNeg = 0.0  # transient slowdowns of good robots (localization errors), per sim hour
     slowdown_factor: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = 0.5  # speed multiplier while slowed
     slowdown_duration_s: NonNeg = 60.0  # length of one slowdown (sim s)
@@ -110,6 +110,8 @@ class LocalConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_on
     coordination: Literal["first", "none"] = "first"  # "first": assist only if no other neighbour does
     query_period_factor: Pos = 1.0  # robots query the trust authority every P * this
     reporter_weighting: bool = False  # weight observations by the reporter's trust (paper's extension)
+    node_window_periods: Pos = 2.0  # A_k^v averages a neighbour node's refresh over the last n * P
+    node_choice: Literal["best", "closest"] = "best"  # which node of the untrusted neighbour to take
 
 
 class Scenario(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
@@ -119,7 +121,7 @@ class Scenario(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=
     seed: Annotated[int, msgspec.Meta(ge=0)] = 1  # seed of the run's single random generator
     strategy: Strategy = "central"  # task reassignment strategy
     duration_s: Pos = 1800.0  # sim seconds (paper: "over 30 minutes")
-    time_scale: Pos = 60.0  # sim seconds per wall second in distributed runs
+    time_scale: Pos = 100.0  # sim seconds per wall second in distributed runs
     map: MapConfig = msgspec.field(default_factory=MapConfig)
     robots: RobotsConfig = msgspec.field(default_factory=RobotsConfig)
     monitor: MonitorConfig = msgspec.field(default_factory=MonitorConfig)

@@ -23,10 +23,11 @@ from common.messages import (
     TrustQuery,
     VisitReport,
 )
-from common.museum import D_DEFAULT, H_DEFAULT, ROOM_GRID, museum_graph, room_nodes
+from common.museum import D_DEFAULT, H_DEFAULT, L_DEFAULT, ROOM_GRID, museum_graph, room_nodes
 from common.partition import room_partition
 from common.protocol import Ask, Send, Stamper
 from common.reliable import ReliableSender
+from common.route import plan_route
 
 GRAPH = museum_graph()
 PARTITION = room_partition(GRAPH)
@@ -34,10 +35,18 @@ BASE = load_scenario(default_scenario_path())
 LOOP = 2 * D_DEFAULT + 2 * H_DEFAULT  # the in-room loop, museum docstring
 P = LOOP / 0.25 * 1.25  # expected max refresh x patrol_period_factor (museum.toml)
 E_CYCLE = LOOP / 0.25 * 1.3  # expected good cycle x expected_cycle_factor
+WINDOW = 2.0 * P  # A_k^v window: local.node_window_periods = 2.0 (museum.toml) x P
+SPEED = 0.25  # robots.speed (museum.toml)
+A3, B3, C3, D3 = room_nodes(3)  # room 3's A, B, C, D; doorways D -> room 1, C -> room 2, B -> room 5
 
 
-def make(robot: str = "r1", coordination: str = "first") -> LocalMonitor:
-    scenario = override(BASE, {"strategy": "local", "local.coordination": coordination})
+def make(robot: str = "r1", coordination: str = "first", node_choice: str | None = None,
+         **updates: Any) -> LocalMonitor:
+    """A monitor on ``robot``; ``node_choice`` None keeps the shipped value ("best")."""
+    changes: dict[str, Any] = {"strategy": "local", "local.coordination": coordination, **updates}
+    if node_choice is not None:
+        changes["local.node_choice"] = node_choice
+    scenario = override(BASE, changes)
     return LocalMonitor(robot, GRAPH, PARTITION, scenario, Stamper(robot), ReliableSender())
 
 
@@ -59,6 +68,8 @@ def test_period_and_expected_cycle() -> None:
     monitor = make()
     assert monitor.period == pytest.approx(P)
     assert monitor.expected_cycle(room_nodes(3)) == pytest.approx(E_CYCLE)
+    assert monitor.node_window == pytest.approx(WINDOW)
+    assert make(**{"local.node_window_periods": 3.0}).node_window == pytest.approx(3 * P)
     monitor.start()
     assert monitor.next_deadline() == pytest.approx(2 * P)  # startup_grace_periods = 1: first check after P
 
@@ -83,35 +94,70 @@ def brute_average(visits: list[VisitReport], node: int, now: float, period: floa
     return (sum(samples) + now - times[-1]) / (len(samples) + 1)
 
 
-def test_observations_slow_neighbour_negative_normal_positive() -> None:
-    monitor = make()
+def run_checks(monitor: LocalMonitor, visits: list[VisitReport],
+               until: float) -> list[tuple[float, list[Any], list[Any]]]:
+    """Feed ``visits`` (each twice) and fire the monitor's deadlines up to ``until``: (t, actions, details)."""
     monitor.start()
-    visits = synthetic_visits(500.0)
-    checks: list[tuple[float, list[Any]]] = []
+    checks: list[tuple[float, list[Any], list[Any]]] = []
     i = 0
-    while (deadline := monitor.next_deadline()) is not None and deadline <= 500.0:
+    while (deadline := monitor.next_deadline()) is not None and deadline <= until:
         while i < len(visits) and visits[i].t <= deadline:
             monitor.on_message(visits[i], visits[i].t)
             monitor.on_message(visits[i], visits[i].t)  # a retransmitted copy is ignored
             i += 1
         actions = monitor.on_timer(deadline)
-        checks.append((deadline, actions))
-    assert [t for t, _ in checks] == pytest.approx([k * P for k in range(2, 9)])
+        checks.append((deadline, actions, list(monitor.last_details)))
+    return checks
+
+
+def test_observations_slow_neighbour_negative_normal_positive() -> None:
+    monitor = make()
+    visits = synthetic_visits(500.0)
+    checks = run_checks(monitor, visits, 500.0)
+    assert [t for t, _, _ in checks] == pytest.approx([k * P for k in range(2, 9)])
     assert monitor.counters["visit_duplicates"] == monitor.counters["visits_heard"]
-    for now, actions in checks:
+    differs_from_one_period = False
+    for now, actions, details in checks:
         sends = [a for a in actions if isinstance(a, Send)]
         assert all(a.channel == "observation" and a.to is None for a in sends)
         assert len(sends) == 8  # 4 nodes of r3 and 4 of r8
-        for send, node in zip(sends, room_nodes(3) + room_nodes(8)):
+        assert [d[0] for d in details] == room_nodes(3) + room_nodes(8)
+        for send, (node, owner, avg, expected, positive, weight) in zip(sends, details):
             obs = send.msg
+            hand = brute_average(visits, node, now, WINDOW)
             assert isinstance(obs, TrustObservation) and obs.sender == "r1" and obs.t == now
-            assert obs.subject == ("r3" if node in room_nodes(3) else "r8")
-            assert obs.weight == pytest.approx(1 / 4)
-            assert obs.positive == (brute_average(visits, node, now, P) <= E_CYCLE)
+            assert obs.subject == owner == ("r3" if node in room_nodes(3) else "r8")
+            assert obs.weight == pytest.approx(1 / 4) and weight == pytest.approx(1 / 4)
+            assert avg == pytest.approx(hand) and expected == pytest.approx(E_CYCLE)
+            assert obs.positive == positive == (hand <= E_CYCLE)
+            differs_from_one_period |= not math.isclose(hand, brute_average(visits, node, now, P))
+    assert differs_from_one_period  # the stream tells a 2 P window from the old one-P window
     last = monitor.last_observations
     assert [o.positive for o in last if o.subject == "r3"] == [False] * 4
     assert [o.positive for o in last if o.subject == "r8"] == [True] * 4
     assert monitor.reliable.outstanding_to("authority") == 8 * len(checks)
+
+
+def test_node_window_follows_the_config() -> None:
+    visits = synthetic_visits(500.0)
+    checks = run_checks(make(**{"local.node_window_periods": 3.0}), visits, 500.0)
+    differs_from_default = False
+    for now, _, details in checks:
+        for node, _, avg, _, _, _ in details:
+            assert avg == pytest.approx(brute_average(visits, node, now, 3 * P))
+            differs_from_default |= not math.isclose(avg, brute_average(visits, node, now, WINDOW))
+    assert differs_from_default
+
+
+def test_brute_average_by_hand() -> None:
+    """The reference itself, on r8's node A (visits 1, 49, 97, ...) at t = 2 P = 120.7 over 2 P."""
+    visits = synthetic_visits(500.0)
+    node = room_nodes(8)[0]
+    now = 2 * P
+    # samples completed in (0, 120.7]: 1 (from the start), 48, 48; open gap 120.7 - 97
+    assert brute_average(visits, node, now, WINDOW) == pytest.approx((1 + 48 + 48 + now - 97) / 4)
+    # over one P, (60.35, 120.7]: only the sample completed at 97
+    assert brute_average(visits, node, now, P) == pytest.approx((48 + now - 97) / 2)
 
 
 def test_observed_nodes_follow_the_assignment_table() -> None:
@@ -151,7 +197,7 @@ def closest_brute(assisted_room: int, my_room: int) -> int:
 
 
 def test_untrusted_neighbour_claim_first_then_act_on_grant() -> None:
-    monitor = make(coordination="first")
+    monitor = make(coordination="first", node_choice="closest")
     v = closest_brute(3, 1)
     # r5 is more untrusted but not a neighbour of r1; r8 is untrusted but less so than r3
     actions = monitor.on_message(answer(entry("r3", 0.2, False), entry("r8", 0.3, False), entry("r5", 0.01, False)),
@@ -179,7 +225,7 @@ def check_assist_actions(acts: list[Any], monitor: LocalMonitor, v: int) -> None
 
 
 def test_coordination_none_acts_at_once() -> None:
-    monitor = make(coordination="none")
+    monitor = make(coordination="none", node_choice="closest")
     v = closest_brute(3, 1)
     acts = monitor.on_message(answer(entry("r3", 0.2, False), entry("r8", 0.6, True)), 10.0)
     check_assist_actions(acts, monitor, v)
@@ -189,15 +235,16 @@ def test_coordination_none_acts_at_once() -> None:
 
 @pytest.mark.parametrize("me, assisted", [("r5", "r3"), ("r5", "r7"), ("r2", "r4"), ("r6", "r7"), ("r3", "r1")])
 def test_closest_node_matches_brute_force(me: str, assisted: str) -> None:
-    monitor = make(me, coordination="none")
+    monitor = make(me, coordination="none", node_choice="closest")
     acts = monitor.on_message(answer(entry(assisted, 0.1, False)), 10.0)
     assert acts[0].msg.node == closest_brute(int(assisted[1:]), int(me[1:]))
 
 
 def test_refused_grant_does_nothing() -> None:
-    monitor = make(coordination="first")
+    monitor = make(coordination="first", node_choice="closest")
     v = closest_brute(3, 1)
-    monitor.on_message(answer(entry("r3", 0.2, False)), 10.0)
+    claims = monitor.on_message(answer(entry("r3", 0.2, False)), 10.0)
+    assert [(a.target, a.msg.node) for a in claims] == [("assist", v)]  # the claim that gets refused
     refused = AssistGrant(sender="authority", seq=2, t=11.0, assisted="r3", node=v, granted=False, holder="r8")
     assert monitor.on_message(refused, 11.0) == []
     assert monitor.assisting == {} and monitor.pop_route_changes() == []
@@ -205,7 +252,7 @@ def test_refused_grant_does_nothing() -> None:
 
 
 def test_trusted_again_returns_the_node() -> None:
-    monitor = make(coordination="none")
+    monitor = make(coordination="none", node_choice="closest")
     v = closest_brute(3, 1)
     monitor.on_message(answer(entry("r3", 0.2, False)), 10.0)
     monitor.pop_route_changes()
@@ -219,7 +266,7 @@ def test_trusted_again_returns_the_node() -> None:
 
 
 def test_robot_core_applies_local_assistance_to_its_route() -> None:
-    scenario = override(BASE, {"strategy": "local", "local.coordination": "none"})
+    scenario = override(BASE, {"strategy": "local", "local.coordination": "none", "local.node_choice": "closest"})
     core = RobotCore("r1", GRAPH, PARTITION, scenario)
     assert core.monitor is not None
     core.on_message(RunStart(sender="authority", seq=0, t=0.0, run_id="t", epoch_wall=0.0, time_scale=1.0,
@@ -253,3 +300,164 @@ def test_robot_core_feeds_heard_visits_to_its_monitor() -> None:
     assert core.monitor is not None and core.monitor.tracker.last_visit(node) == 30.0
     assert core.counters["monitor_visit_duplicates"] == 1
     assert math.isclose(core.monitor.period, P)
+
+
+# ------------------------------------------------------------------ node choice: "best" (the default)
+
+
+def slow_room3_visits(loop: float, until: float) -> list[VisitReport]:
+    """r3 loops A, B, C, D of room 3 once every ``loop`` s: node k at 5 + k loop / 4 + m loop."""
+    out = []
+    for k, node in enumerate(room_nodes(3)):
+        t = 5.0 + k * loop / 4
+        while t <= until:
+            out.append((t, node))
+            t += loop
+    out.sort()
+    return [VisitReport(sender="r3", seq=i, t=t, node=n) for i, (t, n) in enumerate(out)]
+
+
+def before_a(loop: float) -> float:
+    """Just before r3's 11th visit of A: A has the largest open gap, loop - 0.5 s."""
+    return 5.0 + 10 * loop - 0.5
+
+
+def hearing(me: str, loop: float, **kwargs: Any) -> tuple[LocalMonitor, list[VisitReport], float]:
+    """A monitor on ``me`` that has heard r3's visits of ``loop`` s up to ``before_a(loop)``."""
+    monitor = make(me, **kwargs)
+    now = before_a(loop)
+    visits = slow_room3_visits(loop, now)
+    for visit in visits:
+        monitor.on_message(visit, visit.t)
+    return monitor, visits, now
+
+
+def best_brute(me: str, visits: list[VisitReport], now: float) -> int | None:
+    """The "best" rule by brute force over r3's nodes, from the hand A_k^v and plan_route lengths.
+
+    r3's speed is its loop over the largest A_k^v of its nodes (at most the nominal speed); its current
+    refresh is its loop at that speed. Each node v scores max(my loop with v at the nominal speed, r3's
+    loop without v at r3's speed); the lowest score wins (ties: my loop, then the node id), and only a
+    score strictly below r3's current refresh counts.
+    """
+    u_nodes = room_nodes(3)
+    observed = max(brute_average(visits, v, now, WINDOW) for v in u_nodes)
+    u_loop = plan_route(GRAPH, u_nodes).length
+    u_speed = min(SPEED, u_loop / observed)
+    current = u_loop / u_speed
+    scores = []
+    for v in u_nodes:
+        mine_with = plan_route(GRAPH, room_nodes(int(me[1:])) + [v]).length / SPEED
+        u_without = plan_route(GRAPH, [n for n in u_nodes if n != v]).length / u_speed
+        scores.append((max(mine_with, u_without), mine_with, v))
+    improving = [s for s in scores if s[0] < current]
+    return min(improving)[2] if improving else None
+
+
+def test_route_lengths_of_the_brute_force_by_hand() -> None:
+    """plan_route, as the brute force uses it, against the room geometry of museum.py."""
+    d, h, l = D_DEFAULT, H_DEFAULT, L_DEFAULT
+    room3 = room_nodes(3)
+    assert plan_route(GRAPH, room3).length == pytest.approx(LOOP)
+    without = {v: plan_route(GRAPH, [n for n in room3 if n != v]).length for v in room3}
+    assert without[C3] == pytest.approx(2 * d + h)  # the side node: A-B-D-A
+    assert without[A3] == pytest.approx(2 * h + math.sqrt(2) * d)  # B-C-D-B over the chord
+    assert without[B3] == pytest.approx(LOOP) and without[D3] == pytest.approx(LOOP)  # C-A is h + d
+    # my room plus one node of room 3: out along the corridor and back
+    assert plan_route(GRAPH, room_nodes(2) + [C3]).length == pytest.approx(LOOP + 2 * l)
+    assert plan_route(GRAPH, room_nodes(1) + [D3]).length == pytest.approx(LOOP + 2 * l)
+    assert plan_route(GRAPH, room_nodes(5) + [B3]).length == pytest.approx(LOOP + 2 * l)
+    assert plan_route(GRAPH, room_nodes(1) + [A3]).length == pytest.approx(LOOP + 2 * (l + d))
+    assert plan_route(GRAPH, room_nodes(1) + [C3]).length == pytest.approx(LOOP + 2 * (l + h))
+
+
+# By hand, with r3's refresh T ~ loop and the lengths above (seconds at 0.25 m/s): r2 takes C3 iff
+# T > 88.3 (its own loop + 2 l); r1 / r5 need T > 108.3 (A3) and prefer C3 once 0.879 T > 116.6 (T > 133).
+HAND_BEST = {
+    50.0: {"r1": None, "r2": None, "r5": None},  # r3 only slightly slow: nothing lowers the max
+    60.0: {"r1": None, "r2": None, "r5": None},
+    100.0: {"r1": None, "r2": C3, "r5": None},
+    120.0: {"r1": A3, "r2": C3, "r5": A3},
+    200.0: {"r1": C3, "r2": C3, "r5": C3},  # the side node, from every neighbour
+}
+
+
+@pytest.mark.parametrize("loop", sorted(HAND_BEST))
+@pytest.mark.parametrize("me", ["r1", "r2", "r5"])
+def test_best_node_matches_brute_force(me: str, loop: float) -> None:
+    monitor, visits, now = hearing(me, loop)
+    expected = best_brute(me, visits, now)
+    assert expected == HAND_BEST[loop][me]
+    acts = monitor.on_message(answer(entry("r3", 0.1, False)), now)
+    if expected is None:
+        assert acts == [] and monitor.pending_claims == {} and monitor.decisions == []
+        assert monitor.counters["claims"] == 0 and monitor.counters["no_improving_node"] == 1
+        assert monitor.reliable.outstanding == 0 and monitor.pop_route_changes() == []
+    else:
+        assert len(acts) == 1 and isinstance(acts[0], Ask) and acts[0].target == "assist"
+        claim = acts[0].msg
+        assert isinstance(claim, AssistClaim) and (claim.assisted, claim.node) == ("r3", expected)
+        assert monitor.pending_claims == {"r3": expected} and monitor.counters["no_improving_node"] == 0
+
+
+def test_best_speed_estimate_uses_the_node_window() -> None:
+    """Just after r3's visit of A (loop 104 s), B has the largest gap, 78.5 s. Over 2 P its last sample
+    (104 s, completed 78.5 s ago) counts: A_B = (104 + 78.5) / 2 = 91.25 > 88.3, so r2 takes C3. Over one P
+    that sample is out, A_B = 78.5 and the largest average is below 88.3: r2 declines."""
+    now = 5.0 + 10 * 104.0 + 0.5
+    visits = slow_room3_visits(104.0, now)
+    assert max(brute_average(visits, v, now, WINDOW) for v in room_nodes(3)) == pytest.approx((104 + 78.5) / 2)
+    assert max(brute_average(visits, v, now, P) for v in room_nodes(3)) < (LOOP + 2 * L_DEFAULT) / SPEED
+    assert best_brute("r2", visits, now) == C3
+    for periods, expected in ((None, C3), (1.0, None)):
+        updates = {} if periods is None else {"local.node_window_periods": periods}
+        monitor = make("r2", **updates)
+        for visit in visits:
+            monitor.on_message(visit, visit.t)
+        acts = monitor.on_message(answer(entry("r3", 0.1, False)), now)
+        assert [a.msg.node for a in acts] == ([] if expected is None else [expected])
+
+
+def test_best_acts_at_once_without_coordination() -> None:
+    monitor, visits, now = hearing("r1", 200.0, coordination="none")
+    assert best_brute("r1", visits, now) == C3 != closest_brute(3, 1)
+    acts = monitor.on_message(answer(entry("r3", 0.1, False)), now)
+    check_assist_actions(acts, monitor, C3)
+
+
+def test_best_without_improving_node_sends_nothing_without_coordination() -> None:
+    monitor, visits, now = hearing("r1", 100.0, coordination="none")
+    assert best_brute("r1", visits, now) is None
+    assert monitor.on_message(answer(entry("r3", 0.1, False)), now) == []
+    assert monitor.assisting == {} and monitor.pop_route_changes() == [] and monitor.reliable.outstanding == 0
+    # asked again later with r3 still slow, it still declines (and counts it)
+    assert monitor.on_message(answer(entry("r3", 0.1, False), seq=2), now) == []
+    assert monitor.counters["no_improving_node"] == 2
+
+
+@pytest.mark.parametrize("me, doorway", [("r1", D3), ("r2", C3), ("r5", B3)])
+def test_closest_still_takes_the_closest_node(me: str, doorway: int) -> None:
+    """node_choice = "closest" ignores the refresh: each neighbour takes its doorway node of room 3."""
+    monitor, visits, now = hearing(me, 200.0, node_choice="closest")
+    assert closest_brute(3, int(me[1:])) == doorway
+    acts = monitor.on_message(answer(entry("r3", 0.1, False)), now)
+    assert [(a.target, a.msg.node) for a in acts] == [("assist", doorway)]
+    assert monitor.counters["no_improving_node"] == 0
+    # and it takes a node even where "best" would decline
+    monitor, visits, now = hearing(me, 50.0, node_choice="closest")
+    assert best_brute(me, visits, now) is None
+    assert [a.msg.node for a in monitor.on_message(answer(entry("r3", 0.1, False)), now)] == [doorway]
+
+
+def test_robot_core_adds_the_best_node() -> None:
+    scenario = override(BASE, {"strategy": "local", "local.coordination": "none"})
+    core = RobotCore("r5", GRAPH, PARTITION, scenario)
+    core.on_message(RunStart(sender="authority", seq=0, t=0.0, run_id="t", epoch_wall=0.0, time_scale=1.0,
+                             duration_s=3000.0, strategy="local"), 0.0)
+    now = before_a(200.0)
+    visits = slow_room3_visits(200.0, now)
+    for visit in visits:
+        core.on_message(visit, visit.t)
+    acts = core.on_message(answer(entry("r3", 0.1, False)), now)
+    assert [a.channel for a in acts] == ["task", "assist"] and acts[0].msg.node == C3
+    assert C3 in core.nodes and core.assignment_log[-1] == (now, C3, "add")

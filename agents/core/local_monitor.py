@@ -121,6 +121,7 @@ class LocalMonitor:
         speeds = {r: self.speed for r in partition.robots()}
         mon = scenario.monitor
         self.period = float(partition.expected_max_refresh(graph, speeds)) * mon.patrol_period_factor
+        self.node_window = self.period * scenario.local.node_window_periods
         if not math.isfinite(self.period) or self.period <= 0.0:
             raise LocalMonitorError(f"local_monitor.py: patrol period P must be > 0, got {self.period!r}")
         self.query_period = self.period * scenario.local.query_period_factor
@@ -148,6 +149,7 @@ class LocalMonitor:
         #: (t, event, robot, node): "claim", "granted", "refused", "assist", "return"
         self.decisions: list[tuple[float, str, str, int]] = []
         self.counters: dict[str, int] = {
+            "no_improving_node": 0,
             "checks": 0,
             "queries": 0,
             "visits_heard": 0,
@@ -288,7 +290,7 @@ class LocalMonitor:
             expected = self.expected_cycle(self.nodes_of(owner))
             weight = 1.0 / len(nodes)
             for v in nodes:
-                avg = self.tracker.node_average_refresh(v, now, self.period)
+                avg = self.tracker.node_average_refresh(v, now, self.node_window)
                 positive = not avg > expected
                 obs = self.stamper.make(
                     TrustObservation, t=now, subject=owner, positive=positive, weight=weight, dimension="refresh"
@@ -316,6 +318,37 @@ class LocalMonitor:
                 best = (d, v)
         return None if best is None else best[1]
 
+    def choose_node(self, u: str, candidates: list[int], now: float) -> int | None:
+        """The node of ``u`` to take: by ``local.node_choice``.
+
+        ``closest``: the node closest to my own (the paper's literal Fig. 3 rule). ``best``: the node that
+        minimises max(my expected refresh with it, u's expected refresh without it), u's speed estimated
+        from the refresh I observe on its nodes, and only if that max is below u's current refresh
+        (None otherwise: a node u still has to pass through helps nobody) -- in the paper's simulations the local strategy gave away
+        the side node that shortens the untrusted robot's loop by h; on our museum only the closest node
+        of one of three neighbours is that node, ``best`` finds it from any neighbour.
+        """
+        if self.scenario.local.node_choice == "closest" or not candidates:
+            return self.closest_node(candidates)
+        mine = self.my_nodes() or list(self.initial_nodes)
+        u_nodes = self.nodes_of(u)
+        observed = max((self.tracker.node_average_refresh(v, now, self.node_window) for v in u_nodes),
+                       default=0.0)
+        u_loop = plan_route(self.graph, u_nodes).length if len(u_nodes) > 1 else 0.0
+        u_speed = min(self.speed, u_loop / observed) if observed > 0 and u_loop > 0 else self.speed
+        current = u_loop / u_speed if u_loop > 0 else 0.0
+        best: tuple[float, float, int] | None = None
+        for v in sorted(candidates):
+            mine_with = plan_route(self.graph, [*mine, v]).length / self.speed
+            rest = [n for n in u_nodes if n != v]
+            u_without = plan_route(self.graph, rest).length / u_speed if len(rest) > 1 else 0.0
+            key = (max(mine_with, u_without), mine_with, v)
+            if key[0] < current and (best is None or key < best):  # only a move that lowers the max
+                best = key
+        if best is None:
+            self.counters["no_improving_node"] += 1
+        return None if best is None else best[2]
+
     def on_trust_answer(self, msg: TrustAnswer, now: float) -> list[Action]:
         """Give back nodes of robots trusted again, then assist (or claim) the most untrusted neighbour."""
         actions: list[Action] = []
@@ -333,7 +366,7 @@ class LocalMonitor:
             return actions
         mine = set(self.my_nodes())
         candidates = [v for v in (u_entry.nodes or self.nodes_of(u)) if v not in mine]
-        v = self.closest_node(candidates)
+        v = self.choose_node(u, candidates, now)
         if v is None:
             return actions
         if self.coordination == "first":
