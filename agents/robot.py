@@ -20,6 +20,7 @@ from pathlib import Path
 from agents.core.robot_core import RobotCore
 from common import keys
 from common.msgbus import MessageBus
+from common.reliable import RetryPolicy
 from common.runfiles import load_run_scenario
 from common.shell import CoreShell, install_stop_signals
 from common.world import build_world
@@ -37,7 +38,8 @@ async def run_robot(args: argparse.Namespace) -> int:
     if args.id not in world.robots:
         print(f"robot: --id {args.id!r} is not in the team {world.robots}", file=sys.stderr)
         return 2
-    core = RobotCore(args.id, world.graph, world.partition, scenario)
+    core = RobotCore(args.id, world.graph, world.partition, scenario,
+                     retry=RetryPolicy.for_time_scale(scenario.time_scale))
     out = Path(args.out)
     async with MessageBus.open(connect=[args.router], name=args.id) as mbus:
         run = args.run_id

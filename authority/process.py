@@ -22,6 +22,7 @@ from authority.core.authority_core import AuthorityCore
 from common import keys
 from common.clock import SimClock
 from common.msgbus import MessageBus
+from common.reliable import RetryPolicy
 from common.runfiles import load_run_scenario
 from common.shell import CoreShell, install_stop_signals
 from common.world import build_world
@@ -65,7 +66,8 @@ class Roster:
 async def run_authority(args: argparse.Namespace) -> int:
     scenario = load_run_scenario(Path(args.scenario))
     world = build_world(scenario)
-    core = AuthorityCore(world.graph, world.partition, scenario)
+    core = AuthorityCore(world.graph, world.partition, scenario,
+                         retry=RetryPolicy.for_time_scale(scenario.time_scale))
     out = Path(args.out)
     run = args.run_id
     async with MessageBus.open(connect=[args.router], name="authority") as mbus:

@@ -26,6 +26,17 @@ class RetryPolicy:
     max_timeout: float = 20.0
     max_attempts: int = 40
 
+    @classmethod
+    def for_time_scale(cls, time_scale: float, wall_first_timeout: float = 0.25) -> RetryPolicy:
+        """A policy for processes on a wall clock running ``time_scale`` sim seconds per second.
+
+        Sim-second timeouts shrink in wall time as the scale grows; below ``wall_first_timeout`` wall
+        seconds a loaded machine answers late and every message would be sent twice.
+        """
+        default = cls()
+        first = max(default.first_timeout, wall_first_timeout * time_scale)
+        return cls(first_timeout=first, max_timeout=max(default.max_timeout, 8 * first))
+
     def timeout(self, attempt: int) -> float:
         """Wait after the ``attempt``-th transmission (1-based) before the next one."""
         return min(self.first_timeout * self.backoff ** (attempt - 1), self.max_timeout)

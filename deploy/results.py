@@ -50,7 +50,7 @@ def write_robot(out: Path, core: Any, *, pid: int, bus_counters: dict[str, Any])
     """One robot's ground-truth visit log, trajectory and counters."""
     rid = core.node_id
     _write_csv(out / "robots" / f"{rid}.csv",
-               [["t", "robot", "node"]] + [[f"{t:.6f}", rid, node] for t, node in core.visit_log])
+               [["t", "robot", "node"]] + [[repr(t), rid, node] for t, node in core.visit_log])
     _write_csv(out / "robots" / f"{rid}_poses.csv",
                [["t", "x", "y", "theta"]] + [[f"{v:.4f}" for v in row] for row in core.trajectory])
     _write_json(out / "robots" / f"{rid}.json", {

@@ -83,3 +83,11 @@ def test_deduplicator_processes_each_pair_once_in_any_order() -> None:
     assert dedup.first_time("r2", 0)  # senders are independent
     restored = Deduplicator.from_state(dedup.state())
     assert not restored.first_time("r1", 4) and restored.first_time("r1", 6)
+
+
+def test_policy_for_a_fast_clock_waits_at_least_a_quarter_wall_second() -> None:
+    slow = RetryPolicy.for_time_scale(1.0)
+    fast = RetryPolicy.for_time_scale(200.0)
+    assert slow.first_timeout == RetryPolicy().first_timeout  # 0.25 sim s would be below the default
+    assert fast.first_timeout == 50.0  # 0.25 wall s at 200 sim s per wall s
+    assert fast.max_timeout >= fast.first_timeout

@@ -62,7 +62,7 @@ from common.messages import (
     VisitReport,
 )
 from common.protocol import Action, Send, Stamper
-from common.reliable import Deduplicator, ReliableSender
+from common.reliable import Deduplicator, ReliableSender, RetryPolicy
 from common.route import Route, add_node, plan_route, remove_node, route_length
 
 logger = logging.getLogger(__name__)
@@ -89,6 +89,7 @@ class RobotCore:
         *,
         strategy: str | None = None,
         seed: int | None = None,
+        retry: RetryPolicy | None = None,
     ) -> None:
         """Build robot ``robot_id`` standing idle until a RunStart.
 
@@ -126,7 +127,7 @@ class RobotCore:
         else:
             self.route = plan_route(graph, block)
         self.stamper = Stamper(robot_id)
-        self.reliable = ReliableSender()
+        self.reliable = ReliableSender(policy=retry or RetryPolicy())
         self.dedup = Deduplicator()
         self.node: int = self.route.order[0] if self.route.order else graph.nodes[0]
         self.pose = self._initial_pose()
