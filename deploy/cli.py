@@ -98,6 +98,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_arguments(run)
     run.set_defaults(func=cmd_run)
 
+    merge = sub.add_parser("merge", help="join the per-process files of a run folder into summary.json "
+                                         "(after a docker-compose run)")
+    merge.add_argument("folder", help="run folder holding authority.json and robots/")
+    merge.set_defaults(func=cmd_merge)
+
     demo = sub.add_parser("demo", help="the main job: the museum with a poor performer, central strategy")
     demo.add_argument("--out", default="runs/demo", help="run folder (default runs/demo)")
     demo.set_defaults(func=cmd_demo)
@@ -159,6 +164,18 @@ def cmd_run(args: argparse.Namespace) -> int:
     summary = execute_run(scenario, out, driver=args.driver, router=args.router, echo=not args.quiet)
     print("\n".join(human_summary(summary)))
     print(f"results in {out}/ (summary.json, visits.csv, trust.csv, robots/)")
+    return 0
+
+
+def cmd_merge(args: argparse.Namespace) -> int:
+    from deploy.report import human_summary
+    from deploy.results import merge_summary
+
+    folder = Path(args.folder)
+    if not (folder / "authority.json").exists():
+        raise CliError(f"{folder}: no authority.json (is this a finished run folder?)")
+    summary = merge_summary(folder, {"driver": "external"})
+    print("\n".join(human_summary(summary)))
     return 0
 
 

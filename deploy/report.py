@@ -7,8 +7,9 @@ from typing import Any
 
 def human_summary(summary: dict[str, Any]) -> list[str]:
     """Who became untrusted when, which nodes moved, max refresh per robot and for the team."""
-    lines = [f"strategy {summary['strategy']}, seed {summary['seed']}, {summary['duration_s']:.0f} sim s "
-             f"in {summary['wall_s']:.1f} wall s ({summary.get('driver')} driver)"]
+    wall = summary.get("wall_s")
+    lines = [f"strategy {summary['strategy']}, seed {summary.get('seed')}, "
+             f"{summary.get('duration_s') or 0:.0f} sim s in {wall or 0:.1f} wall s ({summary.get('driver')} driver)"]
     events = summary.get("transitions", [])
     if events:
         for e in events:
@@ -26,7 +27,10 @@ def human_summary(summary: dict[str, Any]) -> list[str]:
         avg_r = info.get("avg_refresh_s")
         lines.append(f"  {rid:<6} {info.get('pid') or '-':<8} {str(info['nodes']):<16} "
                      f"{_s(max_r):>10}   {_s(avg_r):>10}  {info['tau']:.2f}  {info['trusted']}{poor}")
-    lines.append(f"  team max refresh {_s(summary['max_refresh_s'])}; messages {summary['messages']}")
+    lines.append(f"  team: max refresh over the run {_s(summary['max_refresh_s'])}, running max M_k^R "
+                 f"{_s(summary.get('running_max_mean_s'))} on average (sampled every patrol period)")
+    m = summary["messages"]
+    lines.append(f"  messages: {m['published']} published, {m['received']} received, {m['malformed']} malformed")
     return lines
 
 

@@ -1,0 +1,11 @@
+# The trustpatrol image: one image for the authority and every robot (the router uses eclipse/zenoh).
+#   docker build -f deploy/Dockerfile -t trustpatrol .
+FROM python:3.11-slim
+WORKDIR /app
+COPY pyproject.toml README.md ./
+COPY agents ./agents
+COPY authority ./authority
+COPY common ./common
+COPY deploy ./deploy
+RUN pip install --no-cache-dir .
+ENTRYPOINT ["python", "-m"]

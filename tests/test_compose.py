@@ -1,0 +1,55 @@
+"""deploy/compose.yaml starts the same processes the launcher does, with arguments they accept."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+import yaml
+
+from agents.robot import parse_args as robot_args
+from authority.process import parse_args as authority_args
+
+REPO = Path(__file__).resolve().parents[1]
+COMPOSE = REPO / "deploy" / "compose.yaml"
+
+
+def _services() -> dict:
+    return yaml.safe_load(COMPOSE.read_text())["services"]
+
+
+def test_compose_has_router_authority_and_eight_robots() -> None:
+    services = _services()
+    assert services["router"]["image"].startswith("eclipse/zenoh")
+    assert set(services) == {"router", "authority", *(f"r{i}" for i in range(1, 9))}
+
+
+def test_every_command_is_accepted_by_its_process() -> None:
+    services = _services()
+    args = authority_args(services["authority"]["command"][1:])
+    assert args.router == "tcp/router:7447"
+    for i in range(1, 9):
+        command = services[f"r{i}"]["command"]
+        assert command[0] == "agents"
+        parsed = robot_args(command[1:])
+        assert parsed.id == f"r{i}" and parsed.run_id == args.run_id
+        scenario = Path(parsed.scenario.replace("/app/", str(REPO) + "/"))
+        assert scenario.exists(), scenario
+
+
+def _compose_command() -> list[str] | None:
+    if shutil.which("docker-compose"):
+        return ["docker-compose"]
+    if shutil.which("docker") and subprocess.run(["docker", "compose", "version"],
+                                                 capture_output=True).returncode == 0:
+        return ["docker", "compose"]
+    return None
+
+
+@pytest.mark.skipif(_compose_command() is None, reason="no docker compose client on this machine")
+def test_docker_compose_config_accepts_the_file() -> None:
+    result = subprocess.run([*_compose_command(), "-f", str(COMPOSE), "config", "-q"],
+                            capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
