@@ -18,5 +18,8 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q
 
+bench: $(STAMP)
+	$(PY) -m bench.benchmark --out bench.json
+
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Sequence
 
 import networkx
 
@@ -90,6 +91,12 @@ def museum_graph(d: float = D_DEFAULT, h: float | None = None, l: float = L_DEFA
     Raises:
         ValueError: naming the offending parameter (``d``, ``h`` or ``l``) and the bound it breaks.
     """
+    return rooms_graph(ROOM_GRID, *room_geometry(d, h, l), name="museum")
+
+
+def room_geometry(d: float = D_DEFAULT, h: float | None = None,
+                  l: float = L_DEFAULT) -> tuple[float, float, float, float, float, float]:
+    """The checked room shape ``(d, h, l, t, margin_x, margin_y)`` of :func:`museum_graph` (same errors)."""
     d = _positive("d", d)
     h = math.sqrt(2.0) * d if h is None else _positive("h", h)
     l = _positive("l", l)
@@ -103,21 +110,39 @@ def museum_graph(d: float = D_DEFAULT, h: float | None = None, l: float = L_DEFA
     if margin_x <= 0.0 or margin_y <= 0.0:
         raise ValueError(f"museum_graph: d={d!r}, h={h!r}: the room shape ({side + d:.3g} m x {side:.3g} m "
                          f"with the row shift) does not fit in a {ROOM_WIDTH} m x {ROOM_HEIGHT} m room")
+    return d, h, l, t, margin_x, margin_y
+
+
+def rooms_graph(grid: Sequence[Sequence[int]], d: float, h: float, l: float, t: float, margin_x: float,
+                margin_y: float, *, name: str) -> PatrolGraph:
+    """Lay out the rooms of ``grid`` (room ids by row, north row first) and join neighbours by corridors.
+
+    The museum's geometry for any number of rows: even rows (counted from the north) as the museum's
+    north row, odd rows mirrored in y and shifted east by d as its south row, four nodes per room
+    (:func:`room_nodes`), one corridor of length ``l`` between the closest node pair of each pair of
+    west-east or north-south neighbouring rooms. ``t``, ``margin_x`` and ``margin_y`` come from
+    :func:`museum_graph`'s checks of ``d`` and ``h``.
+
+    Raises:
+        ValueError: ``l`` is shorter than the straight line of some corridor.
+    """
     shape = [(0.0, 0.0), (d, 0.0), (t, t), (0.0, d)]  # A, B, C, D
     lengths = {(0, 1): d, (1, 2): h, (2, 3): h, (0, 3): d, (1, 3): math.hypot(d, d)}
 
-    g = networkx.Graph(name="museum", d=d, h=h, l=l)
+    g = networkx.Graph(name=name, d=d, h=h, l=l)
     cell: dict[int, tuple[int, int]] = {}
-    for row, room_ids in enumerate(ROOM_GRID):
+    rows = len(grid)
+    for row, room_ids in enumerate(grid):
+        base_y = (rows - 1 - row) * ROOM_HEIGHT
         for col, room in enumerate(room_ids):
             cell[room] = (row, col)
             x0 = col * ROOM_WIDTH + margin_x
             ids = room_nodes(room)
             for node, (sx, sy) in zip(ids, shape):
-                if row == 0:  # north row: as drawn, south-west corner A
-                    x, y = x0 + sx, ROOM_HEIGHT + margin_y + sy
+                if row % 2 == 0:  # north row: as drawn, south-west corner A
+                    x, y = x0 + sx, base_y + margin_y + sy
                 else:  # south row: mirrored in y, shifted east by d
-                    x, y = x0 + d + sx, ROOM_HEIGHT - margin_y - sy
+                    x, y = x0 + d + sx, base_y + ROOM_HEIGHT - margin_y - sy
                 g.add_node(node, x=x, y=y, room=room)
             for (i, j), length in lengths.items():
                 g.add_edge(ids[i], ids[j], length=length)
@@ -135,4 +160,4 @@ def museum_graph(d: float = D_DEFAULT, h: float | None = None, l: float = L_DEFA
     if l < longest[0]:
         raise ValueError(f"museum_graph: l={l!r} is shorter than the straight-line corridor between rooms "
                          f"{longest[1]} and {longest[2]}; need l >= {longest[0]:.6g} m")
-    return PatrolGraph(g, source="museum")
+    return PatrolGraph(g, source=name)

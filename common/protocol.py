@@ -92,3 +92,7 @@ class Stamper:
         msg = cls(sender=self.sender, seq=self._next, t=t, **fields)
         self._next += 1
         return msg
+
+    def skip(self, count: int = 1) -> None:
+        """Use up ``count`` sequence numbers without building messages (samples no one receives)."""
+        self._next += count

@@ -1,8 +1,20 @@
 """The in-process driver: every core of a run in one process, an in-memory bus, virtual time.
 
 A discrete-event loop: the next thing to happen is either the earliest message in flight or the earliest
-deadline a core asked for; time jumps straight to it. Deterministic for a seed (ties are broken by
-arrival order and robot order), and the reference the multi-process runs are checked against.
+deadline a core asked for; time jumps straight to it. Deterministic for a seed, and the reference the
+multi-process runs are checked against.
+
+Order at one instant t (``latency`` 0 puts every delivery at its sending instant): first the messages due
+at t in sending order, then the timers due at t (earliest deadline, ties in core order: authority, r1,
+r2, ...; messages they send at t are delivered before the next timer), and only then the asks (trust
+queries, assist claims) sent at t, in sending order. A query thus sees every observation sent at the
+same instant, also by robots whose checks come later in the order: in the real processes the robots'
+simultaneous checks run in parallel and the authority answers a query only after the burst of
+publications ahead of it (a query is a round trip through the router, a publication one way).
+
+The event loop keeps the cores' deadlines in a heap and re-reads a core's ``next_deadline()`` only after
+calling it (a pure core changes only when called). Robots are run with ``batch_poses``: nobody receives
+poses, so their 1 Hz samples are no timer events; the robots record the same samples when they next run.
 """
 
 from __future__ import annotations
@@ -21,7 +33,7 @@ from agents.core.robot_core import RobotCore
 from authority.core.authority_core import AuthorityCore
 from common.config import Scenario
 from common.keys import AUTHORITY_ID
-from common.protocol import Ask, Send
+from common.protocol import Ask
 from common.world import World, build_world
 from deploy.delivery import receivers
 
@@ -39,6 +51,8 @@ class InProcessRun:
     run_id: str = "inprocess"
     latency: float = 0.0
     world: World | None = None
+    #: poses have no receivers (deploy/delivery.py): let the robots record them without timer events
+    batch_poses: bool = True
     counters: Counter = field(default_factory=Counter)
 
     def __post_init__(self) -> None:
@@ -46,39 +60,69 @@ class InProcessRun:
         graph, partition = self.world.graph, self.world.partition
         self.authority = AuthorityCore(graph, partition, self.scenario)
         self.robots = {r: RobotCore(r, graph, partition, self.scenario) for r in partition.robots()}
+        for robot in self.robots.values():
+            robot.batch_poses = self.batch_poses
         self.cores: dict[str, Any] = {AUTHORITY_ID: self.authority, **self.robots}
         self._local = self.scenario.strategy == "local"
-        self._inflight: list[tuple[float, int, str, Any]] = []
+        self._robot_ids = list(self.robots)
+        self._routes: dict[tuple[str, str, str | None], list[str]] = {}  # (channel, sender, to) -> receivers
+        self._rank = {core_id: i for i, core_id in enumerate(self.cores)}
+        #: (t, phase, order, receiver, message): phase 0 messages, phase 1 asks (after the timers due at t)
+        self._inflight: list[tuple[float, int, int, str, Any]] = []
         self._order = itertools.count()
+        self._timers: list[tuple[float, int, str]] = []  # (deadline, core rank, core id); stale entries skipped
+        self._deadline: dict[str, float | None] = {}  # each core's deadline as last read
         self.now = 0.0
         self.wall_s = 0.0
 
     # -- message plumbing -------------------------------------------------------------------------
     def _dispatch(self, sender: str, actions: list[Any], now: float) -> None:
         for action in actions:
-            if isinstance(action, Ask):
+            if isinstance(action, Ask):  # answered after this instant's messages and timers (see _ask)
                 self.counters["asks"] += 1
-                answer, more = self.authority.on_ask(action.target, action.msg, now)
-                if answer is not None:
-                    self._post(now, sender, answer)
-                self._dispatch(AUTHORITY_ID, more, now)
+                heapq.heappush(self._inflight, (now + self.latency, 1, next(self._order), AUTHORITY_ID,
+                                                (sender, action)))
                 continue
-            assert isinstance(action, Send)
             self.counters["published"] += 1
-            for receiver in receivers(action, self.robots, local_monitors=self._local):
-                if receiver in self.cores:
-                    self._post(now + self.latency, receiver, action.msg)
+            channel = action.channel
+            if channel == "pose":  # nobody subscribes to poses (deploy/delivery.py)
+                continue
+            key = (channel, action.msg.sender, action.to)
+            route = self._routes.get(key)
+            if route is None:  # who hears it depends on channel, sender and receiver only
+                route = self._routes[key] = [r for r in receivers(action, self._robot_ids, local_monitors=self._local)
+                                             if r in self.cores]
+            at = now + self.latency
+            for receiver in route:
+                self._post(at, receiver, action.msg)
 
     def _post(self, at: float, receiver: str, msg: Any) -> None:
-        heapq.heappush(self._inflight, (at, next(self._order), receiver, msg))
+        heapq.heappush(self._inflight, (at, 0, next(self._order), receiver, msg))
+
+    def _ask(self, asker: str, action: Ask, now: float) -> list[Any]:
+        """The authority answers ``action``; the answer goes back to ``asker``, other actions are returned."""
+        answer, more = self.authority.on_ask(action.target, action.msg, now)
+        if answer is not None:
+            self._post(now + self.latency, asker, answer)
+        return more
+
+    def _reschedule(self, core_id: str) -> None:
+        """Re-read one core's deadline after it was called (a pure core changes only when called)."""
+        deadline = self.cores[core_id].next_deadline()
+        if deadline != self._deadline.get(core_id):
+            self._deadline[core_id] = deadline
+            if deadline is not None:
+                heapq.heappush(self._timers, (deadline, self._rank[core_id], core_id))
 
     def _next_timer(self) -> tuple[float, str] | None:
-        best: tuple[float, str] | None = None
-        for core_id, core in self.cores.items():
-            deadline = core.next_deadline()
-            if deadline is not None and (best is None or deadline < best[0]):
-                best = (deadline, core_id)
-        return best
+        """The earliest deadline, ties to the first core in ``self.cores`` order (lazy-deletion heap)."""
+        timers = self._timers
+        while timers:
+            deadline, _, core_id = timers[0]
+            if self._deadline.get(core_id) == deadline:
+                return deadline, core_id
+            heapq.heappop(timers)  # stale: the core's deadline moved since
+        return None
 
     # -- the loop ---------------------------------------------------------------------------------
     def run(self) -> InProcessRun:
@@ -86,25 +130,38 @@ class InProcessRun:
         started = time.perf_counter()
         duration = self.scenario.duration_s
         self._dispatch(AUTHORITY_ID, self.authority.announce(self.run_id, 0.0, 1.0), 0.0)
+        for core_id in self.cores:
+            self._reschedule(core_id)
+        inflight, cores = self._inflight, self.cores
         last_t, same_t = -1.0, 0
         while True:
             timer = self._next_timer()
-            msg_t = self._inflight[0][0] if self._inflight else None
-            if msg_t is not None and (timer is None or msg_t <= timer[0]):
-                t, _, receiver, msg = heapq.heappop(self._inflight)
+            if inflight and (timer is None or inflight[0][0] < timer[0]
+                             or (inflight[0][0] == timer[0] and inflight[0][1] == 0)):
+                t, phase, _, core_id, msg = heapq.heappop(inflight)
                 if t > duration:
                     break
-                self.now = max(self.now, t)
-                self.counters["delivered"] += 1
-                self._dispatch(receiver, self.cores[receiver].on_message(msg, self.now), self.now)
+                if t > self.now:
+                    self.now = t
+                if core_id == AUTHORITY_ID:
+                    self.counters["to_authority"] += 1
+                if phase:
+                    actions = self._ask(*msg, self.now)
+                else:
+                    self.counters["delivered"] += 1
+                    actions = cores[core_id].on_message(msg, self.now)
             elif timer is not None:
                 t, core_id = timer
                 if t > duration:
                     break
-                self.now = max(self.now, t)
-                self._dispatch(core_id, self.cores[core_id].on_timer(self.now), self.now)
+                if t > self.now:
+                    self.now = t
+                actions = cores[core_id].on_timer(self.now)
             else:
                 break
+            if actions:
+                self._dispatch(core_id, actions, self.now)
+            self._reschedule(core_id)
             if self.now == last_t:
                 same_t += 1
                 if same_t > MAX_EVENTS_AT_ONE_INSTANT:
@@ -114,6 +171,11 @@ class InProcessRun:
         self.now = duration
         self.wall_s = time.perf_counter() - started
         return self
+
+    @property
+    def published(self) -> int:
+        """Messages the cores sent, the poses recorded in batch (as the Zenoh robots publish them) included."""
+        return self.counters["published"] + sum(r.poses_batched for r in self.robots.values())
 
     def write(self, out: Path) -> dict[str, Any]:
         """Write the same result files as a multi-process run; returns the summary."""
@@ -126,6 +188,6 @@ class InProcessRun:
             results.write_robot(out, robot, pid=pid, bus_counters={})
         meta = {"driver": "inprocess", "run_id": self.run_id, "wall_s": self.wall_s,
                 "time_scale": None, "seed": self.scenario.seed, "duration_s": self.scenario.duration_s,
-                "messages": {"published": self.counters["published"],
+                "messages": {"published": self.published,
                              "received": self.counters["delivered"], "malformed": 0}}
         return results.merge_summary(out, meta)

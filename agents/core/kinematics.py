@@ -117,6 +117,32 @@ class Leg:
         i = bisect.bisect_right(self._starts, t) - 1
         return self.phases[max(i, 0)].pose_at(t)
 
+    def sample(self, times: Sequence[float]) -> list[tuple[float, float, float, float]]:
+        """``(t, x, y, theta)`` for each of the non-decreasing ``times``: exactly ``pose_at``, without objects."""
+        out: list[tuple[float, float, float, float]] = []
+        phases, starts, n = self.phases, self._starts, len(self.phases)
+        first, last = self.start_pose, self.end_pose
+        i = 0
+        for t in times:
+            if not phases or t <= self.t0:
+                out.append((t, first.x, first.y, first.theta))
+                continue
+            if t >= self.arrival:
+                out.append((t, last.x, last.y, last.theta))
+                continue
+            while i + 1 < n and starts[i + 1] <= t:  # the last phase starting at or before t (bisect_right - 1)
+                i += 1
+            ph = phases[i]
+            a = ph.start
+            span = ph.t_end - ph.t_start
+            frac = 1.0 if span <= 0.0 else min(max((t - ph.t_start) / span, 0.0), 1.0)
+            if ph.kind == "turn":
+                out.append((t, a.x, a.y, wrap_angle(a.theta + frac * ph.dtheta)))
+            else:
+                b = ph.end
+                out.append((t, a.x + frac * (b.x - a.x), a.y + frac * (b.y - a.y), a.theta))
+        return out
+
 
 def _check_positive(name: str, value: float) -> float:
     value = float(value)
