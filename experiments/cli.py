@@ -1,0 +1,100 @@
+"""The ``trustpatrol experiment`` and ``trustpatrol plot`` sub-commands (registered by ``deploy/cli.py``)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+__all__ = ["add_commands", "cmd_experiment", "cmd_plot"]
+
+
+def _strategies(text: str) -> list[str]:
+    from common.config import STRATEGIES
+
+    names = [s.strip() for s in text.replace(" ", ",").split(",") if s.strip()]
+    bad = [s for s in names if s not in STRATEGIES]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(f"unknown strategy {bad[0] if bad else text!r} "
+                                         f"(choose from {', '.join(STRATEGIES)})")
+    return list(dict.fromkeys(names))
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    """Add ``experiment`` and ``plot`` to the ``trustpatrol`` sub-command parser."""
+    from experiments.runner import DEFAULT_STRATEGIES
+
+    exp = sub.add_parser("experiment", help="the paper's Section V-VI: every strategy x trials, results.csv, "
+                                            "summary.md and figures")
+    exp.add_argument("--trials", type=int, default=5, help="runs per strategy (default 5, as the paper)")
+    exp.add_argument("--strategies", type=_strategies, default=list(DEFAULT_STRATEGIES),
+                     help=f"comma-separated (default {','.join(DEFAULT_STRATEGIES)})")
+    exp.add_argument("--duration", type=float, help="sim seconds per run (default: the scenario's, 1800)")
+    exp.add_argument("--time-scale", type=float, help="sim seconds per wall second of real-process runs")
+    exp.add_argument("--seed", type=int, default=1, help="experiment seed; trial k uses seed + k - 1")
+    exp.add_argument("--out", default="runs/experiment", help="experiment folder (default runs/experiment)")
+    exp.add_argument("--jobs", type=int, default=1, help="runs at the same time (default 1)")
+    exp.add_argument("--driver", choices=("zenoh", "inprocess"), default="zenoh",
+                     help="zenoh: real processes (default); inprocess: virtual time")
+    exp.add_argument("--noise", nargs="?", const="both", default="off", choices=("off", "on", "both"),
+                     help="transient slowdowns of every robot: --noise alone runs every strategy with and "
+                          "without them (both), 'on' only with")
+    exp.add_argument("--config", help="scenario TOML (default: the shipped museum.toml)")
+    exp.add_argument("--no-twins", action="store_true",
+                     help="do not repeat real-process runs in-process (the timing-noise estimate)")
+    exp.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    exp.add_argument("--force", action="store_true", help="write into a non-empty --out folder")
+    exp.set_defaults(func=cmd_experiment)
+
+    plot = sub.add_parser("plot", help="redraw the figures of a finished run or experiment folder")
+    plot.add_argument("folder", help="experiment folder (results.csv) or run folder (summary.json)")
+    plot.set_defaults(func=cmd_plot)
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    from common.config import default_scenario_path, load_scenario, override
+    from deploy.cli import CliError
+    from experiments.runner import run_experiment
+
+    out = Path(args.out)
+    if out.exists() and any(out.iterdir()) and not args.force:
+        raise CliError(f"--out {out}: folder exists and is not empty (--force to write into it)")
+    if args.trials < 1 or args.jobs < 1:
+        raise CliError("--trials and --jobs must be at least 1")
+    base = load_scenario(args.config or default_scenario_path())
+    updates: dict[str, object] = {}
+    if args.duration is not None:
+        updates["duration_s"] = args.duration
+    if args.time_scale is not None:
+        updates["time_scale"] = args.time_scale
+    if updates:
+        base = override(base, updates, source="command line")
+    modes = {"off": (False,), "on": (True,), "both": (False, True)}[args.noise]
+    total = len(args.strategies) * args.trials * len(modes)
+    print(f"experiment: {total} runs ({', '.join(args.strategies)} x {args.trials} trials"
+          f"{' x noise off/on' if len(modes) == 2 else ''}), {base.duration_s:g} sim s each, "
+          f"{args.driver} driver, {args.jobs} at a time -> {out}/", file=sys.stderr)
+    result = run_experiment(
+        base, out, strategies=args.strategies, trials=args.trials, seed=args.seed, noise_modes=modes,
+        driver=args.driver, jobs=args.jobs, twins=not args.no_twins, figures=not args.no_figures,
+    )
+    print(result["summary_md"])
+    print(f"results in {out}/ (results.csv, summary.md, figures/); {result['wall_s']:.0f} wall s")
+    failed = [r for r in result["rows"] if r.get("error")]
+    return 1 if failed else 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from deploy.cli import CliError
+    from experiments.figures import plot_path
+
+    try:
+        paths = plot_path(Path(args.folder))
+    except FileNotFoundError as err:
+        raise CliError(str(err)) from err
+    for path in paths:
+        print(path)
+    return 0

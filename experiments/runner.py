@@ -1,0 +1,255 @@
+"""The experiment sweep: strategies x trials (x noise), one run folder each, results.csv and summary.md.
+
+Layout of an experiment folder::
+
+    results.csv                    one row per run (experiments/stats.py: COLUMNS)
+    twins.csv                      the in-process twin of every real-process run (same scenario and seed)
+    summary.md                     table, claims, noise comparison, timing noise
+    experiment.json                the command's parameters
+    figures/*.png                  experiments/figures.py
+    <strategy>[-noise]/trial<k>/   the run folder (summary.json, visits.csv, trust.csv, robots/, ...)
+    twins/<strategy>[-noise]/trial<k>/
+
+Seeds: trial k (1-based) of every strategy uses ``seed + k - 1`` (``deploy/scenarios/museum.toml``: run i of
+a sweep uses seed + i), so the strategies of one trial share their random draws (paired comparisons), and
+the noisy runs of a trial share them too. Runs go through ``deploy.cli.execute_run``; with ``jobs > 1`` a
+process pool runs that many at once (each real-process run starts its own router on a free port).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, TextIO
+
+import msgspec
+
+from common.config import Scenario, override
+from experiments import stats
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "PAPER_STRATEGIES", "DEFAULT_STRATEGIES", "NOISE", "RunSpec", "Progress", "run_seed", "plan_runs",
+    "execute_spec", "run_experiment",
+]
+
+PAPER_STRATEGIES = ("naive", "central", "local", "all-perform")
+DEFAULT_STRATEGIES = (*PAPER_STRATEGIES, "threshold")
+#: The ``--noise`` slowdowns (choice): every robot, 4 per sim hour on average, each 120 s at 30 % speed, i.e.
+#: a localization failure that nearly stops a robot for about two room loops (the paper's robots 4 and 6).
+NOISE = {"robots.slowdown_rate_per_h": 4.0, "robots.slowdown_factor": 0.3, "robots.slowdown_duration_s": 120.0}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of the sweep."""
+
+    strategy: str
+    noise: bool
+    trial: int
+    seed: int
+
+    @property
+    def group(self) -> str:
+        return f"{self.strategy}-noise" if self.noise else self.strategy
+
+    @property
+    def folder(self) -> str:
+        return f"{self.group}/trial{self.trial}"
+
+
+def run_seed(experiment_seed: int, trial: int) -> int:
+    """The seed of trial ``trial`` (1-based): ``experiment_seed + trial - 1``."""
+    return experiment_seed + trial - 1
+
+
+def plan_runs(strategies: Sequence[str], trials: int, seed: int, noise_modes: Sequence[bool] = (False,)) -> list[RunSpec]:
+    """Every run, trial by trial (so a partial sweep has every strategy of its first trials)."""
+    return [RunSpec(s, noisy, k, run_seed(seed, k))
+            for k in range(1, trials + 1) for noisy in noise_modes for s in strategies]
+
+
+def scenario_for(base: Scenario, spec: RunSpec, noise: dict[str, float] | None = None) -> Scenario:
+    """The base scenario with the run's strategy, seed and (when noisy) slowdowns."""
+    updates: dict[str, Any] = {"strategy": spec.strategy, "seed": spec.seed}
+    if spec.noise:
+        updates.update(noise or NOISE)
+    return override(base, updates, source="experiment")
+
+
+def _keep_scenario(folder: Path, scenario: Scenario) -> None:
+    """Write ``scenario.json`` into a run folder that lacks it (the in-process driver does not write one)."""
+    if not (folder / "scenario.json").exists():
+        from common.runfiles import write_run_scenario
+
+        write_run_scenario(folder / "scenario.json", scenario)
+
+
+def execute_spec(job: dict[str, Any]) -> dict[str, Any]:
+    """Run one spec (in a pool worker or inline) and return ``{"row": ..., "twin": ... | None}``.
+
+    ``job`` is plain data (picklable): ``spec`` (RunSpec fields), ``scenario`` (JSON bytes of the run's
+    scenario), ``out`` (experiment folder), ``driver``, ``twin`` (also run the in-process twin).
+    """
+    from deploy.cli import execute_run
+
+    if not log.isEnabledFor(logging.DEBUG):  # the cores' INFO lines would tear the progress bar apart
+        for name in ("agents", "authority", "common", "deploy"):
+            logging.getLogger(name).setLevel(logging.WARNING)
+    spec = RunSpec(**job["spec"])
+    scenario = msgspec.json.decode(job["scenario"], type=Scenario)
+    out = Path(job["out"])
+    result: dict[str, Any] = {"spec": job["spec"], "row": None, "twin": None}
+    error = ""
+    for attempt in (1, 2):  # a real-process run that could not start (a port race, say) is tried once more
+        folder = out / spec.folder
+        if attempt == 2:
+            folder = out / f"{spec.folder}-retry"
+        try:
+            summary = execute_run(scenario, folder, driver=job["driver"], router=None, echo=False)
+            _keep_scenario(folder, scenario)
+            result["row"] = stats.row_from_summary(summary, noise=spec.noise, trial=spec.trial,
+                                                   folder=str(folder.relative_to(out)))
+            break
+        except Exception as err:  # noqa: BLE001 - recorded in the row, the sweep goes on
+            error = f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
+            log.warning("run %s attempt %d failed: %s", spec.folder, attempt, error)
+    if result["row"] is None:
+        row = {c: None for c in stats.COLUMNS}
+        row.update(strategy=spec.strategy, noise=spec.noise, trial=spec.trial, seed=spec.seed,
+                   driver=job["driver"], folder=spec.folder, error=error)
+        result["row"] = row
+    if job["twin"] and job["driver"] != "inprocess":
+        from deploy.inprocess import InProcessRun
+
+        folder = out / "twins" / spec.folder
+        summary = InProcessRun(scenario).run().write(folder)
+        _keep_scenario(folder, scenario)
+        result["twin"] = stats.row_from_summary(summary, noise=spec.noise, trial=spec.trial,
+                                                folder=str(folder.relative_to(out)))
+    return result
+
+
+def _clock(seconds: float) -> str:
+    seconds = max(0, int(round(seconds)))
+    return f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"
+
+
+class Progress:
+    """A plain-text progress bar on a stream: runs done/total, elapsed, estimated remaining."""
+
+    def __init__(self, total: int, stream: TextIO | None = None, width: int = 24,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.total, self.width, self.clock = total, width, clock
+        self.stream = stream if stream is not None else sys.stderr
+        self.started = clock()
+        self.done = 0
+        self._tty = bool(getattr(self.stream, "isatty", lambda: False)())
+
+    def line(self, note: str = "") -> str:
+        """The bar as text (no line ending)."""
+        elapsed = self.clock() - self.started
+        filled = int(self.width * self.done / self.total) if self.total else self.width
+        remaining = elapsed / self.done * (self.total - self.done) if self.done else None
+        eta = _clock(remaining) if remaining is not None else "?"
+        text = (f"[{'#' * filled}{'.' * (self.width - filled)}] {self.done}/{self.total} runs  "
+                f"elapsed {_clock(elapsed)}  remaining ~{eta}")
+        return f"{text}  {note}" if note else text
+
+    def step(self, note: str = "") -> None:
+        """One more run done."""
+        self.done += 1
+        self.show(note)
+
+    def show(self, note: str = "") -> None:
+        text = self.line(note)
+        if self._tty:
+            end = "\n" if self.done >= self.total else ""
+            self.stream.write(f"\r\x1b[2K{text}{end}")
+        else:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+
+def run_experiment(
+    base: Scenario,
+    out: Path,
+    *,
+    strategies: Sequence[str] = DEFAULT_STRATEGIES,
+    trials: int = 5,
+    seed: int = 1,
+    noise_modes: Sequence[bool] = (False,),
+    driver: str = "zenoh",
+    jobs: int = 1,
+    twins: bool = True,
+    noise: dict[str, float] | None = None,
+    figures: bool = True,
+    progress: TextIO | None = None,
+) -> dict[str, Any]:
+    """Run the sweep into ``out`` and write results.csv, twins.csv, summary.md and the figures.
+
+    Returns:
+        ``{"rows": [...], "twins": [...], "wall_s": float, "summary_md": str}``.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    specs = plan_runs(strategies, trials, seed, noise_modes)
+    params = {"strategies": list(strategies), "trials": trials, "seed": seed, "driver": driver, "jobs": jobs,
+              "duration_s": base.duration_s, "time_scale": base.time_scale,
+              "noise": [bool(n) for n in noise_modes], "noise_settings": noise or NOISE, "twins": twins}
+    (out / "experiment.json").write_text(json.dumps({**params, "scenario": msgspec.to_builtins(base)}, indent=2))
+    jobs_data = [{"spec": asdict(s), "scenario": msgspec.json.encode(scenario_for(base, s, noise)),
+                  "out": str(out), "driver": driver, "twin": twins} for s in specs]
+    bar = Progress(len(specs), progress)
+    bar.show("starting")
+    started = time.monotonic()
+    results: list[dict[str, Any]] = []
+
+    def note(res: dict[str, Any]) -> str:
+        row = res["row"]
+        state = f"FAILED ({row['error']})" if row.get("error") else f"M^R {row['running_max_mean_s']:.1f} s"
+        return f"last: {RunSpec(**res['spec']).folder} {state}"
+
+    if jobs <= 1:
+        for job in jobs_data:
+            res = execute_spec(job)
+            results.append(res)
+            bar.step(note(res))
+    else:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            pending: set[Future[dict[str, Any]]] = {pool.submit(execute_spec, job) for job in jobs_data}
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    res = fut.result()
+                    results.append(res)
+                    bar.step(note(res))
+    wall = time.monotonic() - started
+    order = {RunSpec(**j["spec"]): i for i, j in enumerate(jobs_data)}
+    results.sort(key=lambda r: order[RunSpec(**r["spec"])])
+    rows = [r["row"] for r in results]
+    twin_rows = [r["twin"] for r in results if r["twin"] is not None]
+    stats.write_rows(out / "results.csv", rows)
+    if twin_rows:
+        stats.write_rows(out / "twins.csv", twin_rows)
+    meta = {"trials": trials, "seeds": f"{seed}..{run_seed(seed, trials)}", "duration": f"{base.duration_s:g} sim s",
+            "driver": driver, "time scale": f"{base.time_scale:g}x" if driver != "inprocess" else "virtual",
+            "jobs": jobs, "wall time": f"{wall:.0f} s"}
+    if any(noise_modes):
+        meta["noise"] = ", ".join(f"{k.split('.')[-1]} {v:g}" for k, v in (noise or NOISE).items())
+    md = stats.render_summary(rows, twin_rows, meta)
+    (out / "summary.md").write_text(md)
+    if figures:
+        from experiments.figures import plot_experiment
+
+        try:
+            plot_experiment(out)
+        except Exception as err:  # noqa: BLE001 - the numbers are written; a figure problem must not lose them
+            log.error("figures failed: %s", err)
+    return {"rows": rows, "twins": twin_rows, "wall_s": wall, "summary_md": md}
