@@ -19,6 +19,7 @@ from pathlib import Path
 
 from agents.core.robot_core import RobotCore
 from common import keys
+from common.loss import LossModel
 from common.msgbus import MessageBus
 from common.reliable import RetryPolicy
 from common.runfiles import load_run_scenario
@@ -29,7 +30,11 @@ from deploy import results
 log = logging.getLogger("agents.robot")
 
 #: Wall seconds a finished robot keeps resending unacknowledged messages before it gives up.
-FLUSH_TIMEOUT_S = 5.0
+FLUSH_TIMEOUT_S = 8.0
+#: Final flush: wall seconds without an acknowledgement before everything unacknowledged is resent (first
+#: round), growing by half each round up to FLUSH_QUIET_MAX_S.
+FLUSH_QUIET_S = 0.2
+FLUSH_QUIET_MAX_S = 0.5
 
 
 async def run_robot(args: argparse.Namespace) -> int:
@@ -39,9 +44,10 @@ async def run_robot(args: argparse.Namespace) -> int:
         print(f"robot: --id {args.id!r} is not in the team {world.robots}", file=sys.stderr)
         return 2
     core = RobotCore(args.id, world.graph, world.partition, scenario,
-                     retry=RetryPolicy.for_time_scale(scenario.time_scale))
+                     retry=RetryPolicy.for_time_scale(scenario.time_scale).lasting(scenario.duration_s))
     out = Path(args.out)
-    async with MessageBus.open(connect=[args.router], name=args.id) as mbus:
+    async with MessageBus.open(connect=[args.router], name=args.id,
+                               loss=LossModel.for_process(scenario, args.id)) as mbus:
         run = args.run_id
         shell = CoreShell(core, mbus, run)
         shell.listen(keys.control(run))
@@ -69,14 +75,34 @@ async def run_robot(args: argparse.Namespace) -> int:
 
 
 async def _flush(shell: CoreShell, core: RobotCore) -> None:
-    """Resend what the authority has not acknowledged yet, until it has or the time is up."""
+    """Resend what the authority has not acknowledged yet, until it has or FLUSH_TIMEOUT_S wall s are up.
+
+    Self-clocked rounds on the wall clock, not the retry policy: wait until no acknowledgement has arrived
+    for a quiet interval (FLUSH_QUIET_S, growing by half each round up to FLUSH_QUIET_MAX_S), then resend
+    every still-unacknowledged message once. While acks keep arriving the authority is working through
+    its inbox and nothing is resent (resending then only deepens its backlog); each round costs one
+    attempt per message, whatever else arrives in between (resending at every inbox item used up the
+    attempt bound in a second when other robots' traffic kept arriving). Under 30 % loss of data and acks
+    a round trip succeeds with p = 0.49; the 17 rounds of 8 s leave a message undelivered with
+    p = 0.51 ** 17, about 1e-5 (0.75 ** 17, under 1 %, at 50 % loss). The authority waits up to its
+    --drain-timeout (10 s) for the robots to leave.
+    """
     deadline = time.monotonic() + FLUSH_TIMEOUT_S
-    await shell.execute(core.flush(shell.now()))
-    while core.reliable.outstanding and time.monotonic() < deadline and not shell.stopping:
-        await shell.drain_step(min(0.5, deadline - time.monotonic()))
-        if core.reliable.outstanding and core.reliable.next_deadline() is not None:
-            due = core.on_timer(max(shell.now(), core.reliable.next_deadline()))
-            await shell.execute(due)
+    quiet = FLUSH_QUIET_S
+    while core.reliable.outstanding and not shell.stopping:
+        before = core.reliable.outstanding
+        until = time.monotonic() + quiet
+        while core.reliable.outstanding and not shell.stopping and (left := min(until, deadline) - time.monotonic()) > 0:
+            await shell.drain_step(left)
+            if core.reliable.outstanding < before:  # progress: the authority is answering, give it time
+                before = core.reliable.outstanding
+                until = time.monotonic() + quiet
+        if not core.reliable.outstanding or shell.stopping or time.monotonic() >= deadline:
+            break
+        pending = core.flush(shell.now())
+        core.reliable.retransmissions += len(pending)
+        await shell.execute(pending)
+        quiet = min(quiet * 1.5, FLUSH_QUIET_MAX_S)
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:

@@ -18,9 +18,11 @@ import sys
 import time
 from pathlib import Path
 
-from authority.core.authority_core import AuthorityCore
+from authority.core.authority_core import AuthorityCore, RobotLost
+from authority.storage import DB_NAME, AuthorityStore, DurableCore, replay
 from common import keys
 from common.clock import SimClock
+from common.loss import LossModel
 from common.msgbus import MessageBus
 from common.reliable import RetryPolicy
 from common.runfiles import load_run_scenario
@@ -31,23 +33,67 @@ from deploy import results
 log = logging.getLogger("authority.process")
 
 START_RESEND_WALL_S = 0.2
+#: Wall seconds between a token's disappearance and the check whether its robot (or the router) is gone.
+LOST_WINDOW_S = 0.05
 
 
 class Roster:
-    """Which robots are alive, from their liveliness tokens."""
+    """Which robots are alive, from their liveliness tokens; tells dead robots from a lost router.
 
-    def __init__(self, robots: list[str]) -> None:
+    A token that disappears is confirmed ``LOST_WINDOW_S`` wall s later: if by then *every* robot's token is
+    gone, it is the authority's link to the router that broke (a router restart drops all tokens at once),
+    not the robots; those robots are only suspects, and a suspect whose token is not back ``grace`` wall s
+    after the tokens start coming back is reported lost. Otherwise each robot still missing is reported lost.
+    """
+
+    def __init__(self, robots: list[str], grace: float = 3.0) -> None:
         self.robots = set(robots)
         self.alive: set[str] = set()
         self.changed = asyncio.Event()
+        self.on_lost = None  # called with the id of a robot found dead (set during the run)
+        self.grace = grace
+        self._gone: set[str] = set()
+        self._suspects: set[str] = set()
+        self._checks: list[asyncio.TimerHandle] = []
 
     async def follow(self, sub) -> None:
-        async for event in sub:
-            rid = event.key.rsplit("/", 1)[-1]
-            if rid not in self.robots:
-                continue
-            (self.alive.add if event.alive else self.alive.discard)(rid)
-            self.changed.set()
+        loop = asyncio.get_running_loop()
+        try:
+            async for event in sub:
+                rid = event.key.rsplit("/", 1)[-1]
+                if rid not in self.robots:
+                    continue
+                was_alive = rid in self.alive
+                (self.alive.add if event.alive else self.alive.discard)(rid)
+                self.changed.set()
+                if self.on_lost is None:
+                    continue
+                if was_alive and not event.alive:
+                    if not self._gone:
+                        self._checks.append(loop.call_later(LOST_WINDOW_S, self._confirm))
+                    self._gone.add(rid)
+                elif event.alive and self._suspects and len(self.alive) == 1:  # the link is back
+                    self._checks.append(loop.call_later(self.grace, self._confirm_suspects))
+        finally:
+            for handle in self._checks:
+                handle.cancel()
+
+    def _confirm(self) -> None:
+        missing, self._gone = self._gone - self.alive, set()
+        if not missing or self.on_lost is None:
+            return
+        if not self.alive:  # every token vanished together: the router, not the robots
+            log.warning("every robot token vanished at once (%s): waiting for the router", sorted(missing))
+            self._suspects |= missing
+            return
+        for rid in sorted(missing):
+            self.on_lost(rid)
+
+    def _confirm_suspects(self) -> None:
+        missing, self._suspects = self._suspects - self.alive, set()
+        if self.on_lost is not None:
+            for rid in sorted(missing):
+                self.on_lost(rid)
 
     async def wait(self, predicate, timeout: float) -> bool:
         deadline = time.monotonic() + timeout
@@ -70,7 +116,17 @@ async def run_authority(args: argparse.Namespace) -> int:
                          retry=RetryPolicy.for_time_scale(scenario.time_scale))
     out = Path(args.out)
     run = args.run_id
-    async with MessageBus.open(connect=[args.router], name="authority") as mbus:
+    store = AuthorityStore(out / DB_NAME, run, resume=args.resume)
+    storage_info: dict = {"resumed": bool(args.resume)}
+    if args.resume:
+        started = time.perf_counter()
+        storage_info["replayed"] = replay(store, core)
+        storage_info["replay_s"] = time.perf_counter() - started
+        print(f"authority: resumed from {store.path}: {sum(storage_info['replayed'].values())} inputs replayed "
+              f"in {storage_info['replay_s']:.2f} s", flush=True)
+    core = DurableCore(core, store)
+    async with MessageBus.open(connect=[args.router], name="authority",
+                               loss=LossModel.for_process(scenario, keys.AUTHORITY_ID)) as mbus:
         shell = CoreShell(core, mbus, run)
         for kind in ("visit", "observation"):
             shell.listen(keys.all_from(run, kind))
@@ -79,7 +135,7 @@ async def run_authority(args: argparse.Namespace) -> int:
         shell.listen(keys.to_me(run, keys.AUTHORITY_ID, "assist"))
         await shell.serve(keys.trust_query(run), "trust")
         await shell.serve(keys.assist_claim(run), "assist")
-        roster = Roster(world.robots)
+        roster = Roster(world.robots, grace=args.resume_grace)
         async with asyncio.TaskGroup() as tasks:
             follower = tasks.create_task(roster.follow(mbus.bus.subscribe_liveliness(keys.alive_all(run))))
             mbus.bus.declare_token(keys.alive(run, keys.AUTHORITY_ID))
@@ -89,27 +145,41 @@ async def run_authority(args: argparse.Namespace) -> int:
                 code = await _run(args, scenario, core, shell, roster)
             finally:
                 follower.cancel()
+                storage_info.update(appended=store.appended, append_s=store.commit_s, journal_mode=store.journal_mode)
                 results.write_authority(out, core, min(shell.now(), scenario.duration_s) if shell.clock else 0.0,
-                                        extra={"pid": os.getpid(), "bus": mbus.counters,
+                                        extra={"pid": os.getpid(), "bus": mbus.counters, "storage": storage_info,
                                                "wall_clock": {"epoch": shell.clock.epoch_wall if shell.clock else None}})
                 await shell.aclose()
+                store.close()
     return code
 
 
 async def _run(args, scenario, core: AuthorityCore, shell: CoreShell, roster: Roster) -> int:
-    everyone = lambda: roster.alive >= roster.robots  # noqa: E731
-    if not await roster.wait(everyone, args.start_timeout):
-        missing = sorted(roster.robots - roster.alive)
-        print(f"authority: error: robots never came up: {', '.join(missing)}", file=sys.stderr)
-        return 3
-    epoch = time.time() + args.lead
-    shell.clock = SimClock(epoch, scenario.time_scale)
-    await shell.execute(core.announce(args.run_id, epoch, scenario.time_scale))
+    lost = lambda rid: shell.inbox.put_nowait(RobotLost(rid))  # noqa: E731 - a core input, in inbox order
+    start = core.run_start
+    if start is not None:  # resumed after the announcement: same epoch, no second RunStart
+        shell.clock = SimClock(start.epoch_wall, start.time_scale)
+        expected = roster.robots - set(core.failed)
+        await roster.wait(lambda: roster.alive >= expected, args.resume_grace)
+        for rid in sorted(expected - roster.alive):  # died while the authority was away
+            lost(rid)
+        roster.on_lost = lost
+    else:
+        everyone = lambda: roster.alive >= roster.robots  # noqa: E731
+        if not await roster.wait(everyone, args.start_timeout):
+            missing = sorted(roster.robots - roster.alive)
+            print(f"authority: error: robots never came up: {', '.join(missing)}", file=sys.stderr)
+            return 3
+        epoch = time.time() + args.lead
+        shell.clock = SimClock(epoch, scenario.time_scale)
+        roster.on_lost = lost
+        await shell.execute(core.announce(args.run_id, epoch, scenario.time_scale))
     async with asyncio.TaskGroup() as tasks:
         resender = tasks.create_task(_resend_start(core, shell))
         try:
             while not shell.stopping and await shell.step(until=scenario.duration_s):
                 pass
+            roster.on_lost = None  # from now on robots leave because the run is over
             # after the end: take the robots' last reports until they have all left
             deadline = time.monotonic() + args.drain_timeout
             while not shell.stopping and roster.alive and time.monotonic() < deadline:
@@ -135,6 +205,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--start-timeout", type=float, default=60.0, help="wall s to wait for every robot")
     parser.add_argument("--drain-timeout", type=float, default=10.0, help="wall s to wait for robots to leave")
     parser.add_argument("--lead", type=float, default=0.3, help="wall s between RunStart and sim time 0")
+    parser.add_argument("--resume", action="store_true",
+                        help=f"restart after a crash: replay OUT/{DB_NAME} and continue the announced run")
+    parser.add_argument("--resume-grace", type=float, default=3.0,
+                        help="wall s a resumed authority, or one whose router came back, waits for a robot's token before counting it lost")
     parser.add_argument("-v", "--verbose", action="store_true")
     return parser.parse_args(argv)
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import os
 import threading
 from collections.abc import AsyncIterator, Awaitable, Callable, Coroutine
 from contextlib import asynccontextmanager
@@ -68,6 +69,10 @@ def zenoh_config(
     mode: str = "client",
     *,
     connect_timeout_ms: int = -1,
+    credentials: tuple[str, str] | None = None,
+    lease_ms: int | None = None,
+    usrpwd_file: str | None = None,
+    config_file: str | None = None,
 ) -> zenoh.Config:
     """Build a session config with explicit endpoints and no discovery.
 
@@ -75,14 +80,27 @@ def zenoh_config(
     find each other), ``scouting/delay`` is 0 (else a router's open takes 500 ms). A client waits
     ``connect_timeout_ms`` for its router (-1: forever) and retries its connection quickly.
 
+    Security and lease (all optional; see ``deploy/security.py``):
+
+    - ``credentials`` ``(user, password)`` log this session in (``transport/auth/usrpwd``). A client
+      without them reads the file named by ``$TRUSTPATROL_ZENOH_CREDENTIALS`` (one line
+      ``user:password``) if that is set: that is how the launcher hands each process its own login
+      without a password on any command line.
+    - ``lease_ms`` is the link lease this session announces (``transport/link/tx/lease``; Zenoh's
+      default is 10000 ms, keep-alive every lease/4); without it ``$TRUSTPATROL_ZENOH_LEASE_MS``.
+    - ``usrpwd_file`` is a router's dictionary of ``user:password`` lines (it then refuses any other
+      login); ``config_file`` a JSON5 Zenoh config (e.g. ``access_control``) the settings above are
+      applied on top of.
+
     Raises:
-        ValueError: unknown mode, or a client without ``connect`` endpoints.
+        ValueError: unknown mode, a client without ``connect`` endpoints, or an unreadable
+            credentials file / bad lease.
     """
     if mode not in ("client", "peer", "router"):
         raise ValueError(f"common/bus.py: mode must be client, peer or router, got {mode!r}")
     if mode == "client" and not connect:
         raise ValueError("common/bus.py: a client session needs at least one connect endpoint")
-    conf = zenoh.Config()
+    conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/gossip/enabled", "false")
@@ -94,7 +112,48 @@ def zenoh_config(
         conf.insert_json5(
             "connect/retry", json.dumps({"period_init_ms": 50, "period_max_ms": 1000, "period_increase_factor": 2})
         )
+    if credentials is None and mode == "client" and os.environ.get(CREDENTIALS_ENV):
+        credentials = read_credentials(os.environ[CREDENTIALS_ENV])
+    if credentials is not None:
+        user, password = credentials
+        conf.insert_json5("transport/auth/usrpwd/user", json.dumps(user))
+        conf.insert_json5("transport/auth/usrpwd/password", json.dumps(password))
+    if usrpwd_file is not None:
+        conf.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(usrpwd_file)))
+    if lease_ms is None and os.environ.get(LEASE_ENV):
+        try:
+            lease_ms = int(os.environ[LEASE_ENV])
+        except ValueError:
+            raise ValueError(
+                f"common/bus.py: ${LEASE_ENV} must be an int (ms), got {os.environ[LEASE_ENV]!r}"
+            ) from None
+    if lease_ms is not None:
+        if lease_ms <= 0:
+            raise ValueError(f"common/bus.py: lease_ms must be positive, got {lease_ms}")
+        conf.insert_json5("transport/link/tx/lease", json.dumps(int(lease_ms)))
     return conf
+
+
+#: Environment variable naming a file ``user:password`` a client session logs in with.
+CREDENTIALS_ENV = "TRUSTPATROL_ZENOH_CREDENTIALS"
+#: Environment variable with the link lease (ms) every session announces.
+LEASE_ENV = "TRUSTPATROL_ZENOH_LEASE_MS"
+
+
+def read_credentials(path: str) -> tuple[str, str]:
+    """``(user, password)`` from a file holding one line ``user:password``.
+
+    Raises:
+        ValueError: the file is missing or not of that form.
+    """
+    try:
+        line = open(path, encoding="utf-8").read().strip()
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read credentials ({exc.strerror})") from None
+    user, sep, password = line.partition(":")
+    if not sep or not user or not password or "\n" in line:
+        raise ValueError(f"{path}: credentials must be one line user:password")
+    return user, password
 
 
 class Bus:

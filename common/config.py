@@ -31,6 +31,7 @@ __all__ = [
     "MonitorConfig",
     "TrustConfig",
     "LocalConfig",
+    "NetworkConfig",
     "Scenario",
     "load_scenario",
     "parse_scenario",
@@ -44,6 +45,7 @@ _FMAX = sys.float_info.max  # msgspec bounds must be finite; le=max float also r
 Pos = Annotated[float, msgspec.Meta(gt=0.0, le=_FMAX)]
 NonNeg = Annotated[float, msgspec.Meta(ge=0.0, le=_FMAX)]
 Prob = Annotated[float, msgspec.Meta(gt=0.0, lt=1.0)]
+LossProb = Annotated[float, msgspec.Meta(ge=0.0, lt=1.0)]
 RobotId = Annotated[str, msgspec.Meta(pattern=r"^r[1-9][0-9]*$")]
 Name = Annotated[str, msgspec.Meta(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")]
 
@@ -73,6 +75,7 @@ class RobotsConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_o
     turn_rate: Pos = 1.5  # max yaw rate (rad/s); paper silent, typical TurtleBot navigation limit
     poor: list[RobotId] = msgspec.field(default_factory=lambda: ["r3"])  # poor performers, paper: robot 3
     poor_onset_s: NonNeg = 0.0  # sim time the poor performers start performing poorly (s)
+    liars: list[RobotId] = msgspec.field(default_factory=list)  # local monitors that report every neighbour negative
     poor_speed_mean: Pos = 0.15  # poor performer's max speed ~ N(mean, std), resampled per visit (paper)
     poor_speed_std: NonNeg = 0.10  # paper
     poor_speed_min: Pos = 0.03  # samples are clipped to [min, max]: no stall, no reversing
@@ -109,9 +112,16 @@ class LocalConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_on
 
     coordination: Literal["first", "none"] = "first"  # "first": assist only if no other neighbour does
     query_period_factor: Pos = 1.0  # robots query the trust authority every P * this
-    reporter_weighting: bool = False  # weight observations by the reporter's trust (paper's extension)
+    reporter_weighting: bool = True  # weight observations by the reporter's trust (paper's extension, reputation.py)
     node_window_periods: Pos = 2.0  # A_k^v averages a neighbour node's refresh over the last n * P
     node_choice: Literal["best", "closest"] = "best"  # which node of the untrusted neighbour to take
+
+
+class NetworkConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """Injected message loss (common/loss.py): publications only, never queries and their replies."""
+
+    loss_data: LossProb = 0.0  # probability that a published data message (not an Ack) is dropped
+    loss_ack: LossProb = 0.0  # probability that a published acknowledgement is dropped
 
 
 class Scenario(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
@@ -127,6 +137,7 @@ class Scenario(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=
     monitor: MonitorConfig = msgspec.field(default_factory=MonitorConfig)
     trust: TrustConfig = msgspec.field(default_factory=TrustConfig)
     local: LocalConfig = msgspec.field(default_factory=LocalConfig)
+    network: NetworkConfig = msgspec.field(default_factory=NetworkConfig)
 
 
 # ----------------------------------------------------------------------------------------- errors
@@ -225,6 +236,11 @@ def _check(s: Scenario, source: str) -> None:
         if rid in seen:
             fail(f"$.robots.poor[{i}]", f"duplicate robot {rid!r}")
         seen.add(rid)
+    for i, rid in enumerate(r.liars):
+        if int(rid[1:]) > r.count:
+            fail(f"$.robots.liars[{i}]", f"{rid!r} is not a robot of this scenario (r1..r{r.count})")
+        if rid in r.liars[:i]:
+            fail(f"$.robots.liars[{i}]", f"duplicate robot {rid!r}")
     if not r.poor_speed_min <= r.poor_speed_mean <= r.poor_speed_max:
         fail(
             "$.robots.poor_speed_mean",

@@ -1,7 +1,8 @@
 """Typed messages over :class:`common.bus.Bus`: encode on send, decode (on the loop) on receive.
 
 A receiver never lets a bad publication reach the protocol: bytes that do not decode, a key outside
-the scheme, and a message whose ``sender`` differs from the sender named by its key are counted in
+the scheme, a message of a type the key's kind does not carry (a Pose on a visit key, say), and a
+message whose ``sender`` differs from the sender named by its key are counted in
 ``malformed[reason]``, logged once per reason at warning level, and skipped. The sender check is
 what makes the per-sender key prefixes meaningful: with access control a robot can only publish
 under its own prefix, and with this check it cannot speak in another robot's name inside it.
@@ -20,12 +21,24 @@ import zenoh
 
 from common import keys
 from common.bus import Bus, BusClosed, Subscription
-from common.messages import AnyMessage, MessageDecodeError, decode, encode
+from common.loss import LossModel
+from common.messages import (
+    Ack, AnyMessage, Assignment, AssistingNeighbour, Heartbeat, MessageDecodeError, Pose, Ready, ReassignTask,
+    ReturnAllTasks, RunStart, RunStop, TrustObservation, VisitReport, decode, encode,
+)
 
 log = logging.getLogger(__name__)
 
 SENDER_MISMATCH = "sender mismatch"
 BAD_KEY = "bad key"
+WRONG_TYPE = "wrong type for key"
+
+#: The message types each key kind may carry; anything else is counted as WRONG_TYPE and skipped.
+KIND_TYPES: dict[str, tuple[type, ...]] = {
+    "visit": (VisitReport,), "pose": (Pose,), "observation": (TrustObservation,), "heartbeat": (Heartbeat,),
+    "ready": (Ready,), "control": (RunStart, RunStop), "assignment": (Assignment,),
+    "task": (ReassignTask, ReturnAllTasks), "ack": (Ack,), "assist": (AssistingNeighbour,),
+}
 
 
 class MessageSubscription:
@@ -83,8 +96,9 @@ class MessageSubscription:
 class MessageBus:
     """A :class:`Bus` that speaks :mod:`common.messages`."""
 
-    def __init__(self, bus: Bus) -> None:
+    def __init__(self, bus: Bus, *, loss: LossModel | None = None) -> None:
         self.bus = bus
+        self.loss = loss  # injected message loss (common/loss.py): publications only, never queries
         self._published = 0
         self._received = 0
         self._malformed: Counter[str] = Counter()
@@ -100,10 +114,11 @@ class MessageBus:
         mode: str = "client",
         name: str = "",
         config: zenoh.Config | None = None,
+        loss: LossModel | None = None,
     ) -> AsyncIterator[MessageBus]:
         """``async with MessageBus.open(...) as mbus``: a new Bus, closed on the way out."""
         async with Bus.open(connect, listen, mode=mode, name=name, config=config) as bus:
-            yield cls(bus)
+            yield cls(bus, loss=loss)
 
     async def send(self, key: str, msg: Any) -> None:
         """Encode ``msg`` and publish it on ``key``.
@@ -117,6 +132,8 @@ class MessageBus:
             raise ValueError(
                 f"common/msgbus.py: key {key!r} is for sender {info.sender!r}, message is from {msg.sender!r}"
             )
+        if self.loss is not None and self.loss.drop(msg):
+            return  # injected loss: counted in the loss model, never published
         await self.bus.publish(key, encode(msg))
         self._published += 1
 
@@ -139,6 +156,10 @@ class MessageBus:
         if msg.sender != info.sender:
             self._reject(SENDER_MISMATCH, key, f"message sender {msg.sender!r}, key sender {info.sender!r}")
             return None
+        allowed = KIND_TYPES.get(info.kind)
+        if allowed is not None and not isinstance(msg, allowed):
+            self._reject(WRONG_TYPE, key, f"a {type(msg).__name__} on a {info.kind!r} key")
+            return None
         self._received += 1
         return msg
 
@@ -157,13 +178,15 @@ class MessageBus:
     @property
     def counters(self) -> dict[str, Any]:
         """A snapshot: published, received (valid messages), malformed (total), malformed_by_reason,
-        and the underlying bus's dropped count."""
+        the underlying bus's dropped count, and the injected drops (all, and of them acknowledgements)."""
         return {
             "published": self._published,
             "received": self._received,
             "malformed": sum(self._malformed.values()),
             "malformed_by_reason": dict(self._malformed),
             "dropped": self.bus.counters["dropped"],
+            "injected_drops": self.loss.dropped if self.loss is not None else 0,
+            "injected_drops_ack": self.loss.dropped_ack if self.loss is not None else 0,
         }
 
     async def close(self) -> None:

@@ -11,6 +11,11 @@ Definitions used here (times are sim seconds; ``now`` is always an argument):
   sample drops out once r has made k newer visits), and (b) the open gaps, at ``now``, of every node
   currently assigned to r. Part (b) makes a node that is not being visited at all show a growing refresh.
   A visit by a robot to a node it does not own refreshes the node but does not enter that robot's window.
+* A *late* visit (earlier than the node's last visit, e.g. a report retransmitted after a lost message,
+  overtaken by a later visit of another robot) is inserted in time order: it completes the sample
+  ``t - previous visit`` and shortens the sample of the visit after it to ``next visit - t``; the robot
+  windows keep their last k owned visits by time (a late visit older than all k is not in the window but
+  counts in the whole-run statistics). Ownership of a late visit is the node's owner when it is recorded.
   ``M_k^R`` (``team_running_max``) is the maximum of ``M_k^r`` over the robots.
 * ``A_k^v`` (``node_average_refresh``, Fig. 3): for node v and a patrol period P, the mean of the
   values {refresh samples of v completed in the half-open window (now - P, now]} plus the open gap
@@ -100,6 +105,7 @@ class RefreshTracker:
             self._last[node] = self.t0
         self._times: dict[int, list[float]] = {v: [] for v in self._last}
         self._refresh: dict[int, list[float]] = {v: [] for v in self._last}
+        self._visitor: dict[int, list[tuple[str, bool]]] = {v: [] for v in self._last}  # (robot, owned)
         self._owner: dict[int, str | None] = {v: None for v in self._last}
         self._windows: dict[str, deque[tuple[float, int, float]]] = {}
         self._robot_max: dict[str, float] = {}
@@ -130,28 +136,32 @@ class RefreshTracker:
         """Record that ``robot`` visited ``node`` at time ``t``.
 
         The visit always refreshes the node; its sample enters the robot's window of last k visits only
-        when the node is assigned to that robot.
+        when the node is assigned to that robot. A visit earlier than the node's last visit is inserted in
+        time order (see the module docstring).
 
         Returns:
-            The refresh sample ``t - last_visit(node)``.
+            The refresh sample ``t - previous visit of node`` (the last visit, for an in-order visit).
 
         Raises:
             UnknownNodeError: the node is not in the graph.
-            OutOfOrderVisitError: ``t`` is earlier than the node's last visit.
+            OutOfOrderVisitError: ``t`` is earlier than the run start ``t0``.
             RefreshError: bad robot id or non-finite ``t``.
         """
         node = self._node(node)
         robot = _robot_id(robot)
         t = _finite("visit time t", t)
         last = self._last[node]
-        if t < last:
+        if t < self.t0:
             raise OutOfOrderVisitError(
-                f"{_WHERE}: visit of node {node} by {robot} at t={t!r} is earlier than its last visit {last!r}"
+                f"{_WHERE}: visit of node {node} by {robot} at t={t!r} is earlier than the run start {self.t0!r}"
             )
+        if t < last:
+            return self._insert_late(node, robot, t)
         sample = t - last
         self._last[node] = t
         self._times[node].append(t)
         self._refresh[node].append(sample)
+        self._visitor[node].append((robot, self._owner[node] == robot))
         self._max_sample = max(self._max_sample, sample)
         self._latest = max(self._latest, t)
         if self._owner[node] == robot:
@@ -162,6 +172,43 @@ class RefreshTracker:
             self._robot_max[robot] = max(self._robot_max.get(robot, 0.0), sample)
             self._robot_sum[robot] = self._robot_sum.get(robot, 0.0) + sample
             self._robot_n[robot] = self._robot_n.get(robot, 0) + 1
+        return sample
+
+    def _insert_late(self, node: int, robot: str, t: float) -> float:
+        """Insert a visit earlier than the node's last one; recompute the two samples it touches."""
+        times, refresh, visitor = self._times[node], self._refresh[node], self._visitor[node]
+        i = bisect.bisect_right(times, t)  # times[i] > t exists: t < last visit
+        previous = times[i - 1] if i > 0 else self.t0
+        sample = t - previous
+        next_robot, next_owned = visitor[i]
+        old_next = refresh[i]
+        new_next = times[i] - t
+        refresh[i] = new_next
+        times.insert(i, t)
+        refresh.insert(i, sample)
+        owned = self._owner[node] == robot
+        visitor.insert(i, (robot, owned))
+        if next_owned:  # the next visit's sample shrank: its robot's window and whole-run statistics
+            window = self._windows.get(next_robot, ())
+            for j, (wt, wn, _) in enumerate(window):
+                if wt == times[i + 1] and wn == node:
+                    window[j] = (wt, wn, new_next)  # type: ignore[index]
+                    break
+            self._robot_sum[next_robot] += new_next - old_next
+        if owned:
+            window = self._windows.get(robot)
+            if window is None:
+                window = self._windows[robot] = deque(maxlen=self.window_visits)
+            entries = sorted([*window, (t, node, sample)], key=lambda e: e[0])  # stable: equal times keep order
+            if len(window) < self.window_visits or entries[0] != (t, node, sample):
+                window.clear()
+                window.extend(entries[-self.window_visits:])
+            self._robot_sum[robot] = self._robot_sum.get(robot, 0.0) + sample
+            self._robot_n[robot] = self._robot_n.get(robot, 0) + 1
+        for r in {robot if owned else None, next_robot if next_owned else None} - {None}:
+            self._robot_max[r] = max((x for v in self._times for x, (who, own) in
+                                      zip(self._refresh[v], self._visitor[v]) if own and who == r), default=0.0)
+        self._max_sample = max((max(x, default=0.0) for x in self._refresh.values()), default=0.0)
         return sample
 
     def assign(self, node: int, robot: str) -> None:

@@ -10,7 +10,7 @@ duplicate that is recognised and dropped. All times are sim seconds, handed in b
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from common.protocol import Send
 
@@ -37,6 +37,18 @@ class RetryPolicy:
         first = max(default.first_timeout, wall_first_timeout * time_scale)
         return cls(first_timeout=first, max_timeout=max(default.max_timeout, 8 * first))
 
+    def lasting(self, span_s: float) -> RetryPolicy:
+        """This policy with enough attempts that a message is retried for at least ``span_s`` sim seconds.
+
+        A robot uses its run's duration: it never gives up on a report while the run lasts (an authority
+        restart, a partition), and its final flush bounds the retries after the end.
+        """
+        total, attempts = 0.0, 0
+        while total < span_s:
+            attempts += 1
+            total += self.timeout(attempts)
+        return replace(self, max_attempts=max(self.max_attempts, attempts + 1))
+
     def timeout(self, attempt: int) -> float:
         """Wait after the ``attempt``-th transmission (1-based) before the next one."""
         return min(self.first_timeout * self.backoff ** (attempt - 1), self.max_timeout)
@@ -56,6 +68,7 @@ class ReliableSender:
     policy: RetryPolicy = field(default_factory=RetryPolicy)
     retransmissions: int = 0
     given_up: int = 0
+    cancelled: int = 0
     _pending: dict[tuple[str, int], _Pending] = field(default_factory=dict)
 
     def track(self, action: Send, now: float, receiver: str | None = None) -> Send:
@@ -99,6 +112,14 @@ class ReliableSender:
     @property
     def outstanding(self) -> int:
         return len(self._pending)
+
+    def cancel(self, receiver: str) -> int:
+        """Forget every message outstanding to ``receiver`` (gone for good); returns how many (also in ``cancelled``)."""
+        keys = [key for key in self._pending if key[0] == receiver]
+        for key in keys:
+            del self._pending[key]
+        self.cancelled += len(keys)
+        return len(keys)
 
     def outstanding_to(self, receiver: str) -> int:
         return sum(1 for to, _ in self._pending if to == receiver)

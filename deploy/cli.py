@@ -6,6 +6,7 @@ import argparse
 import logging
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 from pathlib import Path
 
 log = logging.getLogger(__name__)
@@ -13,6 +14,13 @@ log = logging.getLogger(__name__)
 
 class CliError(Exception):
     """A user error: printed as one line, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line on stderr (exit code 2), without the usage text."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def _graph_report(graph, robots: int | None, speed: float) -> list[str]:
@@ -80,7 +88,7 @@ def cmd_graph(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="trustpatrol", description=__doc__)
+    parser = _Parser(prog="trustpatrol", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -106,6 +114,10 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="the main job: the museum with a poor performer, central strategy")
     demo.add_argument("--out", default="runs/demo", help="run folder (default runs/demo)")
     demo.set_defaults(func=cmd_demo)
+
+    from experiments.cli import add_commands  # experiment, plot
+
+    add_commands(sub)
     return parser
 
 
@@ -120,11 +132,17 @@ def _add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, help="sim seconds (duration_s)")
     p.add_argument("--time-scale", type=float, help="sim seconds per wall second")
     p.add_argument("--seed", type=int, help="random seed")
+    p.add_argument("--loss", type=float, metavar="P",
+                   help="injected loss: drop probability in [0, 1) of published data messages and acks")
+    p.add_argument("--loss-data", type=float, metavar="P", help="drop probability of data messages (wins over --loss)")
+    p.add_argument("--loss-ack", type=float, metavar="P", help="drop probability of acknowledgements (wins over --loss)")
     p.add_argument("--out", required=True, help="run folder to write results into")
     p.add_argument("--router", help="endpoint of an existing Zenoh router (default: start one)")
     p.add_argument("--driver", choices=("zenoh", "inprocess"), default="zenoh",
                    help="zenoh: separate processes; inprocess: one process, virtual time")
     p.add_argument("--quiet", action="store_true", help="do not echo the processes' output")
+    p.add_argument("--secure", action="store_true", help="a Zenoh login per process and router access control: "
+                   "each robot may publish only as itself (deploy/security.py; embedded router only)")
 
 
 def scenario_from_args(args: argparse.Namespace):
@@ -136,12 +154,16 @@ def scenario_from_args(args: argparse.Namespace):
                          ("duration_s", args.duration), ("time_scale", args.time_scale), ("seed", args.seed)):
         if value is not None:
             updates[field] = value
+    for field, value in (("network.loss_data", args.loss), ("network.loss_ack", args.loss),
+                         ("network.loss_data", args.loss_data), ("network.loss_ack", args.loss_ack)):
+        if value is not None:
+            updates[field] = value
     if args.poor is not None:
         updates["robots.poor"] = [p.strip() for p in args.poor.split(",") if p.strip()]
     return override(scenario, updates, source="command line") if updates else scenario
 
 
-def execute_run(scenario, out: Path, *, driver: str, router: str | None, echo: bool) -> dict:
+def execute_run(scenario, out: Path, *, driver: str, router: str | None, echo: bool, secure: bool = False) -> dict:
     if driver == "inprocess":
         from deploy.inprocess import InProcessRun
 
@@ -149,7 +171,7 @@ def execute_run(scenario, out: Path, *, driver: str, router: str | None, echo: b
     from deploy.launcher import LaunchError, launch
 
     try:
-        return launch(scenario, out, router=router, echo=echo)
+        return launch(scenario, out, router=router, echo=echo, secure=secure)
     except LaunchError as err:
         raise CliError(str(err)) from err
 
@@ -161,7 +183,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     if out.exists() and any(out.iterdir()):
         raise CliError(f"--out {out}: folder exists and is not empty")
     scenario = scenario_from_args(args)
-    summary = execute_run(scenario, out, driver=args.driver, router=args.router, echo=not args.quiet)
+    from common.world import build_world
+
+    build_world(scenario)  # the map file and the partition too: a bad graph fails before anything is written
+    if args.secure and (args.router or args.driver != "zenoh"):
+        raise CliError("--secure needs the zenoh driver and the embedded router (no --router)")
+    summary = execute_run(scenario, out, driver=args.driver, router=args.router, echo=not args.quiet,
+                          secure=args.secure)
     print("\n".join(human_summary(summary)))
     print(f"results in {out}/ (summary.json, visits.csv, trust.csv, robots/)")
     return 0

@@ -12,9 +12,11 @@ from __future__ import annotations
 import asyncio
 import logging
 import os
+import shutil
 import signal
 import socket
 import sys
+import tempfile
 import time
 import uuid
 from collections import deque
@@ -76,8 +78,8 @@ def free_port() -> int:
         return sock.getsockname()[1]
 
 
-async def spawn(name: str, argv: list[str], *, echo: bool) -> Child:
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+async def spawn(name: str, argv: list[str], *, echo: bool, env: dict[str, str] | None = None) -> Child:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
     proc = await asyncio.create_subprocess_exec(
         *argv, stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.PIPE,
         stderr=asyncio.subprocess.STDOUT, env=env, start_new_session=True)
@@ -135,43 +137,70 @@ class Launch:
     echo: bool = True
     run_id: str = field(default_factory=lambda: f"run-{uuid.uuid4().hex[:10]}")
     children: dict[str, Child] = field(default_factory=dict)
+    #: One Zenoh login per process and router access control (deploy/security.py); embedded router only.
+    secure: bool = False
+    #: Extra environment for every child (e.g. common.bus.LEASE_ENV).
+    env: dict[str, str] = field(default_factory=dict)
+    #: An argv prefix per child name, e.g. ``{"r3": ["ip", "netns", "exec", "ns1"]}``.
+    wrap: dict[str, list[str]] = field(default_factory=dict)
+    _security: Any = field(default=None, init=False, repr=False)  # deploy.security.SecurityFiles of a secure run
 
     def _python(self, module: str, *args: str) -> list[str]:
         return [sys.executable, "-m", module, *args]
+
+    def _spawn(self, name: str, module: str, *args: str) -> Any:
+        """Spawn child ``name`` (its wrap prefix, the extra env, its login in a secure run)."""
+        env = dict(self.env)
+        if self._security is not None and name in self._security.logins:
+            from common.bus import CREDENTIALS_ENV
+
+            env[CREDENTIALS_ENV] = str(self._security.logins[name])
+        argv = [*self.wrap.get(name, []), *self._python(module, *args)]
+        return spawn(name, argv, echo=self.echo, env=env)
 
     async def run(self) -> dict[str, Any]:
         self.out.mkdir(parents=True, exist_ok=True)
         scenario_path = self.out / "scenario.json"
         write_run_scenario(scenario_path, self.scenario)
         started = time.monotonic()
+        if self.secure:
+            if self.router:
+                raise LaunchError("--secure needs the embedded router (it loads the run's logins and access "
+                                  "control); an external router must be configured with deploy/security.py")
+            from deploy.security import prepare
+
+            self._security = prepare(Path(tempfile.mkdtemp(prefix="trustpatrol-secure-")), self.run_id,
+                                     robot_ids(self.scenario.robots.count))
         try:
             endpoint = self.router or await self._start_router()
             common = ["--router", endpoint, "--run-id", self.run_id, "--scenario", str(scenario_path),
                       "--out", str(self.out)]
-            authority = await spawn("authority", self._python("authority", *common), echo=self.echo)
+            authority = await self._spawn("authority", "authority", *common)
             self.children["authority"] = authority
             await wait_ready([authority], READY_TIMEOUT_S)
             robots = robot_ids(self.scenario.robots.count)
             for rid in robots:
-                self.children[rid] = await spawn(rid, self._python("agents", "--id", rid, *common),
-                                                 echo=self.echo)
+                self.children[rid] = await self._spawn(rid, "agents", "--id", rid, *common)
             await wait_ready([self.children[r] for r in robots], READY_TIMEOUT_S)
             await self._watch(authority, robots)
         finally:
             codes = await asyncio.gather(*(stop(c) for c in self.children.values()))
             for child, code in zip(self.children.values(), codes):
                 log.debug("%s exit code %s", child.name, code)
+            if self._security is not None:
+                shutil.rmtree(self._security.folder, ignore_errors=True)  # the passwords die with the run
         wall = time.monotonic() - started
         meta = {"driver": "zenoh", "run_id": self.run_id, "wall_s": wall, "seed": self.scenario.seed,
                 "duration_s": self.scenario.duration_s, "time_scale": self.scenario.time_scale,
-                "router": self.router or "embedded", "processes": {
+                "router": self.router or "embedded", "secure": self.secure, "processes": {
                     name: {"pid": c.pid, "exit_code": c.proc.returncode} for name, c in self.children.items()}}
         return results.merge_summary(self.out, meta)
 
     async def _start_router(self) -> str:
         for _attempt in range(3):
             endpoint = f"tcp/127.0.0.1:{free_port()}"
-            child = await spawn("router", self._python("deploy.router", "--listen", endpoint), echo=self.echo)
+            extra = self._security.router_args() if self._security is not None else []
+            child = await self._spawn("router", "deploy.router", "--listen", endpoint, *extra)
             try:
                 await wait_ready([child], READY_TIMEOUT_S)
             except LaunchError as err:  # the port was taken between our probe and its bind
@@ -206,6 +235,7 @@ class Launch:
                 task.cancel()
 
 
-def launch(scenario: Scenario, out: Path, *, router: str | None = None, echo: bool = True) -> dict[str, Any]:
-    """Run ``scenario`` as separate processes and return its summary."""
-    return asyncio.run(Launch(scenario, out, router=router, echo=echo).run())
+def launch(scenario: Scenario, out: Path, *, router: str | None = None, echo: bool = True,
+           secure: bool = False) -> dict[str, Any]:
+    """Run ``scenario`` as separate processes and return its summary (``secure``: see deploy/security.py)."""
+    return asyncio.run(Launch(scenario, out, router=router, echo=echo, secure=secure).run())

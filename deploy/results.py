@@ -89,6 +89,16 @@ def merge_summary(out: Path, meta: dict[str, Any]) -> dict[str, Any]:
         for key in messages:
             value = bus.get(key, 0)
             messages[key] += value if isinstance(value, int) else int(value.get("total", 0))
+    # delivery counters of the acknowledgement scheme, summed over every process
+    counters = [own.get("counters") or {} for own in robot_info.values()]
+    auth_counters = authority.get("counters") or {}
+    messages["injected_drops"] = sum(int((info.get("bus") or {}).get("injected_drops", 0))
+                                     for info in list(robot_info.values()) + [{"bus": authority.get("bus", {})}])
+    messages["retransmissions"] = sum(int(c.get("retransmissions", 0)) for c in counters) + int(
+        auth_counters.get("retransmissions", 0))
+    messages["duplicates_ignored"] = sum(int(c.get("duplicates_ignored", 0)) for c in counters) + int(
+        auth_counters.get("duplicates", 0))
+    messages["given_up"] = sum(int(c.get("given_up", 0)) for c in counters) + int(auth_counters.get("given_up", 0))
     if meta.get("messages"):
         messages = {**messages, **meta["messages"]}
     summary = {

@@ -364,7 +364,8 @@ def test_late_visit_is_logged_against_the_visit_before_it() -> None:
         (10.0, 10.0, False), (30.0, 20.0, False), (20.0, 10.0, True), (5.0, 5.0, True), (40.0, 10.0, False)
     ]
     assert c.tracker.last_visit(0) == 40.0 and c.counters["late_visits"] == 2
-    assert [t for t, _ in c.tracker.node_refresh_samples(0)] == [10.0, 30.0, 40.0]
+    # the tracker holds the late visits in time order: visits 5, 10, 20, 30, 40 complete 5, 5, 10, 10, 10
+    assert c.tracker.node_refresh_samples(0) == [(5.0, 5.0), (10.0, 5.0), (20.0, 10.0), (30.0, 10.0), (40.0, 10.0)]
     rows = list(to_csv_rows(c.records.visits, VISIT_COLUMNS))
     assert rows[0] == ["t", "robot", "node", "refresh_s"] and rows[3] == [20.0, "r2", 0, 10.0]
 

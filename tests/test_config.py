@@ -19,7 +19,7 @@ from common.config import (
     with_overrides,
 )
 
-SECTIONS = ("map", "robots", "monitor", "trust", "local")
+SECTIONS = ("map", "robots", "monitor", "trust", "local", "network")
 
 
 def error_of(text: str, source: str = "museum.toml") -> str:

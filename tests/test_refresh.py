@@ -150,7 +150,7 @@ def test_reassignment_moves_open_gap() -> None:
 def test_errors() -> None:
     tr = make()
     with pytest.raises(OutOfOrderVisitError):
-        tr.record_visit(1, "r1", 21.0)  # node 1 last visited at 22
+        tr.record_visit(1, "r1", -1.0)  # before the run start t0 = 0
     assert tr.record_visit(1, "r2", 22.0) == 0.0  # same instant is not out of order
     with pytest.raises(ValueError):
         tr.record_visit(99, "r1", 30.0)
@@ -224,3 +224,55 @@ def test_threshold_errors() -> None:
         leave_one_out_threshold(VALUES, "r4", VALUES, rho=-1.0)
     with pytest.raises(ValueError):
         leave_one_out_threshold(VALUES, "r4", VALUES, sigma_floor=-0.1)
+
+
+# --- late visits (inserted in time order), on the timeline above -----------------------------------
+
+
+def test_late_visit_by_another_robot_splits_the_next_sample() -> None:
+    tr = make()  # node 1 visited at 4, 10, 22 (samples 4, 6, 12); r1 window [(22, 1, 12), (24, 2, 4)]
+    assert tr.record_visit(1, "r2", 16.0) == 6.0  # 16 - 10; r2 does not own node 1
+    assert tr.node_refresh_samples(1) == [(4.0, 4.0), (10.0, 6.0), (16.0, 6.0), (22.0, 6.0)]  # 22 - 16
+    assert tr.last_visit(1) == 22.0
+    assert tr.window("r1") == [(22.0, 1, 6.0), (24.0, 2, 4.0)]  # r1's visit at 22 now completed 6, not 12
+    assert tr.window("r2") == [(5.0, 3, 5.0), (12.0, 3, 7.0)]
+    assert tr.running_max("r1", 24.0) == 6.0  # window 6, 4; open gaps 2, 0
+    # r1's owned samples: 4, 7, 6, 13, 6 (was 12), 4
+    assert tr.robot_max_refresh_overall("r1", 24.0) == 13.0
+    assert tr.robot_avg_refresh_overall("r1", 24.0) == pytest.approx(40.0 / 6)
+
+
+def test_late_owned_visit_older_than_the_window_counts_only_in_run_statistics() -> None:
+    tr = make()  # node 2 visited at 7, 20, 24 (samples 7, 13, 4)
+    assert tr.record_visit(2, "r1", 15.0) == 8.0  # 15 - 7
+    assert tr.node_refresh_samples(2) == [(7.0, 7.0), (15.0, 8.0), (20.0, 5.0), (24.0, 4.0)]
+    assert tr.window("r1") == [(22.0, 1, 12.0), (24.0, 2, 4.0)]  # 15 and 20 are older than the last k = 2
+    # r1's owned samples: 4, 7, 6, 8, 5 (was 13), 12, 4: the former max 13 is gone
+    assert tr.robot_max_refresh_overall("r1", 24.0) == 12.0
+    assert tr.robot_avg_refresh_overall("r1", 24.0) == pytest.approx(46.0 / 7)
+    assert tr.max_refresh_overall(24.0) == 12.0  # samples max 12 (node 1 at 22); open gaps 2, 0, 11
+    # A^v of node 2 over (14, 24]: samples 8, 5, 4 and the open gap 0
+    assert tr.node_average_refresh(2, 24.0, 10.0) == pytest.approx(17.0 / 4)
+
+
+def test_late_owned_visit_enters_the_window_by_time() -> None:
+    tr = make(k=3)  # r1 window [(20, 2, 13), (22, 1, 12), (24, 2, 4)]
+    assert tr.window("r1") == [(20.0, 2, 13.0), (22.0, 1, 12.0), (24.0, 2, 4.0)]
+    assert tr.record_visit(1, "r1", 21.0) == 11.0  # 21 - 10; the visit at 22 now completes 1
+    assert tr.window("r1") == [(21.0, 1, 11.0), (22.0, 1, 1.0), (24.0, 2, 4.0)]  # 20 drops out
+    assert tr.running_max("r1", 24.0) == 11.0  # window 11, 1, 4; open gaps 2, 0
+    assert tr.robot_max_refresh_overall("r1", 24.0) == 13.0  # the sample at 20 still counts for the run
+
+
+def test_late_visit_before_the_first_visit_and_in_order_afterwards() -> None:
+    tr = RefreshTracker([5], t0=100.0, window_visits=2)
+    tr.assign(5, "r1")
+    assert tr.record_visit(5, "r1", 110.0) == 10.0
+    assert tr.record_visit(5, "r2", 104.0) == 4.0  # 104 - t0; the visit at 110 now completes 6
+    assert tr.node_refresh_samples(5) == [(104.0, 4.0), (110.0, 6.0)]
+    assert tr.window("r1") == [(110.0, 5, 6.0)]
+    assert tr.record_visit(5, "r1", 113.0) == 3.0
+    assert tr.window("r1") == [(110.0, 5, 6.0), (113.0, 5, 3.0)]
+    assert tr.max_refresh_overall(113.0) == 6.0
+    with pytest.raises(OutOfOrderVisitError):
+        tr.record_visit(5, "r1", 99.0)

@@ -27,7 +27,8 @@ the start-up window:
 
 The monitor does not touch the robot's route itself: it queues ``("add" | "remove", node)`` changes that
 the robot core drains with :meth:`pop_route_changes`. ``local.reporter_weighting`` is the authority's
-business (it knows the reporters' trust); observations are sent with the plain weight above.
+business (it knows the reporters' trust); observations are sent with the plain weight above. A robot
+listed in ``robots.liars`` (experiments only) reports every neighbour negative.
 """
 
 from __future__ import annotations
@@ -132,10 +133,12 @@ class LocalMonitor:
         self.table_version = -1
         self._overrides: dict[int, str] = {}  # my unconfirmed changes: node -> owner
         self._cycle_cache: dict[frozenset[int], float] = {}
+        self._loop_cache: dict[frozenset[int], float] = {}
         self._latest_visit = 0.0
         self._started = False
         self._next_check: float | None = None
         self._next_query: float | None = None
+        self._query_t: float | None = None  # sim time of my latest trust query
         self._route_changes: list[tuple[str, int]] = []
         #: assisted robot -> the node I took from it
         self.assisting: dict[str, int] = {}
@@ -157,6 +160,7 @@ class LocalMonitor:
             "visits_rejected": 0,
             "claims": 0,
             "refused": 0,
+            "observations_sent": 0,
         }
 
     # ------------------------------------------------------------------ lifecycle
@@ -291,11 +295,12 @@ class LocalMonitor:
             weight = 1.0 / len(nodes)
             for v in nodes:
                 avg = self.tracker.node_average_refresh(v, now, self.node_window)
-                positive = not avg > expected
+                positive = not avg > expected and self.robot_id not in self.scenario.robots.liars  # liar: all negative
                 obs = self.stamper.make(
                     TrustObservation, t=now, subject=owner, positive=positive, weight=weight, dimension="refresh"
                 )
                 actions.append(self.reliable.track(Send("observation", obs), now, receiver=AUTHORITY))
+                self.counters["observations_sent"] += 1
                 self.last_observations.append(obs)
                 self.last_details.append((v, owner, avg, expected, positive, weight))
         return actions
@@ -306,6 +311,7 @@ class LocalMonitor:
         """Ask the authority for the neighbours' trust records; forgets claims that were never answered."""
         self.counters["queries"] += 1
         self.pending_claims.clear()
+        self._query_t = now
         return [Ask("trust", self.stamper.make(TrustQuery, t=now, subjects=list(self.neighbours)))]
 
     def closest_node(self, candidates: Iterable[int]) -> int | None:
@@ -334,20 +340,28 @@ class LocalMonitor:
         u_nodes = self.nodes_of(u)
         observed = max((self.tracker.node_average_refresh(v, now, self.node_window) for v in u_nodes),
                        default=0.0)
-        u_loop = plan_route(self.graph, u_nodes).length if len(u_nodes) > 1 else 0.0
+        u_loop = self._loop_length(u_nodes) if len(u_nodes) > 1 else 0.0
         u_speed = min(self.speed, u_loop / observed) if observed > 0 and u_loop > 0 else self.speed
         current = u_loop / u_speed if u_loop > 0 else 0.0
         best: tuple[float, float, int] | None = None
         for v in sorted(candidates):
-            mine_with = plan_route(self.graph, [*mine, v]).length / self.speed
+            mine_with = self._loop_length([*mine, v]) / self.speed
             rest = [n for n in u_nodes if n != v]
-            u_without = plan_route(self.graph, rest).length / u_speed if len(rest) > 1 else 0.0
+            u_without = self._loop_length(rest) / u_speed if len(rest) > 1 else 0.0
             key = (max(mine_with, u_without), mine_with, v)
             if key[0] < current and (best is None or key < best):  # only a move that lowers the max
                 best = key
         if best is None:
             self.counters["no_improving_node"] += 1
         return None if best is None else best[2]
+
+    def _loop_length(self, nodes: Iterable[int]) -> float:
+        """``plan_route(graph, nodes).length``, remembered per node set (planning sorts the nodes first)."""
+        key = frozenset(int(v) for v in nodes)
+        length = self._loop_cache.get(key)
+        if length is None:
+            length = self._loop_cache[key] = plan_route(self.graph, key).length
+        return length
 
     def on_trust_answer(self, msg: TrustAnswer, now: float) -> list[Action]:
         """Give back nodes of robots trusted again, then assist (or claim) the most untrusted neighbour."""
@@ -366,7 +380,10 @@ class LocalMonitor:
             return actions
         mine = set(self.my_nodes())
         candidates = [v for v in (u_entry.nodes or self.nodes_of(u)) if v not in mine]
-        v = self.choose_node(u, candidates, now)
+        # judged as at the query (not at the answer, which comes a network delay later): the same choice in
+        # every driver and at every time scale, unless a visit was heard in between
+        at = max(self._query_t, self._latest_visit) if self._query_t is not None else now
+        v = self.choose_node(u, candidates, at)
         if v is None:
             return actions
         if self.coordination == "first":

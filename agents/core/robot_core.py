@@ -139,6 +139,11 @@ class RobotCore:
         self.duration = float(scenario.duration_s)
         self._pose_dt = 1.0 / rc.pose_rate_hz if rc.pose_rate_hz > 0 else None
         self._pose_k = 0
+        #: Set by a driver in which nobody hears poses (the in-process one): pose samples are then no timer
+        #: events and no messages; the same samples are written to ``trajectory`` when the robot next runs
+        #: (before a message, or in time order with its next arrival), and still take their sequence numbers.
+        self.batch_poses = False
+        self.poses_batched = 0
         self.slowdowns: list[tuple[float, float]] = []
         self.assignment_version = -1
         self.owners: dict[int, str] = {}
@@ -151,6 +156,9 @@ class RobotCore:
         #: (t, max speed) of every speed change of a poor performer (and the start)
         self.speed_log: list[tuple[float, float]] = []
         self._ignored = 0
+        self._rejected = 0  # tasks, owner tables, answers naming a node or robot that is not in this run
+        self._node_set = frozenset(int(v) for v in graph.nodes)
+        self._team = frozenset(partition.robots())
         self._stale_acks = 0
         self.monitor: LocalMonitor | None = None
         if self.strategy == "local":
@@ -176,6 +184,7 @@ class RobotCore:
             "retransmissions": self.reliable.retransmissions,
             "given_up": self.reliable.given_up,
             "ignored": self._ignored,
+            "rejected": self._rejected,
             "stale_acks": self._stale_acks,
             "visits": len(self.visit_log),
             "outstanding": self.reliable.outstanding,
@@ -187,7 +196,9 @@ class RobotCore:
     def next_deadline(self) -> float | None:
         times = [self.reliable.next_deadline()]
         if self.started and not self.stopped:
-            times += [self.duration, self._next_pose_time()]
+            times.append(self.duration)
+            if not self.batch_poses:
+                times.append(self._next_pose_time())
             if self.leg is not None:
                 times.append(self.leg.arrival)
             if self.monitor is not None:
@@ -204,6 +215,8 @@ class RobotCore:
         return actions
 
     def on_message(self, msg: Any, now: float) -> list[Action]:
+        if self.batch_poses and self.started and not self.stopped:
+            self._batch_poses_before(min(now, self.duration))
         if isinstance(msg, RunStart):
             return self._on_run_start(msg, now)
         if isinstance(msg, RunStop):
@@ -222,6 +235,9 @@ class RobotCore:
         if isinstance(msg, (ReassignTask, ReturnAllTasks)):
             return self._on_task(msg, now)
         if isinstance(msg, Assignment):
+            if not self._known(msg):
+                self._rejected += 1  # an owner table naming nodes or robots of another run
+                return []
             if msg.version > self.assignment_version:
                 self.assignment_version = msg.version
                 self.owners = {int(v): r for v, r in msg.owners}
@@ -231,6 +247,9 @@ class RobotCore:
                 return self._to_monitor(msg, now)
             return []
         if isinstance(msg, (TrustAnswer, AssistGrant)):
+            if not self._known(msg):
+                self._rejected += 1  # names a robot or node that is not in this run
+                return []
             return self._to_monitor(msg, now)
         return []
 
@@ -302,9 +321,35 @@ class RobotCore:
             elif kind == 1:
                 actions += self.monitor.on_timer(t)  # type: ignore[union-attr]
                 self._apply_monitor_changes(t)
+            elif self.batch_poses:  # every sample before the next other event (which wins a tie), or to until
+                bound = min((e for e, k in events if k != 2), default=math.inf)
+                self._batch_poses_before(bound if bound <= until else until, inclusive=bound > until)
             else:
                 actions.append(self._emit_pose(t))
                 self._pose_k += 1
+
+    def _batch_poses_before(self, until: float, inclusive: bool = False) -> None:
+        """Record the pose samples before ``until`` (or at it) in batch mode; no arrival lies in between."""
+        if self._pose_dt is None:
+            return
+        t_start, dt, k0 = self.t_start, self._pose_dt, self._pose_k
+        times = []
+        k = k0
+        t = t_start + k * dt
+        while t < until or (inclusive and t == until):
+            times.append(t)
+            k += 1
+            t = t_start + k * dt
+        if not times:
+            return
+        if self.leg is not None:
+            self.trajectory += self.leg.sample(times)
+        else:
+            p = self.pose
+            self.trajectory += [(tk, p.x, p.y, p.theta) for tk in times]
+        self.stamper.skip(k - k0)  # the sequence numbers the pose messages would take
+        self.poses_batched += k - k0
+        self._pose_k = k
 
     def _emit_pose(self, t: float) -> Send:
         pose = self.leg.pose_at(t) if self.leg is not None else self.pose
@@ -392,6 +437,9 @@ class RobotCore:
         actions: list[Action] = [Send("ack", ack, to=msg.sender)]
         if not self.dedup.first_time(msg.sender, msg.seq):
             return actions
+        if not self._known(msg):
+            self._rejected += 1  # acknowledged (a retry could not succeed) but not applied
+            return actions
         me = self.robot_id
         changed = False
         if isinstance(msg, ReassignTask):
@@ -415,6 +463,23 @@ class RobotCore:
         if changed:
             self._resume(now)
         return actions
+
+    def _known(self, msg: Any) -> bool:
+        """False if a task, owner table, trust answer or grant names a node or robot that is not in this run."""
+        if isinstance(msg, ReassignTask):
+            robots, nodes = [msg.from_robot, msg.to_robot], [msg.node]
+        elif isinstance(msg, ReturnAllTasks):
+            robots, nodes = [msg.robot], list(msg.nodes)
+        elif isinstance(msg, Assignment):
+            robots, nodes = [r for _, r in msg.owners], [v for v, _ in msg.owners]
+        elif isinstance(msg, AssistGrant):
+            robots, nodes = [msg.assisted], [msg.node]
+        elif isinstance(msg, TrustAnswer):
+            robots = [e.robot for e in msg.entries] + [r for e in msg.entries for r in e.assisted_by]
+            nodes = [v for e in msg.entries for v in e.nodes]
+        else:
+            return True
+        return all(r in self._team for r in robots) and all(int(v) in self._node_set for v in nodes)
 
     def _add(self, node: int, now: float) -> bool:
         node = int(node)

@@ -18,11 +18,20 @@ Choices where the brief and the paper are silent (each is also noted where it is
   otherwise); a robot cannot observe itself.
 * The period tick runs at k * P (k = 1, 2, ...) up to ``duration_s``: trust rows, the team's M_k^R and the
   Assignment broadcast every tick, the central monitor (every strategy but local) from tick ``startup_grace_periods``
-  on; only ``central`` acts on its transitions. A late timer call runs one tick at ``now`` and counts the
-  ticks it skipped. Statistics are evaluated at ``max(now, latest accepted visit)``.
+  on; only ``central`` acts on its transitions. Under ``threshold`` the rule of ``authority/core/threshold.py``
+  (reference [10]) decides the transitions instead and the authority acts on them exactly as under central.
+  A late timer call runs one tick at ``now`` and counts the ticks it skipped. Statistics are evaluated at ``max(now, latest accepted visit)``.
 * Assist claims: "first" grants iff no other robot assists the claimed robot (a repeated claim by the holder
   is granted again); "none" always grants. Either way a granted claimant becomes an assistor at once.
   Trust queries are answered for any sender; assist claims only for team robots.
+* A robot whose process dies (the shell feeds ``RobotLost`` when its liveliness token disappears) is marked
+  failed, no longer judged nor a reference for thresholds, and messages outstanding to it are cancelled. Under
+  central, threshold and local its current nodes are re-partitioned at once among the live robots, minimising
+  the team's expected max refresh (``authority/core/failover.py``); each receiver gets ReassignTask(reason
+  "failed") and becomes an assistor of the dead robot (excused, as the paper excuses assistors). Local does the
+  same as central: Fig. 3 moves one node per assistor and gives it back when the owner is trusted again, which
+  never covers all of a dead robot's nodes; only the authority sees every token and holds the owner table.
+  Naive and all-perform patrol the initial partition by definition: nothing moves, the nodes' gaps grow.
 * A former assistor stays excused from negative observations (like an assistor) until its statistics hold
   no refresh interval that began before its release: every one of its window samples and every open gap of
   its current nodes must start after the release. Otherwise the k-visit window keeps the longer refresh of
@@ -34,12 +43,18 @@ from __future__ import annotations
 import logging
 import math
 from collections import Counter
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from authority.core.central_monitor import ReassignPlan, observe_period, plan_reassignment, still_tainted
+from authority.core.central_monitor import (
+    PeriodReport, ReassignPlan, estimate_speed, observe_period, plan_reassignment, still_tainted,
+)
+from authority.core.failover import FailoverPlan, failover_helpers, plan_failover
 from authority.core.records import (
     MonitorRow, ReassignmentRow, RunRecords, TeamRow, TransitionRow, TrustRow, build_summary,
 )
+from authority.core.reputation import ReporterCredibility
+from authority.core.threshold import ThresholdReport, ThresholdTrust
 from common.config import STRATEGIES
 from common.messages import (
     Ack, AssistClaim, AssistGrant, Assignment, AssistingNeighbour, ReassignTask, ReturnAllTasks, RunStart,
@@ -48,6 +63,7 @@ from common.messages import (
 from common.partition import robot_sort_key
 from common.protocol import Action, Send, Stamper
 from common.refresh import RefreshTracker
+from common.route import plan_route
 from common.reliable import Deduplicator, ReliableSender, RetryPolicy
 from common.trust import Transition, TrustError, TrustLedger, TrustParams
 
@@ -58,13 +74,23 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["AUTHORITY_ID", "ACTING_STRATEGIES", "AuthorityError", "AuthorityCore", "poor_performers"]
+__all__ = ["AUTHORITY_ID", "ACTING_STRATEGIES", "AuthorityError", "AuthorityCore", "RobotLost", "poor_performers"]
 
 AUTHORITY_ID = "authority"
 #: Strategies in which the central monitor reassigns tasks (in the others it only observes).
-ACTING_STRATEGIES = frozenset({"central"})
+ACTING_STRATEGIES = frozenset({"central", "threshold"})
 _RELIABLE = (VisitReport, TrustObservation, AssistingNeighbour)
 _WHERE = "authority/core/authority_core.py"
+#: Strategies in which a failed robot's nodes are re-partitioned among the live robots (naive and all-perform
+#: patrol the initial partition by definition: the failed robot's nodes stay uncovered).
+FAILOVER_STRATEGIES = ACTING_STRATEGIES | {"local"}
+
+
+@dataclass(frozen=True, slots=True)
+class RobotLost:
+    """Not a wire message: the shell saw ``robot``'s liveliness token disappear (fed via ``on_message``)."""
+
+    robot: str
 
 
 class AuthorityError(ValueError):
@@ -127,12 +153,16 @@ class AuthorityCore:
         t = scenario.trust
         params = TrustParams(eps=t.eps, theta_tau=t.theta_tau, theta_gamma=t.theta_gamma, recover_tau=t.recover_tau)
         self.ledger = TrustLedger(self.robots, params)
+        self.reporters = ReporterCredibility()  # used iff local.reporter_weighting
         self.speed = scenario.robots.speed
         expected = partition.expected_max_refresh(graph, {r: self.speed for r in self.robots})
         self.period = expected * mon.patrol_period_factor
         if not self.period > 0.0 or not math.isfinite(self.period):
             raise AuthorityError(f"{_WHERE}: patrol period P = {self.period!r}: every block has at most one node")
         self.poor = poor_performers(scenario, self.strategy)
+        # strategy "threshold": the baseline of reference [10] decides membership (authority/core/threshold.py);
+        # the beta model still observes (monitor.csv, trust.csv) but its transitions are neither noted nor acted on
+        self.threshold = ThresholdTrust(self.robots, ddof=mon.sigma_ddof) if self.strategy == "threshold" else None
         self.future_tolerance_s = future_tolerance_s
         self.dedup = Deduplicator()
         self.sender = ReliableSender(policy=retry or RetryPolicy())
@@ -140,6 +170,7 @@ class AuthorityCore:
         self.version = 0
         self.records = RunRecords(t0=0.0)
         self.plans: list[ReassignPlan] = []
+        self.threshold_reports: list[ThresholdReport] = []
         self.rejected: Counter[str] = Counter()
         self.counters: Counter[str] = Counter()
         self.ignored: Counter[str] = Counter()
@@ -149,6 +180,8 @@ class AuthorityCore:
         self._released: dict[str, float] = {}  # former assistor -> time of its last release
         self._start: RunStart | None = None
         self._awaiting: set[str] = set()
+        self.failed: dict[str, float] = {}  # robot -> sim time its process was found dead
+        self.failovers: list[FailoverPlan] = []
 
     # ------------------------------------------------------------------------------ state
     @property
@@ -183,6 +216,11 @@ class AuthorityCore:
         self._awaiting = set(self.robots)
         return [Send("control", self._start)]
 
+    @property
+    def run_start(self) -> RunStart | None:
+        """The announced RunStart (None before ``announce``)."""
+        return self._start
+
     def awaiting_start(self) -> set[str]:
         """Robots that have not acknowledged RunStart yet."""
         return set(self._awaiting)
@@ -196,6 +234,8 @@ class AuthorityCore:
 
     # ------------------------------------------------------------------------------ messages
     def on_message(self, msg: Any, now: float) -> list[Action]:
+        if isinstance(msg, RobotLost):
+            return self.on_robot_lost(msg.robot, now)
         sender = getattr(msg, "sender", None)
         if sender == AUTHORITY_ID:
             self.counters["own_echo"] += 1
@@ -243,14 +283,13 @@ class AuthorityCore:
             self.rejected["bad_time"] += 1
             return
         if msg.t < self.tracker.last_visit(msg.node):
-            self.counters["late_visits"] += 1  # logged against the visit before it, not fed to the tracker
-            self.records.add_visit(msg.t, msg.sender, msg.node)
-            return
+            self.counters["late_visits"] += 1  # inserted in time order by the tracker (common/refresh.py)
         self.tracker.record_visit(msg.node, msg.sender, msg.t)
         self.records.add_visit(msg.t, msg.sender, msg.node)
         self._latest = max(self._latest, msg.t)
 
     def _on_observation(self, msg: TrustObservation, now: float) -> None:
+        self.counters["observations_received"] += 1  # once per (sender, seq): duplicates never get here
         if self.strategy != "local":
             self.counters["observations_ignored_strategy"] += 1
             return
@@ -260,18 +299,33 @@ class AuthorityCore:
         if msg.subject == msg.sender:
             self.rejected["self_observation"] += 1
             return
+        if msg.subject in self.failed:
+            self.counters["observations_of_failed_ignored"] += 1  # a dead robot is not judged
+            return
         if not msg.positive and msg.subject in self.ledger.assistors():
             self.counters["assistor_negatives_ignored"] += 1  # paper: allow for an assistor's decreased performance
             return
         try:
+            weight = msg.weight
+            if self.scenario.local.reporter_weighting:  # trust-weighted reputation, authority/core/reputation.py
+                weight *= self._weigh_reporter(msg)
             change = self.ledger.observe(
-                msg.subject, msg.positive, weight=msg.weight, observer=msg.sender, dimension=msg.dimension
+                msg.subject, msg.positive, weight=weight, observer=msg.sender, dimension=msg.dimension
             )
         except TrustError:
             self.rejected["bad_observation"] += 1
             return
         if change is not None:
             self._note_transition(change, now, trust_row=True)
+
+    def _weigh_reporter(self, msg: TrustObservation) -> float:
+        """The reporter's credibility before this report, then its report judged against the others'."""
+        tau = lambda robot: self.ledger.record(robot).tau  # noqa: E731
+        weight = self.reporters.credibility(msg.sender, tau(msg.sender))
+        subject = self.ledger.record(msg.subject)
+        self.reporters.judge(msg.sender, msg.positive, subject.observers(),
+                             lambda o: subject.counts(observer=o, dimension=msg.dimension), tau)
+        return weight
 
     def _on_assisting(self, msg: AssistingNeighbour) -> None:
         if msg.assisted not in self._team:
@@ -377,6 +431,57 @@ class AuthorityCore:
         self.counters["assist_granted"] += 1
         return grant(True, msg.sender)
 
+    # ------------------------------------------------------------------------------ robot failure
+    def active_robots(self) -> list[str]:
+        """The team without the robots found dead, in team order."""
+        return [r for r in self.robots if r not in self.failed]
+
+    def on_robot_lost(self, robot: str, now: float) -> list[Action]:
+        """``robot``'s process died during the run (its liveliness token disappeared).
+
+        It is marked failed (never judged again, observations of it ignored), messages outstanding to it are
+        cancelled (counted in ``counters["cancelled_to_failed"]``), it stops assisting anyone, and under
+        central, threshold and local its current nodes are re-partitioned among the live robots
+        (``authority/core/failover.py``) with one ``ReassignTask(reason="failed")`` to each receiver; each
+        receiver becomes an assistor of the dead robot, so its longer refresh is not held against it (paper IV.D).
+        Under naive and all-perform nothing moves. Ignored before the run start and from ``duration_s`` on
+        (robots leave at the end), and for a robot already failed.
+        """
+        if robot not in self._team:
+            self.rejected["unknown_robot"] += 1
+            return []
+        if robot in self.failed or self._start is None or now >= self.scenario.duration_s:
+            self.counters["lost_ignored"] += 1
+            return []
+        self.failed[robot] = now
+        self.counters["robots_failed"] += 1
+        self._awaiting.discard(robot)
+        self.counters["cancelled_to_failed"] += self.sender.cancel(robot)
+        self.ledger.remove_assistor(robot)
+        logger.warning("%s lost at %.1f s", robot, now)
+        if self.strategy not in FAILOVER_STRATEGIES or not self.nodes_of(robot):
+            return [self._assignment(now)]
+        trusted = self.threshold.trusted() if self.threshold is not None else self.ledger.trusted()
+        live = self.active_robots()
+        helpers = failover_helpers(self.graph, self._owners, robot, live, trusted)
+        speeds = {h: self._observed_speed(h, now) for h in helpers}
+        plan = plan_failover(self.graph, self._owners, robot, helpers, speeds)
+        self.failovers.append(plan)
+        actions: list[Action] = []
+        for node, helper in plan.moves:
+            msg = self.stamper.make(ReassignTask, t=now, node=node, from_robot=robot, to_robot=helper, reason="failed")
+            actions.append(self.sender.track(Send("task", msg, to=helper), now))
+            self._move(node, helper, now, "failed")
+            self.ledger.add_assistor(helper, robot)
+        logger.warning("nodes of failed %s reassigned (%s): %s", robot, plan.method, plan.moves)
+        actions.append(self._assignment(now))
+        return actions
+
+    def _observed_speed(self, robot: str, now: float) -> float:
+        """The speed ``robot`` shows on its route (``estimate_speed``: length / M_k^r, at most nominal)."""
+        length = plan_route(self.graph, self.nodes_of(robot)).length
+        return estimate_speed(length, self.tracker.running_max(robot, max(now, self._latest)), self.speed)
+
     # ------------------------------------------------------------------------------ timer
     def on_timer(self, now: float) -> list[Action]:
         actions: list[Action] = []
@@ -398,7 +503,7 @@ class AuthorityCore:
         if self.strategy != "local" and self._tick >= mon.startup_grace_periods:
             report = observe_period(
                 self.tracker, self.ledger, at, self.period,
-                rho=mon.rho, ddof=mon.sigma_ddof, sigma_floor=mon.sigma_floor, robots=self.robots,
+                rho=mon.rho, ddof=mon.sigma_ddof, sigma_floor=mon.sigma_floor, robots=self.active_robots(),
                 excused=self._recently_released(),
             )
             for j in report.judgements:
@@ -407,7 +512,8 @@ class AuthorityCore:
                     theta_m=j.theta_m, theta_a=j.theta_a, observation=j.observation, excused=j.excused,
                     trusted=j.trusted,
                 ))
-            for change in report.transitions:
+            changes = report.transitions if self.threshold is None else self._threshold_changes(report)
+            for change in changes:
                 self._note_transition(change, now, trust_row=False)
                 if self.strategy in ACTING_STRATEGIES:
                     if change.to_trusted:
@@ -421,7 +527,9 @@ class AuthorityCore:
         return actions
 
     def _reassign(self, robot: str, max_refresh: float, now: float) -> list[Action]:
-        plan = plan_reassignment(self.graph, self._owners, robot, self.ledger.trusted(), max_refresh, self.speed)
+        trusted = self.ledger.trusted() if self.threshold is None else self.threshold.trusted()
+        trusted = frozenset(trusted) - frozenset(self.failed)
+        plan = plan_reassignment(self.graph, self._owners, robot, trusted, max_refresh, self.speed)
         self.plans.append(plan)
         self.counters[f"reassign_{plan.reason.replace(' ', '_')}"] += 1
         if plan.choice is None:
@@ -448,6 +556,15 @@ class AuthorityCore:
         return list(sends)
 
     # ------------------------------------------------------------------------------ helpers
+    def _threshold_changes(self, report: PeriodReport) -> list[Transition]:
+        """Strategy threshold: this period's membership changes by the rule, as ledger-style transitions."""
+        assert self.threshold is not None
+        m = {j.robot: j.max_refresh_s for j in report.judgements}
+        rule = self.threshold.update(m, excused=self.ledger.assistors() | self._recently_released())
+        self.threshold_reports.append(rule)
+        snaps = {s.robot: s for s in self.ledger.snapshots()}
+        return [Transition(c.robot, c.to_trusted, snaps[c.robot].tau, snaps[c.robot].gamma) for c in rule.transitions]
+
     def _recently_released(self) -> frozenset[str]:
         """Former assistors still tainted by their assisting time (the others are forgotten)."""
         for robot, released in list(self._released.items()):

@@ -182,7 +182,7 @@ def observe_period(
     """
     robots = list(ledger.robots if robots is None else robots)
     m, a = period_statistics(tracker, robots, now, period)
-    reference = ledger.trusted()
+    reference = ledger.trusted() & frozenset(robots)  # a robot left out (found dead) is no reference either
     theta_m = thresholds(m, reference, rho=rho, ddof=ddof, sigma_floor=sigma_floor)
     theta_a = thresholds(a, reference, rho=rho, ddof=ddof, sigma_floor=sigma_floor)
     assistors = ledger.assistors() | frozenset(excused)

@@ -226,7 +226,7 @@ def build_summary(core: AuthorityCore, now: float) -> dict[str, Any]:
     at ``now``), ``running_max_mean_s`` and ``running_max_std_s`` (mean and population std of the team's
     running max refresh M_k^R sampled at every period tick: the paper's bar chart), ``visits``, ``assignment_version``, ``robots`` (per id: ``nodes``, ``original_nodes``,
     ``max_refresh_s``, ``avg_refresh_s``, ``alpha``, ``beta``, ``tau``, ``gamma``, ``trusted``,
-    ``poor_performer``, ``assisting``, ``assisted_by``), ``reassignments`` (``t, node, from, to, reason``),
+    ``poor_performer``, ``assisting``, ``assisted_by``, ``failed``, ``failed_at`` (sim s, None if alive)), ``reassignments`` (``t, node, from, to, reason``),
     ``transitions`` (``t, robot, to_trusted, tau, gamma``) and ``counters`` (``rejected`` by reason,
     ``duplicates``, ``late_visits``, ``retransmissions``, ``given_up``, ``outstanding``, ``ignored`` by message
     type, and every other event counter of the core).
@@ -244,6 +244,7 @@ def build_summary(core: AuthorityCore, now: float) -> dict[str, Any]:
             "poor_performer": r in core.poor,
             "assisting": sorted(ledger.assisting(r), key=robot_sort_key),
             "assisted_by": sorted(ledger.assisted_by(r), key=robot_sort_key),
+            "failed": r in core.failed, "failed_at": core.failed.get(r),
         }
     counters: dict[str, Any] = {
         "rejected": dict(sorted(core.rejected.items())),

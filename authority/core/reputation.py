@@ -1,0 +1,87 @@
+"""Trust-weighted reputation (the paper's Section VI.A extension), pure: how much a reporter's word counts.
+
+With ``local.reporter_weighting`` on, the authority scales every observation's weight by its reporter's
+credibility ``c(r) = min(1, 2 tau_perf(r)) * min(1, 2 tau_report(r))``:
+
+- ``tau_perf(r)`` is the reporter's own expected trust (eq. 1) in the ledger: a robot that is itself
+  distrusted counts less -- the extension as the paper states it. A reporter at or above tau = 1/2 (the
+  paper's theta_tau) counts fully, below it in proportion (an untrusted poor performer at tau 0.05
+  counts 0.1);
+- ``tau_report(r) = (1 + agree) / (2 + agree + disagree)`` is the expected value of a Beta record of the
+  reporter's *reports*: each report is compared, when it arrives, with the consensus of the **other**
+  reporters about the same subject (each other reporter's share of positive evidence so far, averaged
+  with their credibility as weights); a report on the same side as the consensus (a positive one when
+  the consensus is >= 1/2) counts as an agreement, the opposite side as a disagreement, and a subject
+  nobody else reports on leaves the record unchanged.
+
+Why the second factor: a liar that patrols well keeps a high ``tau_perf`` (its neighbours honestly
+report it positive), so ``tau_perf`` alone cannot discount its lies; ``tau_report`` falls for a robot
+that contradicts everybody else (after n contradictions and no agreement its weight is 2 / (n + 2)).
+Why ``min(1, 2 x)``: both priors are 1/2, so plain products would start every reporter at weight 1/4
+and slow every detection; with the cap a team of honest, trusted reporters gets exactly the paper's
+unweighted model. Numbers for the museum are in ``tests/test_reporter_weighting.py``. The weight never
+reaches 0 (both factors are Beta means), so a lone reporter is still heard.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+
+__all__ = ["ReporterCredibility"]
+
+
+class ReporterCredibility:
+    """Agreement records of every reporter and the credibility they yield."""
+
+    def __init__(self) -> None:
+        self._agree: dict[str, float] = {}
+        self._disagree: dict[str, float] = {}
+
+    def report_trust(self, reporter: str) -> float:
+        """``tau_report``: the Beta(1 + agree, 1 + disagree) mean."""
+        a, d = self._agree.get(reporter, 0.0), self._disagree.get(reporter, 0.0)
+        return (1.0 + a) / (2.0 + a + d)
+
+    def credibility(self, reporter: str, tau_perf: float) -> float:
+        """``min(1, 2 tau_perf) * min(1, 2 tau_report)``, in (0, 1] whenever ``tau_perf`` is in (0, 1)."""
+        return min(1.0, 2.0 * tau_perf) * min(1.0, 2.0 * self.report_trust(reporter))
+
+    def judge(
+        self,
+        reporter: str,
+        positive: bool,
+        others: Iterable[str],
+        counts: Callable[[str], tuple[float, float]],
+        tau_perf: Callable[[str], float],
+    ) -> bool | None:
+        """Record whether one report agrees with the other reporters; returns the verdict (None: nobody else).
+
+        Args:
+            reporter: who sent the report.
+            positive: the report's sign.
+            others: every reporter of the same subject so far (the reporter itself is skipped).
+            counts: (positive, negative) evidence of one other reporter about the subject.
+            tau_perf: each reporter's own expected trust.
+        """
+        num = den = 0.0
+        for other in others:
+            if other == reporter:
+                continue
+            pos, neg = counts(other)
+            if pos + neg <= 0.0:
+                continue
+            c = self.credibility(other, tau_perf(other))
+            num += c * pos / (pos + neg)
+            den += c
+        if den <= 0.0:
+            return None
+        agrees = positive == (num / den >= 0.5)
+        book = self._agree if agrees else self._disagree
+        book[reporter] = book.get(reporter, 0.0) + 1.0
+        return agrees
+
+    def snapshot(self) -> dict[str, dict[str, float]]:
+        """Per reporter: agree, disagree and tau_report (for the run records)."""
+        names = sorted(set(self._agree) | set(self._disagree))
+        return {r: {"agree": self._agree.get(r, 0.0), "disagree": self._disagree.get(r, 0.0),
+                    "tau_report": self.report_trust(r)} for r in names}

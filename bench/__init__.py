@@ -1,0 +1,1 @@
+"""Benchmarks and sweeps (scripts, not timed tests)."""
