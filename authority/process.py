@@ -18,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from authority.core.authority_core import AuthorityCore, RobotLost
+from authority.core.authority_core import AuthorityCore, RobotBack, RobotLost
 from authority.storage import DB_NAME, AuthorityStore, DurableCore, replay
 from common import keys
 from common.clock import SimClock
@@ -51,6 +51,8 @@ class Roster:
         self.alive: set[str] = set()
         self.changed = asyncio.Event()
         self.on_lost = None  # called with the id of a robot found dead (set during the run)
+        self.on_back = None  # called with the id of a robot reported dead whose token came back
+        self.reported: set[str] = set()
         self.grace = grace
         self._gone: set[str] = set()
         self._suspects: set[str] = set()
@@ -74,6 +76,9 @@ class Roster:
                     self._gone.add(rid)
                 elif event.alive and self._suspects and len(self.alive) == 1:  # the link is back
                     self._checks.append(loop.call_later(self.grace, self._confirm_suspects))
+                if event.alive and rid in self.reported and self.on_back is not None:
+                    self.reported.discard(rid)
+                    self.on_back(rid)
         finally:
             for handle in self._checks:
                 handle.cancel()
@@ -87,13 +92,17 @@ class Roster:
             self._suspects |= missing
             return
         for rid in sorted(missing):
-            self.on_lost(rid)
+            self._report(rid)
+
+    def _report(self, rid: str) -> None:
+        self.reported.add(rid)
+        self.on_lost(rid)
 
     def _confirm_suspects(self) -> None:
         missing, self._suspects = self._suspects - self.alive, set()
         if self.on_lost is not None:
             for rid in sorted(missing):
-                self.on_lost(rid)
+                self._report(rid)
 
     async def wait(self, predicate, timeout: float) -> bool:
         deadline = time.monotonic() + timeout
@@ -156,12 +165,15 @@ async def run_authority(args: argparse.Namespace) -> int:
 
 async def _run(args, scenario, core: AuthorityCore, shell: CoreShell, roster: Roster) -> int:
     lost = lambda rid: shell.inbox.put_nowait(RobotLost(rid))  # noqa: E731 - a core input, in inbox order
+    roster.on_back = lambda rid: shell.inbox.put_nowait(RobotBack(rid))
     start = core.run_start
     if start is not None:  # resumed after the announcement: same epoch, no second RunStart
         shell.clock = SimClock(start.epoch_wall, start.time_scale)
         expected = roster.robots - set(core.failed)
         await roster.wait(lambda: roster.alive >= expected, args.resume_grace)
+        roster.reported |= set(core.failed)
         for rid in sorted(expected - roster.alive):  # died while the authority was away
+            roster.reported.add(rid)
             lost(rid)
         roster.on_lost = lost
     else:

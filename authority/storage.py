@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from authority.core.authority_core import AuthorityCore, RobotLost
+from authority.core.authority_core import AuthorityCore, RobotBack, RobotLost
 from common.messages import MessageDecodeError, decode, encode
 from common.protocol import Action
 
@@ -51,7 +51,7 @@ CREATE TABLE IF NOT EXISTS inputs (
     payload BLOB
 );
 """
-KINDS = ("announce", "message", "lost", "timer", "ask", "resend_start")
+KINDS = ("announce", "message", "lost", "back", "timer", "ask", "resend_start")
 
 
 class StorageError(ValueError):
@@ -151,6 +151,8 @@ class DurableCore:
     def on_message(self, msg: Any, now: float) -> list[Action]:
         if isinstance(msg, RobotLost):
             self.store.append("lost", now, msg.robot)
+        elif isinstance(msg, RobotBack):
+            self.store.append("back", now, msg.robot)
         else:
             self.store.append("message", now, None, encode(msg))
         return self.core.on_message(msg, now)
@@ -184,6 +186,8 @@ def replay(store: AuthorityStore, core: AuthorityCore) -> dict[str, int]:
                 core.on_message(decode(item.payload or b""), item.now)
             elif item.kind == "lost":
                 core.on_robot_lost(item.target or "", item.now)
+            elif item.kind == "back":
+                core.on_robot_back(item.target or "", item.now)
             elif item.kind == "timer":
                 core.on_timer(item.now)
             elif item.kind == "ask":

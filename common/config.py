@@ -84,6 +84,8 @@ class RobotsConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_o
     slowdown_rate_per_h: NonNeg = 0.0  # transient slowdowns of good robots (localization errors), per sim hour
     slowdown_factor: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = 0.5  # speed multiplier while slowed
     slowdown_duration_s: NonNeg = 60.0  # length of one slowdown (sim s)
+    task_apply_delay_s: NonNeg = 10.0  # a reassignment takes effect this long after it was decided (sim s)
+
 
 
 class MonitorConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
@@ -112,6 +114,8 @@ class LocalConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_on
 
     coordination: Literal["first", "none"] = "first"  # "first": assist only if no other neighbour does
     query_period_factor: Pos = 1.0  # robots query the trust authority every P * this
+    query_offset_periods: NonNeg = 0.25  # a robot's query comes this many P after its check ...
+    query_stagger_periods: NonNeg = 0.5  # ... plus rank/N * this many P (r1 first): a deterministic claim order
     reporter_weighting: bool = True  # weight observations by the reporter's trust (paper's extension, reputation.py)
     node_window_periods: Pos = 2.0  # A_k^v averages a neighbour node's refresh over the last n * P
     node_choice: Literal["best", "closest"] = "best"  # which node of the untrusted neighbour to take

@@ -19,14 +19,12 @@ What must agree, and the tolerances:
   of the poor performer's 230-250 s gap). Measured difference: 0.00 s (central, every run).
 * Nothing lost: every robot's reliable messages acknowledged, none given up.
 
-Local, known difference (LOCAL_RACE): which neighbour takes a node is a race in the real processes. Every
-robot checks and queries the authority at the same k P; whether a neighbour's query is answered before or
-after the observation that makes r3 untrusted depends on process scheduling, and with coordination
-"first" the first claim wins. The in-process driver answers queries after every observation of the
-instant (deploy/inprocess.py). So for local only the first trust transition (before anyone helps: the
-later ones depend on who helped) is asserted, and that the nodes go from r3 to one of its room
-neighbours; the full comparison is an expected failure that passes when the scheduling happens to
-agree (4 of 10 runs on this loaded 2-core machine; then the max refresh differed by 0.00 s).
+Local: with coordination "first" the first claim wins, so the claim order must not depend on the network.
+Each robot queries the authority P/4 after its own check (its observations have arrived by then) and
+robot k of N a further (k-1)/N x P/2 later (``local.query_offset_periods``, ``query_stagger_periods``):
+the robots ask one after another, several sim seconds apart, in both drivers, and the same neighbour
+wins. (Before the stagger, every robot asked at k P and the winner was whoever the scheduler favoured:
+4 of 10 runs agreed.)
 """
 
 from __future__ import annotations
@@ -43,8 +41,6 @@ from deploy.launcher import launch
 DURATION_S = 1200.0
 TIME_SCALE = 150.0
 SEED = 1
-LOCAL_RACE = ("local: which neighbour wins the assist claim depends on whether its trust query is answered "
-              "before the observations of the same check (process scheduling), see the module docstring")
 
 
 def scenario_for(strategy: str):
@@ -68,27 +64,9 @@ def test_the_scenario_exercises_the_strategy(pair) -> None:
     assert reference["reassignments"], f"{strategy}: nothing was reassigned in {DURATION_S:.0f} s"
 
 
-def test_multi_process_run_matches_the_in_process_reference(pair, request) -> None:
+def test_multi_process_run_matches_the_in_process_reference(pair) -> None:
     strategy, reference, multi = pair
-    if strategy == "local":
-        request.applymarker(pytest.mark.xfail(strict=False, reason=LOCAL_RACE))
     assert compare(reference, multi) == [], (strategy, time_offsets(reference, multi))
-
-
-def test_local_trust_agrees_and_the_helper_is_a_neighbour(pair) -> None:
-    """What the local strategy guarantees in spite of the claim race: the same trust, a neighbour helps."""
-    strategy, reference, multi = pair
-    if strategy != "local":
-        pytest.skip("central: covered exactly above")
-    # the first transition precedes any help; later ones depend on who helped (the race), so only the first
-    first = {key: reference[key] for key in ("patrol_period_s", "max_refresh_s")}
-    first.update(reassignments=[], transitions=reference["transitions"][:1])
-    other = {**first, "transitions": multi["transitions"][:1]}
-    assert compare(first, other) == []
-    neighbours_of_r3 = {"r1", "r2", "r5"}  # common/museum.py: room 3 borders rooms 1, 2 and 5
-    assert multi["reassignments"]
-    for move in multi["reassignments"]:
-        assert move["from"] == "r3" and move["to"] in neighbours_of_r3, move
 
 
 def test_nothing_was_lost(pair) -> None:

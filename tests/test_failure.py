@@ -13,11 +13,11 @@ import math
 import pytest
 
 from authority.core import AuthorityCore
-from authority.core.authority_core import RobotLost
+from authority.core.authority_core import RobotBack, RobotLost
 from authority.core.failover import failover_helpers, plan_failover
 from common.config import Scenario, default_scenario_path, load_scenario, override
 from common.keys import AUTHORITY_ID
-from common.messages import Ack, Assignment, ReassignTask, VisitReport
+from common.messages import Ack, Assignment, ReassignTask, ReturnAllTasks, VisitReport
 from common.museum import museum_graph
 from common.partition import room_partition
 from common.protocol import Send
@@ -135,6 +135,31 @@ def test_lost_robot_is_failed_and_its_nodes_reassigned(strategy: str) -> None:
     assert core.sender.outstanding == 0
     # a second report of the same loss changes nothing
     assert core.on_robot_lost("r6", 310.0) == []
+
+
+@pytest.mark.parametrize("strategy", ["central", "local"])
+def test_a_robot_back_from_the_dead_gets_its_nodes_back(strategy: str) -> None:
+    core = started_core(strategy)
+    core.on_robot_lost("r6", 300.0)
+    holders = {core.owners()[v] for v in PARTITION.blocks["r6"]}
+    actions = core.on_message(RobotBack("r6"), 400.0)
+    returns = [a for a in actions if isinstance(a.msg, ReturnAllTasks)]
+    assert {a.to for a in returns} == {"r6", *holders}
+    assert all(a.msg.robot == "r6" and sorted(a.msg.nodes) == sorted(PARTITION.blocks["r6"]) for a in returns)
+    assert core.nodes_of("r6") == sorted(PARTITION.blocks["r6"])
+    assert all(not set(core.nodes_of(h)) & set(PARTITION.blocks["r6"]) for h in holders)
+    summary = core.summary(400.0)
+    assert summary["robots"]["r6"]["failed"] is False
+    assert not core.ledger.assisted_by("r6")
+    assert core.on_robot_back("r6", 410.0) == []  # only a failed robot can come back
+
+
+def test_naive_robot_back_is_judged_again_and_nothing_moves() -> None:
+    core = started_core("naive")
+    core.on_robot_lost("r2", 200.0)
+    actions = core.on_robot_back("r2", 250.0)
+    assert [type(a.msg) for a in actions] == [Assignment]
+    assert "r2" in core.active_robots()
 
 
 def test_messages_outstanding_to_a_dead_robot_are_cancelled() -> None:

@@ -106,7 +106,8 @@ def run_checks(monitor: LocalMonitor, visits: list[VisitReport],
             monitor.on_message(visits[i], visits[i].t)  # a retransmitted copy is ignored
             i += 1
         actions = monitor.on_timer(deadline)
-        checks.append((deadline, actions, list(monitor.last_details)))
+        if monitor.last_check == deadline:  # a check (queries come at their own, later times)
+            checks.append((deadline, actions, list(monitor.last_details)))
     return checks
 
 
@@ -176,10 +177,27 @@ def test_observed_nodes_follow_the_assignment_table() -> None:
 def test_query_every_period_names_the_neighbours() -> None:
     monitor = make()
     monitor.start()
-    asks = [a for a in monitor.on_timer(2 * P) if isinstance(a, Ask)]
+    assert not [a for a in monitor.on_timer(2 * P) if isinstance(a, Ask)]  # the check comes first
+    query_at = 2 * P + 0.25 * P  # r1 is rank 0: only the offset, no stagger
+    assert monitor.next_deadline() == pytest.approx(query_at)
+    asks = [a for a in monitor.on_timer(query_at) if isinstance(a, Ask)]
     assert len(asks) == 1 and asks[0].target == "trust"
     assert isinstance(asks[0].msg, TrustQuery) and asks[0].msg.subjects == ["r3", "r8"]
     assert monitor.next_deadline() == pytest.approx(3 * P)
+
+
+def test_queries_are_staggered_by_robot_rank() -> None:
+    firsts = {}
+    for rank, robot in enumerate(f"r{i}" for i in range(1, 9)):
+        monitor = make(robot)
+        monitor.start()
+        monitor.on_timer(2 * P)  # the check
+        firsts[robot] = monitor.next_deadline()
+        assert firsts[robot] == pytest.approx(2 * P + P * (0.25 + 0.5 * rank / 8))
+    assert sorted(firsts, key=firsts.get) == [f"r{i}" for i in range(1, 9)]
+    flat = make("r5", **{"local.query_offset_periods": 0.0, "local.query_stagger_periods": 0.0})
+    flat.start()
+    assert flat.next_deadline() == pytest.approx(2 * P)  # check and query together, as in Fig. 3
 
 
 def entry(robot: str, tau: float, trusted: bool) -> TrustEntry:
@@ -219,7 +237,7 @@ def check_assist_actions(acts: list[Any], monitor: LocalMonitor, v: int) -> None
     assert isinstance(task, ReassignTask)
     assert (task.node, task.from_robot, task.to_robot, task.reason) == (v, "r3", "r1", "local")
     assert isinstance(note, AssistingNeighbour) and (note.assisted, note.node, note.active) == ("r3", v, True)
-    assert monitor.pop_route_changes() == [("add", v)]
+    assert [(c, n) for c, n, _ in monitor.pop_route_changes()] == [("add", v)]
     assert monitor.assisting == {"r3": v}
     assert monitor.reliable.outstanding_to("r3") == 1 and monitor.reliable.outstanding_to("authority") == 1
 
@@ -261,12 +279,13 @@ def test_trusted_again_returns_the_node() -> None:
     task, note = acts[0].msg, acts[1].msg
     assert (task.node, task.from_robot, task.to_robot, task.reason) == (v, "r1", "r3", "return")
     assert (note.assisted, note.node, note.active) == ("r3", v, False)
-    assert monitor.pop_route_changes() == [("remove", v)]
+    assert [(c, n) for c, n, _ in monitor.pop_route_changes()] == [("remove", v)]
     assert monitor.assisting == {}
 
 
 def test_robot_core_applies_local_assistance_to_its_route() -> None:
-    scenario = override(BASE, {"strategy": "local", "local.coordination": "none", "local.node_choice": "closest"})
+    scenario = override(BASE, {"strategy": "local", "local.coordination": "none", "local.node_choice": "closest",
+                               "robots.task_apply_delay_s": 0.0})  # the delay has its own test in test_robot_core
     core = RobotCore("r1", GRAPH, PARTITION, scenario)
     assert core.monitor is not None
     core.on_message(RunStart(sender="authority", seq=0, t=0.0, run_id="t", epoch_wall=0.0, time_scale=1.0,
@@ -450,7 +469,7 @@ def test_closest_still_takes_the_closest_node(me: str, doorway: int) -> None:
 
 
 def test_robot_core_adds_the_best_node() -> None:
-    scenario = override(BASE, {"strategy": "local", "local.coordination": "none"})
+    scenario = override(BASE, {"strategy": "local", "local.coordination": "none", "robots.task_apply_delay_s": 0.0})
     core = RobotCore("r5", GRAPH, PARTITION, scenario)
     core.on_message(RunStart(sender="authority", seq=0, t=0.0, run_id="t", epoch_wall=0.0, time_scale=1.0,
                              duration_s=3000.0, strategy="local"), 0.0)
@@ -461,3 +480,12 @@ def test_robot_core_adds_the_best_node() -> None:
     acts = core.on_message(answer(entry("r3", 0.1, False)), now)
     assert [a.channel for a in acts] == ["task", "assist"] and acts[0].msg.node == C3
     assert C3 in core.nodes and core.assignment_log[-1] == (now, C3, "add")
+
+
+def test_an_assist_is_stamped_with_the_query_time_not_the_answer_time() -> None:
+    monitor = make(coordination="none", node_choice="closest")
+    monitor.query(100.0)
+    acts = monitor.on_trust_answer(answer(entry("r3", 0.2, False)), 103.5)  # the answer took 3.5 s
+    task = next(a.msg for a in acts if isinstance(a.msg, ReassignTask))
+    assert task.t == 100.0
+    assert [t for _, _, t in monitor.pop_route_changes()] == [100.0]

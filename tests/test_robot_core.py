@@ -173,9 +173,26 @@ def test_duplicate_reassign_is_processed_once_but_acked_each_time() -> None:
     acks = core.on_message(msg, 1.0) + core.on_message(msg, 2.0)
     assert [a.channel for a in acks] == ["ack", "ack"]
     assert all((a.msg.of_sender, a.msg.of_seq) == ("authority", 10) and a.to == "authority" for a in acks)
-    assert core.assignment_log == [(1.0, 8, "add")]
+    drive(core, 10.0)  # decided at t = 0, takes effect after the 10 s apply delay
+    assert core.assignment_log == [(10.0, 8, "add")]
     assert core.counters["duplicates_ignored"] == 1
     assert sorted(core.nodes) == sorted(room_nodes(1) + [8])
+
+
+def test_a_reassignment_takes_effect_at_its_decision_time_plus_the_apply_delay() -> None:
+    core = started("r1", duration=2000.0)
+    drive(core, 103.0)
+    decided = ReassignTask(sender="authority", seq=7, t=100.0, node=8, from_robot="r3", to_robot="r1")
+    core.on_message(decided, 103.0)  # arrives 3 s after the decision
+    assert 8 not in core.nodes
+    assert core.next_deadline() <= 110.0
+    drive(core, 109.9)
+    assert 8 not in core.nodes
+    drive(core, 110.0)
+    assert 8 in core.nodes and core.assignment_log[-1] == (110.0, 8, "add")
+    late = ReassignTask(sender="authority", seq=8, t=100.0, node=9, from_robot="r3", to_robot="r1")
+    core.on_message(late, 120.0)  # past its effective time: applied on arrival
+    assert 9 in core.nodes and core.assignment_log[-1] == (120.0, 9, "add")
 
 
 def visited_between(core: RobotCore, t0: float, t1: float) -> set[int]:
@@ -206,7 +223,7 @@ def test_task_not_naming_me_is_acked_and_counted() -> None:
 
 
 def test_removed_target_leg_is_finished_and_visit_reported() -> None:
-    core = started("r1")
+    core = started("r1", task_apply_delay_s=0.0)  # applied on arrival of the message
     a, b, c, d = room_nodes(1)
     drive(core, 5.0)  # on the way A -> B (arrival at 10 s)
     assert core.target == b
@@ -229,7 +246,7 @@ def test_single_node_route_dwells_and_revisits() -> None:
 
 
 def test_empty_route_idles_then_resumes() -> None:
-    core = started("r1", duration=400.0)
+    core = started("r1", duration=400.0, task_apply_delay_s=0.0)
     a, b, c, d = room_nodes(1)
     core.on_message(task(ReturnAllTasks, 1, robot="r3", nodes=[a, b, c, d]), 0.0)
     drive(core, 200.0)

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from authority.core import AuthorityCore
-from authority.core.authority_core import RobotLost
+from authority.core.authority_core import RobotBack, RobotLost
 from authority.storage import AuthorityStore, DurableCore, StorageError, replay
 from common.config import default_scenario_path, load_scenario, override
 from common.keys import AUTHORITY_ID
@@ -86,6 +86,22 @@ def test_replay_includes_a_lost_robot(tmp_path: Path) -> None:
     rebuilt = fresh_core(run)
     assert replay(again, rebuilt)["lost"] == 1
     assert rebuilt.failed == {"r6": 250.0}
+    assert state(rebuilt) == state(durable.core)
+    again.close()
+
+
+def test_replay_includes_a_robot_that_came_back(tmp_path: Path) -> None:
+    run, store = durable_run(tmp_path, "central", 300.0)
+    run.run()
+    durable = run.authority
+    durable.on_message(RobotLost("r6"), 250.0)
+    durable.on_message(RobotBack("r6"), 280.0)
+    store.close()
+    again = AuthorityStore(tmp_path / "authority.db", run.run_id, resume=True)
+    rebuilt = fresh_core(run)
+    counts = replay(again, rebuilt)
+    assert counts["lost"] == 1 and counts["back"] == 1
+    assert rebuilt.failed == {} and rebuilt.owners() == durable.core.owners()
     assert state(rebuilt) == state(durable.core)
     again.close()
 

@@ -126,6 +126,12 @@ class LocalMonitor:
         if not math.isfinite(self.period) or self.period <= 0.0:
             raise LocalMonitorError(f"local_monitor.py: patrol period P must be > 0, got {self.period!r}")
         self.query_period = self.period * scenario.local.query_period_factor
+        # Queries come a little after the check (so this period's observations have reached the authority)
+        # and staggered by robot, so "first" coordination has the same winner whatever the network timing.
+        team = partition.robots()
+        rank = team.index(robot_id) if robot_id in team else 0
+        self.query_offset = self.period * (scenario.local.query_offset_periods
+                                           + scenario.local.query_stagger_periods * rank / max(1, len(team)))
         self.coordination = scenario.local.coordination
         self.tracker = RefreshTracker(graph.nodes, 0.0, mon.window_visits)
         self._dedup = Deduplicator()
@@ -139,7 +145,7 @@ class LocalMonitor:
         self._next_check: float | None = None
         self._next_query: float | None = None
         self._query_t: float | None = None  # sim time of my latest trust query
-        self._route_changes: list[tuple[str, int]] = []
+        self._route_changes: list[tuple[str, int, float]] = []  # (change, node, decision time)
         #: assisted robot -> the node I took from it
         self.assisting: dict[str, int] = {}
         #: assisted robot -> node of my outstanding AssistClaim
@@ -172,7 +178,7 @@ class LocalMonitor:
         self._started = True
         first = (self.scenario.monitor.startup_grace_periods + 1) * self.period
         self._next_check = first
-        self._next_query = first
+        self._next_query = first + self.query_offset
 
     def next_deadline(self) -> float | None:
         times = [t for t in (self._next_check, self._next_query) if t is not None]
@@ -411,10 +417,12 @@ class LocalMonitor:
     def _assist(self, u: str, v: int, now: float) -> list[Action]:
         self.assisting[u] = v
         self._overrides[v] = self.robot_id
-        self._route_changes.append(("add", v))
+        decided = self._decision_time(now)
+        self._route_changes.append(("add", v, decided))
         self.decisions.append((now, "assist", u, v))
-        task = self.stamper.make(ReassignTask, t=now, node=v, from_robot=u, to_robot=self.robot_id, reason="local")
-        note = self.stamper.make(AssistingNeighbour, t=now, assisted=u, node=v, active=True)
+        # stamped with the decision (query) time: both robots apply the move at that time + the apply delay
+        task = self.stamper.make(ReassignTask, t=decided, node=v, from_robot=u, to_robot=self.robot_id, reason="local")
+        note = self.stamper.make(AssistingNeighbour, t=decided, assisted=u, node=v, active=True)
         return [
             self.reliable.track(Send("task", task, to=u), now),
             self.reliable.track(Send("assist", note, to=AUTHORITY), now),
@@ -423,16 +431,21 @@ class LocalMonitor:
     def _give_back(self, u: str, now: float) -> list[Action]:
         v = self.assisting.pop(u)
         self._overrides[v] = u
-        self._route_changes.append(("remove", v))
+        decided = self._decision_time(now)
+        self._route_changes.append(("remove", v, decided))
         self.decisions.append((now, "return", u, v))
-        task = self.stamper.make(ReassignTask, t=now, node=v, from_robot=self.robot_id, to_robot=u, reason="return")
-        note = self.stamper.make(AssistingNeighbour, t=now, assisted=u, node=v, active=False)
+        task = self.stamper.make(ReassignTask, t=decided, node=v, from_robot=self.robot_id, to_robot=u, reason="return")
+        note = self.stamper.make(AssistingNeighbour, t=decided, assisted=u, node=v, active=False)
         return [
             self.reliable.track(Send("task", task, to=u), now),
             self.reliable.track(Send("assist", note, to=AUTHORITY), now),
         ]
 
-    def pop_route_changes(self) -> list[tuple[str, int]]:
-        """The ``("add" | "remove", node)`` changes to my route queued since the last call."""
+    def _decision_time(self, now: float) -> float:
+        """When the current assist decision was taken: the query it answers (not the network's arrival time)."""
+        return self._query_t if self._query_t is not None and self._query_t <= now else now
+
+    def pop_route_changes(self) -> list[tuple[str, int, float]]:
+        """The ``("add" | "remove", node, decision time)`` changes to my route queued since the last call."""
         changes, self._route_changes = self._route_changes, []
         return changes

@@ -40,6 +40,8 @@ Choices where the brief and the paper are silent:
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import logging
 import math
 import re
@@ -128,6 +130,9 @@ class RobotCore:
             self.route = plan_route(graph, block)
         self.stamper = Stamper(robot_id)
         self.reliable = ReliableSender(policy=retry or RetryPolicy())
+        self.apply_delay = float(scenario.robots.task_apply_delay_s)
+        self._pending: list[tuple[float, int, str, int]] = []  # (effective t, order, change, node)
+        self._pending_order = itertools.count()
         self.dedup = Deduplicator()
         self.node: int = self.route.order[0] if self.route.order else graph.nodes[0]
         self.pose = self._initial_pose()
@@ -201,6 +206,8 @@ class RobotCore:
                 times.append(self._next_pose_time())
             if self.leg is not None:
                 times.append(self.leg.arrival)
+            if self._pending:
+                times.append(self._pending[0][0])
             if self.monitor is not None:
                 times.append(self.monitor.next_deadline())
         return min((t for t in times if t is not None), default=None)
@@ -307,10 +314,12 @@ class RobotCore:
             events = []
             if self.leg is not None:
                 events.append((self.leg.arrival, 0))
+            if self._pending:
+                events.append((self._pending[0][0], 1))
             if self.monitor is not None and (tm := self.monitor.next_deadline()) is not None:
-                events.append((tm, 1))
+                events.append((tm, 2))
             if (tp := self._next_pose_time()) is not None:
-                events.append((tp, 2))
+                events.append((tp, 3))
             if not events:
                 return actions
             t, kind = min(events)
@@ -319,10 +328,12 @@ class RobotCore:
             if kind == 0:
                 actions += self._arrive(t)
             elif kind == 1:
+                self._apply_due_changes(t)
+            elif kind == 2:
                 actions += self.monitor.on_timer(t)  # type: ignore[union-attr]
                 self._apply_monitor_changes(t)
             elif self.batch_poses:  # every sample before the next other event (which wins a tie), or to until
-                bound = min((e for e, k in events if k != 2), default=math.inf)
+                bound = min((e for e, k in events if k != 3), default=math.inf)
                 self._batch_poses_before(bound if bound <= until else until, inclusive=bound > until)
             else:
                 actions.append(self._emit_pose(t))
@@ -444,19 +455,19 @@ class RobotCore:
         changed = False
         if isinstance(msg, ReassignTask):
             if msg.to_robot == me and msg.from_robot != me:
-                changed = self._add(msg.node, now)
+                changed = self._schedule("add", msg.node, msg.t, now)
             elif msg.from_robot == me and msg.to_robot != me:
-                changed = self._remove(msg.node, now)
+                changed = self._schedule("remove", msg.node, msg.t, now)
             else:
                 self._ignored += 1
                 return actions
         else:
             if msg.robot == me:
                 for v in msg.nodes:
-                    changed = self._add(v, now) or changed
+                    changed = self._schedule("add", v, msg.t, now) or changed
             elif any(v in self.route for v in msg.nodes):
                 for v in msg.nodes:
-                    changed = self._remove(v, now) or changed
+                    changed = self._schedule("remove", v, msg.t, now) or changed
             else:
                 self._ignored += 1
                 return actions
@@ -514,7 +525,27 @@ class RobotCore:
     def _apply_monitor_changes(self, now: float) -> None:
         assert self.monitor is not None
         changed = False
-        for change, node in self.monitor.pop_route_changes():
-            changed = (self._add(node, now) if change == "add" else self._remove(node, now)) or changed
+        for change, node, decided in self.monitor.pop_route_changes():
+            changed = self._schedule(change, node, decided, now) or changed
         if changed:
             self._resume(now)
+
+    def _schedule(self, change: str, node: int, decided: float, now: float) -> bool:
+        """Change the route at ``decided`` + the apply delay (at once if that is past); True if done now.
+
+        Every party of a reassignment applies it at the same sim time, whatever the network delay, so the
+        robots' paths (and the poor performer's speed draws) do not depend on message timing.
+        """
+        effective = decided + self.apply_delay
+        if effective <= now or not self.started:
+            return self._add(node, now) if change == "add" else self._remove(node, now)
+        heapq.heappush(self._pending, (effective, next(self._pending_order), change, int(node)))
+        return False
+
+    def _apply_due_changes(self, t: float) -> None:
+        changed = False
+        while self._pending and self._pending[0][0] <= t:
+            _, _, change, node = heapq.heappop(self._pending)
+            changed = (self._add(node, t) if change == "add" else self._remove(node, t)) or changed
+        if changed:
+            self._resume(t)

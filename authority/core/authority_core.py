@@ -74,7 +74,7 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["AUTHORITY_ID", "ACTING_STRATEGIES", "AuthorityError", "AuthorityCore", "RobotLost", "poor_performers"]
+__all__ = ["AUTHORITY_ID", "ACTING_STRATEGIES", "AuthorityError", "AuthorityCore", "RobotBack", "RobotLost", "poor_performers"]
 
 AUTHORITY_ID = "authority"
 #: Strategies in which the central monitor reassigns tasks (in the others it only observes).
@@ -89,6 +89,13 @@ FAILOVER_STRATEGIES = ACTING_STRATEGIES | {"local"}
 @dataclass(frozen=True, slots=True)
 class RobotLost:
     """Not a wire message: the shell saw ``robot``'s liveliness token disappear (fed via ``on_message``)."""
+
+    robot: str
+
+
+@dataclass(frozen=True, slots=True)
+class RobotBack:
+    """Not a wire message: the liveliness token of a robot declared failed came back (fed via ``on_message``)."""
 
     robot: str
 
@@ -236,6 +243,8 @@ class AuthorityCore:
     def on_message(self, msg: Any, now: float) -> list[Action]:
         if isinstance(msg, RobotLost):
             return self.on_robot_lost(msg.robot, now)
+        if isinstance(msg, RobotBack):
+            return self.on_robot_back(msg.robot, now)
         sender = getattr(msg, "sender", None)
         if sender == AUTHORITY_ID:
             self.counters["own_echo"] += 1
@@ -474,6 +483,25 @@ class AuthorityCore:
             self._move(node, helper, now, "failed")
             self.ledger.add_assistor(helper, robot)
         logger.warning("nodes of failed %s reassigned (%s): %s", robot, plan.method, plan.moves)
+        actions.append(self._assignment(now))
+        return actions
+
+    def on_robot_back(self, robot: str, now: float) -> list[Action]:
+        """A robot declared failed is alive again (a partition longer than the lease ended).
+
+        It was never told it had failed, so it kept patrolling its own nodes; it is judged again from now on
+        and, where its nodes were handed over, they return to it as on a return to trusted (ReturnAllTasks to
+        it and to the holders), so nobody patrols them twice.
+        """
+        if robot not in self.failed or now >= self.scenario.duration_s:
+            self.counters["back_ignored"] += 1
+            return []
+        del self.failed[robot]
+        self.counters["robots_back"] += 1
+        logger.warning("%s is back at %.1f s", robot, now)
+        actions: list[Action] = []
+        if any(self._owners.get(v) != robot for v in self._original[robot]):
+            actions.extend(self._return_all(robot, now))
         actions.append(self._assignment(now))
         return actions
 
