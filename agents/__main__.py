@@ -2,6 +2,6 @@
 
 import sys
 
-from agents.robot import main
+from trustpatrol.agents.process import main
 
 sys.exit(main())

@@ -2,6 +2,6 @@
 
 import sys
 
-from authority.process import main
+from trustpatrol.authority.process import main
 
 sys.exit(main())

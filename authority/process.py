@@ -18,19 +18,19 @@ import sys
 import time
 from pathlib import Path
 
-from authority.core.authority_core import AuthorityCore, RobotBack, RobotLost
-from authority.storage import DB_NAME, AuthorityStore, DurableCore, replay
-from common import keys
-from common.clock import SimClock
-from common.loss import LossModel
-from common.msgbus import MessageBus
-from common.reliable import RetryPolicy
-from common.runfiles import load_run_scenario
-from common.shell import CoreShell, install_stop_signals
-from common.world import build_world
-from deploy import results
+from trustpatrol.authority.core.authority_core import AuthorityCore, RobotBack, RobotLost
+from trustpatrol.authority.storage import DB_NAME, AuthorityStore, DurableCore, replay
+from trustpatrol.common.wire import keys
+from trustpatrol.common.runtime.sim_clock import SimClock
+from trustpatrol.common.wire.loss import LossModel
+from trustpatrol.common.runtime.message_bus import MessageBus
+from trustpatrol.common.wire.reliable import RetryPolicy
+from trustpatrol.common.runtime.run_files import load_run_scenario
+from trustpatrol.common.runtime.core_shell import CoreShell, install_stop_signals
+from trustpatrol.common.model.world import build_world
+from trustpatrol.common.runtime import run_files
 
-log = logging.getLogger("authority.process")
+log = logging.getLogger("trustpatrol.authority.process")
 
 START_RESEND_WALL_S = 0.2
 #: Wall seconds between a token's disappearance and the check whether its robot (or the router) is gone.
@@ -155,7 +155,7 @@ async def run_authority(args: argparse.Namespace) -> int:
             finally:
                 follower.cancel()
                 storage_info.update(appended=store.appended, append_s=store.commit_s, journal_mode=store.journal_mode)
-                results.write_authority(out, core, min(shell.now(), scenario.duration_s) if shell.clock else 0.0,
+                run_files.write_authority(out, core, min(shell.now(), scenario.duration_s) if shell.clock else 0.0,
                                         extra={"pid": os.getpid(), "bus": mbus.counters, "storage": storage_info,
                                                "wall_clock": {"epoch": shell.clock.epoch_wall if shell.clock else None}})
                 await shell.aclose()

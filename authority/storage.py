@@ -32,9 +32,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from authority.core.authority_core import AuthorityCore, RobotBack, RobotLost
-from common.messages import MessageDecodeError, decode, encode
-from common.protocol import Action
+from trustpatrol.authority.core.authority_core import AuthorityCore, RobotBack, RobotLost
+from trustpatrol.common.wire.messages import MessageDecodeError, decode, encode
+from trustpatrol.common.wire.contract import Action
 
 log = logging.getLogger(__name__)
 

@@ -32,8 +32,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from common.config import default_scenario_path, load_scenario, override
-from common.maps import grid_for_team
+from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+from trustpatrol.common.model.maps import grid_for_team
 
 SAMPLE_S = 0.25
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -63,8 +63,8 @@ def percentile(values: list[float], q: float) -> float:
 # ---------------------------------------------------------------------------------------------- in-process
 def one_inprocess(team: int, duration: float, strategy: str, folder: Path) -> dict[str, Any]:
     """One in-process run in this interpreter (called with ``--one``): its figures."""
-    from common.messages import TrustQuery
-    from deploy.inprocess import InProcessRun
+    from trustpatrol.common.wire.messages import TrustQuery
+    from trustpatrol.deploy.inprocess import InProcessRun
 
     scenario = scenario_for(team, duration, 1.0, folder, strategy)
     started = time.perf_counter()
@@ -144,16 +144,16 @@ def _role(pid: int) -> str:
     text = [a.decode(errors="replace") for a in args]
     if "authority" in text:
         return "authority"
-    if "deploy.router" in text:
+    if "trustpatrol.deploy.router" in text:
         return "router"
     return "robot" if "agents" in text else "other"
 
 
 async def _query_client(launch: Any, rtts: list[float], done: asyncio.Event) -> None:
     """Trust queries to the running authority, 20 per wall second, until the run ends."""
-    from common import keys
-    from common.bus import Bus
-    from common.messages import TrustQuery, encode
+    from trustpatrol.common.wire import keys
+    from trustpatrol.common.runtime.bus import Bus
+    from trustpatrol.common.wire.messages import TrustQuery, encode
 
     while "router" not in launch.children or not launch.children["router"].ready.is_set():
         if done.is_set():
@@ -176,7 +176,7 @@ async def _query_client(launch: Any, rtts: list[float], done: asyncio.Event) -> 
 
 
 async def _launch_with_client(scenario: Any, out: Path) -> tuple[dict[str, Any], list[float]]:
-    from deploy.launcher import Launch
+    from trustpatrol.deploy.launcher import Launch
 
     launch = Launch(scenario, out, echo=False)
     done = asyncio.Event()
@@ -193,7 +193,7 @@ async def _launch_with_client(scenario: Any, out: Path) -> tuple[dict[str, Any],
 def run_processes(team: int, duration: float, scale: float, strategy: str, folder: Path,
                   reference: dict[str, Any] | None) -> dict[str, Any]:
     """One multi-process run with its figures; a run that fails to start or end is a row that says so."""
-    from deploy.launcher import LaunchError
+    from trustpatrol.deploy.launcher import LaunchError
 
     try:
         return _run_processes(team, duration, scale, strategy, folder, reference)
@@ -205,7 +205,7 @@ def run_processes(team: int, duration: float, scale: float, strategy: str, folde
 
 def _run_processes(team: int, duration: float, scale: float, strategy: str, folder: Path,
                    reference: dict[str, Any] | None) -> dict[str, Any]:
-    from deploy.crosscheck import compare
+    from trustpatrol.deploy.crosscheck import compare
 
     scenario = scenario_for(team, duration, scale, folder, strategy)
     out = Path(tempfile.mkdtemp(prefix=f"mp-{team}-", dir=folder))

@@ -21,8 +21,8 @@ import time
 from collections import Counter
 from pathlib import Path
 
-from common.config import default_scenario_path, load_scenario, override
-from deploy.launcher import launch
+from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+from trustpatrol.deploy.launcher import launch
 
 LEVELS = (0.0, 0.1, 0.3, 0.5)
 COLUMNS = ("loss", "drops", "retrans", "dups", "given_up", "lost", "extra", "max_refresh_s", "running_max_s",

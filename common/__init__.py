@@ -1,1 +1,1 @@
-"""trustpatrol common package."""
+"""What every participant shares, in three layers: ``model`` (pure), ``wire`` (pure), ``runtime`` (I/O)."""

@@ -3,9 +3,11 @@
 FROM python:3.11-slim
 WORKDIR /app
 COPY pyproject.toml README.md ./
+COPY trustpatrol ./trustpatrol
 COPY agents ./agents
 COPY authority ./authority
 COPY common ./common
 COPY deploy ./deploy
+COPY experiments ./experiments
 RUN pip install --no-cache-dir .
 ENTRYPOINT ["python", "-m"]

@@ -26,47 +26,47 @@ services:
       context: ..
       dockerfile: deploy/Dockerfile
     depends_on: [router]
-    command: ["authority", "--router", "tcp/router:7447", "--run-id", "compose",
+    command: ["trustpatrol.authority", "--router", "tcp/router:7447", "--run-id", "compose",
               "--scenario", "/app/deploy/scenarios/museum.toml", "--out", "/results",
               "--start-timeout", "120"]
     volumes: ["../results:/results"]
 
   r1:
     <<: *robot
-    command: ["agents", "--id", "r1", "--router", "tcp/router:7447", "--run-id", "compose",
+    command: ["trustpatrol.agents", "--id", "r1", "--router", "tcp/router:7447", "--run-id", "compose",
               "--scenario", "/app/deploy/scenarios/museum.toml", "--out", "/results"]
 
   r2:
     <<: *robot
-    command: ["agents", "--id", "r2", "--router", "tcp/router:7447", "--run-id", "compose",
+    command: ["trustpatrol.agents", "--id", "r2", "--router", "tcp/router:7447", "--run-id", "compose",
               "--scenario", "/app/deploy/scenarios/museum.toml", "--out", "/results"]
 
   r3:
     <<: *robot
-    command: ["agents", "--id", "r3", "--router", "tcp/router:7447", "--run-id", "compose",
+    command: ["trustpatrol.agents", "--id", "r3", "--router", "tcp/router:7447", "--run-id", "compose",
               "--scenario", "/app/deploy/scenarios/museum.toml", "--out", "/results"]
 
   r4:
     <<: *robot
-    command: ["agents", "--id", "r4", "--router", "tcp/router:7447", "--run-id", "compose",
+    command: ["trustpatrol.agents", "--id", "r4", "--router", "tcp/router:7447", "--run-id", "compose",
               "--scenario", "/app/deploy/scenarios/museum.toml", "--out", "/results"]
 
   r5:
     <<: *robot
-    command: ["agents", "--id", "r5", "--router", "tcp/router:7447", "--run-id", "compose",
+    command: ["trustpatrol.agents", "--id", "r5", "--router", "tcp/router:7447", "--run-id", "compose",
               "--scenario", "/app/deploy/scenarios/museum.toml", "--out", "/results"]
 
   r6:
     <<: *robot
-    command: ["agents", "--id", "r6", "--router", "tcp/router:7447", "--run-id", "compose",
+    command: ["trustpatrol.agents", "--id", "r6", "--router", "tcp/router:7447", "--run-id", "compose",
               "--scenario", "/app/deploy/scenarios/museum.toml", "--out", "/results"]
 
   r7:
     <<: *robot
-    command: ["agents", "--id", "r7", "--router", "tcp/router:7447", "--run-id", "compose",
+    command: ["trustpatrol.agents", "--id", "r7", "--router", "tcp/router:7447", "--run-id", "compose",
               "--scenario", "/app/deploy/scenarios/museum.toml", "--out", "/results"]
 
   r8:
     <<: *robot
-    command: ["agents", "--id", "r8", "--router", "tcp/router:7447", "--run-id", "compose",
+    command: ["trustpatrol.agents", "--id", "r8", "--router", "tcp/router:7447", "--run-id", "compose",
               "--scenario", "/app/deploy/scenarios/museum.toml", "--out", "/results"]

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
-from common.keys import AUTHORITY_ID
-from common.protocol import Send
+from trustpatrol.common.wire.keys import AUTHORITY_ID
+from trustpatrol.common.wire.contract import Send
 
 
 def receivers(action: Send, robots: Iterable[str], *, local_monitors: bool) -> list[str]:

@@ -29,13 +29,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from agents.core.robot_core import RobotCore
-from authority.core.authority_core import AuthorityCore
-from common.config import Scenario
-from common.keys import AUTHORITY_ID
-from common.protocol import Ask
-from common.world import World, build_world
-from deploy.delivery import receivers
+from trustpatrol.agents.core.robot_core import RobotCore
+from trustpatrol.authority.core.authority_core import AuthorityCore
+from trustpatrol.common.model.config import Scenario
+from trustpatrol.common.wire.keys import AUTHORITY_ID
+from trustpatrol.common.wire.contract import Ask
+from trustpatrol.common.model.world import World, build_world
+from trustpatrol.deploy.delivery import receivers
 
 log = logging.getLogger(__name__)
 
@@ -179,15 +179,16 @@ class InProcessRun:
 
     def write(self, out: Path) -> dict[str, Any]:
         """Write the same result files as a multi-process run; returns the summary."""
-        from deploy import results
+        from trustpatrol.common.runtime import run_files
+        from trustpatrol.deploy import summary
 
         out.mkdir(parents=True, exist_ok=True)
         pid = os.getpid()
-        results.write_authority(out, self.authority, self.now)
+        run_files.write_authority(out, self.authority, self.now)
         for robot in self.robots.values():
-            results.write_robot(out, robot, pid=pid, bus_counters={})
+            run_files.write_robot(out, robot, pid=pid, bus_counters={})
         meta = {"driver": "inprocess", "run_id": self.run_id, "wall_s": self.wall_s,
                 "time_scale": None, "seed": self.scenario.seed, "duration_s": self.scenario.duration_s,
                 "messages": {"published": self.published,
                              "received": self.counters["delivered"], "malformed": 0}}
-        return results.merge_summary(out, meta)
+        return summary.merge_summary(out, meta)

@@ -24,10 +24,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from common.config import Scenario
-from common.runfiles import write_run_scenario
-from common.world import robot_ids
-from deploy import results
+from trustpatrol.common.model.config import Scenario
+from trustpatrol.common.runtime.run_files import write_run_scenario
+from trustpatrol.common.model.world import robot_ids
+from trustpatrol.deploy import summary
 
 log = logging.getLogger(__name__)
 
@@ -139,7 +139,7 @@ class Launch:
     children: dict[str, Child] = field(default_factory=dict)
     #: One Zenoh login per process and router access control (deploy/security.py); embedded router only.
     secure: bool = False
-    #: Extra environment for every child (e.g. common.bus.LEASE_ENV).
+    #: Extra environment for every child (e.g. common.runtime.bus.LEASE_ENV).
     env: dict[str, str] = field(default_factory=dict)
     #: An argv prefix per child name, e.g. ``{"r3": ["ip", "netns", "exec", "ns1"]}``.
     wrap: dict[str, list[str]] = field(default_factory=dict)
@@ -152,7 +152,7 @@ class Launch:
         """Spawn child ``name`` (its wrap prefix, the extra env, its login in a secure run)."""
         env = dict(self.env)
         if self._security is not None and name in self._security.logins:
-            from common.bus import CREDENTIALS_ENV
+            from trustpatrol.common.runtime.bus import CREDENTIALS_ENV
 
             env[CREDENTIALS_ENV] = str(self._security.logins[name])
         argv = [*self.wrap.get(name, []), *self._python(module, *args)]
@@ -167,7 +167,7 @@ class Launch:
             if self.router:
                 raise LaunchError("--secure needs the embedded router (it loads the run's logins and access "
                                   "control); an external router must be configured with deploy/security.py")
-            from deploy.security import prepare
+            from trustpatrol.deploy.security import prepare
 
             self._security = prepare(Path(tempfile.mkdtemp(prefix="trustpatrol-secure-")), self.run_id,
                                      robot_ids(self.scenario.robots.count))
@@ -175,12 +175,12 @@ class Launch:
             endpoint = self.router or await self._start_router()
             common = ["--router", endpoint, "--run-id", self.run_id, "--scenario", str(scenario_path),
                       "--out", str(self.out)]
-            authority = await self._spawn("authority", "authority", *common)
+            authority = await self._spawn("authority", "trustpatrol.authority", *common)
             self.children["authority"] = authority
             await wait_ready([authority], READY_TIMEOUT_S)
             robots = robot_ids(self.scenario.robots.count)
             for rid in robots:
-                self.children[rid] = await self._spawn(rid, "agents", "--id", rid, *common)
+                self.children[rid] = await self._spawn(rid, "trustpatrol.agents", "--id", rid, *common)
             await wait_ready([self.children[r] for r in robots], READY_TIMEOUT_S)
             await self._watch(authority, robots)
         finally:
@@ -194,13 +194,13 @@ class Launch:
                 "duration_s": self.scenario.duration_s, "time_scale": self.scenario.time_scale,
                 "router": self.router or "embedded", "secure": self.secure, "processes": {
                     name: {"pid": c.pid, "exit_code": c.proc.returncode} for name, c in self.children.items()}}
-        return results.merge_summary(self.out, meta)
+        return summary.merge_summary(self.out, meta)
 
     async def _start_router(self) -> str:
         for _attempt in range(3):
             endpoint = f"tcp/127.0.0.1:{free_port()}"
             extra = self._security.router_args() if self._security is not None else []
-            child = await self._spawn("router", "deploy.router", "--listen", endpoint, *extra)
+            child = await self._spawn("router", "trustpatrol.deploy.router", "--listen", endpoint, *extra)
             try:
                 await wait_ready([child], READY_TIMEOUT_S)
             except LaunchError as err:  # the port was taken between our probe and its bind

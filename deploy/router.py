@@ -19,7 +19,7 @@ import sys
 
 import zenoh
 
-from common.bus import zenoh_config
+from trustpatrol.common.runtime.bus import zenoh_config
 
 log = logging.getLogger(__name__)
 

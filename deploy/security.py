@@ -7,14 +7,14 @@ folder (mode 0700, removed after the run):
   process id (``r1``..``rN``, ``authority``), the password 24 random URL-safe characters
   (``secrets``), so a process without its file cannot log in at all;
 - ``<id>.login``: that process's own ``user:password`` (mode 0600). The launcher names it in the
-  child's ``$TRUSTPATROL_ZENOH_CREDENTIALS`` and :func:`common.bus.zenoh_config` logs in with it, so
+  child's ``$TRUSTPATROL_ZENOH_CREDENTIALS`` and :func:`common.runtime.bus.zenoh_config` logs in with it, so
   no password appears on a command line;
 - ``router.json5``: the router's ``access_control`` (:func:`access_control`), loaded with
   ``python -m deploy.router --config router.json5 --usrpwd usrpwd.txt``.
 
 The rules (default deny, enforced by the router on what it *receives* from each client):
 
-- robot ``rN`` may put only under :func:`common.keys.sender_scope` ``(run, rN)`` and declare only
+- robot ``rN`` may put only under :func:`common.wire.keys.sender_scope` ``(run, rN)`` and declare only
   the liveliness token ``alive/rN``; it may subscribe to the authority's broadcasts, to directed
   messages to itself and to every robot's visits (local monitor), and query ``authority/trust|assist``;
 - the authority may put only under ``from/authority/**``, declare the queryables ``authority/*`` and
@@ -38,7 +38,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from common import keys
+from trustpatrol.common.wire import keys
 
 __all__ = ["SecurityFiles", "access_control", "prepare"]
 

@@ -13,7 +13,7 @@ __all__ = ["add_commands", "cmd_experiment", "cmd_plot"]
 
 
 def _strategies(text: str) -> list[str]:
-    from common.config import STRATEGIES
+    from trustpatrol.common.model.config import STRATEGIES
 
     names = [s.strip() for s in text.replace(" ", ",").split(",") if s.strip()]
     bad = [s for s in names if s not in STRATEGIES]
@@ -25,7 +25,7 @@ def _strategies(text: str) -> list[str]:
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Add ``experiment`` and ``plot`` to the ``trustpatrol`` sub-command parser."""
-    from experiments.runner import DEFAULT_STRATEGIES
+    from trustpatrol.experiments.runner import DEFAULT_STRATEGIES
 
     exp = sub.add_parser("experiment", help="the paper's Section V-VI: every strategy x trials, results.csv, "
                                             "summary.md and figures")
@@ -55,9 +55,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
-    from common.config import default_scenario_path, load_scenario, override
-    from deploy.cli import CliError
-    from experiments.runner import run_experiment
+    from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+    from trustpatrol.cli import CliError
+    from trustpatrol.experiments.runner import run_experiment
 
     out = Path(args.out)
     if out.exists() and any(out.iterdir()) and not args.force:
@@ -88,8 +88,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from deploy.cli import CliError
-    from experiments.figures import plot_path
+    from trustpatrol.cli import CliError
+    from trustpatrol.experiments.figures import plot_path
 
     try:
         paths = plot_path(Path(args.folder))

@@ -31,11 +31,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
-from common.config import default_scenario_path, load_scenario, override  # noqa: E402
-from common.partition import robot_sort_key  # noqa: E402
-from common.runfiles import load_run_scenario  # noqa: E402
-from common.world import build_world  # noqa: E402
-from experiments import stats  # noqa: E402
+from trustpatrol.common.model.config import default_scenario_path, load_scenario, override  # noqa: E402
+from trustpatrol.common.model.partition import robot_sort_key  # noqa: E402
+from trustpatrol.common.runtime.run_files import load_run_scenario  # noqa: E402
+from trustpatrol.common.model.world import build_world  # noqa: E402
+from trustpatrol.experiments import stats  # noqa: E402
 
 log = logging.getLogger(__name__)
 

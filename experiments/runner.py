@@ -12,7 +12,7 @@ Layout of an experiment folder::
 
 Seeds: trial k (1-based) of every strategy uses ``seed + k - 1`` (``deploy/scenarios/museum.toml``: run i of
 a sweep uses seed + i), so the strategies of one trial share their random draws (paired comparisons), and
-the noisy runs of a trial share them too. Runs go through ``deploy.cli.execute_run``; with ``jobs > 1`` a
+the noisy runs of a trial share them too. Runs go through ``cli.execute_run``; with ``jobs > 1`` a
 process pool runs that many at once (each real-process run starts its own router on a free port).
 """
 
@@ -30,8 +30,8 @@ from typing import Any, TextIO
 
 import msgspec
 
-from common.config import Scenario, override
-from experiments import stats
+from trustpatrol.common.model.config import Scenario, override
+from trustpatrol.experiments import stats
 
 log = logging.getLogger(__name__)
 
@@ -87,7 +87,7 @@ def scenario_for(base: Scenario, spec: RunSpec, noise: dict[str, float] | None =
 def _keep_scenario(folder: Path, scenario: Scenario) -> None:
     """Write ``scenario.json`` into a run folder that lacks it (the in-process driver does not write one)."""
     if not (folder / "scenario.json").exists():
-        from common.runfiles import write_run_scenario
+        from trustpatrol.common.runtime.run_files import write_run_scenario
 
         write_run_scenario(folder / "scenario.json", scenario)
 
@@ -98,7 +98,7 @@ def execute_spec(job: dict[str, Any]) -> dict[str, Any]:
     ``job`` is plain data (picklable): ``spec`` (RunSpec fields), ``scenario`` (JSON bytes of the run's
     scenario), ``out`` (experiment folder), ``driver``, ``twin`` (also run the in-process twin).
     """
-    from deploy.cli import execute_run
+    from trustpatrol.cli import execute_run
 
     if not log.isEnabledFor(logging.DEBUG):  # the cores' INFO lines would tear the progress bar apart
         for name in ("agents", "authority", "common", "deploy"):
@@ -127,7 +127,7 @@ def execute_spec(job: dict[str, Any]) -> dict[str, Any]:
                    driver=job["driver"], folder=spec.folder, error=error)
         result["row"] = row
     if job["twin"] and job["driver"] != "inprocess":
-        from deploy.inprocess import InProcessRun
+        from trustpatrol.deploy.inprocess import InProcessRun
 
         folder = out / "twins" / spec.folder
         summary = InProcessRun(scenario).run().write(folder)
@@ -246,7 +246,7 @@ def run_experiment(
     md = stats.render_summary(rows, twin_rows, meta)
     (out / "summary.md").write_text(md)
     if figures:
-        from experiments.figures import plot_experiment
+        from trustpatrol.experiments.figures import plot_experiment
 
         try:
             plot_experiment(out)

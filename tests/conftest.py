@@ -75,7 +75,7 @@ def start_router(port: int | None = None, *, attempts: int = 3) -> RouterProcess
         fd, err_name = tempfile.mkstemp(prefix="router-", suffix=".stderr")
         with os.fdopen(fd, "w") as err:
             proc = subprocess.Popen(
-                [sys.executable, "-m", "deploy.router", "--listen", endpoint],
+                [sys.executable, "-m", "trustpatrol.deploy.router", "--listen", endpoint],
                 cwd=REPO,
                 stdout=subprocess.PIPE,
                 stderr=err,

@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from authority.core import AuthorityCore, AuthorityError
-from authority.core.records import TRUST_COLUMNS, VISIT_COLUMNS, to_csv_rows
-from common.config import LocalConfig, Scenario
-from common.messages import (
+from trustpatrol.authority.core import AuthorityCore, AuthorityError
+from trustpatrol.authority.core.records import TRUST_COLUMNS, VISIT_COLUMNS, to_csv_rows
+from trustpatrol.common.model.config import LocalConfig, Scenario
+from trustpatrol.common.wire.messages import (
     Ack,
     Assignment,
     AssistClaim,
@@ -33,9 +33,9 @@ from common.messages import (
     TrustQuery,
     VisitReport,
 )
-from common.museum import ROOM_GRID, museum_graph, room_nodes
-from common.partition import cyclic_partition, room_partition
-from common.protocol import Send, Stamper
+from trustpatrol.common.model.museum import ROOM_GRID, museum_graph, room_nodes
+from trustpatrol.common.model.partition import cyclic_partition, room_partition
+from trustpatrol.common.wire.contract import Send, Stamper
 
 GRAPH = museum_graph()
 PARTITION = room_partition(GRAPH)

@@ -16,9 +16,9 @@ import time
 
 import pytest
 
-from common import keys
-from common.bus import Bus, BusClosed, LivelinessEvent, Reply, Sample, zenoh_config
-from common.clock import SimClock
+from trustpatrol.common.wire import keys
+from trustpatrol.common.runtime.bus import Bus, BusClosed, LivelinessEvent, Reply, Sample, zenoh_config
+from trustpatrol.common.runtime.sim_clock import SimClock
 
 T = 5.0  # seconds: generous bound for any single condition on loopback
 RUN = "run1"
@@ -146,7 +146,7 @@ def test_router_prints_ready_and_exits_0_on_sigint(router_factory) -> None:
 def test_router_bad_arguments_exit_2() -> None:
     for args in ([], ["--listen", "not-an-endpoint"], ["--bogus"]):
         proc = subprocess.run(
-            [sys.executable, "-m", "deploy.router", *args], capture_output=True, text=True, timeout=30
+            [sys.executable, "-m", "trustpatrol.deploy.router", *args], capture_output=True, text=True, timeout=30
         )
         assert proc.returncode == 2, (args, proc.stderr)
         assert proc.stdout == ""
@@ -168,8 +168,8 @@ def test_zenoh_config_keys() -> None:
 
 
 async def test_pubsub_round_trip_of_typed_messages(router: str) -> None:
-    from common.messages import VisitReport
-    from common.msgbus import MessageBus
+    from trustpatrol.common.wire.messages import VisitReport
+    from trustpatrol.common.runtime.message_bus import MessageBus
 
     async with MessageBus.open([router], name="r1") as a, MessageBus.open([router], name="authority") as b:
         sub = b.subscribe(keys.all_from(RUN, "visit"))
@@ -255,7 +255,7 @@ async def test_queryable_handler_that_raises_is_counted_and_survives(router: str
 
         qable = b.queryable(keys.assist_claim(RUN), claim)
         assert await a.wait_for_queryables(keys.assist_claim(RUN), T)
-        with caplog.at_level(logging.ERROR, logger="common.bus"):
+        with caplog.at_level(logging.ERROR, logger="trustpatrol.common.runtime.bus"):
             start = time.monotonic()
             replies = await a.query(keys.assist_claim(RUN), b"boom", timeout=T)
             assert time.monotonic() - start < T / 2
@@ -296,9 +296,9 @@ async def test_token_undeclare_is_reported(router: str) -> None:
 
 
 async def test_malformed_and_sender_mismatch_are_counted_and_skipped(router: str, caplog) -> None:
-    from common import messages
-    from common.messages import VisitReport
-    from common.msgbus import MessageBus
+    from trustpatrol.common.wire import messages
+    from trustpatrol.common.wire.messages import VisitReport
+    from trustpatrol.common.runtime.message_bus import MessageBus
 
     garbage = [random.Random(seed).randbytes(24) for seed in (1, 2)]
     reasons = []
@@ -310,7 +310,7 @@ async def test_malformed_and_sender_mismatch_are_counted_and_skipped(router: str
     async with Bus.open([router], name="raw") as raw, MessageBus.open([router], name="authority") as b:
         sub = b.subscribe(keys.run_all(RUN))
         assert await raw.wait_for_subscribers(keys.visit(RUN, "r1"), T)
-        with caplog.at_level(logging.WARNING, logger="common.msgbus"):
+        with caplog.at_level(logging.WARNING, logger="trustpatrol.common.runtime.message_bus"):
             for data in garbage:
                 await raw.publish(keys.visit(RUN, "r1"), data)
             impostor = VisitReport(sender="r2", seq=0, t=0.0, node=1)
@@ -326,7 +326,7 @@ async def test_malformed_and_sender_mismatch_are_counted_and_skipped(router: str
         c = b.counters
         assert c["malformed_by_reason"] == expected
         assert c["malformed"] == 4 and c["received"] == 1
-        warnings = [r for r in caplog.records if r.name == "common.msgbus" and r.levelno == logging.WARNING]
+        warnings = [r for r in caplog.records if r.name == "trustpatrol.common.runtime.message_bus" and r.levelno == logging.WARNING]
         assert len(warnings) == len(expected)  # once per reason
         # and the subscription keeps delivering
         again = VisitReport(sender="r1", seq=8, t=2.0, node=0)

@@ -7,7 +7,7 @@ import math
 import networkx
 import pytest
 
-from authority.core.central_monitor import (
+from trustpatrol.authority.core.central_monitor import (
     Candidate,
     estimate_speed,
     judge,
@@ -16,9 +16,9 @@ from authority.core.central_monitor import (
     plan_reassignment,
     thresholds,
 )
-from common.graph import PatrolGraph
-from common.refresh import RefreshTracker
-from common.trust import TrustLedger
+from trustpatrol.common.model.graph import PatrolGraph
+from trustpatrol.common.model.refresh import RefreshTracker
+from trustpatrol.common.model.trust import TrustLedger
 
 
 def line_graph(n: int) -> PatrolGraph:

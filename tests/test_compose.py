@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from agents.robot import parse_args as robot_args
-from authority.process import parse_args as authority_args
+from trustpatrol.agents.process import parse_args as robot_args
+from trustpatrol.authority.process import parse_args as authority_args
 
 REPO = Path(__file__).resolve().parents[1]
 COMPOSE = REPO / "deploy" / "compose.yaml"
@@ -32,7 +32,7 @@ def test_every_command_is_accepted_by_its_process() -> None:
     assert args.router == "tcp/router:7447"
     for i in range(1, 9):
         command = services[f"r{i}"]["command"]
-        assert command[0] == "agents"
+        assert command[0] == "trustpatrol.agents"
         parsed = robot_args(command[1:])
         assert parsed.id == f"r{i}" and parsed.run_id == args.run_id
         scenario = Path(parsed.scenario.replace("/app/", str(REPO) + "/"))

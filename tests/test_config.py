@@ -8,7 +8,7 @@ from pathlib import Path
 import msgspec
 import pytest
 
-from common.config import (
+from trustpatrol.common.model.config import (
     ConfigError,
     RobotsConfig,
     Scenario,

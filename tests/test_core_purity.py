@@ -8,10 +8,10 @@ import sys
 import pytest
 
 CORE_MODULES = [
-    "common.graph", "common.museum", "common.partition", "common.route", "common.refresh", "common.trust",
-    "common.messages", "common.config", "common.protocol", "common.reliable", "common.world",
-    "agents.core.kinematics", "agents.core.robot_core", "agents.core.local_monitor",
-    "authority.core.authority_core", "authority.core.central_monitor", "authority.core.records",
+    "trustpatrol.common.model.graph", "trustpatrol.common.model.museum", "trustpatrol.common.model.partition", "trustpatrol.common.model.route", "trustpatrol.common.model.refresh", "trustpatrol.common.model.trust",
+    "trustpatrol.common.wire.messages", "trustpatrol.common.model.config", "trustpatrol.common.wire.contract", "trustpatrol.common.wire.reliable", "trustpatrol.common.model.world",
+    "trustpatrol.agents.core.kinematics", "trustpatrol.agents.core.robot_core", "trustpatrol.agents.core.local_monitor",
+    "trustpatrol.authority.core.authority_core", "trustpatrol.authority.core.central_monitor", "trustpatrol.authority.core.records",
 ]
 
 
@@ -25,7 +25,7 @@ def test_core_module_imports_neither_zenoh_nor_asyncio(module: str) -> None:
 
 
 def test_the_probe_would_notice_an_impure_module() -> None:
-    probe = ("import sys, importlib; importlib.import_module('common.bus'); "
+    probe = ("import sys, importlib; importlib.import_module('trustpatrol.common.runtime.bus'); "
              "print(any(m.split('.')[0] == 'zenoh' for m in sys.modules))")
     result = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
     assert result.stdout.strip() == "True"

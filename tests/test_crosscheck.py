@@ -33,10 +33,10 @@ from typing import Any
 
 import pytest
 
-from common.config import default_scenario_path, load_scenario, override
-from deploy.crosscheck import compare, time_offsets
-from deploy.inprocess import InProcessRun
-from deploy.launcher import launch
+from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+from trustpatrol.deploy.crosscheck import compare, time_offsets
+from trustpatrol.deploy.inprocess import InProcessRun
+from trustpatrol.deploy.launcher import launch
 
 DURATION_S = 1200.0
 TIME_SCALE = 150.0

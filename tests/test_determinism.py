@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from common.config import default_scenario_path, load_scenario, override
-from deploy.inprocess import InProcessRun
+from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+from trustpatrol.deploy.inprocess import InProcessRun
 
 ROOT = Path(__file__).resolve().parents[1]
 STRATEGIES = ("naive", "central", "local", "all-perform")
@@ -25,8 +25,8 @@ FILES = ("visits.csv", "trust.csv")
 _RUNS = """
 import sys
 from pathlib import Path
-from common.config import default_scenario_path, load_scenario, override
-from deploy.inprocess import InProcessRun
+from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+from trustpatrol.deploy.inprocess import InProcessRun
 out, seed, duration = Path(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3])
 base = load_scenario(default_scenario_path())
 for strategy in sys.argv[4:]:
@@ -91,7 +91,7 @@ def test_batched_poses_change_nothing(strategy: str) -> None:
 def test_leg_sample_is_pose_at_float_for_float() -> None:
     import random
 
-    from agents.core.kinematics import Pose2D, plan_leg, spin_leg
+    from trustpatrol.agents.core.kinematics import Pose2D, plan_leg, spin_leg
 
     rnd = random.Random(7)
     for _ in range(50):

@@ -17,14 +17,14 @@ import sys
 import time
 from pathlib import Path
 
-from common import keys
-from common.bus import Bus
-from common.config import default_scenario_path, load_scenario, override
-from common.messages import MessageDecodeError, RunStart, TrustObservation, VisitReport, decode
-from common.runfiles import write_run_scenario
-from common.world import robot_ids
-from deploy import results
-from deploy.launcher import Child, spawn, stop, wait_ready
+from trustpatrol.common.wire import keys
+from trustpatrol.common.runtime.bus import Bus
+from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+from trustpatrol.common.wire.messages import MessageDecodeError, RunStart, TrustObservation, VisitReport, decode
+from trustpatrol.common.runtime.run_files import write_run_scenario
+from trustpatrol.common.model.world import robot_ids
+from trustpatrol.deploy import summary
+from trustpatrol.deploy.launcher import Child, spawn, stop, wait_ready
 
 READY_S = 60.0
 
@@ -49,10 +49,10 @@ class Run:
         control = bus.subscribe(keys.control(self.run_id))
         visits = bus.subscribe(keys.all_from(self.run_id, "visit"))
         self.watcher = asyncio.create_task(self._watch(visits))
-        self.children["authority"] = await spawn("authority", self.argv("authority"), echo=False)
+        self.children["authority"] = await spawn("authority", self.argv("trustpatrol.authority"), echo=False)
         await wait_ready([self.children["authority"]], READY_S)
         for rid in robot_ids(self.scenario.robots.count):
-            self.children[rid] = await spawn(rid, self.argv("agents", "--id", rid), echo=False)
+            self.children[rid] = await spawn(rid, self.argv("trustpatrol.agents", "--id", rid), echo=False)
         await wait_ready([self.children[r] for r in robot_ids(self.scenario.robots.count)], READY_S)
         while self.epoch is None:
             try:
@@ -178,7 +178,7 @@ async def _authority_restarted(router: str, out: Path) -> tuple[dict, float, flo
         await run.wait_sim(300.0)
         t_kill = await run.kill("authority")
         started = time.monotonic()
-        run.children["authority"] = await spawn("authority", run.argv("authority", "--resume"), echo=False)
+        run.children["authority"] = await spawn("authority", run.argv("trustpatrol.authority", "--resume"), echo=False)
         await wait_ready([run.children["authority"]], READY_S)
         restart_wall = time.monotonic() - started
         t_back = run.sim_now()

@@ -33,10 +33,10 @@ from typing import Any
 
 import msgspec
 
-from common import keys
-from common.bus import Bus
-from common.config import default_scenario_path, load_scenario, override
-from common.messages import (
+from trustpatrol.common.wire import keys
+from trustpatrol.common.runtime.bus import Bus
+from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+from trustpatrol.common.wire.messages import (
     Ack, AssistClaim, Assignment, AssistingNeighbour, Heartbeat, Pose, ReassignTask, RunStart, TrustObservation,
     TrustQuery, VisitReport, encode,
 )
@@ -136,7 +136,7 @@ def query_payloads(rng: random.Random) -> dict[str, list[bytes]]:
 
 
 async def _fuzz_during_run(router: str, out: Path) -> dict:
-    from deploy.launcher import Launch
+    from trustpatrol.deploy.launcher import Launch
 
     scenario = override(load_scenario(default_scenario_path()),
                         {"strategy": "local", "duration_s": 900.0, "time_scale": 100.0})
@@ -204,10 +204,10 @@ def test_fuzzing_every_key_and_queryable_is_counted_by_reason(router: str, tmp_p
 
 def test_robot_core_acknowledges_but_does_not_apply_unknown_ids() -> None:
     """The pure core behind the counts above (no processes): bad ids are counted, the route is untouched."""
-    from agents.core.robot_core import RobotCore
-    from common.config import Scenario
-    from common.messages import AssistGrant, ReturnAllTasks, TrustAnswer, TrustEntry
-    from common.world import build_world
+    from trustpatrol.agents.core.robot_core import RobotCore
+    from trustpatrol.common.model.config import Scenario
+    from trustpatrol.common.wire.messages import AssistGrant, ReturnAllTasks, TrustAnswer, TrustEntry
+    from trustpatrol.common.model.world import build_world
 
     scenario = override(Scenario(), {"strategy": "local"})
     world = build_world(scenario)

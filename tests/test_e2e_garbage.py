@@ -6,11 +6,11 @@ import asyncio
 import json
 from pathlib import Path
 
-from common import keys
-from common.bus import Bus
-from common.config import default_scenario_path, load_scenario, override
-from common.messages import VisitReport, encode
-from deploy.launcher import Launch
+from trustpatrol.common.wire import keys
+from trustpatrol.common.runtime.bus import Bus
+from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+from trustpatrol.common.wire.messages import VisitReport, encode
+from trustpatrol.deploy.launcher import Launch
 
 RUN = "garbage-run"
 

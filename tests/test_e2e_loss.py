@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from common.config import default_scenario_path, load_scenario, override
-from deploy.launcher import launch
+from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+from trustpatrol.deploy.launcher import launch
 
 LOSS = 0.3
 

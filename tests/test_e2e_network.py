@@ -21,11 +21,11 @@ from pathlib import Path
 
 import pytest
 
-from common import keys
-from common.bus import LEASE_ENV, Bus
-from common.config import default_scenario_path, load_scenario, override
-from common.messages import MessageDecodeError, RunStart, VisitReport, decode
-from deploy.launcher import Launch, free_port, spawn, stop, wait_ready
+from trustpatrol.common.wire import keys
+from trustpatrol.common.runtime.bus import LEASE_ENV, Bus
+from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+from trustpatrol.common.wire.messages import MessageDecodeError, RunStart, VisitReport, decode
+from trustpatrol.deploy.launcher import Launch, free_port, spawn, stop, wait_ready
 from tests.conftest import start_router
 
 BASE = load_scenario(default_scenario_path())
@@ -178,7 +178,7 @@ def netns() -> Iterator[Netns]:
 async def _partition_run(ns: Netns, out: Path, cut_robot: str) -> tuple[dict, float, float, dict]:
     env = {LEASE_ENV: str(LEASE_MS)}
     endpoint = f"tcp/{ns.host_addr}:{free_port()}"
-    router = await spawn("router", [sys.executable, "-m", "deploy.router", "--listen", endpoint], echo=False, env=env)
+    router = await spawn("router", [sys.executable, "-m", "trustpatrol.deploy.router", "--listen", endpoint], echo=False, env=env)
     try:
         await wait_ready([router], 15.0)
         scenario = override(BASE, {"strategy": "naive", "duration_s": 1200.0, "time_scale": 100.0})

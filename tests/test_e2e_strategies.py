@@ -14,8 +14,8 @@ from typing import Any
 
 import pytest
 
-from common.config import default_scenario_path, load_scenario, override
-from deploy.launcher import launch
+from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+from trustpatrol.deploy.launcher import launch
 
 STRATEGIES = ("naive", "central", "local", "all-perform")
 DURATION_S = 1500.0  # the poor performer needs ~11 monitor periods (about 11 min) to become untrusted

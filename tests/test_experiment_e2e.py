@@ -12,10 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from common.config import default_scenario_path, load_scenario, override
-from experiments import stats
-from experiments.cli import add_commands  # noqa: F401 - the sub-commands import
-from experiments.runner import Progress, run_experiment
+from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+from trustpatrol.experiments import stats
+from trustpatrol.experiments.cli import add_commands  # noqa: F401 - the sub-commands import
+from trustpatrol.experiments.runner import Progress, run_experiment
 
 STRATEGIES = ("naive", "central")
 

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from experiments import stats
-from experiments.runner import plan_runs, run_seed
+from trustpatrol.experiments import stats
+from trustpatrol.experiments.runner import plan_runs, run_seed
 
 
 def row(strategy: str, trial: int, rm: float, *, poor_t: float | None = 600.0, false: int = 0, noise: bool = False,

@@ -12,16 +12,16 @@ import math
 
 import pytest
 
-from authority.core import AuthorityCore
-from authority.core.authority_core import RobotBack, RobotLost
-from authority.core.failover import failover_helpers, plan_failover
-from common.config import Scenario, default_scenario_path, load_scenario, override
-from common.keys import AUTHORITY_ID
-from common.messages import Ack, Assignment, ReassignTask, ReturnAllTasks, VisitReport
-from common.museum import museum_graph
-from common.partition import room_partition
-from common.protocol import Send
-from deploy.inprocess import InProcessRun
+from trustpatrol.authority.core import AuthorityCore
+from trustpatrol.authority.core.authority_core import RobotBack, RobotLost
+from trustpatrol.authority.core.failover import failover_helpers, plan_failover
+from trustpatrol.common.model.config import Scenario, default_scenario_path, load_scenario, override
+from trustpatrol.common.wire.keys import AUTHORITY_ID
+from trustpatrol.common.wire.messages import Ack, Assignment, ReassignTask, ReturnAllTasks, VisitReport
+from trustpatrol.common.model.museum import museum_graph
+from trustpatrol.common.model.partition import room_partition
+from trustpatrol.common.wire.contract import Send
+from trustpatrol.deploy.inprocess import InProcessRun
 
 GRAPH = museum_graph()
 PARTITION = room_partition(GRAPH)

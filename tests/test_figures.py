@@ -6,11 +6,11 @@ from pathlib import Path
 
 import pytest
 
-from common.config import default_scenario_path, load_scenario, override
-from common.runfiles import write_run_scenario
-from deploy.inprocess import InProcessRun
-from experiments import stats
-from experiments.figures import plot_path
+from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+from trustpatrol.common.runtime.run_files import write_run_scenario
+from trustpatrol.deploy.inprocess import InProcessRun
+from trustpatrol.experiments import stats
+from trustpatrol.experiments.figures import plot_path
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

@@ -1,4 +1,4 @@
-"""Tests for common.graph: validation, JSON and patrolling_sim loaders, shortest paths."""
+"""Tests for common.model.graph: validation, JSON and patrolling_sim loaders, shortest paths."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from pathlib import Path
 import networkx
 import pytest
 
-from common.graph import GraphFileError, PatrolGraph
+from trustpatrol.common.model.graph import GraphFileError, PatrolGraph
 
 DATA = Path(__file__).parent / "data" / "patrolling_sim"
 EXAMPLE = DATA / "example.graph"
@@ -298,7 +298,7 @@ def test_disagreeing_costs_keep_smaller_with_warning(tmp_path, caplog):
     text = "2 100 100 0.1 0 0\n0 0 0 1 1 E 40\n1 30 0 1 0 W 35\n"
     path = tmp_path / "pair.graph"
     path.write_text(text)
-    with caplog.at_level(logging.WARNING, logger="common.graph"):
+    with caplog.at_level(logging.WARNING, logger="trustpatrol.common.model.graph"):
         pg = PatrolGraph.load(path)
     assert pg.edge_length(0, 1) == pytest.approx(3.5)
     assert any("different costs" in r.getMessage() for r in caplog.records)
@@ -308,7 +308,7 @@ def test_short_cost_is_raised_quietly(tmp_path, caplog):
     # 3-4-5 triangle in px at 1 m/px, stated cost 4 < 5
     path = tmp_path / "short.graph"
     path.write_text("2 10 10 1 0 0\n0 0 0 1 1 NE 4\n1 3 4 1 0 SW 4\n")
-    with caplog.at_level(logging.DEBUG, logger="common.graph"):
+    with caplog.at_level(logging.DEBUG, logger="trustpatrol.common.model.graph"):
         pg = PatrolGraph.load(path)
     assert pg.edge_length(0, 1) == pytest.approx(5.0)
     assert not [r for r in caplog.records if r.levelno >= logging.WARNING]

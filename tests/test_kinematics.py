@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from agents.core.kinematics import DWELL_ANGLE, KinematicsError, Pose2D, plan_leg, spin_leg
+from trustpatrol.agents.core.kinematics import DWELL_ANGLE, KinematicsError, Pose2D, plan_leg, spin_leg
 
 SQUARE = [(2.0, 0.0, 2.0), (2.0, 2.0, 2.0), (0.0, 2.0, 2.0), (0.0, 0.0, 2.0)]
 

@@ -7,10 +7,10 @@ from typing import Any
 
 import pytest
 
-from agents.core.local_monitor import LocalMonitor, neighbours_of
-from agents.core.robot_core import RobotCore
-from common.config import default_scenario_path, load_scenario, override
-from common.messages import (
+from trustpatrol.agents.core.local_monitor import LocalMonitor, neighbours_of
+from trustpatrol.agents.core.robot_core import RobotCore
+from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+from trustpatrol.common.wire.messages import (
     AssistClaim,
     AssistGrant,
     Assignment,
@@ -23,11 +23,11 @@ from common.messages import (
     TrustQuery,
     VisitReport,
 )
-from common.museum import D_DEFAULT, H_DEFAULT, L_DEFAULT, ROOM_GRID, museum_graph, room_nodes
-from common.partition import room_partition
-from common.protocol import Ask, Send, Stamper
-from common.reliable import ReliableSender
-from common.route import plan_route
+from trustpatrol.common.model.museum import D_DEFAULT, H_DEFAULT, L_DEFAULT, ROOM_GRID, museum_graph, room_nodes
+from trustpatrol.common.model.partition import room_partition
+from trustpatrol.common.wire.contract import Ask, Send, Stamper
+from trustpatrol.common.wire.reliable import ReliableSender
+from trustpatrol.common.model.route import plan_route
 
 GRAPH = museum_graph()
 PARTITION = room_partition(GRAPH)

@@ -8,12 +8,12 @@ import random
 
 import pytest
 
-from common import keys
-from common.config import ConfigError, Scenario, override, parse_scenario
-from common.loss import LossError, LossModel
-from common.messages import Ack, VisitReport
-from common.msgbus import MessageBus
-from deploy.cli import build_parser, scenario_from_args
+from trustpatrol.common.wire import keys
+from trustpatrol.common.model.config import ConfigError, Scenario, override, parse_scenario
+from trustpatrol.common.wire.loss import LossError, LossModel
+from trustpatrol.common.wire.messages import Ack, VisitReport
+from trustpatrol.common.runtime.message_bus import MessageBus
+from trustpatrol.cli import build_parser, scenario_from_args
 
 VISIT = VisitReport(sender="r1", seq=1, t=1.0, node=3)
 ACK = Ack(sender="authority", seq=1, t=1.0, of_sender="r1", of_seq=1)

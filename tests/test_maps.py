@@ -6,12 +6,12 @@ import math
 
 import pytest
 
-from common.config import default_scenario_path, load_scenario, override
-from common.graph import PatrolGraph
-from common.maps import GRID_SHAPES, grid_for_team, room_grid
-from common.museum import museum_graph
-from common.route import plan_route
-from common.world import build_world
+from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+from trustpatrol.common.model.graph import PatrolGraph
+from trustpatrol.common.model.maps import GRID_SHAPES, grid_for_team, room_grid
+from trustpatrol.common.model.museum import museum_graph
+from trustpatrol.common.model.route import plan_route
+from trustpatrol.common.model.world import build_world
 
 D = 2.5
 H = math.sqrt(2.0) * D

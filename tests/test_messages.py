@@ -10,7 +10,7 @@ from typing import Any
 import msgspec
 import pytest
 
-from common import messages as m
+from trustpatrol.common.wire import messages as m
 
 # The tags of the spec (the brief), not read back from the code: changing one breaks the wire.
 SPEC_TAGS = {

@@ -1,4 +1,4 @@
-"""Tests for common.museum: the paper's 8-room museum graph."""
+"""Tests for common.model.museum: the paper's 8-room museum graph."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import math
 import networkx
 import pytest
 
-from common.museum import D_DEFAULT, L_DEFAULT, museum_graph
+from trustpatrol.common.model.museum import D_DEFAULT, L_DEFAULT, museum_graph
 
 SQRT2 = math.sqrt(2.0)
 # the paper's Section VI.A layout, drawn by hand: north row 1 3 2 4, south row 8 5 7 6

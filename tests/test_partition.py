@@ -13,9 +13,9 @@ import networkx as nx
 import numpy as np
 import pytest
 
-from common.graph import PatrolGraph
-from common.museum import D_DEFAULT, H_DEFAULT, L_DEFAULT, museum_graph
-from common.partition import Partition, chain_cuts, chain_partition, cyclic_partition, room_partition
+from trustpatrol.common.model.graph import PatrolGraph
+from trustpatrol.common.model.museum import D_DEFAULT, H_DEFAULT, L_DEFAULT, museum_graph
+from trustpatrol.common.model.partition import Partition, chain_cuts, chain_partition, cyclic_partition, room_partition
 
 SPEED = 0.25  # the paper's normal robot speed (m/s)
 

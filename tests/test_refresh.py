@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from common.refresh import (
+from trustpatrol.common.model.refresh import (
     OutOfOrderVisitError,
     RefreshError,
     RefreshTracker,

@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import pytest
 
-from common.protocol import Ask, Send, Stamper
-from common.reliable import Deduplicator, ReliableSender, RetryPolicy
+from trustpatrol.common.wire.contract import Ask, Send, Stamper
+from trustpatrol.common.wire.reliable import Deduplicator, ReliableSender, RetryPolicy
 
 
 @dataclass(frozen=True)

@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import pytest
 
-from authority.core.reputation import ReporterCredibility
-from common.config import default_scenario_path, load_scenario, override
-from deploy.inprocess import InProcessRun
+from trustpatrol.authority.core.reputation import ReporterCredibility
+from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+from trustpatrol.deploy.inprocess import InProcessRun
 
 BASE = load_scenario(default_scenario_path())
 

@@ -9,12 +9,12 @@ import msgspec
 import numpy as np
 import pytest
 
-from agents.core.robot_core import RobotCore, RobotCoreError
-from common.config import RobotsConfig, Scenario, default_scenario_path, load_scenario, override
-from common.messages import Ack, Assignment, Pose, ReassignTask, ReturnAllTasks, RunStart, RunStop, VisitReport
-from common.museum import D_DEFAULT, H_DEFAULT, museum_graph, room_nodes
-from common.partition import room_partition
-from common.protocol import Send
+from trustpatrol.agents.core.robot_core import RobotCore, RobotCoreError
+from trustpatrol.common.model.config import RobotsConfig, Scenario, default_scenario_path, load_scenario, override
+from trustpatrol.common.wire.messages import Ack, Assignment, Pose, ReassignTask, ReturnAllTasks, RunStart, RunStop, VisitReport
+from trustpatrol.common.model.museum import D_DEFAULT, H_DEFAULT, museum_graph, room_nodes
+from trustpatrol.common.model.partition import room_partition
+from trustpatrol.common.wire.contract import Send
 
 GRAPH = museum_graph()
 PARTITION = room_partition(GRAPH)

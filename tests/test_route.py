@@ -14,8 +14,8 @@ import networkx as nx
 import numpy as np
 import pytest
 
-from common.graph import PatrolGraph
-from common.route import EXACT_LIMIT, Route, add_node, plan_route, remove_node, route_length
+from trustpatrol.common.model.graph import PatrolGraph
+from trustpatrol.common.model.route import EXACT_LIMIT, Route, add_node, plan_route, remove_node, route_length
 
 # ------------------------------------------------------------------------------------------ helpers
 

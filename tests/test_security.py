@@ -19,13 +19,13 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from common import keys
-from common.bus import Bus, read_credentials, zenoh_config
-from common.config import default_scenario_path, load_scenario, override
-from common.messages import RunStop, VisitReport, decode, encode
-from common.msgbus import SENDER_MISMATCH, MessageBus
-from deploy.launcher import Launch, free_port, spawn, stop, wait_ready
-from deploy.security import SecurityFiles, access_control, prepare
+from trustpatrol.common.wire import keys
+from trustpatrol.common.runtime.bus import Bus, read_credentials, zenoh_config
+from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+from trustpatrol.common.wire.messages import RunStop, VisitReport, decode, encode
+from trustpatrol.common.runtime.message_bus import SENDER_MISMATCH, MessageBus
+from trustpatrol.deploy.launcher import Launch, free_port, spawn, stop, wait_ready
+from trustpatrol.deploy.security import SecurityFiles, access_control, prepare
 from tests.test_e2e_network import assert_nothing_lost
 
 RUN = "secure-test"
@@ -35,7 +35,7 @@ RUN = "secure-test"
 async def secure_router(tmp_path: Path) -> AsyncIterator[tuple[str, SecurityFiles]]:
     files = prepare(tmp_path / "security", RUN, ["r1", "r2"])
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    router = await spawn("router", [sys.executable, "-m", "deploy.router", "--listen", endpoint, *files.router_args()],
+    router = await spawn("router", [sys.executable, "-m", "trustpatrol.deploy.router", "--listen", endpoint, *files.router_args()],
                          echo=False)
     try:
         await wait_ready([router], 15.0)
@@ -144,7 +144,7 @@ def test_secure_run_completes(tmp_path: Path) -> None:
 
 
 def test_secure_needs_the_embedded_router(tmp_path: Path, capsys) -> None:
-    from deploy.cli import main
+    from trustpatrol.cli import main
 
     out = tmp_path / "run"
     assert main(["run", "--secure", "--router", "tcp/127.0.0.1:9", "--out", str(out)]) == 2

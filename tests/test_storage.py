@@ -7,13 +7,13 @@ from pathlib import Path
 
 import pytest
 
-from authority.core import AuthorityCore
-from authority.core.authority_core import RobotBack, RobotLost
-from authority.storage import AuthorityStore, DurableCore, StorageError, replay
-from common.config import default_scenario_path, load_scenario, override
-from common.keys import AUTHORITY_ID
-from common.messages import VisitReport
-from deploy.inprocess import InProcessRun
+from trustpatrol.authority.core import AuthorityCore
+from trustpatrol.authority.core.authority_core import RobotBack, RobotLost
+from trustpatrol.authority.storage import AuthorityStore, DurableCore, StorageError, replay
+from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+from trustpatrol.common.wire.keys import AUTHORITY_ID
+from trustpatrol.common.wire.messages import VisitReport
+from trustpatrol.deploy.inprocess import InProcessRun
 
 
 def state(core: AuthorityCore) -> dict:

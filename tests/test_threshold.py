@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from authority.core import AuthorityCore
-from authority.core.threshold import ThresholdTrust, team_threshold
-from common.config import MonitorConfig, Scenario
-from common.messages import Ack, ReassignTask, ReturnAllTasks, VisitReport
-from common.museum import museum_graph
-from common.partition import room_partition
-from common.protocol import Stamper
+from trustpatrol.authority.core import AuthorityCore
+from trustpatrol.authority.core.threshold import ThresholdTrust, team_threshold
+from trustpatrol.common.model.config import MonitorConfig, Scenario
+from trustpatrol.common.wire.messages import Ack, ReassignTask, ReturnAllTasks, VisitReport
+from trustpatrol.common.model.museum import museum_graph
+from trustpatrol.common.model.partition import room_partition
+from trustpatrol.common.wire.contract import Stamper
 
 GOOD7 = {f"r{i}": 50.0 for i in range(1, 8)}
 

@@ -7,7 +7,7 @@ import math
 import pytest
 from scipy import integrate, stats
 
-from common.trust import (
+from trustpatrol.common.model.trust import (
     TrustError,
     TrustLedger,
     TrustParams,

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from agents.core.kinematics import DWELL_ANGLE, KinematicsError, Leg, Pose2D, plan_leg, spin_leg
-from agents.core.local_monitor import LocalMonitor, LocalMonitorError, neighbours_of
-from agents.core.robot_core import RobotCore, RobotCoreError
+from trustpatrol.agents.core.kinematics import DWELL_ANGLE, KinematicsError, Leg, Pose2D, plan_leg, spin_leg
+from trustpatrol.agents.core.local_monitor import LocalMonitor, LocalMonitorError, neighbours_of
+from trustpatrol.agents.core.robot_core import RobotCore, RobotCoreError
 
 __all__ = [
     "DWELL_ANGLE",

@@ -2,7 +2,7 @@
 
 Neighbours. ``N_r`` is the set of robots whose *initial* partition block has a node joined by a graph edge
 to one of r's initial nodes (fixed for the run). ``V_n^r`` is every node currently owned by a neighbour,
-where ownership is the authority's latest :class:`~common.messages.Assignment` table (the initial
+where ownership is the authority's latest :class:`~common.wire.messages.Assignment` table (the initial
 partition until one arrives), corrected by what this monitor did itself and the authority has not yet
 confirmed (a node it took or gave back), and by the robot's own current nodes (always "mine").
 
@@ -38,8 +38,8 @@ import math
 from collections.abc import Callable, Iterable
 from typing import Any
 
-from agents.core.kinematics import DWELL_ANGLE
-from common.messages import (
+from trustpatrol.agents.core.kinematics import DWELL_ANGLE
+from trustpatrol.common.wire.messages import (
     AssistClaim,
     AssistGrant,
     Assignment,
@@ -51,11 +51,11 @@ from common.messages import (
     TrustQuery,
     VisitReport,
 )
-from common.partition import robot_sort_key
-from common.protocol import Action, Ask, Send, Stamper
-from common.refresh import RefreshError, RefreshTracker
-from common.reliable import Deduplicator, ReliableSender
-from common.route import plan_route
+from trustpatrol.common.model.partition import robot_sort_key
+from trustpatrol.common.wire.contract import Action, Ask, Send, Stamper
+from trustpatrol.common.model.refresh import RefreshError, RefreshTracker
+from trustpatrol.common.wire.reliable import Deduplicator, ReliableSender
+from trustpatrol.common.model.route import plan_route
 
 logger = logging.getLogger(__name__)
 

@@ -49,9 +49,9 @@ from typing import Any
 
 import numpy as np
 
-from agents.core.kinematics import DWELL_ANGLE, Leg, Pose2D, plan_leg, spin_leg
-from agents.core.local_monitor import LocalMonitor
-from common.messages import (
+from trustpatrol.agents.core.kinematics import DWELL_ANGLE, Leg, Pose2D, plan_leg, spin_leg
+from trustpatrol.agents.core.local_monitor import LocalMonitor
+from trustpatrol.common.wire.messages import (
     Ack,
     AssistGrant,
     Assignment,
@@ -63,9 +63,9 @@ from common.messages import (
     TrustAnswer,
     VisitReport,
 )
-from common.protocol import Action, Send, Stamper
-from common.reliable import Deduplicator, ReliableSender, RetryPolicy
-from common.route import Route, add_node, plan_route, remove_node, route_length
+from trustpatrol.common.wire.contract import Action, Send, Stamper
+from trustpatrol.common.wire.reliable import Deduplicator, ReliableSender, RetryPolicy
+from trustpatrol.common.model.route import Route, add_node, plan_route, remove_node, route_length
 
 logger = logging.getLogger(__name__)
 
@@ -80,7 +80,7 @@ class RobotCoreError(ValueError):
 
 
 class RobotCore:
-    """One robot's protocol core (implements :class:`common.protocol.Core`)."""
+    """One robot's protocol core (implements :class:`common.wire.contract.Core`)."""
 
     def __init__(
         self,

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from authority.core.authority_core import ACTING_STRATEGIES, AUTHORITY_ID, AuthorityCore, AuthorityError
-from authority.core.records import RunRecords
+from trustpatrol.authority.core.authority_core import ACTING_STRATEGIES, AUTHORITY_ID, AuthorityCore, AuthorityError
+from trustpatrol.authority.core.records import RunRecords
 
 __all__ = ["ACTING_STRATEGIES", "AUTHORITY_ID", "AuthorityCore", "AuthorityError", "RunRecords"]

@@ -1,6 +1,6 @@
 """The trust authority's pure core: trust ledger, central monitor (Fig. 2), owner table and run records.
 
-Implements :class:`common.protocol.Core` for node id ``"authority"``; the shells (``authority/process.py``,
+Implements :class:`common.wire.contract.Core` for node id ``"authority"``; the shells (``authority/process.py``,
 ``deploy/inprocess.py``) feed it messages and timer calls with the sim time ``now`` and carry out the
 actions it returns. It never reads a clock, never does I/O.
 
@@ -46,31 +46,31 @@ from collections import Counter
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from authority.core.central_monitor import (
+from trustpatrol.authority.core.central_monitor import (
     PeriodReport, ReassignPlan, estimate_speed, observe_period, plan_reassignment, still_tainted,
 )
-from authority.core.failover import FailoverPlan, failover_helpers, plan_failover
-from authority.core.records import (
+from trustpatrol.authority.core.failover import FailoverPlan, failover_helpers, plan_failover
+from trustpatrol.authority.core.records import (
     MonitorRow, ReassignmentRow, RunRecords, TeamRow, TransitionRow, TrustRow, build_summary,
 )
-from authority.core.reputation import ReporterCredibility
-from authority.core.threshold import ThresholdReport, ThresholdTrust
-from common.config import STRATEGIES
-from common.messages import (
+from trustpatrol.authority.core.reputation import ReporterCredibility
+from trustpatrol.authority.core.threshold import ThresholdReport, ThresholdTrust
+from trustpatrol.common.model.config import STRATEGIES
+from trustpatrol.common.wire.messages import (
     Ack, AssistClaim, AssistGrant, Assignment, AssistingNeighbour, ReassignTask, ReturnAllTasks, RunStart,
     TrustAnswer, TrustEntry, TrustObservation, TrustQuery, VisitReport,
 )
-from common.partition import robot_sort_key
-from common.protocol import Action, Send, Stamper
-from common.refresh import RefreshTracker
-from common.route import plan_route
-from common.reliable import Deduplicator, ReliableSender, RetryPolicy
-from common.trust import Transition, TrustError, TrustLedger, TrustParams
+from trustpatrol.common.model.partition import robot_sort_key
+from trustpatrol.common.wire.contract import Action, Send, Stamper
+from trustpatrol.common.model.refresh import RefreshTracker
+from trustpatrol.common.model.route import plan_route
+from trustpatrol.common.wire.reliable import Deduplicator, ReliableSender, RetryPolicy
+from trustpatrol.common.model.trust import Transition, TrustError, TrustLedger, TrustParams
 
 if TYPE_CHECKING:
-    from common.config import Scenario
-    from common.graph import PatrolGraph
-    from common.partition import Partition
+    from trustpatrol.common.model.config import Scenario
+    from trustpatrol.common.model.graph import PatrolGraph
+    from trustpatrol.common.model.partition import Partition
 
 logger = logging.getLogger(__name__)
 

@@ -3,7 +3,7 @@
 Every patrol period P the monitor judges each robot r:
 
 * ``M = tracker.running_max(r, now)`` (M_k^r) and ``A = tracker.average_refresh(r, now, P)`` (A_k^r);
-* ``theta_M`` and ``theta_A`` by :func:`common.refresh.leave_one_out_threshold` over the *trusted* robots
+* ``theta_M`` and ``theta_A`` by :func:`common.model.refresh.leave_one_out_threshold` over the *trusted* robots
   other than r (eq. 4, 5);
 * Fig. 2 lines 4-9: if ``M > theta_M`` and r is not an assistor, a negative observation; otherwise, if
   ``A < theta_A``, a positive one. An assistor whose M exceeds its threshold is *excused* (Fig. 2 falls
@@ -39,13 +39,13 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from common.partition import robot_sort_key
-from common.refresh import RefreshTracker, leave_one_out_threshold
-from common.route import plan_route
-from common.trust import Transition, TrustLedger
+from trustpatrol.common.model.partition import robot_sort_key
+from trustpatrol.common.model.refresh import RefreshTracker, leave_one_out_threshold
+from trustpatrol.common.model.route import plan_route
+from trustpatrol.common.model.trust import Transition, TrustLedger
 
 if TYPE_CHECKING:
-    from common.graph import PatrolGraph
+    from trustpatrol.common.model.graph import PatrolGraph
 
 logger = logging.getLogger(__name__)
 

@@ -23,11 +23,11 @@ from dataclasses import dataclass
 from functools import lru_cache
 from typing import TYPE_CHECKING
 
-from common.partition import robot_sort_key
-from common.route import plan_route
+from trustpatrol.common.model.partition import robot_sort_key
+from trustpatrol.common.model.route import plan_route
 
 if TYPE_CHECKING:
-    from common.graph import PatrolGraph
+    from trustpatrol.common.model.graph import PatrolGraph
 
 logger = logging.getLogger(__name__)
 

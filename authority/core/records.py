@@ -17,10 +17,10 @@ from collections.abc import Iterable, Iterator
 from dataclasses import astuple, dataclass, field, fields
 from typing import TYPE_CHECKING, Any
 
-from common.partition import robot_sort_key
+from trustpatrol.common.model.partition import robot_sort_key
 
 if TYPE_CHECKING:
-    from authority.core.authority_core import AuthorityCore
+    from trustpatrol.authority.core.authority_core import AuthorityCore
 
 logger = logging.getLogger(__name__)
 

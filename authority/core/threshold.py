@@ -28,7 +28,7 @@ import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
-from common.partition import robot_sort_key
+from trustpatrol.common.model.partition import robot_sort_key
 
 logger = logging.getLogger(__name__)
 

@@ -19,8 +19,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from common.config import default_scenario_path, load_scenario, override
-from deploy.inprocess import InProcessRun
+from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+from trustpatrol.deploy.inprocess import InProcessRun
 
 MANIFEST = Path(__file__).with_name("manifest.json")
 DATA = Path(__file__).resolve().parents[1] / "data" / "patrolling_sim"

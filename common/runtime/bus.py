@@ -6,7 +6,7 @@ with ``loop.call_soon_threadsafe``; queues, counters, handlers and decoding all 
 
 Shutdown safety of that handoff (the callback -> loop bridge):
 
-1. every handoff goes through :func:`common.bus_entities.handoff`, which swallows the
+1. every handoff goes through :func:`common.runtime.subscriptions.handoff`, which swallows the
    ``RuntimeError`` that ``call_soon_threadsafe`` raises once the loop is closed (the item is
    dropped; a ``Query`` is dropped on the spot so its requester is not left waiting);
 2. an item that reaches the loop after its :class:`Subscription` / :class:`Queryable` was closed is
@@ -33,7 +33,7 @@ from typing import Any
 import zenoh
 from zenoh.handlers import Callback
 
-from common.bus_entities import (
+from trustpatrol.common.runtime.subscriptions import (
     BusClosed,
     LivelinessEvent,
     Queryable,

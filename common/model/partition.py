@@ -12,7 +12,7 @@
 
 Expected refresh (the time between two visits of a node in steady state):
 
-* room / chain: the robot loops its block along :func:`~common.route.plan_route`, so its refresh is
+* room / chain: the robot loops its block along :func:`~common.model.route.plan_route`, so its refresh is
   ``route length / speed``. (The chain's sweep cost ``2 * span / speed`` bounds this from above.)
 * cyclic: ``tour length / (N * v)`` for every robot, where ``v`` is the *minimum* speed of the team: robots
   spaced evenly can only stay evenly spaced if they move together at the slowest one's pace.
@@ -29,10 +29,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from common.route import plan_route, route_length
+from trustpatrol.common.model.route import plan_route, route_length
 
 if TYPE_CHECKING:
-    from common.graph import PatrolGraph
+    from trustpatrol.common.model.graph import PatrolGraph
 
 logger = logging.getLogger(__name__)
 
@@ -192,7 +192,7 @@ def chain_cuts(edge_lengths: Sequence[float], speeds: Sequence[float]) -> tuple[
 def chain_partition(graph: PatrolGraph, robots: Sequence[str], speeds: Mapping[str, float]) -> Partition:
     """Chain partition of the paper (Section IV.A): best cut of one closed tour, split by :func:`chain_cuts`.
 
-    The tour is :func:`~common.route.plan_route` over all nodes; chain edges are ``graph.distance``
+    The tour is :func:`~common.model.route.plan_route` over all nodes; chain edges are ``graph.distance``
     between consecutive tour nodes. All ``n`` cuts are solved at once (vectorised over cuts); the cut with
     the smallest optimal value wins (ties: the earliest cut). Blocks list their nodes in chain order.
 

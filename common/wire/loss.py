@@ -2,7 +2,7 @@
 
 TCP between Zenoh nodes is reliable per hop, so the acknowledgement scheme is only exercised when loss
 is injected. :class:`LossModel` decides, for every message a process is about to publish, whether it is
-dropped instead: with probability ``loss_ack`` for an :class:`~common.messages.Ack` and ``loss_data`` for
+dropped instead: with probability ``loss_ack`` for an :class:`~common.wire.messages.Ack` and ``loss_data`` for
 every other message (visit reports, poses, observations, task messages, assignments, RunStart, ...).
 
 * Deterministic per process: the generator is seeded from the scenario seed and the process id
@@ -21,7 +21,7 @@ import random
 from dataclasses import dataclass, field
 from typing import Any
 
-from common.messages import Ack
+from trustpatrol.common.wire.messages import Ack
 
 log = logging.getLogger(__name__)
 

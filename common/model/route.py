@@ -22,7 +22,7 @@ import networkx as nx
 import numpy as np
 
 if TYPE_CHECKING:
-    from common.graph import PatrolGraph
+    from trustpatrol.common.model.graph import PatrolGraph
 
 logger = logging.getLogger(__name__)
 

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from common.config import Scenario
-from common.graph import PatrolGraph
-from common.museum import museum_graph
-from common.partition import Partition, chain_partition, room_partition
+from trustpatrol.common.model.config import Scenario
+from trustpatrol.common.model.graph import PatrolGraph
+from trustpatrol.common.model.museum import museum_graph
+from trustpatrol.common.model.partition import Partition, chain_partition, room_partition
 
 
 @dataclass(frozen=True)

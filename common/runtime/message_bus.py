@@ -1,4 +1,4 @@
-"""Typed messages over :class:`common.bus.Bus`: encode on send, decode (on the loop) on receive.
+"""Typed messages over :class:`common.runtime.bus.Bus`: encode on send, decode (on the loop) on receive.
 
 A receiver never lets a bad publication reach the protocol: bytes that do not decode, a key outside
 the scheme, a message of a type the key's kind does not carry (a Pose on a visit key, say), and a
@@ -19,10 +19,10 @@ from typing import Any
 
 import zenoh
 
-from common import keys
-from common.bus import Bus, BusClosed, Subscription
-from common.loss import LossModel
-from common.messages import (
+from trustpatrol.common.wire import keys
+from trustpatrol.common.runtime.bus import Bus, BusClosed, Subscription
+from trustpatrol.common.wire.loss import LossModel
+from trustpatrol.common.wire.messages import (
     Ack, AnyMessage, Assignment, AssistingNeighbour, Heartbeat, MessageDecodeError, Pose, Ready, ReassignTask,
     ReturnAllTasks, RunStart, RunStop, TrustObservation, VisitReport, decode, encode,
 )
@@ -94,7 +94,7 @@ class MessageSubscription:
 
 
 class MessageBus:
-    """A :class:`Bus` that speaks :mod:`common.messages`."""
+    """A :class:`Bus` that speaks :mod:`common.wire.messages`."""
 
     def __init__(self, bus: Bus, *, loss: LossModel | None = None) -> None:
         self.bus = bus

@@ -14,49 +14,13 @@ Layout of a run folder::
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 from pathlib import Path
 from typing import Any
 
-from common.partition import robot_sort_key
-
-
-def _write_csv(path: Path, rows: list[list[object]]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as handle:
-        csv.writer(handle).writerows(rows)
-
-
-def _write_json(path: Path, data: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=False, allow_nan=False) + "\n")
-    tmp.replace(path)
-
-
-def write_authority(out: Path, core: Any, now: float, extra: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The authority's tables and its summary (``authority.json``)."""
-    for name, rows in core.records.csv_tables().items():
-        _write_csv(out / name, rows)
-    summary = core.summary(now)
-    summary.update(extra or {})
-    _write_json(out / "authority.json", summary)
-    return summary
-
-
-def write_robot(out: Path, core: Any, *, pid: int, bus_counters: dict[str, Any]) -> None:
-    """One robot's ground-truth visit log, trajectory and counters."""
-    rid = core.node_id
-    _write_csv(out / "robots" / f"{rid}.csv",
-               [["t", "robot", "node"]] + [[repr(t), rid, node] for t, node in core.visit_log])
-    _write_csv(out / "robots" / f"{rid}_poses.csv",
-               [["t", "x", "y", "theta"]] + [[f"{v:.4f}" for v in row] for row in core.trajectory])
-    _write_json(out / "robots" / f"{rid}.json", {
-        "robot": rid, "pid": pid, "nodes": list(core.nodes), "visits": len(core.visit_log),
-        "counters": core.counters, "bus": bus_counters,
-    })
+from trustpatrol.common.model.partition import robot_sort_key
+from trustpatrol.common.runtime.run_files import write_json
 
 
 def _clean(value: Any) -> Any:
@@ -121,5 +85,5 @@ def merge_summary(out: Path, meta: dict[str, Any]) -> dict[str, Any]:
     }
     summary.update({k: v for k, v in meta.items() if k not in summary and k != "messages"})
     summary = _clean(summary)
-    _write_json(out / "summary.json", summary)
+    write_json(out / "summary.json", summary)
     return summary

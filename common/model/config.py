@@ -369,4 +369,4 @@ def override(
 
 def default_scenario_path() -> Path:
     """Path of the shipped ``deploy/scenarios/museum.toml`` (the paper's setup)."""
-    return Path(str(importlib.resources.files("deploy.scenarios").joinpath("museum.toml")))
+    return Path(str(importlib.resources.files("trustpatrol.deploy.scenarios").joinpath("museum.toml")))

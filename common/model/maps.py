@@ -1,7 +1,7 @@
 """Generated patrol maps beyond the paper's museum: grids of museum rooms, for larger teams (pure).
 
 ``room_grid(rows, cols)`` lays out ``rows x cols`` rooms of the museum's shape and size
-(:mod:`common.museum`: 7.5 m x 5 m, four nodes A, B, C, D, loop 2d + 2h), room ``i`` = 1..rows*cols
+(:mod:`common.model.museum`: 7.5 m x 5 m, four nodes A, B, C, D, loop 2d + 2h), room ``i`` = 1..rows*cols
 numbered row by row from the north-west corner, nodes ``4(i-1) .. 4(i-1)+3``. Rows alternate as in
 the museum (even rows as its north row, odd rows mirrored in y and shifted east by d) and every pair of
 west-east or north-south neighbouring rooms is joined by one corridor of length ``l`` between its
@@ -11,8 +11,8 @@ so a grid of N rooms is the museum's experiment for a team of N.
 
 from __future__ import annotations
 
-from common.graph import PatrolGraph
-from common.museum import D_DEFAULT, L_DEFAULT, room_geometry, rooms_graph
+from trustpatrol.common.model.graph import PatrolGraph
+from trustpatrol.common.model.museum import D_DEFAULT, L_DEFAULT, room_geometry, rooms_graph
 
 #: Team sizes of the benchmark and the grids that give them one room each (rows, cols).
 GRID_SHAPES: dict[int, tuple[int, int]] = {8: (2, 4), 16: (4, 4), 32: (4, 8), 64: (8, 8)}
@@ -25,7 +25,7 @@ def room_grid(rows: int, cols: int, d: float = D_DEFAULT, h: float | None = None
     Args:
         rows: rooms north to south, >= 1.
         cols: rooms west to east, >= 1.
-        d, h, l: the museum's edge lengths (:func:`common.museum.museum_graph`).
+        d, h, l: the museum's edge lengths (:func:`common.model.museum.museum_graph`).
 
     Raises:
         ValueError: a non-positive row or column count, or lengths the museum refuses.

@@ -12,7 +12,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field, replace
 
-from common.protocol import Send
+from trustpatrol.common.wire.contract import Send
 
 log = logging.getLogger(__name__)
 

@@ -1,7 +1,7 @@
-"""The entities of :mod:`common.bus`: received items, subscriptions, queryables, tokens.
+"""The entities of :mod:`common.runtime.bus`: received items, subscriptions, queryables, tokens.
 
 Everything here runs on the event loop except :func:`handoff`, which Zenoh callback threads call to
-move an item onto the loop (see :mod:`common.bus` for the shutdown rules of that handoff).
+move an item onto the loop (see :mod:`common.runtime.bus` for the shutdown rules of that handoff).
 """
 
 from __future__ import annotations

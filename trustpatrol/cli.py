@@ -24,8 +24,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _graph_report(graph, robots: int | None, speed: float) -> list[str]:
-    from common.partition import chain_partition, cyclic_partition, room_partition
-    from common.route import plan_route
+    from trustpatrol.common.model.partition import chain_partition, cyclic_partition, room_partition
+    from trustpatrol.common.model.route import plan_route
 
     info = graph.summary()
     lines = [f"graph {graph.source}: {info['nodes']} nodes, {info['edges']} edges, "
@@ -62,8 +62,8 @@ def _graph_report(graph, robots: int | None, speed: float) -> list[str]:
 
 
 def cmd_graph(args: argparse.Namespace) -> int:
-    from common.graph import PatrolGraph
-    from common.museum import museum_graph
+    from trustpatrol.common.model.graph import PatrolGraph
+    from trustpatrol.common.model.museum import museum_graph
 
     if args.source == "museum":
         params = {k: v for k, v in (("d", args.d), ("h", args.h), ("l", args.l)) if v is not None}
@@ -115,7 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", default="runs/demo", help="run folder (default runs/demo)")
     demo.set_defaults(func=cmd_demo)
 
-    from experiments.cli import add_commands  # experiment, plot
+    from trustpatrol.experiments.cli import add_commands  # experiment, plot
 
     add_commands(sub)
     return parser
@@ -146,7 +146,7 @@ def _add_run_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def scenario_from_args(args: argparse.Namespace):
-    from common.config import default_scenario_path, load_scenario, override
+    from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
 
     scenario = load_scenario(args.config or default_scenario_path())
     updates: dict[str, object] = {}
@@ -165,10 +165,10 @@ def scenario_from_args(args: argparse.Namespace):
 
 def execute_run(scenario, out: Path, *, driver: str, router: str | None, echo: bool, secure: bool = False) -> dict:
     if driver == "inprocess":
-        from deploy.inprocess import InProcessRun
+        from trustpatrol.deploy.inprocess import InProcessRun
 
         return InProcessRun(scenario).run().write(out)
-    from deploy.launcher import LaunchError, launch
+    from trustpatrol.deploy.launcher import LaunchError, launch
 
     try:
         return launch(scenario, out, router=router, echo=echo, secure=secure)
@@ -177,13 +177,13 @@ def execute_run(scenario, out: Path, *, driver: str, router: str | None, echo: b
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from deploy.report import human_summary
+    from trustpatrol.deploy.console_report import human_summary
 
     out = Path(args.out)
     if out.exists() and any(out.iterdir()):
         raise CliError(f"--out {out}: folder exists and is not empty")
     scenario = scenario_from_args(args)
-    from common.world import build_world
+    from trustpatrol.common.model.world import build_world
 
     build_world(scenario)  # the map file and the partition too: a bad graph fails before anything is written
     if args.secure and (args.router or args.driver != "zenoh"):
@@ -196,8 +196,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_merge(args: argparse.Namespace) -> int:
-    from deploy.report import human_summary
-    from deploy.results import merge_summary
+    from trustpatrol.deploy.console_report import human_summary
+    from trustpatrol.deploy.summary import merge_summary
 
     folder = Path(args.folder)
     if not (folder / "authority.json").exists():
@@ -210,8 +210,8 @@ def cmd_merge(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     import shutil
 
-    from common.config import default_scenario_path, load_scenario, override
-    from deploy.report import human_summary
+    from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+    from trustpatrol.deploy.console_report import human_summary
 
     out = Path(args.out)
     if out.exists():

@@ -17,17 +17,17 @@ import sys
 import time
 from pathlib import Path
 
-from agents.core.robot_core import RobotCore
-from common import keys
-from common.loss import LossModel
-from common.msgbus import MessageBus
-from common.reliable import RetryPolicy
-from common.runfiles import load_run_scenario
-from common.shell import CoreShell, install_stop_signals
-from common.world import build_world
-from deploy import results
+from trustpatrol.agents.core.robot_core import RobotCore
+from trustpatrol.common.wire import keys
+from trustpatrol.common.wire.loss import LossModel
+from trustpatrol.common.runtime.message_bus import MessageBus
+from trustpatrol.common.wire.reliable import RetryPolicy
+from trustpatrol.common.runtime.run_files import load_run_scenario
+from trustpatrol.common.runtime.core_shell import CoreShell, install_stop_signals
+from trustpatrol.common.model.world import build_world
+from trustpatrol.common.runtime import run_files
 
-log = logging.getLogger("agents.robot")
+log = logging.getLogger("trustpatrol.agents.process")
 
 #: Wall seconds a finished robot keeps resending unacknowledged messages before it gives up.
 FLUSH_TIMEOUT_S = 8.0
@@ -67,7 +67,7 @@ async def run_robot(args: argparse.Namespace) -> int:
             if not shell.stopping and core.started:
                 await _flush(shell, core)
         finally:
-            results.write_robot(out, core, pid=os.getpid(),
+            run_files.write_robot(out, core, pid=os.getpid(),
                                 bus_counters={**mbus.counters, "ask_failures": shell.ask_failures})
             await shell.aclose()
     log.info("%s: done, %d visits", args.id, len(core.visit_log))

@@ -13,11 +13,11 @@ import logging
 from collections.abc import Awaitable
 from typing import Any
 
-from common import keys
-from common.clock import SimClock
-from common.messages import MessageDecodeError, RunStart, decode, encode
-from common.msgbus import MessageBus, MessageSubscription
-from common.protocol import Ask, Send
+from trustpatrol.common.wire import keys
+from trustpatrol.common.runtime.sim_clock import SimClock
+from trustpatrol.common.wire.messages import MessageDecodeError, RunStart, decode, encode
+from trustpatrol.common.runtime.message_bus import MessageBus, MessageSubscription
+from trustpatrol.common.wire.contract import Ask, Send
 
 log = logging.getLogger(__name__)
 

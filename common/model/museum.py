@@ -54,7 +54,7 @@ from collections.abc import Sequence
 
 import networkx
 
-from common.graph import PatrolGraph
+from trustpatrol.common.model.graph import PatrolGraph
 
 D_DEFAULT = 2.5
 H_DEFAULT = math.sqrt(2.0) * D_DEFAULT
