@@ -14,12 +14,14 @@ import os
 import re
 import sys
 from pathlib import Path
-from typing import Annotated, Any, Literal, Mapping, get_args
+from typing import Annotated, Any, Literal, Mapping
 
 import msgspec
 import msgspec.inspect as mi
 import msgspec.structs
 import msgspec.toml
+
+from trustpatrol.common.model.strategy import STRATEGY_NAMES, StrategyPolicy, policy_for
 
 logger = logging.getLogger(__name__)
 
@@ -49,8 +51,9 @@ LossProb = Annotated[float, msgspec.Meta(ge=0.0, lt=1.0)]
 RobotId = Annotated[str, msgspec.Meta(pattern=r"^r[1-9][0-9]*$")]
 Name = Annotated[str, msgspec.Meta(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")]
 
-Strategy = Literal["naive", "central", "local", "all-perform", "threshold"]
-STRATEGIES: tuple[str, ...] = get_args(Strategy)
+#: The scenario's strategy field admits exactly the names of the policy table (common/model/strategy.py).
+Strategy = Literal[STRATEGY_NAMES]  # type: ignore[valid-type]
+STRATEGIES: tuple[str, ...] = STRATEGY_NAMES
 
 
 class ConfigError(ValueError):
@@ -142,6 +145,11 @@ class Scenario(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=
     trust: TrustConfig = msgspec.field(default_factory=TrustConfig)
     local: LocalConfig = msgspec.field(default_factory=LocalConfig)
     network: NetworkConfig = msgspec.field(default_factory=NetworkConfig)
+
+    @property
+    def policy(self) -> StrategyPolicy:
+        """What this run's strategy switches on (``common/model/strategy.py``)."""
+        return policy_for(self.strategy)
 
 
 # ----------------------------------------------------------------------------------------- errors

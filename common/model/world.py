@@ -1,12 +1,18 @@
-"""The world of a run, built from its scenario: the patrol graph and the initial partition (pure)."""
+"""The world of a run, built from its scenario: graph, initial partition, N_r, the patrol period P (pure).
+
+Every core of a run derives the same world from the same scenario; nothing in it changes during the run
+(the current ownership is each core's :class:`~trustpatrol.common.model.owners.OwnerTable`).
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 
 from trustpatrol.common.model.config import Scenario
 from trustpatrol.common.model.graph import PatrolGraph
 from trustpatrol.common.model.museum import museum_graph
+from trustpatrol.common.model.owners import neighbours, owners_of_blocks
 from trustpatrol.common.model.partition import Partition, chain_partition, room_partition
 
 
@@ -16,10 +22,24 @@ class World:
 
     graph: PatrolGraph
     partition: Partition
+    #: P: the expected max refresh of the largest initial block at nominal speed x ``patrol_period_factor``
+    #: (inf for a partition whose blocks all have one node; the cores refuse it)
+    period: float = math.nan
+    #: N_r of the initial partition, natural order
+    neighbours: dict[str, list[str]] = field(default_factory=dict)
 
     @property
     def robots(self) -> list[str]:
         return self.partition.robots()
+
+    @classmethod
+    def of(cls, graph: PatrolGraph, partition: Partition, scenario: Scenario) -> World:
+        """The world of ``graph`` and ``partition`` under ``scenario`` (P and N_r derived)."""
+        robots = partition.robots()
+        speeds = {r: float(scenario.robots.speed) for r in robots}
+        period = float(partition.expected_max_refresh(graph, speeds)) * scenario.monitor.patrol_period_factor
+        owners = owners_of_blocks(partition.blocks) if partition.strategy != "cyclic" else {}
+        return cls(graph, partition, period, {r: neighbours(graph, owners, r) for r in robots})
 
 
 def robot_ids(count: int) -> list[str]:
@@ -47,4 +67,4 @@ def build_world(scenario: Scenario) -> World:
             raise ValueError(f"{graph.source}: {len(graph.nodes)} nodes cannot be shared by "
                              f"{len(robots)} robots (robots.count)")
         partition = chain_partition(graph, robots, {r: scenario.robots.speed for r in robots})
-    return World(graph, partition)
+    return World.of(graph, partition, scenario)

@@ -1,0 +1,75 @@
+"""Who patrols which node: the owner table and the neighbour relation N_r derived from it (pure)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+from trustpatrol.common.model.partition import robot_sort_key
+
+
+def neighbours(graph: Any, owners: Mapping[int, str], robot: str) -> list[str]:
+    """N_r: robots other than ``robot`` owning a node joined by an edge to one of ``robot``'s nodes, natural order."""
+    found: set[str] = set()
+    for node, owner in owners.items():
+        if owner != robot:
+            continue
+        for other in graph.neighbors(node):
+            holder = owners.get(other)
+            if holder is not None and holder != robot:
+                found.add(holder)
+    return sorted(found, key=robot_sort_key)
+
+
+def owners_of_blocks(blocks: Mapping[str, Iterable[int]]) -> dict[int, str]:
+    """node -> robot for disjoint blocks."""
+    return {int(v): robot for robot, nodes in blocks.items() for v in nodes}
+
+
+class OwnerTable:
+    """The current owner of every node, with a version that grows on every change.
+
+    The authority keeps the authoritative one; robots mirror it from the authority's ``Assignment``
+    broadcasts. ``original`` keeps each robot's initial block (the nodes a ReturnAllTasks gives back).
+    """
+
+    def __init__(self, blocks: Mapping[str, Iterable[int]]) -> None:
+        self.original: dict[str, tuple[int, ...]] = {r: tuple(sorted(int(v) for v in b)) for r, b in blocks.items()}
+        self._owners: dict[int, str] = owners_of_blocks(self.original)
+        self.version = 0
+
+    def owner(self, node: int) -> str | None:
+        return self._owners.get(node)
+
+    def as_dict(self) -> dict[int, str]:
+        """A copy, node -> robot."""
+        return dict(self._owners)
+
+    def view(self) -> Mapping[int, str]:
+        """The live table, read-only by convention (no copy)."""
+        return self._owners
+
+    def nodes_of(self, robot: str) -> list[int]:
+        """The nodes ``robot`` owns now, sorted."""
+        return sorted(n for n, r in self._owners.items() if r == robot)
+
+    def move(self, node: int, robot: str) -> str | None:
+        """Give ``node`` to ``robot``; returns the previous owner, or ``robot`` itself if nothing changed."""
+        previous = self._owners.get(node)
+        if previous == robot:
+            return robot
+        self._owners[node] = robot
+        self.version += 1
+        return previous
+
+    def replace(self, owners: Mapping[int, str], version: int) -> bool:
+        """Take a newer snapshot (a robot's mirror of an Assignment); False if ``version`` is not newer."""
+        if version <= self.version:
+            return False
+        self._owners = {int(v): r for v, r in owners.items()}
+        self.version = version
+        return True
+
+    def neighbours(self, graph: Any, robot: str) -> list[str]:
+        """N_r under the current ownership."""
+        return neighbours(graph, self._owners, robot)
