@@ -21,6 +21,12 @@ would not be matched by the ``*`` of the subscriber patterns).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from trustpatrol.common.wire import channels
+
+if TYPE_CHECKING:
+    from trustpatrol.common.model.strategy import StrategyPolicy
 
 PREFIX = "trustpatrol/@v1"
 AUTHORITY_ID = "authority"
@@ -212,3 +218,23 @@ def parse(key: str) -> KeyInfo:
     except ValueError as exc:
         raise ValueError(f"common/keys.py: key {key!r}: {str(exc).removeprefix('common/keys.py: ')}") from None
     raise ValueError(f"common/keys.py: key {key!r} has an unknown layout after the run id")
+
+
+def subscriptions(run: str, me: str, policy: StrategyPolicy) -> list[str]:
+    """The key expressions participant ``me`` subscribes to, derived from the channel table.
+
+    A broadcast only the authority publishes is heard on the authority's own key (``from/authority/<name>``,
+    which access control can grant exactly); any other broadcast on ``from/*/<name>``; a directed channel on
+    ``from/*/to/<me>/<name>``, or on ``from/*/to/*/<name>`` when ``me`` hears it whoever it is addressed to.
+    """
+    out: list[str] = []
+    for name, chan in channels.CHANNELS.items():
+        if chan.directed:
+            others = "authority" in chan.audience if me == AUTHORITY_ID else False
+            if others:
+                out.append(all_direct(run, name))
+            elif "receiver" in chan.audience:
+                out.append(to_me(run, me, name))
+        elif channels.hears(me, name, policy):
+            out.append(broadcast(run, AUTHORITY_ID, name) if chan.publishers == {"authority"} else all_from(run, name))
+    return out

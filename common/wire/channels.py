@@ -1,0 +1,137 @@
+"""The one channel table: what travels where, who publishes it, who hears it, and how it is delivered (pure).
+
+Everything else that routes messages is derived from :data:`CHANNELS` and :data:`ASKS`: the key
+expressions and their parsing (``keys.py``), the check that a message's type fits its key
+(``runtime/message_bus.py``), the validation of a core's ``Send`` (``contract.py``), who receives what
+in the in-process driver (:func:`receivers`), what each process of the Zenoh driver subscribes to
+(``keys.subscriptions``) and the router's access-control rules (``deploy/security.py``).
+
+Audiences name who hears a channel: ``authority``; ``robots`` (every robot but the sender);
+``local_monitors`` (every other robot, when the strategy runs local monitors); ``receiver`` (the
+addressee of a directed message). A directed channel the authority hears besides its receiver lists
+both (``task``: the authority mirrors every node move into its owner table).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import Literal
+
+from trustpatrol.common.model.strategy import StrategyPolicy
+from trustpatrol.common.wire.messages import (
+    Ack, AssistClaim, AssistGrant, Assignment, AssistingNeighbour, Message, Pose, ReassignTask, ReturnAllTasks,
+    RunStart, TrustAnswer, TrustObservation, TrustQuery, VisitReport,
+)
+
+Role = Literal["authority", "robot"]
+Audience = Literal["authority", "robots", "local_monitors", "receiver"]
+
+AUTHORITY_ID = "authority"
+
+
+@dataclass(frozen=True, slots=True)
+class Channel:
+    """One channel of the table.
+
+    Attributes:
+        name: the channel's name; also the last chunk of its key expressions.
+        types: the message types it carries (a message of another type on its key is malformed).
+        directed: published to one named receiver (``from/<sender>/to/<receiver>/<name>``), else a
+            broadcast (``from/<sender>/<name>``).
+        reliable: the sender keeps it until ``acked_by`` acknowledges it, resending on a timeout.
+        acked_by: who acknowledges a reliable message: ``authority`` or ``receiver``.
+        publishers: the roles that may publish on it.
+        audience: who hears it (see the module docstring).
+        summary: one line for the docs.
+    """
+
+    name: str
+    types: tuple[type[Message], ...]
+    directed: bool
+    reliable: bool
+    acked_by: Literal["authority", "receiver", ""]
+    publishers: frozenset[Role]
+    audience: tuple[Audience, ...]
+    summary: str
+
+
+@dataclass(frozen=True, slots=True)
+class AskTarget:
+    """A request/response served by the authority (a Zenoh queryable)."""
+
+    name: str
+    request: type[Message]
+    answer: type[Message]
+    askers: frozenset[Role]
+    summary: str
+
+
+_ROBOT: frozenset[Role] = frozenset({"robot"})
+_AUTHORITY: frozenset[Role] = frozenset({"authority"})
+_ANY: frozenset[Role] = frozenset({"robot", "authority"})
+
+CHANNELS: dict[str, Channel] = {c.name: c for c in (
+    Channel("visit", (VisitReport,), directed=False, reliable=True, acked_by="authority", publishers=_ROBOT,
+            audience=("authority", "local_monitors"), summary="a robot reached a node"),
+    Channel("pose", (Pose,), directed=False, reliable=False, acked_by="", publishers=_ROBOT,
+            audience=(), summary="a robot's pose samples (for observers; no core listens)"),
+    Channel("observation", (TrustObservation,), directed=False, reliable=True, acked_by="authority",
+            publishers=_ROBOT, audience=("authority",), summary="a local monitor's trust observation"),
+    Channel("task", (ReassignTask, ReturnAllTasks), directed=True, reliable=True, acked_by="receiver",
+            publishers=_ANY, audience=("receiver", "authority"), summary="a node moves to another robot"),
+    Channel("assist", (AssistingNeighbour,), directed=True, reliable=True, acked_by="receiver",
+            publishers=_ROBOT, audience=("receiver",), summary="a robot tells the authority it assists"),
+    Channel("ack", (Ack,), directed=True, reliable=False, acked_by="", publishers=_ANY,
+            audience=("receiver",), summary="acknowledges one reliable message"),
+    Channel("assignment", (Assignment,), directed=False, reliable=False, acked_by="", publishers=_AUTHORITY,
+            audience=("robots",), summary="the owner table, versioned, on every change and every period"),
+    Channel("control", (RunStart,), directed=False, reliable=True, acked_by="receiver", publishers=_AUTHORITY,
+            audience=("robots",), summary="the run start, resent until every robot acknowledged it"),
+)}
+
+ASKS: dict[str, AskTarget] = {a.name: a for a in (
+    AskTarget("trust", TrustQuery, TrustAnswer, _ROBOT, summary="a local monitor asks for its neighbours' trust"),
+    AskTarget("assist", AssistClaim, AssistGrant, _ROBOT, summary="a robot claims the right to assist"),
+)}
+
+BROADCAST = frozenset(name for name, c in CHANNELS.items() if not c.directed)
+DIRECTED = frozenset(name for name, c in CHANNELS.items() if c.directed)
+
+
+def channel(name: str) -> Channel:
+    """The channel called ``name``.
+
+    Raises:
+        ValueError: no such channel.
+    """
+    try:
+        return CHANNELS[name]
+    except KeyError:
+        raise ValueError(f"unknown channel {name!r} (expected one of {sorted(CHANNELS)})") from None
+
+
+def role_of(participant: str) -> Role:
+    """``authority`` for the authority's id, ``robot`` for every other participant."""
+    return "authority" if participant == AUTHORITY_ID else "robot"
+
+
+def hears(participant: str, name: str, policy: StrategyPolicy, *, to: str | None = None) -> bool:
+    """Whether ``participant`` hears a message on channel ``name`` addressed to ``to`` (directed channels)."""
+    audience = CHANNELS[name].audience
+    if "receiver" in audience and participant == to:
+        return True
+    if participant == AUTHORITY_ID:
+        return "authority" in audience
+    return "robots" in audience or ("local_monitors" in audience and policy.local_monitor)
+
+
+def receivers(name: str, sender: str, to: str | None, robots: Iterable[str], policy: StrategyPolicy) -> list[str]:
+    """Everyone who receives a message ``sender`` published on ``name`` (never the sender itself).
+
+    The in-process driver delivers by this; the Zenoh shells subscribe by the same rules
+    (``keys.subscriptions``), so both drivers run the cores on the same message flow.
+    """
+    first = [to] if to is not None and to != sender and hears(to, name, policy, to=to) else []
+    rest = [p for p in (AUTHORITY_ID, *robots) if p not in (sender, to) and hears(p, name, policy, to=to)]
+    return first + rest  # the receiver first: delivery order is part of the in-process driver's determinism
