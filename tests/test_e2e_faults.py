@@ -113,7 +113,7 @@ class Run:
             await asyncio.gather(*(stop(c) for c in self.children.values()))
             self.watcher.cancel()
         codes = {name: c.proc.returncode for name, c in self.children.items()}
-        results.merge_summary(self.out, {"run_id": self.run_id, "time_scale": self.scenario.time_scale,
+        summary.merge_summary(self.out, {"run_id": self.run_id, "time_scale": self.scenario.time_scale,
                                          "duration_s": self.scenario.duration_s})
         return codes
 
