@@ -151,6 +151,49 @@ class Scenario(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=
         """What this run's strategy switches on (``common/model/strategy.py``)."""
         return policy_for(self.strategy)
 
+    # -- constructors of the public API (``trustpatrol.Scenario``) --------------------------------------------
+    @classmethod
+    def from_toml(cls, path: str | os.PathLike[str], **overrides: Any) -> Scenario:
+        """The scenario of a TOML file, with keyword overrides (see :meth:`replace`).
+
+        Raises:
+            ConfigError: the file or an override is invalid (one line naming the file, field and problem).
+        """
+        return load_scenario(path).replace(**overrides)
+
+    @classmethod
+    def museum(cls, **overrides: Any) -> Scenario:
+        """The paper's museum (the shipped ``museum.toml``: 8 robots, r3 poor), with keyword overrides."""
+        return load_scenario(default_scenario_path()).replace(**overrides)
+
+    @classmethod
+    def from_graph(cls, path: str | os.PathLike[str], *, robots: int, **overrides: Any) -> Scenario:
+        """The museum's settings on another map: a ``.graph`` (patrolling_sim) or node-link JSON file.
+
+        Args:
+            path: the graph file (checked when the world is built; a missing file fails here).
+            robots: team size; a map whose rooms match it gets the room partition, any other the chain one.
+            overrides: further overrides (see :meth:`replace`); ``robots__poor=["r2"]`` names the poor performers.
+        """
+        source = os.fspath(path)
+        if not os.path.isfile(source):
+            raise ConfigError(f"{source}: no such graph file")
+        base = {"map.kind": "file", "map.file": os.path.abspath(source), "robots.count": robots}
+        return override(cls.museum(), base, source=source).replace(**overrides)
+
+    def replace(self, **overrides: Any) -> Scenario:
+        """This scenario with fields changed and validated like the TOML.
+
+        A keyword names a field (``seed=3``), a nested field with ``__`` (``robots__count=16``, i.e. the TOML's
+        ``robots.count``), or a section with a dict that is merged into it (``trust={"eps": 0.05}``).
+
+        Raises:
+            ConfigError: an unknown field or an invalid value.
+        """
+        if not overrides:
+            return self
+        return override(self, _dotted(overrides), source="overrides")
+
 
 # ----------------------------------------------------------------------------------------- errors
 
@@ -311,6 +354,18 @@ def parse_scenario(text: str, source: str = "<string>", *, base_dir: str | os.Pa
         resolved = os.path.normpath(os.path.join(os.fspath(base_dir), scenario.map.file))
         scenario = msgspec.structs.replace(scenario, map=msgspec.structs.replace(scenario.map, file=resolved))
     return scenario
+
+
+def _dotted(overrides: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Keyword overrides as dotted keys: ``robots__count`` -> ``robots.count``; section dicts are merged."""
+    out: dict[str, Any] = {}
+    for key, value in overrides.items():
+        name = prefix + key.replace("__", ".")
+        if isinstance(value, Mapping):
+            out.update(_dotted(value, name + "."))
+        else:
+            out[name] = value
+    return out
 
 
 def load_scenario(path: str | os.PathLike[str]) -> Scenario:

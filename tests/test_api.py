@@ -1,0 +1,93 @@
+"""The public API: scenarios with validated overrides, runs, sweeps, run folders read back, the worked example."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import trustpatrol as tp
+
+REPO = Path(__file__).resolve().parents[1]
+DATA = REPO / "tests" / "data" / "patrolling_sim"
+
+
+def test_scenario_overrides_are_validated_like_the_toml() -> None:
+    s = tp.Scenario.museum(seed=4, robots__count=8, trust={"eps": 0.05})
+    assert (s.seed, s.robots.count, s.trust.eps) == (4, 8, 0.05)
+    assert s.trust.theta_gamma == tp.Scenario.museum().trust.theta_gamma  # a section dict merges, never replaces
+    with pytest.raises(tp.ConfigError, match=r"unknown field 'bogus' in \$\.robots"):
+        tp.Scenario.museum(robots__bogus=1)
+    with pytest.raises(tp.ConfigError, match="strategy"):
+        tp.Scenario.museum(strategy="nonsense")
+
+
+def test_a_graph_file_scenario_names_a_missing_file() -> None:
+    s = tp.Scenario.from_graph(DATA / "grid.graph", robots=4, robots__poor=["r2"])
+    assert (s.map.kind, s.robots.count, s.robots.poor) == ("file", 4, ["r2"])
+    with pytest.raises(tp.ConfigError, match="no-such.graph"):
+        tp.Scenario.from_graph(DATA / "no-such.graph", robots=4)
+
+
+def test_run_returns_the_logs_and_the_folder_reads_back_the_same(tmp_path: Path) -> None:
+    scenario = tp.Scenario.museum(duration_s=700.0)
+    result = tp.run(scenario, strategy="central", seed=2, out=tmp_path / "run")
+    assert result.summary["strategy"] == "central" and result.summary["seed"] == 2
+    visits = result.visits
+    assert visits["t"].dtype == np.float64 and visits["node"].dtype.kind == "i"
+    assert len(visits["t"]) == sum(1 for _ in (tmp_path / "run" / "visits.csv").open()) - 1
+    assert set(visits["robot"]) == {f"r{i}" for i in range(1, 9)}
+    assert result.trust["trusted"].dtype == bool
+    assert result.provenance["scenario"]["seed"] == 2 and result.scenario.strategy == "central"
+    again = tp.RunResult.load(tmp_path / "run")
+    assert again.summary == result.summary
+    assert np.array_equal(again.visits["t"], visits["t"])
+
+
+def test_a_run_without_out_leaves_no_folder() -> None:
+    result = tp.run(strategy="naive", duration_s=300.0)
+    assert result.path is None and result.summary["duration_s"] == 300.0
+
+
+def test_provenance_names_code_packages_scenario_and_host(tmp_path: Path) -> None:
+    record = tp.run(strategy="naive", duration_s=200.0, out=tmp_path / "r").provenance
+    assert record["results_schema"] == 1
+    assert set(record["packages"]) == {"eclipse-zenoh", "msgspec", "numpy", "scipy", "networkx"}
+    assert all(record["packages"].values())
+    assert len(record["scenario_sha256"]) == 64 and record["host"] and record["python"]
+    assert record["trustpatrol"]["version"] == tp.__version__
+
+
+def test_another_results_schema_is_refused(tmp_path: Path) -> None:
+    folder = tmp_path / "r"
+    tp.run(strategy="naive", duration_s=200.0, out=folder)
+    record = json.loads((folder / "provenance.json").read_text())
+    (folder / "provenance.json").write_text(json.dumps({**record, "results_schema": 999}))
+    with pytest.raises(tp.ResultsSchemaError, match="results_schema: 999"):
+        tp.RunResult.load(folder)
+    (folder / "provenance.json").unlink()
+    with pytest.raises(tp.ResultsSchemaError, match="missing"):
+        tp.RunResult.load(folder)
+
+
+def test_experiment_returns_one_row_per_strategy_and_trial() -> None:
+    rows = tp.experiment(tp.Scenario.museum(duration_s=400.0), strategies=["naive", "all-perform"], trials=2)
+    assert sorted((r["strategy"], r["trial"], r["seed"]) for r in rows) == [
+        ("all-perform", 1, 1), ("all-perform", 2, 2), ("naive", 1, 1), ("naive", 2, 2)]
+    with pytest.raises(tp.ConfigError, match="nonsense"):
+        tp.experiment(strategies=["nonsense"])
+
+
+def test_the_worked_example_runs_and_draws_its_figure(tmp_path: Path) -> None:
+    script = REPO / "docs" / "examples" / "compare_strategies.py"
+    result = subprocess.run([sys.executable, str(script), "--out", str(tmp_path), "--trials", "2",
+                             "--duration", "700"], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    lines = {line.split()[0]: float(line.split()[2]) for line in result.stdout.splitlines() if "M^R" in line}
+    assert set(lines) == {"naive", "central", "local", "all-perform"}
+    assert lines["all-perform"] < lines["naive"]
+    assert (tmp_path / "fig13_running_max.png").stat().st_size > 1000

@@ -1,0 +1,221 @@
+"""The Python API: build a scenario, run it, sweep it, read a run folder back.
+
+    import trustpatrol as tp
+    scenario = tp.Scenario.museum(duration_s=900)
+    result = tp.run(scenario, strategy="central", seed=2)            # in-process, virtual time
+    result.summary["running_max_mean_s"], result.visits["t"]
+    rows = tp.experiment(scenario, strategies=["naive", "central"], trials=5)
+    again = tp.RunResult.load("runs/central")                         # any finished run folder
+
+Everything else in the package is private by convention. Errors are the typed errors the CLI turns into
+one-line messages: :class:`ConfigError` (scenario, overrides, graph files), :class:`ResultsSchemaError`
+(a run folder of another results schema), :class:`LaunchError` (a multi-process run that failed).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from trustpatrol.common.model.config import ConfigError, Scenario
+from trustpatrol.deploy import provenance
+from trustpatrol.deploy.provenance import ResultsSchemaError
+
+__all__ = ["ConfigError", "LaunchError", "ResultsSchemaError", "RunResult", "Scenario", "experiment", "run"]
+
+Driver = Literal["inprocess", "zenoh"]
+
+#: Column types of the run folder's tables (everything else is text).
+_TABLES: dict[str, dict[str, type]] = {
+    "visits": {"t": float, "robot": str, "node": int, "refresh_s": float},
+    "trust": {"t": float, "robot": str, "alpha": float, "beta": float, "tau": float, "gamma": float, "trusted": bool},
+    "reassignments": {"t": float, "node": int, "from": str, "to": str, "reason": str},
+    "transitions": {"t": float, "robot": str, "to_trusted": bool, "tau": float, "gamma": float},
+    "team": {"t": float, "running_max_s": float},
+}
+
+
+class LaunchError(RuntimeError):
+    """A multi-process run that could not be started or did not finish (the message says which process)."""
+
+
+def _column(values: list[str], kind: type) -> np.ndarray:
+    if kind is bool:
+        return np.array([v == "true" for v in values], dtype=bool)
+    if kind is str:
+        return np.array(values, dtype=str)
+    return np.array([kind(v) for v in values], dtype=kind)
+
+
+def _read_table(path: Path, kinds: dict[str, type]) -> dict[str, np.ndarray]:
+    """A CSV table as column name -> numpy array (typed by ``kinds``); empty columns if the file is absent."""
+    if not path.exists():
+        return {name: _column([], kind) for name, kind in kinds.items()}
+    with path.open(newline="") as handle:
+        rows = list(csv.reader(handle))
+    header, body = rows[0], rows[1:]
+    return {name: _column([r[i] for r in body], kinds.get(name, str)) for i, name in enumerate(header)}
+
+
+@dataclass
+class RunResult:
+    """One finished run: its summary, provenance and logs as plain Python and numpy.
+
+    Attributes:
+        path: the run folder (None for a run made without ``out``; its files are gone).
+        summary: ``summary.json`` (see the README's "Reading the results").
+        provenance: code, package versions, scenario and its hash, command line, host, results schema.
+        visits: columns ``t, robot, node, refresh_s`` as the authority recorded every visit.
+        trust: columns ``t, robot, alpha, beta, tau, gamma, trusted``.
+        reassignments: columns ``t, node, from, to, reason``: every node move.
+        transitions: columns ``t, robot, to_trusted, tau, gamma``.
+        team: columns ``t, running_max_s``: M_k^R each patrol period.
+    """
+
+    path: Path | None
+    summary: dict[str, Any]
+    provenance: dict[str, Any]
+    visits: dict[str, np.ndarray] = field(repr=False)
+    trust: dict[str, np.ndarray] = field(repr=False)
+    reassignments: dict[str, np.ndarray] = field(repr=False)
+    transitions: dict[str, np.ndarray] = field(repr=False)
+    team: dict[str, np.ndarray] = field(repr=False)
+
+    @classmethod
+    def load(cls, path: str | Path) -> RunResult:
+        """Read a finished run folder.
+
+        Raises:
+            ResultsSchemaError: no provenance, another results schema, or no ``summary.json``.
+        """
+        folder = Path(path)
+        record = provenance.read(folder)
+        try:
+            summary = json.loads((folder / "summary.json").read_text())
+        except (OSError, ValueError) as err:
+            raise ResultsSchemaError(f"{folder / 'summary.json'}: unreadable: {err}") from None
+        tables = {name: _read_table(folder / f"{name}.csv", kinds) for name, kinds in _TABLES.items()}
+        return cls(path=folder, summary=summary, provenance=record, **tables)
+
+    @property
+    def scenario(self) -> Scenario:
+        """The scenario exactly as it was run."""
+        import msgspec
+
+        return msgspec.convert(self.provenance["scenario"], Scenario)
+
+    def to_pandas(self, table: str = "visits") -> Any:
+        """One table as a ``pandas.DataFrame`` (pandas is optional: ImportError if it is not installed)."""
+        import pandas as pd  # optional dependency
+
+        if table not in _TABLES:
+            raise ValueError(f"table: {table!r} is not one of {', '.join(_TABLES)}")
+        return pd.DataFrame(getattr(self, table))
+
+
+def _with(scenario: Scenario | None, strategy: str | None, seed: int | None, overrides: dict[str, Any]) -> Scenario:
+    base = scenario if scenario is not None else Scenario.museum()
+    fields = dict(overrides)
+    if strategy is not None:
+        fields["strategy"] = strategy
+    if seed is not None:
+        fields["seed"] = seed
+    return base.replace(**fields)
+
+
+def _execute(scenario: Scenario, out: Path, driver: Driver, router: str | None) -> None:
+    from trustpatrol.common.model.world import build_world
+
+    build_world(scenario)  # a bad map fails before anything is written
+    if driver == "inprocess":
+        from trustpatrol.deploy.inprocess import InProcessRun
+
+        InProcessRun(scenario).run().write(out)
+    elif driver == "zenoh":
+        from trustpatrol.deploy.launcher import LaunchError as _LaunchError
+        from trustpatrol.deploy.launcher import launch
+
+        try:
+            launch(scenario, out, router=router, echo=False)
+        except _LaunchError as err:
+            raise LaunchError(str(err)) from err
+    else:
+        raise ValueError(f"driver: {driver!r} is not 'inprocess' or 'zenoh'")
+    if not (out / provenance.FILE_NAME).exists():
+        provenance.write(out, scenario, driver=driver)
+
+
+def run(scenario: Scenario | None = None, *, strategy: str | None = None, seed: int | None = None,
+        driver: Driver = "inprocess", out: str | Path | None = None, router: str | None = None,
+        **overrides: Any) -> RunResult:
+    """Run one scenario and return its result.
+
+    Args:
+        scenario: what to run (default: the paper's museum, ``Scenario.museum()``).
+        strategy: overrides the scenario's strategy (``trustpatrol.common.model.strategy.STRATEGY_NAMES``).
+        seed: overrides the scenario's seed.
+        driver: ``"inprocess"`` (one process, virtual time, deterministic) or ``"zenoh"`` (a router, the
+            authority and one OS process per robot over Zenoh on a scaled wall clock).
+        out: run folder to write (must not exist or be empty); None: a temporary folder, removed after loading.
+        router: ``"zenoh"`` only: the endpoint of an existing router (default: start one).
+        overrides: further scenario fields, validated like the TOML (see ``Scenario.replace``).
+
+    Raises:
+        ConfigError: an invalid override or map. LaunchError: a multi-process run failed.
+    """
+    chosen = _with(scenario, strategy, seed, overrides)
+    if out is None:
+        with tempfile.TemporaryDirectory(prefix="trustpatrol-") as tmp:
+            _execute(chosen, Path(tmp) / "run", driver, router)
+            result = RunResult.load(Path(tmp) / "run")
+        result.path = None
+        return result
+    folder = Path(out)
+    if folder.exists() and any(folder.iterdir()):
+        raise ConfigError(f"out: {folder}: folder exists and is not empty")
+    _execute(chosen, folder, driver, router)
+    return RunResult.load(folder)
+
+
+def experiment(scenario: Scenario | None = None, *, strategies: Sequence[str] | None = None, trials: int = 5,
+               seed: int = 1, noise: Literal["off", "on", "both"] = "off", driver: Driver = "inprocess",
+               jobs: int = 1, out: str | Path | None = None, twins: bool = False, figures: bool = False,
+               ) -> list[dict[str, Any]]:
+    """Run every strategy ``trials`` times (trial k uses seed + k - 1) and return one row per run.
+
+    The same sweep as ``trustpatrol experiment`` (``results.csv``'s columns); ``out`` keeps its folder
+    (results.csv, summary.md, one run folder per run, figures when ``figures``), None a temporary one.
+
+    Raises:
+        ConfigError: an unknown strategy, or ``trials`` / ``jobs`` below 1.
+    """
+    from trustpatrol.common.model.strategy import policy_for
+    from trustpatrol.experiments.runner import DEFAULT_STRATEGIES, run_experiment
+
+    names = list(strategies) if strategies is not None else list(DEFAULT_STRATEGIES)
+    try:
+        for name in names:
+            policy_for(name)
+    except ValueError as err:
+        raise ConfigError(f"strategies: {err}") from None
+    if trials < 1 or jobs < 1:
+        raise ConfigError("trials and jobs must be at least 1")
+    modes = {"off": (False,), "on": (True,), "both": (False, True)}[noise]
+    base = scenario if scenario is not None else Scenario.museum()
+
+    def sweep(folder: Path) -> list[dict[str, Any]]:
+        result = run_experiment(base, folder, strategies=names, trials=trials, seed=seed, noise_modes=modes,
+                                driver=driver, jobs=jobs, twins=twins and driver != "inprocess", figures=figures)
+        return result["rows"]
+
+    if out is None:
+        with tempfile.TemporaryDirectory(prefix="trustpatrol-exp-") as tmp:
+            return sweep(Path(tmp))
+    return sweep(Path(out))
