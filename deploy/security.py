@@ -12,20 +12,23 @@ folder (mode 0700, removed after the run):
 - ``router.json5``: the router's ``access_control`` (:func:`access_control`), loaded with
   ``python -m deploy.router --config router.json5 --usrpwd usrpwd.txt``.
 
-The rules (default deny, enforced by the router on what it *receives* from each client):
+The rules (default deny, enforced by the router on what it *receives* from each client) are derived from
+the channel table (``common/wire/channels.py``) through ``common/wire/keys.py``, per process:
 
-- robot ``rN`` may put only under :func:`common.wire.keys.sender_scope` ``(run, rN)`` and declare only
-  the liveliness token ``alive/rN``; it may subscribe to the authority's broadcasts, to directed
-  messages to itself and to every robot's visits (local monitor), and query ``authority/trust|assist``;
-- the authority may put only under ``from/authority/**``, declare the queryables ``authority/*`` and
-  reply on them, declare ``alive/authority`` and follow ``alive/*``; it subscribes to visits,
-  observations, every task message and directed messages to itself;
+- put (and delete) only :func:`~trustpatrol.common.wire.keys.publications`: its own keys
+  (``from/<id>/...``) of the channels its role publishes;
+- subscribe only to :func:`~trustpatrol.common.wire.keys.subscriptions`: what the run's strategy makes it
+  hear (without a policy, what any strategy would);
+- query only the authority's queryables its role may ask (:func:`~trustpatrol.common.wire.keys.asks`);
+  the authority alone declares and replies on them (:func:`~trustpatrol.common.wire.keys.served`);
+- declare only its own liveliness token ``alive/<id>``; follow ``alive/*`` only if its role follows
+  liveliness (the authority);
 - what the router *sends* to a logged-in client inside the run (``egress``) is allowed: a client only
   gets what it subscribed to, and the declarations the router forwards keep publisher matching working.
 
 An impostor holding r1's login is thus stopped at the router when it puts on r2's keys or the
-authority's; inside r1's own prefix the receivers' sender check (``common/msgbus.py``: key sender ==
-message sender, else "sender mismatch") stops it from naming another sender.
+authority's; inside r1's own prefix the receivers' sender check (``common/runtime/message_bus.py``: key
+sender == message sender, else "sender mismatch") stops it from naming another sender.
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from trustpatrol.common.model.strategy import POLICIES, StrategyPolicy
 from trustpatrol.common.wire import keys
 
 __all__ = ["SecurityFiles", "access_control", "prepare"]
@@ -65,43 +69,43 @@ def _rule(rid: str, messages: list[str], flows: list[str], key_exprs: list[str])
     return {"id": rid, "messages": messages, "flows": flows, "permission": "allow", "key_exprs": key_exprs}
 
 
-def access_control(run: str, robots: Iterable[str], extra_robot_users: Iterable[str] = ()) -> dict[str, Any]:
+def _grants(run: str, user: str, policy: StrategyPolicy | None) -> dict[str, tuple[list[str], list[str]]]:
+    """Rule suffix -> (messages, key expressions) of one process, each rule only if it grants something."""
+    hearing = [policy] if policy is not None else list(POLICIES.values())
+    subscribe = list(dict.fromkeys(k for p in hearing for k in keys.subscriptions(run, user, p)))
+    grants = {
+        "put": (INGRESS_PUT, keys.publications(run, user)),
+        "subscribe": (["declare_subscriber"], subscribe),
+        "query": (["query"], keys.asks(run, user)),
+        "serve": (["declare_queryable", "reply"], keys.served(run, user)),
+        "token": (["liveliness_token"], keys.tokens(run, user)),
+        "liveliness": (["declare_liveliness_subscriber", "liveliness_query"], keys.followed(run, user)),
+    }
+    return {name: grant for name, grant in grants.items() if grant[1]}
+
+
+def access_control(run: str, robots: Iterable[str], extra_robot_users: Iterable[str] = (),
+                   policy: StrategyPolicy | None = None) -> dict[str, Any]:
     """The router's ``access_control`` section for one run (see the module docstring).
 
-    ``extra_robot_users`` are further robot-like logins (tests use them); each gets a robot's rights
-    for its own id.
+    Args:
+        run: the run id.
+        robots: the robot ids of the run.
+        extra_robot_users: further robot-like logins (tests use them); each gets a robot's rights for its
+            own id.
+        policy: the run's strategy, which decides what robots subscribe to; None grants what any
+            strategy would.
     """
-    prefix = keys.run_prefix(run)
-    auth = keys.AUTHORITY_ID
-    rules = [
-        _rule("egress_run", ALL_MESSAGES, ["egress"], [keys.run_all(run)]),
-        _rule("robot_subscribe", ["declare_subscriber"], ["ingress"],
-              [f"{prefix}/from/{auth}/*", keys.all_from(run, "visit")]),
-        _rule("robot_query", ["query"], ["ingress"], [keys.trust_query(run), keys.assist_claim(run)]),
-        _rule("authority_put", INGRESS_PUT, ["ingress"], [keys.sender_scope(run, auth)]),
-        _rule("authority_token", ["liveliness_token"], ["ingress"], [keys.alive(run, auth)]),
-        _rule("authority_subscribe", ["declare_subscriber"], ["ingress"],
-              [keys.all_from(run, "visit"), keys.all_from(run, "observation"), keys.all_direct(run, "task"),
-               keys.to_me(run, auth, "ack"), keys.to_me(run, auth, "assist")]),
-        _rule("authority_liveliness", ["declare_liveliness_subscriber", "liveliness_query"], ["ingress"],
-              [keys.alive_all(run)]),
-        _rule("authority_serve", ["declare_queryable", "reply"], ["ingress"], [f"{prefix}/{auth}/*"]),
-    ]
-    subjects = [{"id": "s_authority", "usernames": [auth]}]
-    policies = [{"id": "p_authority", "subjects": ["s_authority"],
-                 "rules": ["egress_run", "authority_put", "authority_token", "authority_subscribe",
-                           "authority_liveliness", "authority_serve"]}]
-    for rid in [*robots, *extra_robot_users]:
-        keys.validate_id(rid, "robot id")
-        rules += [
-            _rule(f"{rid}_put", INGRESS_PUT, ["ingress"], [keys.sender_scope(run, rid)]),
-            _rule(f"{rid}_token", ["liveliness_token"], ["ingress"], [keys.alive(run, rid)]),
-            _rule(f"{rid}_to_me", ["declare_subscriber"], ["ingress"], [f"{prefix}/from/*/to/{rid}/*"]),
-        ]
-        subjects.append({"id": f"s_{rid}", "usernames": [rid]})
-        policies.append({"id": f"p_{rid}", "subjects": [f"s_{rid}"],
-                         "rules": ["egress_run", "robot_subscribe", "robot_query", f"{rid}_put", f"{rid}_token",
-                                   f"{rid}_to_me"]})
+    rules = [_rule("egress_run", ALL_MESSAGES, ["egress"], [keys.run_all(run)])]
+    subjects, policies = [], []
+    for user in [keys.AUTHORITY_ID, *robots, *extra_robot_users]:
+        keys.validate_id(user, "user")
+        own = []
+        for name, (messages, key_exprs) in _grants(run, user, policy).items():
+            own.append(f"{user}_{name}")
+            rules.append(_rule(own[-1], messages, ["ingress"], key_exprs))
+        subjects.append({"id": f"s_{user}", "usernames": [user]})
+        policies.append({"id": f"p_{user}", "subjects": [f"s_{user}"], "rules": ["egress_run", *own]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
 
@@ -112,8 +116,12 @@ def _write_private(path: Path, text: str) -> None:
         f.write(text)
 
 
-def prepare(folder: Path, run: str, robots: Iterable[str], extra_robot_users: Iterable[str] = ()) -> SecurityFiles:
-    """Write the logins, the router's dictionary and its access control for ``run`` into ``folder``."""
+def prepare(folder: Path, run: str, robots: Iterable[str], extra_robot_users: Iterable[str] = (),
+            policy: StrategyPolicy | None = None) -> SecurityFiles:
+    """Write the logins, the router's dictionary and its access control for ``run`` into ``folder``.
+
+    ``policy`` is the run's strategy (see :func:`access_control`).
+    """
     robots = list(robots)
     extra = list(extra_robot_users)
     folder.mkdir(parents=True, exist_ok=True)
@@ -128,5 +136,5 @@ def prepare(folder: Path, run: str, robots: Iterable[str], extra_robot_users: It
     usrpwd = folder / "usrpwd.txt"
     _write_private(usrpwd, "\n".join(lines) + "\n")
     router_config = folder / "router.json5"
-    _write_private(router_config, json.dumps({"access_control": access_control(run, robots, extra)}, indent=1))
+    _write_private(router_config, json.dumps({"access_control": access_control(run, robots, extra, policy)}, indent=1))
     return SecurityFiles(folder, usrpwd, router_config, logins)

@@ -26,9 +26,6 @@ SPEC_TAGS = {
     "assist_grant": m.AssistGrant,
     "assignment": m.Assignment,
     "run_start": m.RunStart,
-    "run_stop": m.RunStop,
-    "heartbeat": m.Heartbeat,
-    "ready": m.Ready,
     "pose": m.Pose,
 }
 
@@ -58,10 +55,6 @@ SAMPLES: list[m.Message] = [
     m.AssistGrant(**H, assisted="r3", node=9, granted=True),
     m.Assignment(**H, owners=[(0, "r1"), (1, "r1"), (8, "r3")], version=3),
     m.RunStart(**H, run_id="run-20240101.1", epoch_wall=1.7e9, time_scale=60.0, duration_s=1800.0, strategy="central"),
-    m.RunStop(**H, reason="duration reached"),
-    m.Heartbeat(**H),
-    m.Ready(sender="authority", seq=0, t=0.0, role="authority", pid=4242),
-    m.Ready(**H, role="robot", pid=1),
     m.Pose(**H, x=-1.5, y=20.25, theta=-3.1),
 ]
 
@@ -88,6 +81,14 @@ def test_round_trip(msg: m.Message) -> None:
 def test_tags_are_the_spec_tags() -> None:
     assert dict(m.TAGS) == SPEC_TAGS
     assert len(set(SPEC_TAGS.values())) == len(SPEC_TAGS)
+
+
+@pytest.mark.parametrize("tag", ["run_stop", "heartbeat", "ready"])
+def test_retired_tags_decode_as_unknown_and_are_never_reused(tag: str) -> None:
+    assert tag in m.RETIRED_TAGS and tag not in m.TAGS
+    with pytest.raises(m.MessageDecodeError) as info:
+        m.decode(raw(tag))
+    assert info.value.reason == "unknown type"
 
 
 @pytest.mark.parametrize("msg", SAMPLES, ids=lambda s: type(s).__name__)
@@ -223,7 +224,6 @@ BAD_FIELDS = [
     ("assignment", {"owners": [[-1, "r1"]], "version": 0}, "owners[0][0]"),
     ("run_start", {"run_id": "x", "epoch_wall": 0.0, "time_scale": 0.0, "duration_s": 1.0, "strategy": "naive"},
      "time_scale"),
-    ("ready", {"role": "monitor", "pid": 1}, "role"),
     ("pose", {"x": math.nan, "y": 0.0, "theta": 0.0}, "x"),
     ("pose", {"x": 0.0, "y": -math.inf, "theta": 0.0}, "y"),
 ]

@@ -22,13 +22,19 @@ import zenoh
 from trustpatrol.common.wire import keys
 from trustpatrol.common.runtime.bus import Bus, read_credentials, zenoh_config
 from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
-from trustpatrol.common.wire.messages import RunStop, VisitReport, decode, encode
+from trustpatrol.common.model.strategy import policy_for
+from trustpatrol.common.wire.messages import RunStart, VisitReport, decode, encode
 from trustpatrol.common.runtime.message_bus import SENDER_MISMATCH, MessageBus
 from trustpatrol.deploy.launcher import Launch, free_port, spawn, stop, wait_ready
 from trustpatrol.deploy.security import SecurityFiles, access_control, prepare
 from tests.test_e2e_network import assert_nothing_lost
 
 RUN = "secure-test"
+
+
+def run_start(sender: str, seq: int, t: float) -> RunStart:
+    return RunStart(sender=sender, seq=seq, t=t, run_id=RUN, epoch_wall=0.0, time_scale=1.0, duration_s=1.0,
+                    strategy="central")
 
 
 @asynccontextmanager
@@ -61,9 +67,28 @@ def test_prepared_files_are_private_and_name_every_process(tmp_path: Path) -> No
     assert acl == access_control(RUN, ["r1", "r2", "r3"])
     assert acl["default_permission"] == "deny" and acl["enabled"] is True
     rules = {r["id"]: r for r in acl["rules"]}
-    assert rules["r2_put"]["key_exprs"] == [keys.sender_scope(RUN, "r2")]
+    assert rules["r2_put"]["key_exprs"] == keys.publications(RUN, "r2")
     assert rules["r2_token"]["key_exprs"] == [keys.alive(RUN, "r2")]
     assert {p["id"]: p["subjects"] for p in acl["policies"]}["p_r2"] == ["s_r2"]
+
+
+def test_rules_are_the_channel_tables_grants_per_process() -> None:
+    rules = {r["id"]: r for r in access_control(RUN, ["r1", "r2"])["rules"]}
+    prefix = keys.run_prefix(RUN)
+    r1_put = rules["r1_put"]["key_exprs"]
+    assert all(k.startswith(f"{prefix}/from/r1/") for k in r1_put)  # a robot speaks only for itself
+    assert f"{prefix}/from/r1/to/authority/resend" in r1_put and keys.visit(RUN, "r1") in r1_put
+    assert keys.control(RUN) not in r1_put and keys.assignment(RUN) not in r1_put
+    assert rules["r1_query"]["key_exprs"] == [keys.trust_query(RUN), keys.assist_claim(RUN)]
+    assert "r1_serve" not in rules and "r1_liveliness" not in rules  # only the authority serves and follows
+    assert rules["authority_serve"]["key_exprs"] == [keys.trust_query(RUN), keys.assist_claim(RUN)]
+    assert rules["authority_liveliness"]["key_exprs"] == [keys.alive_all(RUN)]
+    assert keys.to_me(RUN, "authority", "resend") in rules["authority_subscribe"]["key_exprs"]
+    # robots hear visits only where the strategy runs local monitors; without a policy, any strategy's rights
+    assert keys.all_from(RUN, "visit") in rules["r1_subscribe"]["key_exprs"]
+    central = {r["id"]: r for r in access_control(RUN, ["r1"], policy=policy_for("central"))["rules"]}
+    assert central["r1_subscribe"]["key_exprs"] == keys.subscriptions(RUN, "r1", policy_for("central"))
+    assert keys.all_from(RUN, "visit") not in central["r1_subscribe"]["key_exprs"]
 
 
 def test_wrong_or_missing_password_is_refused_at_open(tmp_path: Path) -> None:
@@ -92,7 +117,7 @@ def test_a_robot_cannot_put_or_declare_on_another_robots_keys(tmp_path: Path) ->
                 assert await r1.wait_for_subscribers(keys.visit(RUN, "r1"), 10.0)
                 forged = VisitReport(sender="r2", seq=1, t=1.0, node=9)
                 await r1.publish(keys.visit(RUN, "r2"), encode(forged))  # denied by the router
-                await r1.publish(keys.control(RUN), encode(RunStop(sender="authority", seq=1, t=1.0)))  # denied
+                await r1.publish(keys.control(RUN), encode(run_start("authority", 1, 1.0)))  # denied
                 own = VisitReport(sender="r1", seq=1, t=2.0, node=1)
                 await r1.publish(keys.visit(RUN, "r1"), encode(own))
                 first = await asyncio.wait_for(visits.__anext__(), 10.0)
@@ -118,14 +143,14 @@ def test_without_security_a_forged_sender_is_rejected_and_counted(router: str) -
             control = auth.subscribe(keys.control(RUN))
             assert await r1.wait_for_subscribers(keys.visit(RUN, "r1"), 10.0)
             await r1.publish(keys.visit(RUN, "r2"), encode(VisitReport(sender="r1", seq=7, t=1.0, node=9)))
-            await r1.publish(keys.control(RUN), encode(RunStop(sender="r1", seq=8, t=1.0)))  # as the authority
-            await r1.publish(keys.control(RUN), encode(RunStop(sender="authority", seq=1, t=1.5)))
+            await r1.publish(keys.control(RUN), encode(run_start("r1", 8, 1.0)))  # as the authority
+            await r1.publish(keys.control(RUN), encode(run_start("authority", 1, 1.5)))
             own = VisitReport(sender="r1", seq=9, t=2.0, node=1)
             await r1.publish(keys.visit(RUN, "r1"), encode(own))
             key, msg = await visits.next(10.0)
             assert (key, msg) == (keys.visit(RUN, "r1"), own)
-            _, stop_msg = await control.next(10.0)
-            assert stop_msg.sender == "authority"  # the forged RunStop was skipped, the genuine one read
+            _, start_msg = await control.next(10.0)
+            assert start_msg.sender == "authority"  # the forged RunStart was skipped, the genuine one read
             assert auth.counters["malformed_by_reason"] == {SENDER_MISMATCH: 2}
 
     asyncio.run(main())

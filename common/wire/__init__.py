@@ -1,2 +1,2 @@
 """What crosses the network, pure: the message schema, the channel table, key expressions, the core
-contract (``Send`` / ``Ask``), acknowledged delivery and the loss model."""
+contract (``Send`` / ``Ask``), acknowledged delivery with its round-trip timer, and the loss model."""

@@ -9,7 +9,9 @@ A core (a robot, the authority) is a plain object driven by three calls, each gi
 Each call returns a list of actions: ``Send`` (publish a message on a channel, to one receiver or to
 all) or ``Ask`` (a request/response the driver carries out; the answer comes back through
 ``on_message``). The cores never see key expressions, sockets, event loops or clocks: the Zenoh shell
-maps channels to keys (``common/keys.py``), the in-process driver delivers them in memory.
+maps channels to keys (``keys.py``), the in-process driver delivers them in memory. Both validate against
+the channel table (``channels.py``): a ``Send`` names a channel of it, a receiver exactly when the channel
+is directed and then one of a role the channel may be addressed to; an ``Ask`` names one of its asks.
 """
 
 from __future__ import annotations
@@ -19,11 +21,7 @@ from typing import Any, Protocol, TypeVar
 
 import msgspec
 
-#: Channels a core may send on. Directed channels need a receiver.
-BROADCAST_CHANNELS = frozenset({"visit", "pose", "observation", "heartbeat", "assignment", "control"})
-DIRECTED_CHANNELS = frozenset({"task", "ack", "assist"})
-#: Request/response targets served by the authority.
-ASK_TARGETS = frozenset({"trust", "assist"})
+from trustpatrol.common.wire import channels
 
 
 @dataclass(frozen=True, slots=True)
@@ -35,14 +33,16 @@ class Send:
     to: str | None = None
 
     def __post_init__(self) -> None:
-        if self.channel in DIRECTED_CHANNELS:
-            if not self.to:
-                raise ValueError(f"channel {self.channel!r} needs a receiver")
-        elif self.channel in BROADCAST_CHANNELS:
+        chan = channels.CHANNELS.get(self.channel)
+        if chan is None:
+            raise ValueError(f"unknown channel {self.channel!r}")
+        if not chan.directed:
             if self.to is not None:
                 raise ValueError(f"channel {self.channel!r} is a broadcast, got receiver {self.to!r}")
-        else:
-            raise ValueError(f"unknown channel {self.channel!r}")
+        elif not self.to:
+            raise ValueError(f"channel {self.channel!r} needs a receiver")
+        elif channels.role_of(self.to) not in chan.addressed_to:
+            raise ValueError(f"channel {self.channel!r} is never addressed to {self.to!r}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -53,7 +53,7 @@ class Ask:
     msg: Any
 
     def __post_init__(self) -> None:
-        if self.target not in ASK_TARGETS:
+        if self.target not in channels.ASKS:
             raise ValueError(f"unknown ask target {self.target!r}")
 
 

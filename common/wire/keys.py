@@ -5,13 +5,16 @@ The scheme, under ``trustpatrol/@v1/<run_id>``:
 - ``from/<sender>/<kind>``: broadcasts, kind in :data:`BROADCAST_KINDS` (the authority's ``control``
   and ``assignment`` live under ``from/authority/``);
 - ``from/<sender>/to/<receiver>/<kind>``: directed messages, kind in :data:`DIRECT_KINDS`;
-- ``authority/trust`` and ``authority/assist``: the authority's queryables;
+- ``authority/<kind>``: the authority's queryables, kind in :data:`QUERY_KINDS`;
 - ``alive/<sender>``: liveliness tokens.
 
+The kinds are the channel table's names (``channels.py``); so are the keys each participant may put on,
+subscribe to, query, serve and declare (:func:`publications`, :func:`subscriptions`, :func:`asks`,
+:func:`served`, :func:`tokens`, :func:`followed`), which the shells and the router's access control use.
 Every publisher writes only under its own ``from/<sender>/`` prefix, so access control can allow a
-robot exactly :func:`sender_scope` and nothing else. The run id is in every key, so parallel runs
-never hear each other. ``@v1`` is a Zenoh *verbatim* chunk: ``*`` and ``**`` never match it, so a
-subscriber of a future ``@v2`` scheme cannot hear ``@v1`` traffic by accident (and vice versa).
+robot its own keys and nothing else. The run id is in every key, so parallel runs never hear each other.
+``@v1`` is a Zenoh *verbatim* chunk: ``*`` and ``**`` never match it, so a subscriber of a future ``@v2``
+scheme cannot hear ``@v1`` traffic by accident (and vice versa).
 
 Ids (run ids, sender and receiver ids) must be non-empty, must not contain ``/ * $ # ?`` (path
 separator and Zenoh wildcard / selector characters) and must not start with ``@`` (a verbatim chunk
@@ -29,15 +32,14 @@ if TYPE_CHECKING:
     from trustpatrol.common.model.strategy import StrategyPolicy
 
 PREFIX = "trustpatrol/@v1"
-AUTHORITY_ID = "authority"
+AUTHORITY_ID = channels.AUTHORITY_ID
 
-#: Kinds published as ``from/<sender>/<kind>``.
-BROADCAST_KINDS = frozenset({"visit", "pose", "observation", "heartbeat", "ready", "control", "assignment"})
-#: Kinds published as ``from/<sender>/to/<receiver>/<kind>``: task = reassign / return_all / assisting,
-#: ack = acknowledgements, assist = assisting-neighbour traffic.
-DIRECT_KINDS = frozenset({"task", "ack", "assist"})
-#: Queryables served by the authority, at ``authority/<kind>``.
-QUERY_KINDS = frozenset({"trust", "assist"})
+#: Kinds published as ``from/<sender>/<kind>``: the table's broadcast channels.
+BROADCAST_KINDS = channels.BROADCAST
+#: Kinds published as ``from/<sender>/to/<receiver>/<kind>``: the table's directed channels.
+DIRECT_KINDS = channels.DIRECTED
+#: Queryables served by the authority, at ``authority/<kind>``: the table's asks.
+QUERY_KINDS = frozenset(channels.ASKS)
 #: The kind reported by :func:`parse` for a liveliness key.
 ALIVE_KIND = "alive"
 
@@ -91,11 +93,6 @@ def run_all(run: str) -> str:
     return f"{run_prefix(run)}/**"
 
 
-def sender_scope(run: str, sender: str) -> str:
-    """The only pattern ``sender`` may publish on: ``.../from/<sender>/**`` (for access control)."""
-    return f"{run_prefix(run)}/from/{validate_id(sender, 'sender')}/**"
-
-
 def broadcast(run: str, sender: str, kind: str) -> str:
     """``.../from/<sender>/<kind>`` for kind in :data:`BROADCAST_KINDS`."""
     return f"{run_prefix(run)}/from/{validate_id(sender, 'sender')}/{_kind(kind, BROADCAST_KINDS, 'broadcast')}"
@@ -116,18 +113,8 @@ def observation(run: str, sender: str) -> str:
     return broadcast(run, sender, "observation")
 
 
-def heartbeat(run: str, sender: str) -> str:
-    """Heartbeats of ``sender``."""
-    return broadcast(run, sender, "heartbeat")
-
-
-def ready(run: str, sender: str) -> str:
-    """The ready announcement of ``sender``."""
-    return broadcast(run, sender, "ready")
-
-
 def control(run: str) -> str:
-    """Run start/stop, published by the authority."""
+    """The run start, published by the authority."""
     return broadcast(run, AUTHORITY_ID, "control")
 
 
@@ -230,11 +217,50 @@ def subscriptions(run: str, me: str, policy: StrategyPolicy) -> list[str]:
     out: list[str] = []
     for name, chan in channels.CHANNELS.items():
         if chan.directed:
-            others = "authority" in chan.audience if me == AUTHORITY_ID else False
-            if others:
+            if channels.hears(me, name, policy):
                 out.append(all_direct(run, name))
-            elif "receiver" in chan.audience:
+            elif channels.hears(me, name, policy, to=me):
                 out.append(to_me(run, me, name))
         elif channels.hears(me, name, policy):
             out.append(broadcast(run, AUTHORITY_ID, name) if chan.publishers == {"authority"} else all_from(run, name))
     return out
+
+
+def publications(run: str, me: str) -> list[str]:
+    """The key expressions participant ``me`` may publish on: its own keys of the channels its role publishes.
+
+    A directed channel addressed to the authority only is granted as ``from/<me>/to/authority/<name>``,
+    any other as ``from/<me>/to/*/<name>``.
+    """
+    role = channels.role_of(validate_id(me, "sender"))
+    out: list[str] = []
+    for name, chan in channels.CHANNELS.items():
+        if role not in chan.publishers:
+            continue
+        if not chan.directed:
+            out.append(broadcast(run, me, name))
+        else:
+            receiver = AUTHORITY_ID if chan.addressed_to == {"authority"} else "*"
+            out.append(f"{run_prefix(run)}/from/{me}/to/{receiver}/{name}")
+    return out
+
+
+def asks(run: str, me: str) -> list[str]:
+    """The queryables participant ``me`` may query."""
+    role = channels.role_of(me)
+    return [authority_query(run, name) for name, ask in channels.ASKS.items() if role in ask.askers]
+
+
+def served(run: str, me: str) -> list[str]:
+    """The queryables participant ``me`` serves (the authority serves every ask)."""
+    return [authority_query(run, name) for name in channels.ASKS] if me == AUTHORITY_ID else []
+
+
+def tokens(run: str, me: str) -> list[str]:
+    """The liveliness tokens participant ``me`` may declare: its own, if its role declares one."""
+    return [alive(run, me)] if channels.role_of(me) in channels.LIVELINESS.declarers else []
+
+
+def followed(run: str, me: str) -> list[str]:
+    """The liveliness patterns participant ``me`` follows (subscribes to and queries)."""
+    return [alive_all(run)] if channels.role_of(me) in channels.LIVELINESS.followers else []

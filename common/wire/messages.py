@@ -4,7 +4,8 @@ Every message derives from :class:`Message` (``sender``, ``seq``, ``t``) and car
 stable, short tag in the ``type`` field, so a single :data:`AnyMessage` union decodes any of them.
 Rules for changing this module (msgspec "Schema evolution"):
 
-* never change or reuse a tag, never rename, retype or remove a field;
+* never change or reuse a tag, never rename, retype or remove a field; a type nothing sends is removed
+  with its tag retired (:data:`RETIRED_TAGS`: decoding it gives "unknown type");
 * new fields go at the end of a Struct and always have a default;
 * unknown fields are ignored on decode (``forbid_unknown_fields=False``), so an older process can read
   a newer peer's messages and vice versa;
@@ -20,12 +21,13 @@ from __future__ import annotations
 import re
 import sys
 from types import MappingProxyType
-from typing import Annotated, Any, Literal, Mapping, TypeVar, Union
+from typing import Annotated, Any, Mapping, TypeVar, Union
 
 import msgspec
 
 __all__ = [
     "ID_PATTERN",
+    "RETIRED_TAGS",
     "Message",
     "VisitReport",
     "Ack",
@@ -40,9 +42,6 @@ __all__ = [
     "AssistGrant",
     "Assignment",
     "RunStart",
-    "RunStop",
-    "Heartbeat",
-    "Ready",
     "Pose",
     "AnyMessage",
     "TAGS",
@@ -52,6 +51,10 @@ __all__ = [
     "decode_as",
     "to_builtins",
 ]
+
+#: Tags of removed types, never to be reused for another meaning. ``heartbeat`` may come back (and leave
+#: this set) as the sender's liveness signal it was, with a watermark, keeping the old field ``state``.
+RETIRED_TAGS = frozenset({"run_stop", "heartbeat", "ready"})
 
 ID_PATTERN = r"^[A-Za-z0-9_.-]+$"
 """Pattern of every id on the wire (robots ``r1``..``rN``, ``authority``, run ids)."""
@@ -198,25 +201,6 @@ class RunStart(Message, tag="run_start"):
     strategy: Annotated[str, msgspec.Meta(min_length=1, max_length=64)]
 
 
-class RunStop(Message, tag="run_stop"):
-    """Stops the run."""
-
-    reason: Text = ""
-
-
-class Heartbeat(Message, tag="heartbeat"):
-    """Liveness signal of the sender."""
-
-    state: Text = "ok"
-
-
-class Ready(Message, tag="ready"):
-    """The sender process is up and subscribed."""
-
-    role: Literal["robot", "authority"]
-    pid: Count
-
-
 class Pose(Message, tag="pose"):
     """The sender's pose in the map frame: metres and radians."""
 
@@ -238,9 +222,6 @@ AnyMessage = Union[
     AssistGrant,
     Assignment,
     RunStart,
-    RunStop,
-    Heartbeat,
-    Ready,
     Pose,
 ]
 
@@ -251,7 +232,7 @@ def _build_tags() -> Mapping[str, type[Message]]:
     tags: dict[str, type[Message]] = {}
     for cls in _TYPES:
         tag = cls.__struct_config__.tag
-        if not isinstance(tag, str) or tag in tags or tag == cls.__name__:
+        if not isinstance(tag, str) or tag in tags or tag == cls.__name__ or tag in RETIRED_TAGS:
             raise RuntimeError(f"messages: {cls.__name__} needs its own explicit string tag, got {tag!r}")
         tags[tag] = cls
     return MappingProxyType(tags)

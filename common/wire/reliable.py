@@ -2,9 +2,13 @@
 
 The paper pairs every message with an acknowledgement. A sender keeps each reliable message until its
 receiver acknowledges it (an ``Ack`` naming the original sender and sequence number) and sends it again
-after a timeout that doubles on every try, up to a cap and a bounded number of tries. A receiver
-processes each (sender, seq) once and acknowledges every copy, so a lost acknowledgement only costs a
-duplicate that is recognised and dropped. All times are sim seconds, handed in by the caller.
+when its timer runs out, up to a bounded number of tries. The timer comes from the round trip measured
+per receiver (``rto.py``, RFC 6298: smoothed RTT plus four deviations, Karn's rule, back-off with a
+cap), starting from the policy's first timeout until a sample exists. A resent broadcast goes to the
+receiver that has not acknowledged it, on the directed channel the channel table names for it
+(``channels.py``), not to every subscriber again. A receiver processes each (sender, seq) once and
+acknowledges every copy, so a lost acknowledgement only costs a duplicate that is recognised and
+dropped. All times are sim seconds, handed in by the caller.
 """
 
 from __future__ import annotations
@@ -12,81 +16,142 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field, replace
 
+from trustpatrol.common.wire import channels
 from trustpatrol.common.wire.contract import Send
+from trustpatrol.common.wire.rto import RtoEstimator
 
 log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, slots=True)
 class RetryPolicy:
-    """When to send an unacknowledged message again (sim seconds)."""
+    """When to send an unacknowledged message again (sim seconds).
+
+    Attributes:
+        first_timeout: the timeout towards a receiver before its round trip was measured.
+        backoff: the factor a message's timeout grows by each time it runs out.
+        max_timeout: the cap of every timeout.
+        max_attempts: transmissions of one message (the first included) before giving up.
+        min_timeout: the floor of a timeout computed from round-trip samples.
+        granularity: the clock granularity G of RFC 6298.
+    """
 
     first_timeout: float = 2.0
     backoff: float = 2.0
     max_timeout: float = 20.0
     max_attempts: int = 40
+    min_timeout: float = 1.0
+    granularity: float = 0.01
 
     @classmethod
-    def for_time_scale(cls, time_scale: float, wall_first_timeout: float = 0.25) -> RetryPolicy:
+    def for_time_scale(cls, time_scale: float, wall_first_timeout: float = 0.25,
+                       wall_min_timeout: float = 0.1, wall_granularity: float = 0.001) -> RetryPolicy:
         """A policy for processes on a wall clock running ``time_scale`` sim seconds per second.
 
-        Sim-second timeouts shrink in wall time as the scale grows; below ``wall_first_timeout`` wall
-        seconds a loaded machine answers late and every message would be sent twice.
+        Sim-second timeouts shrink in wall time as the scale grows: before the first round-trip sample
+        a loaded machine answers late, so the first timeout stays at ``wall_first_timeout`` wall seconds;
+        after it the measured round trip decides, but never below ``wall_min_timeout`` wall seconds (a run
+        at 100x must not resend after a few milliseconds of scheduling delay).
         """
         default = cls()
         first = max(default.first_timeout, wall_first_timeout * time_scale)
-        return cls(first_timeout=first, max_timeout=max(default.max_timeout, 8 * first))
+        return cls(first_timeout=first, max_timeout=max(default.max_timeout, 8 * first),
+                   min_timeout=max(default.min_timeout, wall_min_timeout * time_scale),
+                   granularity=max(default.granularity, wall_granularity * time_scale))
 
     def lasting(self, span_s: float) -> RetryPolicy:
         """This policy with enough attempts that a message is retried for at least ``span_s`` sim seconds.
 
         A robot uses its run's duration: it never gives up on a report while the run lasts (an authority
-        restart, a partition), and its final flush bounds the retries after the end.
+        restart, a partition), and its final flush bounds the retries after the end. Counted with the
+        shortest waits a measured round trip allows (the floor, backed off).
         """
         total, attempts = 0.0, 0
         while total < span_s:
             attempts += 1
-            total += self.timeout(attempts)
+            total += min(self.min_timeout * self.backoff ** (attempts - 1), self.max_timeout)
         return replace(self, max_attempts=max(self.max_attempts, attempts + 1))
 
-    def timeout(self, attempt: int) -> float:
-        """Wait after the ``attempt``-th transmission (1-based) before the next one."""
-        return min(self.first_timeout * self.backoff ** (attempt - 1), self.max_timeout)
+    def estimator(self) -> RtoEstimator:
+        """A fresh round-trip estimator for one receiver."""
+        return RtoEstimator(initial=self.first_timeout, floor=self.min_timeout, cap=self.max_timeout,
+                            granularity=self.granularity, backoff=self.backoff)
 
 
 @dataclass(slots=True)
 class _Pending:
-    action: Send
-    attempts: int
+    resend: Send  # what a retransmission sends: to the receiver whose acknowledgement is missing
+    sent: float  # time of the first transmission
+    timeout: float  # the current wait before the next try
     due: float
+    attempts: int = 1
 
 
 @dataclass
 class ReliableSender:
-    """Outstanding reliable messages of one sender, keyed by (receiver, seq)."""
+    """Outstanding reliable messages of one sender, keyed by (receiver, seq).
+
+    Attributes:
+        first_sends: messages tracked (first transmissions).
+        retransmissions: further transmissions (so ``retransmissions / first_sends`` is the resend rate).
+        given_up: messages dropped after ``policy.max_attempts`` transmissions.
+        cancelled: messages forgotten by :meth:`cancel`.
+    """
 
     policy: RetryPolicy = field(default_factory=RetryPolicy)
+    first_sends: int = 0
     retransmissions: int = 0
     given_up: int = 0
     cancelled: int = 0
     _pending: dict[tuple[str, int], _Pending] = field(default_factory=dict)
+    _rto: dict[str, RtoEstimator] = field(default_factory=dict)
 
     def track(self, action: Send, now: float, receiver: str | None = None) -> Send:
-        """Remember ``action`` (being sent now) until ``receiver`` acknowledges it.
+        """Remember ``action`` (being sent now) until ``receiver`` acknowledges it; returns ``action``.
 
         ``receiver`` defaults to the action's own receiver; a broadcast (a visit report, which the
-        authority acknowledges) must name the one whose acknowledgement counts.
+        authority acknowledges) must name the one whose acknowledgement counts, and is resent to it
+        alone on the channel's ``resend`` channel.
+
+        Raises:
+            ValueError: a broadcast without a receiver or without a resend channel, or a directed
+                message with another receiver than its own.
         """
-        receiver = receiver or action.to
-        if receiver is None:
-            raise ValueError("a reliable message needs a named receiver")
-        key = (receiver, action.msg.seq)
-        self._pending[key] = _Pending(action, 1, now + self.policy.timeout(1))
+        if action.to is not None:
+            if receiver not in (None, action.to):
+                raise ValueError(f"a message to {action.to!r} is acknowledged by {action.to!r}, not {receiver!r}")
+            receiver, resend = action.to, action
+        elif receiver is None:
+            raise ValueError("a reliable broadcast needs a named receiver")
+        else:
+            via = channels.channel(action.channel).resend
+            if not via:
+                raise ValueError(f"channel {action.channel!r} has no channel to resend on")
+            resend = Send(via, action.msg, to=receiver)
+        timeout = self.estimator(receiver).rto
+        self._pending[(receiver, action.msg.seq)] = _Pending(resend, now, timeout, now + timeout)
+        self.first_sends += 1
         return action
 
-    def acknowledge(self, receiver: str, seq: int) -> bool:
-        """Forget the message ``seq`` sent to ``receiver``; False if it was not outstanding."""
-        return self._pending.pop((receiver, seq), None) is not None
+    def acknowledge(self, receiver: str, seq: int, now: float | None = None) -> bool:
+        """Forget the message ``seq`` sent to ``receiver``; False if it was not outstanding.
+
+        With ``now`` (the arrival time of the acknowledgement) a message sent only once gives a
+        round-trip sample (Karn's rule: a resent one gives none).
+        """
+        pending = self._pending.pop((receiver, seq), None)
+        if pending is None:
+            return False
+        if now is not None and pending.attempts == 1:
+            self.estimator(receiver).sample(now - pending.sent)
+        return True
+
+    def estimator(self, receiver: str) -> RtoEstimator:
+        """The round-trip estimator of ``receiver`` (created on first use)."""
+        est = self._rto.get(receiver)
+        if est is None:
+            est = self._rto[receiver] = self.policy.estimator()
+        return est
 
     def next_deadline(self) -> float | None:
         return min((p.due for p in self._pending.values()), default=None)
@@ -101,17 +166,23 @@ class ReliableSender:
                 del self._pending[key]
                 self.given_up += 1
                 log.warning("gave up on %s seq %d to %s after %d tries",
-                            type(pending.action.msg).__name__, key[1], key[0], pending.attempts)
+                            type(pending.resend.msg).__name__, key[1], key[0], pending.attempts)
                 continue
             pending.attempts += 1
-            pending.due = now + self.policy.timeout(pending.attempts)
+            pending.timeout = self.estimator(key[0]).back_off(pending.timeout)
+            pending.due = now + pending.timeout
             self.retransmissions += 1
-            out.append(pending.action)
+            out.append(pending.resend)
         return out
 
     @property
     def outstanding(self) -> int:
         return len(self._pending)
+
+    @property
+    def retransmissions_per_first_send(self) -> float:
+        """Retransmissions per first send (0 before any send)."""
+        return self.retransmissions / self.first_sends if self.first_sends else 0.0
 
     def cancel(self, receiver: str) -> int:
         """Forget every message outstanding to ``receiver`` (gone for good); returns how many (also in ``cancelled``)."""
@@ -125,8 +196,8 @@ class ReliableSender:
         return sum(1 for to, _ in self._pending if to == receiver)
 
     def pending_actions(self) -> list[Send]:
-        """Every unacknowledged message, oldest first (for persistence and shutdown flushes)."""
-        return [p.action for p in sorted(self._pending.values(), key=lambda p: p.action.msg.seq)]
+        """Every unacknowledged message as it is resent, oldest first (for persistence and shutdown flushes)."""
+        return [p.resend for p in sorted(self._pending.values(), key=lambda p: p.resend.msg.seq)]
 
 
 class Deduplicator:

@@ -1,0 +1,70 @@
+"""The retransmission timeout of one receiver, from its measured round trip (RFC 6298; pure).
+
+RFC 6298 for one sender-receiver pair, in sim seconds:
+
+- until the first sample the timeout is the initial one (the retry policy's ``first_timeout``);
+- the first round-trip sample R gives SRTT = R, RTTVAR = R / 2; every later sample R' gives
+  RTTVAR = (1 - beta) RTTVAR + beta |SRTT - R'| and then SRTT = (1 - alpha) SRTT + alpha R', with
+  alpha = 1/8 and beta = 1/4;
+- after each sample RTO = SRTT + max(G, K RTTVAR) with K = 4 and G the clock granularity, raised to the
+  floor and lowered to the cap;
+- Karn's rule: a message that was sent more than once gives no sample (its acknowledgement may answer
+  any of the copies); the sender (``reliable.py``) only offers samples of messages sent once;
+- back-off: when a timer runs out, that message waits twice as long for its next try (up to the cap),
+  and the receiver keeps the backed-off timeout for new messages until a valid sample arrives.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+ALPHA = 1 / 8
+BETA = 1 / 4
+K = 4
+
+
+@dataclass(slots=True)
+class RtoEstimator:
+    """Smoothed round trip, its variation and the resulting retransmission timeout of one receiver.
+
+    Attributes:
+        initial: the timeout before the first sample.
+        floor: the least timeout computed from samples (sim seconds).
+        cap: the greatest timeout, backed off or not.
+        granularity: G, the clock granularity (sim seconds).
+        backoff: the factor a timeout grows by when it runs out.
+        srtt: the smoothed round-trip time (None before the first sample).
+        rttvar: the round-trip time variation.
+        rto: the timeout a new message waits before its first retransmission.
+        samples: round trips measured so far.
+    """
+
+    initial: float
+    floor: float
+    cap: float
+    granularity: float
+    backoff: float = 2.0
+    srtt: float | None = None
+    rttvar: float = 0.0
+    rto: float = field(init=False)
+    samples: int = 0
+
+    def __post_init__(self) -> None:
+        self.rto = min(self.initial, self.cap)
+
+    def sample(self, rtt: float) -> None:
+        """Fold in one measured round trip of a message sent once (negative values count as 0)."""
+        rtt = max(rtt, 0.0)
+        if self.srtt is None:
+            self.srtt, self.rttvar = rtt, rtt / 2
+        else:
+            self.rttvar = (1 - BETA) * self.rttvar + BETA * abs(self.srtt - rtt)
+            self.srtt = (1 - ALPHA) * self.srtt + ALPHA * rtt
+        self.rto = min(max(self.srtt + max(self.granularity, K * self.rttvar), self.floor), self.cap)
+        self.samples += 1
+
+    def back_off(self, expired: float) -> float:
+        """A timer of ``expired`` seconds ran out: the wait before the next try, also kept for new messages."""
+        wait = min(expired * self.backoff, self.cap)
+        self.rto = max(self.rto, wait)
+        return wait
