@@ -7,7 +7,7 @@ from typing import Any
 
 import pytest
 
-from trustpatrol.agents.core.local_monitor import LocalMonitor, neighbours_of
+from trustpatrol.agents.core.local_monitor import LocalMonitor
 from trustpatrol.agents.core.robot_core import RobotCore
 from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
 from trustpatrol.common.wire.messages import (
@@ -23,6 +23,8 @@ from trustpatrol.common.wire.messages import (
     TrustQuery,
     VisitReport,
 )
+from trustpatrol.common.model.owners import neighbours, owners_of_blocks
+from trustpatrol.common.model.world import World
 from trustpatrol.common.model.museum import D_DEFAULT, H_DEFAULT, L_DEFAULT, ROOM_GRID, museum_graph, room_nodes
 from trustpatrol.common.model.partition import room_partition
 from trustpatrol.common.wire.contract import Ask, Send, Stamper
@@ -61,7 +63,8 @@ def grid_neighbours(room: int) -> set[str]:
 def test_neighbours_are_the_adjacent_rooms(room: int) -> None:
     monitor = make(f"r{room}")
     assert set(monitor.neighbours) == grid_neighbours(room)
-    assert set(neighbours_of(f"r{room}", GRAPH, dict(PARTITION.blocks))) == grid_neighbours(room)
+    assert set(neighbours(GRAPH, owners_of_blocks(PARTITION.blocks), f"r{room}")) == grid_neighbours(room)
+    assert set(World.of(GRAPH, PARTITION, BASE).neighbours[f"r{room}"]) == grid_neighbours(room)
 
 
 def test_period_and_expected_cycle() -> None:

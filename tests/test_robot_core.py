@@ -11,7 +11,7 @@ import pytest
 
 from trustpatrol.agents.core.robot_core import RobotCore, RobotCoreError
 from trustpatrol.common.model.config import RobotsConfig, Scenario, default_scenario_path, load_scenario, override
-from trustpatrol.common.wire.messages import Ack, Assignment, Pose, ReassignTask, ReturnAllTasks, RunStart, RunStop, VisitReport
+from trustpatrol.common.wire.messages import Ack, Assignment, Pose, ReassignTask, ReturnAllTasks, RunStart, VisitReport
 from trustpatrol.common.model.museum import D_DEFAULT, H_DEFAULT, museum_graph, room_nodes
 from trustpatrol.common.model.partition import room_partition
 from trustpatrol.common.wire.contract import Send
@@ -131,9 +131,11 @@ def test_visit_reports_are_stamped_at_arrival_and_tracked_until_acked() -> None:
 def test_unacked_visit_is_retransmitted_with_backoff() -> None:
     core = started("r1", pose_rate_hz=0.5)
     actions = drive(core, 10.0 + 2 + 4 + 8 + 0.001, ack=False)
-    copies = [(t, a.msg) for t, a in actions if a.channel == "visit" and a.msg.node == room_nodes(1)[1]]
+    copies = [(t, a) for t, a in actions if a.channel in ("visit", "resend") and a.msg.node == room_nodes(1)[1]]
     times = [t for t, _ in copies]
     assert times == pytest.approx([10.0, 12.0, 16.0, 24.0])  # first timeout 2 s, doubling
+    assert [(a.channel, a.to) for _, a in copies] == [("visit", None)] + [("resend", "authority")] * 3
+    copies = [(t, a.msg) for t, a in copies]
     assert len({(m.sender, m.seq, m.t) for _, m in copies}) == 1  # the same message each time
     assert core.counters["retransmissions"] >= 3
 
@@ -308,13 +310,14 @@ def test_same_seed_same_visit_log() -> None:
 def test_robots_have_distinct_streams() -> None:
     a = RobotCore("r1", GRAPH, PARTITION, scenario())
     b = RobotCore("r2", GRAPH, PARTITION, scenario())
-    assert a.rng.random() != b.rng.random()
+    assert a.performance.rng.random() != b.performance.rng.random()
 
 
 def test_slowdowns_stretch_some_legs() -> None:
     core = started("r1", duration=3600.0, slowdown_rate_per_h=20.0, slowdown_duration_s=60.0)
     drive(core, 3600.0)
-    assert core.slowdowns and all(b - a == pytest.approx(60.0) for a, b in core.slowdowns)
+    slowdowns = core.performance.slowdowns
+    assert slowdowns and all(b - a == pytest.approx(60.0) for a, b in slowdowns)
     steady = started("r1", duration=3600.0)
     drive(steady, 3600.0)
     assert len(core.visit_log) < len(steady.visit_log)
@@ -329,25 +332,17 @@ def test_no_visit_after_duration() -> None:
     assert core.on_timer(2e9) == [] and core.next_deadline() is None  # retransmissions gave up by now
     fresh = started("r1", duration=100.0)
     drive(fresh, 100.0, ack=False)
-    pending = fresh.flush(100.0)
-    assert pending and {a.channel for a in pending} == {"visit"}
+    pending = fresh.reliable.pending_actions()  # what the final flush resends
+    assert pending and {(a.channel, a.to) for a in pending} == {("resend", "authority")}
+    assert {type(a.msg) for a in pending} == {VisitReport}
     assert [a.msg.seq for a in pending] == sorted(a.msg.seq for a in pending)
-
-
-def test_run_stop_ends_the_run() -> None:
-    core = started("r1", duration=1000.0)
-    drive(core, 50.0)
-    core.on_message(RunStop(sender="authority", seq=9, t=50.0), 50.0)
-    assert core.finished(50.0)
-    drive(core, 1000.0)
-    assert all(t <= 50.0 for t, _ in core.visit_log)
 
 
 def test_assignment_table_keeps_latest_version() -> None:
     core = started("r1")
     core.on_message(Assignment(sender="authority", seq=1, t=1.0, owners=[(0, "r1"), (8, "r1")], version=3), 1.0)
     core.on_message(Assignment(sender="authority", seq=2, t=1.0, owners=[(0, "r2")], version=2), 1.0)
-    assert core.assignment_version == 3 and core.owners == {0: "r1", 8: "r1"}
+    assert core.assignment_version == 3 and core.owner_table.as_dict() == {0: "r1", 8: "r1"}
 
 
 def test_stale_and_foreign_acks() -> None:

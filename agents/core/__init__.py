@@ -1,9 +1,10 @@
-"""Pure robot cores: kinematics, the patrol robot and its local neighbour monitor (no I/O, no clock)."""
+"""Pure robot cores: kinematics, the patrol robot's components and its local neighbour monitor (no I/O, no clock)."""
 
 from __future__ import annotations
 
 from trustpatrol.agents.core.kinematics import DWELL_ANGLE, KinematicsError, Leg, Pose2D, plan_leg, spin_leg
-from trustpatrol.agents.core.local_monitor import LocalMonitor, LocalMonitorError, neighbours_of
+from trustpatrol.agents.core.local_monitor import LocalMonitor, LocalMonitorError
+from trustpatrol.agents.core.local_step import Observation, StepDecision, StepInput, local_step
 from trustpatrol.agents.core.robot_core import RobotCore, RobotCoreError
 
 __all__ = [
@@ -12,10 +13,13 @@ __all__ = [
     "Leg",
     "LocalMonitor",
     "LocalMonitorError",
+    "Observation",
     "Pose2D",
     "RobotCore",
     "RobotCoreError",
-    "neighbours_of",
+    "StepDecision",
+    "StepInput",
+    "local_step",
     "plan_leg",
     "spin_leg",
 ]

@@ -1,34 +1,29 @@
 """Local observation and assignment (paper Fig. 3), the monitor each robot runs on its neighbours.
 
-Neighbours. ``N_r`` is the set of robots whose *initial* partition block has a node joined by a graph edge
-to one of r's initial nodes (fixed for the run). ``V_n^r`` is every node currently owned by a neighbour,
-where ownership is the authority's latest :class:`~common.wire.messages.Assignment` table (the initial
-partition until one arrives), corrected by what this monitor did itself and the authority has not yet
-confirmed (a node it took or gave back), and by the robot's own current nodes (always "mine").
+This module drives the pure step of :mod:`agents.core.local_step`: its timers, the messages it hears and
+the messages its decisions become. ``N_r`` is the set of robots whose *initial* partition block has a
+node joined by a graph edge to one of r's initial nodes (fixed for the run, ``World.neighbours``);
+``V_n^r`` is :mod:`agents.core.local_view`'s.
 
-Every patrol period ``P`` (the partition's expected max refresh at the nominal speed x
+Every patrol period ``P`` (``World.period``: the partition's expected max refresh at the nominal speed x
 ``monitor.patrol_period_factor``), from ``(startup_grace_periods + 1) * P`` on, so that no check looks at
-the start-up window:
+the start-up window (the timers: :mod:`agents.core.local_clock`):
 
-1. for each ``v`` in ``V_n^r``: ``A_k^v`` (:meth:`RefreshTracker.node_average_refresh` over the last P,
-   open gap included) is compared with ``E(MaxCycle)`` of v's owner, the planned closed route over the
-   owner's current nodes / nominal speed x ``monitor.expected_cycle_factor`` (a one-node owner: the
-   2 pi look-around dwell of :mod:`agents.core.robot_core`). ``A > E`` is a negative observation of the
-   owner, otherwise a positive one, with weight ``1 / |observed nodes of that owner|`` so that each
-   observer gives each neighbour at most one unit of evidence per period. Each is a reliable
-   ``TrustObservation`` to the authority.
-2. every ``P * local.query_period_factor`` (first with the first check): ask the authority for the trust
+1. the check: for each ``v`` in ``V_n^r``, ``A_k^v`` (:meth:`RefreshTracker.node_average_refresh` over the
+   last ``local.node_window_periods`` x P, open gap included) is compared with ``E(MaxCycle)`` of v's
+   owner (:mod:`agents.core.node_choice`); each observation is a reliable ``TrustObservation`` to the
+   authority.
+2. every ``P * local.query_period_factor`` (first just after the first check): ask the authority for the trust
    records of the neighbours. On the answer, first every robot I assist that is trusted again gets its
-   node back; then ``u`` = the untrusted neighbour with the lowest tau (ties: natural robot order). If I
-   do not assist ``u`` yet: with ``coordination = "first"`` I claim the right (``AssistClaim``) and act on a
-   granted ``AssistGrant`` only; with ``"none"`` I act at once. Acting takes ``v`` = u's node closest by
-   ``graph.distance`` to any of my nodes (ties: smallest node id) into my route, sends
-   ``ReassignTask(v, u -> me, "local")`` to u and ``AssistingNeighbour(u, v)`` to the authority.
+   node back; then ``u`` = the most untrusted neighbour. If I do not assist ``u`` yet: with
+   ``coordination = "first"`` I claim the right (``AssistClaim``) and act on a granted ``AssistGrant``
+   only; with ``"none"`` I act at once. Acting takes ``v`` (by ``local.node_choice``) into my route,
+   sends ``ReassignTask(v, u -> me, "local")`` to u and ``AssistingNeighbour(u, v)`` to the authority.
 
-The monitor does not touch the robot's route itself: it queues ``("add" | "remove", node)`` changes that
-the robot core drains with :meth:`pop_route_changes`. ``local.reporter_weighting`` is the authority's
-business (it knows the reporters' trust); observations are sent with the plain weight above. A robot
-listed in ``robots.liars`` (experiments only) reports every neighbour negative.
+The monitor does not touch the robot's route itself: it queues ``("add" | "remove", node, decision
+time)`` changes that the robot core drains with :meth:`LocalMonitor.pop_route_changes`.
+``local.reporter_weighting`` is the authority's business (it knows the reporters' trust); observations
+are sent with the plain weight of the step.
 """
 
 from __future__ import annotations
@@ -38,7 +33,15 @@ import math
 from collections.abc import Callable, Iterable
 from typing import Any
 
-from trustpatrol.agents.core.kinematics import DWELL_ANGLE
+from trustpatrol.agents.core.local_clock import LocalClock
+from trustpatrol.agents.core.local_step import StepInput, local_step
+from trustpatrol.agents.core.local_view import LocalOwnership, OwnerView
+from trustpatrol.agents.core.node_choice import RouteCosts
+from trustpatrol.agents.core.tasks import RouteChange
+from trustpatrol.common.model.owners import OwnerTable
+from trustpatrol.common.model.refresh import RefreshError, RefreshTracker
+from trustpatrol.common.model.world import World
+from trustpatrol.common.wire.contract import Action, Ask, Send, Stamper
 from trustpatrol.common.wire.messages import (
     AssistClaim,
     AssistGrant,
@@ -51,29 +54,17 @@ from trustpatrol.common.wire.messages import (
     TrustQuery,
     VisitReport,
 )
-from trustpatrol.common.model.partition import robot_sort_key
-from trustpatrol.common.wire.contract import Action, Ask, Send, Stamper
-from trustpatrol.common.model.refresh import RefreshError, RefreshTracker
 from trustpatrol.common.wire.reliable import Deduplicator, ReliableSender
-from trustpatrol.common.model.route import plan_route
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["LocalMonitor", "LocalMonitorError", "neighbours_of"]
+__all__ = ["LocalMonitor", "LocalMonitorError"]
 
 AUTHORITY = "authority"
 
 
 class LocalMonitorError(ValueError):
     """A configuration the local monitor cannot work with (cyclic partition, zero patrol period)."""
-
-
-def neighbours_of(robot: str, graph: Any, blocks: dict[str, Iterable[int]]) -> list[str]:
-    """Robots (other than ``robot``) with a node adjacent to one of ``robot``'s nodes, natural order."""
-    owner = {int(v): r for r, nodes in blocks.items() for v in nodes}
-    mine = [int(v) for v in blocks.get(robot, ())]
-    found = {owner[w] for v in mine for w in graph.neighbors(v) if w in owner and owner[w] != robot}
-    return sorted(found, key=robot_sort_key)
 
 
 class LocalMonitor:
@@ -89,6 +80,8 @@ class LocalMonitor:
         reliable: ReliableSender,
         *,
         own_nodes: Callable[[], Iterable[int]] | None = None,
+        world: World | None = None,
+        owners: OwnerTable | None = None,
     ) -> None:
         """Set up the monitor of ``robot_id``.
 
@@ -100,52 +93,37 @@ class LocalMonitor:
             stamper: the robot's stamper (the monitor's messages are the robot's).
             reliable: the robot's reliable sender (observations, tasks and assist messages are tracked).
             own_nodes: returns the robot's current nodes; default: the nodes owned by me in my view.
+            world: the run's world (N_r and P); default: derived from ``graph``, ``partition``, ``scenario``.
+            owners: the robot's mirror of the authority's owner table; default: the monitor's own, fed
+                by the Assignments it is given.
 
         Raises:
             LocalMonitorError: a cyclic partition (no node has a single owner) or a patrol period <= 0.
         """
         if partition.strategy == "cyclic":
             raise LocalMonitorError("local_monitor.py: partition: the local monitor needs single owners, got cyclic")
+        world = world or World.of(graph, partition, scenario)
         self.robot_id = robot_id
-        self.graph = graph
-        self.partition = partition
         self.scenario = scenario
         self.stamper = stamper
         self.reliable = reliable
-        self._own_nodes = own_nodes
-        self.speed = float(scenario.robots.speed)
-        self.turn_rate = float(scenario.robots.turn_rate)
-        blocks = {r: tuple(partition.blocks[r]) for r in partition.robots()}
-        self.initial_owner: dict[int, str] = {v: r for r, nodes in blocks.items() for v in nodes}
-        self.initial_nodes: tuple[int, ...] = blocks.get(robot_id, ())
-        self.neighbours: list[str] = neighbours_of(robot_id, graph, blocks)
-        speeds = {r: self.speed for r in partition.robots()}
-        mon = scenario.monitor
-        self.period = float(partition.expected_max_refresh(graph, speeds)) * mon.patrol_period_factor
-        self.node_window = self.period * scenario.local.node_window_periods
+        self.neighbours: list[str] = list(world.neighbours.get(robot_id, []))
+        self.period = float(world.period)
         if not math.isfinite(self.period) or self.period <= 0.0:
             raise LocalMonitorError(f"local_monitor.py: patrol period P must be > 0, got {self.period!r}")
-        self.query_period = self.period * scenario.local.query_period_factor
-        # Queries come a little after the check (so this period's observations have reached the authority)
-        # and staggered by robot, so "first" coordination has the same winner whatever the network timing.
+        self.node_window = self.period * scenario.local.node_window_periods
         team = partition.robots()
-        rank = team.index(robot_id) if robot_id in team else 0
-        self.query_offset = self.period * (scenario.local.query_offset_periods
-                                           + scenario.local.query_stagger_periods * rank / max(1, len(team)))
+        self.clock = LocalClock(self.period, scenario, team.index(robot_id) if robot_id in team else 0, len(team))
         self.coordination = scenario.local.coordination
-        self.tracker = RefreshTracker(graph.nodes, 0.0, mon.window_visits)
+        self.costs = RouteCosts(graph, scenario.robots.speed, scenario.robots.turn_rate,
+                                scenario.monitor.expected_cycle_factor)
+        self.tracker = RefreshTracker(graph.nodes, 0.0, scenario.monitor.window_visits)
         self._dedup = Deduplicator()
-        self._table: dict[int, str] = dict(self.initial_owner)
-        self.table_version = -1
-        self._overrides: dict[int, str] = {}  # my unconfirmed changes: node -> owner
-        self._cycle_cache: dict[frozenset[int], float] = {}
-        self._loop_cache: dict[frozenset[int], float] = {}
+        self.ownership = LocalOwnership(robot_id, partition.blocks, owners, own_nodes)
+        self.initial_nodes: tuple[int, ...] = tuple(partition.blocks[robot_id]) if robot_id in partition.blocks else ()
         self._latest_visit = 0.0
-        self._started = False
-        self._next_check: float | None = None
-        self._next_query: float | None = None
         self._query_t: float | None = None  # sim time of my latest trust query
-        self._route_changes: list[tuple[str, int, float]] = []  # (change, node, decision time)
+        self._route_changes: list[RouteChange] = []
         #: assisted robot -> the node I took from it
         self.assisting: dict[str, int] = {}
         #: assisted robot -> node of my outstanding AssistClaim
@@ -157,88 +135,51 @@ class LocalMonitor:
         self.last_check: float | None = None
         #: (t, event, robot, node): "claim", "granted", "refused", "assist", "return"
         self.decisions: list[tuple[float, str, str, int]] = []
-        self.counters: dict[str, int] = {
-            "no_improving_node": 0,
-            "checks": 0,
-            "queries": 0,
-            "visits_heard": 0,
-            "visit_duplicates": 0,
-            "visits_rejected": 0,
-            "claims": 0,
-            "refused": 0,
-            "observations_sent": 0,
-        }
+        self.counters: dict[str, int] = dict.fromkeys((
+            "no_improving_node", "checks", "queries", "visits_heard", "visit_duplicates", "visits_rejected",
+            "claims", "refused", "observations_sent"), 0)
 
-    # ------------------------------------------------------------------ lifecycle
+    # ------------------------------------------------------------------ timers (Fig. 3 line 2)
 
     def start(self) -> None:
         """Arm the timers (called by the robot on RunStart; sim time 0 is the run start)."""
-        if self._started:
-            return
-        self._started = True
-        first = (self.scenario.monitor.startup_grace_periods + 1) * self.period
-        self._next_check = first
-        self._next_query = first + self.query_offset
+        self.clock.start()
 
     def next_deadline(self) -> float | None:
-        times = [t for t in (self._next_check, self._next_query) if t is not None]
-        return min(times, default=None)
+        """The next check or query (None before :meth:`start`)."""
+        return self.clock.next_deadline()
 
     def on_timer(self, now: float) -> list[Action]:
-        """Run the checks and queries that are due at ``now`` (each at most once per call)."""
+        """Run the check and the query that are due at ``now`` (each at most once per call)."""
         actions: list[Action] = []
-        if self._next_check is not None and self._next_check <= now:
+        if self.clock.check_due(now):
             actions += self.check(max(now, self._latest_visit))
-            self._next_check += self.period
-            while self._next_check <= now:  # a very late driver: do not replay missed periods
-                self._next_check += self.period
-        if self._next_query is not None and self._next_query <= now:
+        if self.clock.query_due(now):
             actions += self.query(now)
-            self._next_query += self.query_period
-            while self._next_query <= now:
-                self._next_query += self.query_period
         return actions
 
-    # ------------------------------------------------------------------ ownership view
+    # ------------------------------------------------------------------ what I know
 
-    def my_nodes(self) -> list[int]:
-        """The robot's current nodes."""
-        if self._own_nodes is not None:
-            return [int(v) for v in self._own_nodes()]
-        return sorted(v for v, r in self._owner_view().items() if r == self.robot_id)
-
-    def _owner_view(self) -> dict[int, str]:
-        view = dict(self._table)
-        view.update(self._overrides)
-        if self._own_nodes is not None:
-            for v in self._own_nodes():
-                view[int(v)] = self.robot_id
-        return view
-
-    def owner_of(self, node: int) -> str | None:
-        return self._owner_view().get(int(node))
+    def view(self) -> OwnerView:
+        """Who owns which node now, in my eyes."""
+        return self.ownership.view()
 
     def observed_nodes(self) -> dict[str, list[int]]:
         """V_n^r grouped by owner: neighbour -> its current nodes (sorted)."""
-        groups: dict[str, list[int]] = {}
-        for v, r in sorted(self._owner_view().items()):
-            if r in self.neighbours:
-                groups.setdefault(r, []).append(v)
-        return groups
-
-    def nodes_of(self, robot: str) -> list[int]:
-        return sorted(v for v, r in self._owner_view().items() if r == robot)
+        return self.view().observed(self.neighbours)
 
     def expected_cycle(self, nodes: Iterable[int]) -> float:
-        """E(MaxCycle) of an owner of ``nodes``: planned route length / nominal speed x expected_cycle_factor."""
-        key = frozenset(int(v) for v in nodes)
-        if key not in self._cycle_cache:
-            if len(key) <= 1:
-                base = DWELL_ANGLE / self.turn_rate
-            else:
-                base = plan_route(self.graph, key).length / self.speed
-            self._cycle_cache[key] = base * self.scenario.monitor.expected_cycle_factor
-        return self._cycle_cache[key]
+        """E(MaxCycle) of an owner of ``nodes``."""
+        return self.costs.expected_cycle(nodes)
+
+    def _step(self, at: float, *, observe: bool = False, trust: dict[str, TrustEntry] | None = None) -> StepInput:
+        return StepInput(
+            view=self.view(), neighbours=tuple(self.neighbours), tracker=self.tracker, at=at,
+            window=self.node_window, costs=self.costs, observe=observe, trust=trust,
+            assisting=dict(self.assisting), claimed=frozenset(self.pending_claims),
+            node_choice=self.scenario.local.node_choice, fallback_nodes=self.initial_nodes,
+            liar=self.robot_id in self.scenario.robots.liars,
+        )
 
     # ------------------------------------------------------------------ inputs
 
@@ -255,15 +196,15 @@ class LocalMonitor:
 
     def on_message(self, msg: Any, now: float) -> list[Action]:
         """Handle a heard VisitReport, a TrustAnswer, an AssistGrant or an Assignment."""
-        if isinstance(msg, VisitReport):
-            self.on_visit(msg, now)
-            return []
-        if isinstance(msg, TrustAnswer):
-            return self.on_trust_answer(msg, now)
-        if isinstance(msg, AssistGrant):
-            return self.on_grant(msg, now)
-        if isinstance(msg, Assignment):
-            self.on_assignment(msg)
+        match msg:
+            case VisitReport():
+                self.on_visit(msg, now)
+            case TrustAnswer():
+                return self.on_trust_answer(msg, now)
+            case AssistGrant():
+                return self.on_grant(msg, now)
+            case Assignment():
+                self.ownership.adopt(dict(msg.owners), msg.version)
         return []
 
     def on_visit(self, msg: VisitReport, now: float) -> None:
@@ -276,42 +217,29 @@ class LocalMonitor:
         self.counters["visits_heard"] += 1
         self.record_visit(msg.sender, msg.node, min(float(msg.t), float(now)))
 
-    def on_assignment(self, msg: Assignment) -> None:
-        """Adopt a newer owner table; drop my overrides that it confirms."""
-        if msg.version <= self.table_version:
-            return
-        self.table_version = msg.version
-        self._table = dict(self.initial_owner)
-        self._table.update({int(v): r for v, r in msg.owners})
-        for v, r in list(self._overrides.items()):
-            if self._table.get(v) == r:
-                del self._overrides[v]
+    def owners_changed(self) -> None:
+        """The robot's owner table took a newer Assignment: drop my overrides that it confirms."""
+        self.ownership.confirm()
 
-    # ------------------------------------------------------------------ step 1: observe
+    # ------------------------------------------------------------------ Fig. 3, lines 3-9: observe
 
     def check(self, now: float) -> list[Action]:
-        """Step 1 of Fig. 3: one observation per neighbouring node, sent reliably to the authority."""
+        """The period's check: one observation per neighbouring node, sent reliably to the authority."""
         self.counters["checks"] += 1
         self.last_check = now
+        observations = local_step(self._step(now, observe=True)).observations
+        self.last_details = [(o.node, o.owner, o.average, o.expected, o.positive, o.weight) for o in observations]
         self.last_observations = []
-        self.last_details = []
         actions: list[Action] = []
-        for owner, nodes in self.observed_nodes().items():
-            expected = self.expected_cycle(self.nodes_of(owner))
-            weight = 1.0 / len(nodes)
-            for v in nodes:
-                avg = self.tracker.node_average_refresh(v, now, self.node_window)
-                positive = not avg > expected and self.robot_id not in self.scenario.robots.liars  # liar: all negative
-                obs = self.stamper.make(
-                    TrustObservation, t=now, subject=owner, positive=positive, weight=weight, dimension="refresh"
-                )
-                actions.append(self.reliable.track(Send("observation", obs), now, receiver=AUTHORITY))
-                self.counters["observations_sent"] += 1
-                self.last_observations.append(obs)
-                self.last_details.append((v, owner, avg, expected, positive, weight))
+        for o in observations:
+            obs = self.stamper.make(TrustObservation, t=now, subject=o.owner, positive=o.positive, weight=o.weight,
+                                    dimension="refresh")
+            actions.append(self.reliable.track(Send("observation", obs), now, receiver=AUTHORITY))
+            self.counters["observations_sent"] += 1
+            self.last_observations.append(obs)
         return actions
 
-    # ------------------------------------------------------------------ step 2: query and assist
+    # ------------------------------------------------------------------ Fig. 3, lines 10-14: assist
 
     def query(self, now: float) -> list[Action]:
         """Ask the authority for the neighbours' trust records; forgets claims that were never answered."""
@@ -320,85 +248,27 @@ class LocalMonitor:
         self._query_t = now
         return [Ask("trust", self.stamper.make(TrustQuery, t=now, subjects=list(self.neighbours)))]
 
-    def closest_node(self, candidates: Iterable[int]) -> int | None:
-        """The candidate closest (graph.distance) to any of my nodes; ties to the smallest id."""
-        mine = self.my_nodes() or list(self.initial_nodes)
-        best: tuple[float, int] | None = None
-        for v in sorted(int(c) for c in candidates):
-            d = min((self.graph.distance(m, v) for m in mine), default=math.inf)
-            if best is None or d < best[0]:
-                best = (d, v)
-        return None if best is None else best[1]
-
-    def choose_node(self, u: str, candidates: list[int], now: float) -> int | None:
-        """The node of ``u`` to take: by ``local.node_choice``.
-
-        ``closest``: the node closest to my own (the paper's literal Fig. 3 rule). ``best``: the node that
-        minimises max(my expected refresh with it, u's expected refresh without it), u's speed estimated
-        from the refresh I observe on its nodes, and only if that max is below u's current refresh
-        (None otherwise: a node u still has to pass through helps nobody) -- in the paper's simulations the local strategy gave away
-        the side node that shortens the untrusted robot's loop by h; on our museum only the closest node
-        of one of three neighbours is that node, ``best`` finds it from any neighbour.
-        """
-        if self.scenario.local.node_choice == "closest" or not candidates:
-            return self.closest_node(candidates)
-        mine = self.my_nodes() or list(self.initial_nodes)
-        u_nodes = self.nodes_of(u)
-        observed = max((self.tracker.node_average_refresh(v, now, self.node_window) for v in u_nodes),
-                       default=0.0)
-        u_loop = self._loop_length(u_nodes) if len(u_nodes) > 1 else 0.0
-        u_speed = min(self.speed, u_loop / observed) if observed > 0 and u_loop > 0 else self.speed
-        current = u_loop / u_speed if u_loop > 0 else 0.0
-        best: tuple[float, float, int] | None = None
-        for v in sorted(candidates):
-            mine_with = self._loop_length([*mine, v]) / self.speed
-            rest = [n for n in u_nodes if n != v]
-            u_without = self._loop_length(rest) / u_speed if len(rest) > 1 else 0.0
-            key = (max(mine_with, u_without), mine_with, v)
-            if key[0] < current and (best is None or key < best):  # only a move that lowers the max
-                best = key
-        if best is None:
-            self.counters["no_improving_node"] += 1
-        return None if best is None else best[2]
-
-    def _loop_length(self, nodes: Iterable[int]) -> float:
-        """``plan_route(graph, nodes).length``, remembered per node set (planning sorts the nodes first)."""
-        key = frozenset(int(v) for v in nodes)
-        length = self._loop_cache.get(key)
-        if length is None:
-            length = self._loop_cache[key] = plan_route(self.graph, key).length
-        return length
-
     def on_trust_answer(self, msg: TrustAnswer, now: float) -> list[Action]:
         """Give back nodes of robots trusted again, then assist (or claim) the most untrusted neighbour."""
-        actions: list[Action] = []
-        entries: dict[str, TrustEntry] = {e.robot: e for e in msg.entries}
-        for u in sorted(self.assisting, key=robot_sort_key):
-            entry = entries.get(u)
-            if entry is not None and entry.trusted:
-                actions += self._give_back(u, now)
-        untrusted = [e for e in entries.values() if e.robot in self.neighbours and not e.trusted]
-        if not untrusted:
-            return actions
-        u_entry = min(untrusted, key=lambda e: (e.tau, robot_sort_key(e.robot)))
-        u = u_entry.robot
-        if u in self.assisting or u in self.pending_claims:
-            return actions
-        mine = set(self.my_nodes())
-        candidates = [v for v in (u_entry.nodes or self.nodes_of(u)) if v not in mine]
         # judged as at the query (not at the answer, which comes a network delay later): the same choice in
         # every driver and at every time scale, unless a visit was heard in between
         at = max(self._query_t, self._latest_visit) if self._query_t is not None else now
-        v = self.choose_node(u, candidates, at)
-        if v is None:
+        decision = local_step(self._step(at, trust={e.robot: e for e in msg.entries}))
+        actions: list[Action] = []
+        for u in decision.give_back:
+            actions += self._move(u, self.assisting.pop(u), now, taking=False)
+        if decision.declined:
+            self.counters["no_improving_node"] += 1
+        if decision.assist is None:
             return actions
+        u, v = decision.assist
         if self.coordination == "first":
             self.pending_claims[u] = v
             self.counters["claims"] += 1
             self.decisions.append((now, "claim", u, v))
             actions.append(Ask("assist", self.stamper.make(AssistClaim, t=now, assisted=u, node=v)))
         else:
-            actions += self._assist(u, v, now)
+            actions += self._move(u, v, now, taking=True)
         return actions
 
     def on_grant(self, msg: AssistGrant, now: float) -> list[Action]:
@@ -410,42 +280,29 @@ class LocalMonitor:
             self.decisions.append((now, "refused", u, msg.node))
             return []
         self.decisions.append((now, "granted", u, msg.node))
-        if u in self.assisting or u == self.robot_id or msg.node in set(self.my_nodes()):
+        if u in self.assisting or u == self.robot_id or msg.node in set(self.view().mine()):
             return []
-        return self._assist(u, msg.node, now)
+        return self._move(u, msg.node, now, taking=True)
 
-    def _assist(self, u: str, v: int, now: float) -> list[Action]:
-        self.assisting[u] = v
-        self._overrides[v] = self.robot_id
-        decided = self._decision_time(now)
-        self._route_changes.append(("add", v, decided))
-        self.decisions.append((now, "assist", u, v))
+    def _move(self, u: str, v: int, now: float, *, taking: bool) -> list[Action]:
+        """Take node ``v`` from ``u`` (``taking``) or give it back: my route change and the two messages."""
+        me = self.robot_id
+        if taking:
+            self.assisting[u] = v
+        self.ownership.overrides[v] = me if taking else u
         # stamped with the decision (query) time: both robots apply the move at that time + the apply delay
-        task = self.stamper.make(ReassignTask, t=decided, node=v, from_robot=u, to_robot=self.robot_id, reason="local")
-        note = self.stamper.make(AssistingNeighbour, t=decided, assisted=u, node=v, active=True)
+        decided = self._query_t if self._query_t is not None and self._query_t <= now else now
+        self._route_changes.append(RouteChange("add" if taking else "remove", v, decided))
+        self.decisions.append((now, "assist" if taking else "return", u, v))
+        giver, taker, reason = (u, me, "local") if taking else (me, u, "return")
+        task = self.stamper.make(ReassignTask, t=decided, node=v, from_robot=giver, to_robot=taker, reason=reason)
+        note = self.stamper.make(AssistingNeighbour, t=decided, assisted=u, node=v, active=taking)
         return [
             self.reliable.track(Send("task", task, to=u), now),
             self.reliable.track(Send("assist", note, to=AUTHORITY), now),
         ]
 
-    def _give_back(self, u: str, now: float) -> list[Action]:
-        v = self.assisting.pop(u)
-        self._overrides[v] = u
-        decided = self._decision_time(now)
-        self._route_changes.append(("remove", v, decided))
-        self.decisions.append((now, "return", u, v))
-        task = self.stamper.make(ReassignTask, t=decided, node=v, from_robot=self.robot_id, to_robot=u, reason="return")
-        note = self.stamper.make(AssistingNeighbour, t=decided, assisted=u, node=v, active=False)
-        return [
-            self.reliable.track(Send("task", task, to=u), now),
-            self.reliable.track(Send("assist", note, to=AUTHORITY), now),
-        ]
-
-    def _decision_time(self, now: float) -> float:
-        """When the current assist decision was taken: the query it answers (not the network's arrival time)."""
-        return self._query_t if self._query_t is not None and self._query_t <= now else now
-
-    def pop_route_changes(self) -> list[tuple[str, int, float]]:
-        """The ``("add" | "remove", node, decision time)`` changes to my route queued since the last call."""
+    def pop_route_changes(self) -> list[RouteChange]:
+        """The ``(change, node, decision time)`` changes to my route queued since the last call."""
         changes, self._route_changes = self._route_changes, []
         return changes

@@ -1,0 +1,122 @@
+"""A local monitor's view of who patrols which node, as one immutable snapshot (pure).
+
+``V_n^r`` is every node currently owned by a neighbour (a robot of ``N_r``), where ownership is the
+authority's latest :class:`~common.wire.messages.Assignment` table over the initial partition (the
+initial partition until one arrives), corrected by what the monitor did itself and the authority has not
+yet confirmed (a node it took or gave back), and by the robot's own current nodes (always "mine").
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field, replace
+from functools import cached_property
+
+from trustpatrol.common.model.owners import OwnerTable, owners_of_blocks
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["LocalOwnership", "OwnerView", "owner_mirror"]
+
+
+@dataclass(frozen=True)
+class OwnerView:
+    """Who owns which node in the eyes of robot ``me``.
+
+    Attributes:
+        me: the robot whose view this is.
+        table: node -> owner, the authority's latest table over the initial partition.
+        overrides: node -> owner, my own changes the table does not show yet.
+        own: the robot's current nodes in route order (always mine); None: mine are read off the view.
+    """
+
+    me: str
+    table: Mapping[int, str]
+    overrides: Mapping[int, str] = field(default_factory=dict)
+    own: tuple[int, ...] | None = None
+
+    @cached_property
+    def owners(self) -> dict[int, str]:
+        """node -> owner: the table, then my overrides, then my own nodes."""
+        view = dict(self.table)
+        view.update(self.overrides)
+        if self.own is not None:
+            for v in self.own:
+                view[v] = self.me
+        return view
+
+    def mine(self) -> list[int]:
+        """My current nodes (route order if the robot's are known, else sorted)."""
+        if self.own is not None:
+            return list(self.own)
+        return sorted(v for v, r in self.owners.items() if r == self.me)
+
+    def nodes_of(self, robot: str) -> list[int]:
+        """The nodes ``robot`` owns, sorted."""
+        return sorted(v for v, r in self.owners.items() if r == robot)
+
+    def observed(self, neighbours: Iterable[str]) -> dict[str, list[int]]:
+        """V_n^r grouped by owner: neighbour -> its current nodes (sorted), in the order of their first node."""
+        watched = set(neighbours)
+        groups: dict[str, list[int]] = {}
+        for v, r in sorted(self.owners.items()):
+            if r in watched:
+                groups.setdefault(r, []).append(v)
+        return groups
+
+    def with_overrides(self, changes: Mapping[int, str]) -> OwnerView:
+        """This view after my further changes ``changes`` (node -> new owner)."""
+        return replace(self, overrides={**self.overrides, **changes})
+
+
+def owner_mirror(blocks: Mapping[str, Iterable[int]]) -> OwnerTable:
+    """A robot's mirror of the authority's owner table: the initial partition until an Assignment comes.
+
+    It starts at version -1, so the authority's first table (version 0) is adopted too.
+    """
+    return OwnerTable(blocks, version=-1)
+
+
+class LocalOwnership:
+    """What a monitor knows of ownership as it changes; :meth:`view` is an immutable snapshot of it."""
+
+    def __init__(self, me: str, blocks: Mapping[str, Iterable[int]], owners: OwnerTable | None = None,
+                 own_nodes: Callable[[], Iterable[int]] | None = None) -> None:
+        """Ownership in the eyes of ``me``.
+
+        Args:
+            me: the monitor's robot.
+            blocks: the initial partition's blocks.
+            owners: the robot's mirror of the authority's table; default: a mirror of my own.
+            own_nodes: returns the robot's current nodes; default: read off the view.
+        """
+        self.me = me
+        self.table = owners if owners is not None else owner_mirror(blocks)
+        self._initial = owners_of_blocks(blocks)
+        self._merged: tuple[int, dict[int, str]] | None = None  # (table.version, initial | table)
+        self._own_nodes = own_nodes
+        #: my unconfirmed changes: node -> owner
+        self.overrides: dict[int, str] = {}
+
+    def _merged_table(self) -> dict[int, str]:
+        if self._merged is None or self._merged[0] != self.table.version:
+            self._merged = (self.table.version, {**self._initial, **self.table.view()})
+        return self._merged[1]
+
+    def view(self) -> OwnerView:
+        """Who owns which node now."""
+        own = tuple(int(v) for v in self._own_nodes()) if self._own_nodes is not None else None
+        return OwnerView(self.me, self._merged_table(), dict(self.overrides), own)
+
+    def adopt(self, owners: Mapping[int, str], version: int) -> None:
+        """Take the authority's table ``owners`` if ``version`` is newer than the mirror's."""
+        if self.table.replace(owners, version):
+            self.confirm()
+
+    def confirm(self) -> None:
+        """The table changed: drop my overrides that it confirms."""
+        table = self._merged_table()
+        for v, r in list(self.overrides.items()):
+            if table.get(v) == r:
+                del self.overrides[v]

@@ -1,0 +1,132 @@
+"""Patrol and motion of one robot: its route, the leg under way, arrivals and route edits (pure).
+
+The robot drives its route for ever, one *leg* (turn-then-drive motion along ``graph.path``,
+:mod:`agents.core.kinematics`) per route node. Motion is computed, never stepped: a leg knows its
+arrival time and the pose at any time in between.
+
+Choices where the brief and the paper are silent:
+
+* The start node is not reported as visited at time 0 (every refresh tracker already counts the run
+  start as each node's last visit); the first report is the arrival at the route's second node.
+* Only the target of a leg counts as a visit; nodes passed through on the way are not reported.
+* A one-node route: the robot dwells on its node, turning in place through ``DWELL_ANGLE`` (2 pi) at
+  its turn rate, and re-visits the node after each turn (every 2 pi / turn_rate s, 4.2 s at 1.5 rad/s).
+* An empty route (every node given away): the robot stands still at its last node; when a node comes
+  back it leaves at once for the closest one.
+* A node removed while it is the leg's target: the robot still finishes the leg (legs are never cut
+  short) and reports the visit, which is true, then continues with the new route's node closest to it.
+  After any route change the next target is the successor of the current node in the new route if the
+  node is on it, else the new route's node closest to the robot (ties: route order).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from typing import Any, Literal
+
+from trustpatrol.agents.core.kinematics import DWELL_ANGLE, Leg, Pose2D, plan_leg, spin_leg
+from trustpatrol.common.model.route import Route, add_node, plan_route, remove_node, route_length
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["Change", "Patrol"]
+
+#: A route edit: take a node into the route, or drop it.
+Change = Literal["add", "remove"]
+
+
+class Patrol:
+    """Where one robot is, where it goes next, and the ground truth of its visits and route changes."""
+
+    def __init__(self, graph: Any, block: tuple[int, ...], turn_rate: float, *, cyclic: bool = False) -> None:
+        """Stand at the first node of the route over ``block``, facing the second.
+
+        Args:
+            graph: the patrol graph (``PatrolGraph``).
+            block: the robot's initial nodes.
+            turn_rate: the robot's max turn rate (rad/s).
+            cyclic: the block is a share of a cyclic partition: keep its evenly spaced start and the
+                shared direction instead of planning a route over it.
+        """
+        self.graph = graph
+        self.turn_rate = float(turn_rate)
+        self.original_nodes: tuple[int, ...] = block
+        self.route = Route(block, route_length(graph, block)) if cyclic else plan_route(graph, block)
+        self.node: int = self.route.order[0] if self.route.order else graph.nodes[0]
+        self.pose = self._initial_pose()
+        self.leg: Leg | None = None
+        self.target: int | None = None
+        #: ground truth: (t, node) of every visit
+        self.visit_log: list[tuple[float, int]] = []
+        #: (t, node, "add" | "remove") of every route change
+        self.assignment_log: list[tuple[float, int, str]] = []
+
+    def _initial_pose(self) -> Pose2D:
+        x, y = self.graph.position(self.node)
+        theta = 0.0
+        if len(self.route.order) >= 2:
+            x2, y2 = self.graph.position(self.route.order[1])
+            theta = math.atan2(y2 - y, x2 - x)
+        return Pose2D(x, y, theta)
+
+    # ------------------------------------------------------------------ motion
+
+    def _next_target(self) -> int | None:
+        order = self.route.order
+        if not order:
+            return None
+        if self.node in self.route:
+            return self.route.successor(self.node)
+        return min(order, key=lambda v: (self.graph.distance(self.node, v), order.index(v)))
+
+    def start_leg(self, t: float, speed: float) -> None:
+        """Leave at ``t`` for the next target at max forward speed ``speed`` (no leg if the route is empty)."""
+        target = self._next_target()
+        self.target = target
+        if target is None:
+            self.leg = None
+            return
+        if target == self.node:
+            self.leg = spin_leg(self.pose, t, DWELL_ANGLE, self.turn_rate)
+            return
+        path = self.graph.path(self.node, target)
+        waypoints = []
+        for a, b in zip(path, path[1:]):
+            x, y = self.graph.position(b)
+            waypoints.append((x, y, self.graph.edge_length(a, b)))
+        self.leg = plan_leg(self.pose, waypoints, t, speed, self.turn_rate)
+
+    def arrive(self, t: float) -> int:
+        """Finish the leg under way at its arrival ``t``; logs and returns the visited node."""
+        assert self.leg is not None and self.target is not None
+        node = self.target
+        self.pose = self.leg.end_pose
+        self.node = node
+        self.leg = None
+        self.target = None
+        self.visit_log.append((t, node))
+        return node
+
+    def halt(self, t: float) -> None:
+        """Stop where the robot is at ``t`` (the end of the run)."""
+        if self.leg is not None:
+            self.pose = self.leg.pose_at(t)
+        self.leg = None
+        self.target = None
+
+    # ------------------------------------------------------------------ route edits
+
+    def apply(self, change: Change, node: int, now: float) -> bool:
+        """Add ``node`` to the route or remove it; True if the route changed (logged at ``now``)."""
+        node = int(node)
+        if change == "add":
+            if node in self.route:
+                return False
+            self.route = add_node(self.graph, self.route, node)
+        else:
+            if node not in self.route:
+                return False
+            self.route = remove_node(self.graph, self.route, node)
+        self.assignment_log.append((now, node, change))
+        return True

@@ -1,0 +1,80 @@
+"""The robot's task schedule: which route changes a task message asks for, and when they apply (pure).
+
+A change is decided at some sim time (the authority's or a local monitor's decision, stamped on the
+task message) and applied at that time + ``robots.task_apply_delay_s``, or at once if that is already
+past. Every party of a reassignment thus applies it at the same sim time, whatever the network delay,
+so the robots' paths (and the poor performer's speed draws) do not depend on message timing.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import logging
+from typing import NamedTuple
+
+from trustpatrol.agents.core.patrol import Change
+from trustpatrol.common.model.route import Route
+from trustpatrol.common.wire.messages import ReassignTask, ReturnAllTasks
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["RouteChange", "TaskSchedule", "task_changes"]
+
+
+class RouteChange(NamedTuple):
+    """Add a node to my route or remove it, as decided at sim time ``decided``."""
+
+    change: Change
+    node: int
+    decided: float
+
+
+def task_changes(msg: ReassignTask | ReturnAllTasks, me: str, route: Route) -> list[RouteChange] | None:
+    """The changes to robot ``me``'s route that a task asks for; None if the task does not concern ``me``.
+
+    A ReassignTask moves one node to or from me. A ReturnAllTasks naming me gives me back its nodes; one
+    naming another robot takes them from me if I hold any of them (a node I assisted with goes home).
+    """
+    match msg:
+        case ReassignTask(node=node, from_robot=giver, to_robot=taker, t=t):
+            if taker == me and giver != me:
+                return [RouteChange("add", node, t)]
+            if giver == me and taker != me:
+                return [RouteChange("remove", node, t)]
+        case ReturnAllTasks(robot=robot, nodes=nodes, t=t):
+            if robot == me:
+                return [RouteChange("add", v, t) for v in nodes]
+            if any(v in route for v in nodes):
+                return [RouteChange("remove", v, t) for v in nodes]
+    return None
+
+
+class TaskSchedule:
+    """Route changes waiting for their effective time (decision time + the apply delay)."""
+
+    def __init__(self, apply_delay: float) -> None:
+        self.apply_delay = float(apply_delay)
+        self._pending: list[tuple[float, int, Change, int]] = []  # (effective t, order, change, node)
+        self._order = itertools.count()
+
+    def due_now(self, change: RouteChange, now: float, started: bool) -> bool:
+        """True if ``change`` applies at ``now`` (its effective time is past, or the run has not started);
+        otherwise it is queued until its effective time."""
+        effective = change.decided + self.apply_delay
+        if effective <= now or not started:
+            return True
+        heapq.heappush(self._pending, (effective, next(self._order), change.change, int(change.node)))
+        return False
+
+    def next_time(self) -> float | None:
+        """The effective time of the earliest queued change (None: nothing queued)."""
+        return self._pending[0][0] if self._pending else None
+
+    def pop_due(self, t: float) -> list[tuple[Change, int]]:
+        """The queued ``(change, node)`` pairs effective at or before ``t``, in effective-time order."""
+        out: list[tuple[Change, int]] = []
+        while self._pending and self._pending[0][0] <= t:
+            _, _, change, node = heapq.heappop(self._pending)
+            out.append((change, node))
+        return out

@@ -1,0 +1,182 @@
+"""The robot core's components alone: patrol, performance model, task schedule, poses, the name check."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from trustpatrol.agents.core.kinematics import DWELL_ANGLE, Pose2D, plan_leg
+from trustpatrol.agents.core.patrol import Patrol
+from trustpatrol.agents.core.performance import PerformanceModel, robot_index
+from trustpatrol.agents.core.poses import PoseSampler
+from trustpatrol.agents.core.robot_core import names_known
+from trustpatrol.agents.core.tasks import RouteChange, TaskSchedule, task_changes
+from trustpatrol.common.model.config import RobotsConfig, default_scenario_path, load_scenario, override
+from trustpatrol.common.model.museum import D_DEFAULT, museum_graph, room_nodes
+from trustpatrol.common.model.route import plan_route
+from trustpatrol.common.wire.contract import Stamper
+from trustpatrol.common.wire.messages import (
+    Assignment,
+    AssistGrant,
+    ReassignTask,
+    ReturnAllTasks,
+    TrustAnswer,
+    TrustEntry,
+)
+
+GRAPH = museum_graph()
+BASE = load_scenario(default_scenario_path())
+ROOM1 = tuple(room_nodes(1))
+
+
+def robots(**fields: object) -> RobotsConfig:
+    """The shipped ``[robots]`` section with ``fields`` changed."""
+    return override(BASE, {f"robots.{k}": v for k, v in fields.items()}).robots
+
+
+# ------------------------------------------------------------------ patrol
+
+
+def test_patrol_starts_facing_the_second_node_and_visits_in_route_order() -> None:
+    patrol = Patrol(GRAPH, ROOM1, 1.5)
+    a, b, c, _ = ROOM1
+    assert patrol.node == a and (patrol.pose.x, patrol.pose.y) == GRAPH.position(a)
+    assert patrol.pose.theta == pytest.approx(0.0)  # B is due east of A
+    patrol.start_leg(0.0, 0.25)
+    assert patrol.target == b and patrol.leg.arrival == pytest.approx(D_DEFAULT / 0.25)
+    assert patrol.arrive(patrol.leg.arrival) == b and patrol.leg is None and patrol.target is None
+    patrol.start_leg(10.0, 0.25)
+    assert patrol.target == c
+    assert patrol.visit_log == [(pytest.approx(10.0), b)]
+
+
+def test_patrol_route_edits_are_logged_only_when_they_change_the_route() -> None:
+    patrol = Patrol(GRAPH, ROOM1, 1.5)
+    assert patrol.apply("add", 8, 5.0) and 8 in patrol.route
+    assert not patrol.apply("add", 8, 6.0)
+    assert patrol.apply("remove", ROOM1[2], 7.0) and ROOM1[2] not in patrol.route
+    assert not patrol.apply("remove", 99, 8.0)
+    assert patrol.assignment_log == [(5.0, 8, "add"), (7.0, ROOM1[2], "remove")]
+    assert set(patrol.route.order) == {ROOM1[0], ROOM1[1], ROOM1[3], 8}
+
+
+def test_patrol_one_node_dwells_and_empty_route_stands_still() -> None:
+    patrol = Patrol(GRAPH, (ROOM1[0],), 1.5)
+    patrol.start_leg(0.0, 0.25)
+    assert patrol.target == ROOM1[0] and patrol.leg.arrival == pytest.approx(DWELL_ANGLE / 1.5)
+    patrol.apply("remove", ROOM1[0], 1.0)
+    patrol.halt(2.0)  # stopped mid-turn: the pose is the turn's at 2 s
+    assert patrol.leg is None and patrol.pose.theta == pytest.approx(math.remainder(3.0, 2 * math.pi))
+    patrol.start_leg(3.0, 0.25)
+    assert patrol.leg is None and patrol.target is None
+
+
+# ------------------------------------------------------------------ performance
+
+
+def test_performance_draws_slowdowns_first_then_the_start_speed() -> None:
+    rc = robots(slowdown_rate_per_h=10.0, slowdown_duration_s=30.0)
+    model = PerformanceModel(rc, np.random.default_rng([5, 3]), poor=True)
+    model.start(0.0, 3600.0)
+    ref = np.random.default_rng([5, 3])
+    onsets, t = [], 0.0
+    while (t := t + float(ref.exponential(360.0))) < 3600.0:
+        onsets.append(t)
+    assert model.slowdowns == [(pytest.approx(a), pytest.approx(a + 30.0)) for a in onsets]
+    first = float(np.clip(ref.normal(rc.poor_speed_mean, rc.poor_speed_std), rc.poor_speed_min, rc.poor_speed_max))
+    assert model.speed_log == [(0.0, first)] and model.speed == first
+    a, _ = model.slowdowns[0]
+    assert model.leg_speed(a) == pytest.approx(first * rc.slowdown_factor)
+    assert a > 0.0 and model.leg_speed(0.0) == first
+
+
+def test_performance_good_robot_and_onset() -> None:
+    good = PerformanceModel(robots(), np.random.default_rng(0), poor=False)
+    good.start(0.0, 100.0)
+    good.after_visit(50.0)
+    assert good.speed_log == [(0.0, 0.25)] and good.leg_speed(10.0) == 0.25
+    late = PerformanceModel(robots(poor_onset_s=100.0), np.random.default_rng(0), poor=True)
+    late.start(0.0, 1000.0)
+    late.after_visit(99.0)
+    assert late.speed_log == [(0.0, 0.25)]
+    late.after_visit(100.0)
+    assert len(late.speed_log) == 2 and late.speed_log[1][0] == 100.0
+
+
+def test_robot_index() -> None:
+    assert robot_index("r7", ["r1"]) == 7
+    assert robot_index("scout", ["alpha", "scout"]) == 2
+
+
+# ------------------------------------------------------------------ task schedule
+
+
+def test_task_changes() -> None:
+    route = plan_route(GRAPH, ROOM1)
+    give = ReassignTask(sender="authority", seq=1, t=4.0, node=8, from_robot="r3", to_robot="r1")
+    assert task_changes(give, "r1", route) == [RouteChange("add", 8, 4.0)]
+    assert task_changes(give, "r3", route) == [RouteChange("remove", 8, 4.0)]
+    assert task_changes(give, "r2", route) is None
+    home = ReturnAllTasks(sender="authority", seq=2, t=6.0, robot="r3", nodes=[ROOM1[0], 9])
+    assert task_changes(home, "r3", route) == [RouteChange("add", ROOM1[0], 6.0), RouteChange("add", 9, 6.0)]
+    assert task_changes(home, "r1", route) == [RouteChange("remove", ROOM1[0], 6.0), RouteChange("remove", 9, 6.0)]
+    assert task_changes(home, "r5", plan_route(GRAPH, room_nodes(5))) is None
+
+
+def test_task_schedule_applies_at_decision_plus_delay() -> None:
+    schedule = TaskSchedule(10.0)
+    assert schedule.due_now(RouteChange("add", 1, 0.0), 5.0, started=False)  # before the run: at once
+    assert schedule.due_now(RouteChange("add", 2, 0.0), 10.0, started=True)  # exactly due
+    assert not schedule.due_now(RouteChange("remove", 3, 4.0), 5.0, started=True)
+    assert not schedule.due_now(RouteChange("add", 4, 1.0), 5.0, started=True)
+    assert not schedule.due_now(RouteChange("add", 5, 1.0), 5.0, started=True)
+    assert schedule.next_time() == 11.0
+    assert schedule.pop_due(10.9) == []
+    assert schedule.pop_due(11.0) == [("add", 4), ("add", 5)]  # ties in arrival order
+    assert schedule.pop_due(100.0) == [("remove", 3)] and schedule.next_time() is None
+
+
+# ------------------------------------------------------------------ poses
+
+
+def test_record_only_poses_match_sent_ones_and_take_their_numbers() -> None:
+    leg = plan_leg(Pose2D(0.0, 0.0, 0.0), [(3.0, 0.0, 3.0), (3.0, 4.0, 4.0)], 0.0, 0.5, 1.5)
+    sent, recorded = PoseSampler(2.0, Stamper("r1")), PoseSampler(2.0, Stamper("r1"))
+    recorded.record_only = True
+    for poses in (sent, recorded):
+        poses.start(0.0)
+    msgs = []
+    while (t := sent.next_time()) <= 5.0:
+        msgs += sent.due(t, 5.0, math.inf, leg, leg.start_pose)
+    assert recorded.due(0.0, 5.0, math.inf, leg, leg.start_pose) == []  # everything up to and at 5.0 at once
+    assert recorded.trajectory == sent.trajectory and len(sent.trajectory) == 11
+    assert [m.msg.seq for m in msgs] == list(range(11)) and recorded.stamper.next_seq == 11
+    assert recorded.recorded_only == 11 and sent.recorded_only == 0
+    recorded.record_before(6.0, None, Pose2D(1.0, 2.0, 0.5))  # exclusive: 5.5 only
+    assert recorded.trajectory[-1] == (5.5, 1.0, 2.0, 0.5) and recorded.next_time() == 6.0
+
+
+def test_no_pose_rate_no_samples() -> None:
+    poses = PoseSampler(0.0, Stamper("r1"))
+    poses.start(0.0)
+    poses.record_only = True
+    poses.record_before(100.0, None, Pose2D(0.0, 0.0, 0.0), inclusive=True)
+    assert poses.next_time() is None and poses.trajectory == []
+
+
+# ------------------------------------------------------------------ names
+
+
+def test_names_known() -> None:
+    team, nodes = frozenset({"r1", "r2"}), frozenset({0, 1, 2})
+    entry = TrustEntry(robot="r2", alpha=1.0, beta=1.0, tau=0.5, gamma=0.5, trusted=True, assisted_by=["r1"], nodes=[1])
+    assert names_known(TrustAnswer(sender="authority", seq=0, t=0.0, entries=[entry]), team, nodes)
+    bad = TrustEntry(robot="r2", alpha=1.0, beta=1.0, tau=0.5, gamma=0.5, trusted=True, assisted_by=["r9"])
+    assert not names_known(TrustAnswer(sender="authority", seq=0, t=0.0, entries=[bad]), team, nodes)
+    assert not names_known(Assignment(sender="authority", seq=0, t=0.0, owners=[(7, "r1")], version=1), team, nodes)
+    assert not names_known(AssistGrant(sender="authority", seq=0, t=0.0, assisted="r3", node=1, granted=True),
+                           team, nodes)
+    assert names_known(ReassignTask(sender="r1", seq=0, t=0.0, node=2, from_robot="r1", to_robot="r2"), team, nodes)
+    assert not names_known(ReturnAllTasks(sender="authority", seq=0, t=0.0, robot="r1", nodes=[5]), team, nodes)
