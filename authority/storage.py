@@ -4,9 +4,9 @@ The authority core is deterministic: its state (trust ledger, owner table, the p
 records, stamper sequence number, outstanding reliable messages, the RunStart and its epoch) is a function
 of the inputs it processed, in order. So the store keeps those inputs (event sourcing) instead of snapshots:
 
-* ``announce`` (run id, epoch, time scale), ``message`` (the message's MessagePack bytes), ``lost`` (a robot
-  whose liveliness token disappeared), ``timer``, ``ask`` (target and request bytes) and ``resend_start``,
-  each with the sim time ``now`` it was processed at;
+* ``announce`` (run id, epoch, time scale), ``message`` (the message's MessagePack bytes), ``lost`` and
+  ``back`` (a robot whose liveliness token disappeared, or came back), ``timer`` (which also resends
+  RunStart) and ``ask`` (target and request bytes), each with the sim time ``now`` it was processed at;
 * every input is committed *before* the core sees it, so before any action it causes (an Ack, a task, an
   answer) leaves the process: nothing acknowledged is ever lost. An input committed but whose actions were
   never sent (a kill -9 in between) is harmless: the robot still waits for its Ack and resends; the replayed
@@ -51,7 +51,7 @@ CREATE TABLE IF NOT EXISTS inputs (
     payload BLOB
 );
 """
-KINDS = ("announce", "message", "lost", "back", "timer", "ask", "resend_start")
+KINDS = ("announce", "message", "lost", "back", "timer", "ask")
 
 
 class StorageError(ValueError):
@@ -140,25 +140,25 @@ class DurableCore:
     def __getattr__(self, name: str) -> Any:
         return getattr(self.core, name)
 
-    def announce(self, run_id: str, epoch_wall: float, time_scale: float) -> list[Action]:
-        self.store.append("announce", 0.0, run_id, json.dumps([epoch_wall, time_scale]).encode())
-        return self.core.announce(run_id, epoch_wall, time_scale)
-
-    def resend_start(self) -> list[Action]:
-        self.store.append("resend_start", 0.0)
-        return self.core.resend_start()
+    def announce(self, run_id: str, epoch_wall: float, time_scale: float, now: float = 0.0) -> list[Action]:
+        self.store.append("announce", now, run_id, json.dumps([epoch_wall, time_scale]).encode())
+        return self.core.announce(run_id, epoch_wall, time_scale, now)
 
     def on_message(self, msg: Any, now: float) -> list[Action]:
-        if isinstance(msg, RobotLost):
-            self.store.append("lost", now, msg.robot)
-        elif isinstance(msg, RobotBack):
-            self.store.append("back", now, msg.robot)
-        else:
-            self.store.append("message", now, None, encode(msg))
+        match msg:
+            case RobotLost(robot=robot):
+                self.store.append("lost", now, robot)
+            case RobotBack(robot=robot):
+                self.store.append("back", now, robot)
+            case _:
+                self.store.append("message", now, None, encode(msg))
         return self.core.on_message(msg, now)
 
     def on_robot_lost(self, robot: str, now: float) -> list[Action]:
         return self.on_message(RobotLost(robot), now)
+
+    def on_robot_back(self, robot: str, now: float) -> list[Action]:
+        return self.on_message(RobotBack(robot), now)
 
     def on_timer(self, now: float) -> list[Action]:
         self.store.append("timer", now)
@@ -179,23 +179,22 @@ def replay(store: AuthorityStore, core: AuthorityCore) -> dict[str, int]:
     counts["errors"] = 0
     for item in store.inputs():
         try:
-            if item.kind == "announce":
-                epoch, scale = json.loads(item.payload or b"[]")
-                core.announce(item.target or "", epoch, scale)
-            elif item.kind == "message":
-                core.on_message(decode(item.payload or b""), item.now)
-            elif item.kind == "lost":
-                core.on_robot_lost(item.target or "", item.now)
-            elif item.kind == "back":
-                core.on_robot_back(item.target or "", item.now)
-            elif item.kind == "timer":
-                core.on_timer(item.now)
-            elif item.kind == "ask":
-                core.on_ask(item.target or "", decode(item.payload or b""), item.now)
-            elif item.kind == "resend_start":
-                core.resend_start()
-            else:
-                raise StorageError(f"{store.path}: input {item.id}: unknown kind {item.kind!r}")
+            match item.kind:
+                case "announce":
+                    epoch, scale = json.loads(item.payload or b"[]")
+                    core.announce(item.target or "", epoch, scale, item.now)
+                case "message":
+                    core.on_message(decode(item.payload or b""), item.now)
+                case "lost":
+                    core.on_robot_lost(item.target or "", item.now)
+                case "back":
+                    core.on_robot_back(item.target or "", item.now)
+                case "timer":
+                    core.on_timer(item.now)
+                case "ask":
+                    core.on_ask(item.target or "", decode(item.payload or b""), item.now)
+                case _:
+                    raise StorageError(f"{store.path}: input {item.id}: unknown kind {item.kind!r}")
         except (MessageDecodeError, StorageError) as err:
             counts["errors"] += 1
             log.error("replay: input %d (%s) skipped: %s", item.id, item.kind, err)

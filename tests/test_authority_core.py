@@ -454,19 +454,43 @@ def test_heard_task_messages_update_the_owner_table() -> None:
 
 def test_run_start_until_every_robot_acked() -> None:
     c = core()
-    (send,) = c.announce("run-1", 1000.0, 60.0)
+    (send,) = c.announce("run-1", 1000.0, 60.0, now=-18.0)  # 0.3 wall s before the epoch at 60x
     assert send.channel == "control" and isinstance(send.msg, RunStart)
     assert (send.msg.t, send.msg.duration_s, send.msg.strategy) == (0.0, 3600.0, "central")
     assert c.awaiting_start() == set(ROBOTS)
+    # resent every 0.2 wall s = 12 sim s at this time scale, at negative sim times too
+    assert c.next_deadline() == pytest.approx(-6.0)
+    assert c.on_timer(-7.0) == []
+    assert [a.msg for a in c.on_timer(-6.0)] == [send.msg]
+    assert c.next_deadline() == pytest.approx(6.0)
     for r in ROBOTS[:-1]:
-        c.on_message(Stamper(r).make(Ack, t=0.0, of_sender="authority", of_seq=send.msg.seq), 0.1)
+        c.on_message(Stamper(r).make(Ack, t=0.0, of_sender="authority", of_seq=send.msg.seq), 0.0)
     assert c.awaiting_start() == {"r8"}
-    assert [a.msg for a in c.resend_start()] == [send.msg]
-    c.on_message(Stamper("r8").make(Ack, t=0.0, of_sender="authority", of_seq=send.msg.seq), 0.2)
-    assert c.awaiting_start() == set() and c.resend_start() == []
-    assert c.counters["stale_acks"] == 0 and c.counters["start_resends"] == 1
+    assert [a.msg for a in c.on_timer(6.5)] == [send.msg]  # a late timer: the next one 12 s after it
+    assert c.next_deadline() == pytest.approx(18.5)
+    c.on_message(Stamper("r8").make(Ack, t=0.0, of_sender="authority", of_seq=send.msg.seq), 7.0)
+    assert c.awaiting_start() == set() and c.next_deadline() == pytest.approx(c.period)
+    assert all(not isinstance(a.msg, RunStart) for a in c.on_timer(c.period))
+    assert c.counters["stale_acks"] == 0 and c.counters["start_resends"] == 2
     with pytest.raises(RuntimeError):
         c.announce("run-2", 0.0, 1.0)
+
+
+def test_run_start_is_not_awaited_from_a_dead_robot() -> None:
+    c = core()
+    (send,) = c.announce("run-1", 1000.0, 1.0)  # the default: announced at sim time 0, resent every 0.2 s
+    assert c.next_deadline() == pytest.approx(0.2)
+    for r in ROBOTS[:-1]:
+        c.on_message(Stamper(r).make(Ack, t=0.0, of_sender="authority", of_seq=send.msg.seq), 0.0)
+    c.on_robot_lost("r8", 0.1)
+    assert c.awaiting_start() == set()
+    assert all(not isinstance(a.msg, RunStart) for a in c.on_timer(0.2))
+    assert c.counters["start_resends"] == 0
+
+
+def test_run_start_needs_a_positive_time_scale() -> None:
+    with pytest.raises(ValueError, match="time_scale"):
+        core().announce("run-1", 1000.0, 0.0)
 
 
 def test_unacknowledged_tasks_are_retransmitted() -> None:

@@ -11,14 +11,14 @@ from trustpatrol.authority.core.central_monitor import (
     Candidate,
     estimate_speed,
     judge,
-    neighbours,
     observe_period,
     plan_reassignment,
     thresholds,
 )
 from trustpatrol.common.model.graph import PatrolGraph
+from trustpatrol.common.model.owners import neighbours
 from trustpatrol.common.model.refresh import RefreshTracker
-from trustpatrol.common.model.trust import TrustLedger
+from trustpatrol.common.model.trust_ledger import TrustLedger
 
 
 def line_graph(n: int) -> PatrolGraph:
@@ -148,9 +148,9 @@ def test_observe_period_reports_transitions() -> None:
 
 def test_neighbours_through_graph_edges() -> None:
     g = line_graph(6)
-    owners = {0: "r1", 1: "r1", 2: "r2", 3: "r2", 4: "r3", 5: "r3"}
-    assert neighbours(g, owners, "r2") == {"r1", "r3"}
-    assert neighbours(g, owners, "r1") == {"r2"}
+    owners = {0: "r3", 1: "r3", 2: "r2", 3: "r2", 4: "r10", 5: "r10"}
+    assert neighbours(g, owners, "r2") == ["r3", "r10"]  # N_r in natural robot order
+    assert neighbours(g, owners, "r3") == ["r2"]
 
 
 def test_estimate_speed() -> None:

@@ -12,7 +12,7 @@ from trustpatrol.authority.core.authority_core import RobotBack, RobotLost
 from trustpatrol.authority.storage import AuthorityStore, DurableCore, StorageError, replay
 from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
 from trustpatrol.common.wire.keys import AUTHORITY_ID
-from trustpatrol.common.wire.messages import VisitReport
+from trustpatrol.common.wire.messages import Ack, VisitReport
 from trustpatrol.deploy.inprocess import InProcessRun
 
 
@@ -30,6 +30,7 @@ def state(core: AuthorityCore) -> dict:
         "pending": [(a.to, a.msg) for a in core.sender.pending_actions()],
         "deadline": core.next_deadline(),
         "start": core.run_start,
+        "awaiting_start": core.awaiting_start(),
         "failed": dict(core.failed),
         "counters": dict(core.counters),
         "rejected": dict(core.rejected),
@@ -102,6 +103,25 @@ def test_replay_includes_a_robot_that_came_back(tmp_path: Path) -> None:
     counts = replay(again, rebuilt)
     assert counts["lost"] == 1 and counts["back"] == 1
     assert rebuilt.failed == {} and rebuilt.owners() == durable.core.owners()
+    assert state(rebuilt) == state(durable.core)
+    again.close()
+
+
+def test_replay_restores_the_run_start_resend_timer(tmp_path: Path) -> None:
+    scenario = override(load_scenario(default_scenario_path()), {"strategy": "central", "duration_s": 300.0})
+    run = InProcessRun(scenario)
+    store = AuthorityStore(tmp_path / "authority.db", "run-z", resume=False)
+    durable = DurableCore(run.authority, store)
+    (start,) = durable.announce("run-z", 1000.0, 100.0, now=-30.0)  # before the epoch; resent every 20 sim s
+    assert [a.msg for a in durable.on_timer(-10.0)] == [start.msg]
+    durable.on_message(Ack(sender="r1", seq=0, t=0.0, of_sender=AUTHORITY_ID, of_seq=start.msg.seq), 0.0)
+    store.close()
+    again = AuthorityStore(tmp_path / "authority.db", "run-z", resume=True)
+    rebuilt = fresh_core(run)
+    counts = replay(again, rebuilt)
+    assert (counts["announce"], counts["timer"], counts["message"], counts["errors"]) == (1, 1, 1, 0)
+    assert rebuilt.awaiting_start() == set(rebuilt.robots) - {"r1"}
+    assert rebuilt.next_deadline() == pytest.approx(10.0) and rebuilt.counters["start_resends"] == 1
     assert state(rebuilt) == state(durable.core)
     again.close()
 

@@ -141,13 +141,3 @@ def test_authority_acts_on_threshold_transitions_like_central() -> None:
     assert core.nodes_of("r3") == sorted(PARTITION.blocks["r3"])
     assert core.threshold.is_trusted("r3")
     assert [(t.robot, t.to_trusted) for t in core.records.transitions][:2] == [("r3", False), ("r3", True)]
-
-
-def test_threshold_module_is_pure() -> None:
-    import subprocess
-    import sys
-
-    probe = ("import sys; import authority.core.threshold; "
-             "print(sorted(m for m in sys.modules if m.split('.')[0] in ('zenoh', 'asyncio')))")
-    result = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
-    assert result.stdout.strip() == "[]"

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from trustpatrol.authority.core.authority_core import ACTING_STRATEGIES, AUTHORITY_ID, AuthorityCore, AuthorityError
+from trustpatrol.authority.core.authority_core import AUTHORITY_ID, AuthorityCore, AuthorityError
 from trustpatrol.authority.core.records import RunRecords
 
-__all__ = ["ACTING_STRATEGIES", "AUTHORITY_ID", "AuthorityCore", "AuthorityError", "RunRecords"]
+__all__ = ["AUTHORITY_ID", "AuthorityCore", "AuthorityError", "RunRecords"]

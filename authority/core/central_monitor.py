@@ -27,8 +27,9 @@ picks the pair minimising ``max(expected_g, expected_r)``, where
   ``plan_route(nodes(r)).length / M_r``, capped at the nominal speed;
 
 it reassigns only if that pair's ``expected_g < M_r``. A robot keeps at least one node. A neighbour is a
-robot owning a node joined by a graph edge to one of r's nodes. Ties go to the smaller ``expected_g``, then
-to the robot and node that come first (natural robot order, smallest node id).
+robot owning a node joined by a graph edge to one of r's nodes (N_r: ``common/model/owners.neighbours``).
+Ties go to the smaller ``expected_g``, then to the robot and node that come first (natural robot order,
+smallest node id).
 """
 
 from __future__ import annotations
@@ -39,10 +40,11 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from trustpatrol.common.model.partition import robot_sort_key
+from trustpatrol.common.model.owners import neighbours
 from trustpatrol.common.model.refresh import RefreshTracker, leave_one_out_threshold
 from trustpatrol.common.model.route import plan_route
-from trustpatrol.common.model.trust import Transition, TrustLedger
+from trustpatrol.common.model.trust import Transition
+from trustpatrol.common.model.trust_ledger import TrustLedger
 
 if TYPE_CHECKING:
     from trustpatrol.common.model.graph import PatrolGraph
@@ -58,7 +60,6 @@ __all__ = [
     "judge",
     "observe_period",
     "still_tainted",
-    "neighbours",
     "estimate_speed",
     "Candidate",
     "ReassignPlan",
@@ -223,19 +224,6 @@ def still_tainted(tracker: RefreshTracker, robot: str, released: float) -> bool:
 # ----------------------------------------------------------------------------------- reassignment
 
 
-def neighbours(graph: PatrolGraph, owners: Mapping[int, str], robot: str) -> set[str]:
-    """Robots (other than ``robot``) owning a node joined by an edge to one of ``robot``'s nodes."""
-    result: set[str] = set()
-    for node, owner in owners.items():
-        if owner != robot:
-            continue
-        for other in graph.neighbors(node):
-            holder = owners.get(other)
-            if holder is not None and holder != robot:
-                result.add(holder)
-    return result
-
-
 def estimate_speed(route_length: float, max_refresh: float, nominal_speed: float) -> float:
     """Observed speed of a robot looping a route: ``route_length / max_refresh``, capped at ``nominal_speed``.
 
@@ -307,7 +295,7 @@ def plan_reassignment(
     if len(mine) <= 1:
         return ReassignPlan(robot, max_refresh, None, "single node", None, ())
     trusted_set = frozenset(trusted)
-    helpers = sorted((g for g in neighbours(graph, owners, robot) if g in trusted_set), key=robot_sort_key)
+    helpers = [g for g in neighbours(graph, owners, robot) if g in trusted_set]  # N_r in natural robot order
     if not helpers:
         return ReassignPlan(robot, max_refresh, None, "no trusted neighbour", None, ())
     speed = estimate_speed(plan_route(graph, mine).length, max_refresh, nominal_speed)

@@ -13,14 +13,20 @@ from __future__ import annotations
 import bisect
 import logging
 import math
-from collections.abc import Iterable, Iterator
+from collections import Counter
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import astuple, dataclass, field, fields
 from typing import TYPE_CHECKING, Any
 
 from trustpatrol.common.model.partition import robot_sort_key
 
 if TYPE_CHECKING:
-    from trustpatrol.authority.core.authority_core import AuthorityCore
+    from trustpatrol.authority.core.central_monitor import RobotJudgement
+    from trustpatrol.common.model.owners import OwnerTable
+    from trustpatrol.common.model.refresh import RefreshTracker
+    from trustpatrol.common.model.trust import Transition, TrustSnapshot
+    from trustpatrol.common.model.trust_ledger import TrustLedger
+    from trustpatrol.common.wire.reliable import Deduplicator, ReliableSender
 
 logger = logging.getLogger(__name__)
 
@@ -39,6 +45,8 @@ __all__ = [
     "MONITOR_COLUMNS",
     "TEAM_COLUMNS",
     "to_csv_rows",
+    "SummaryState",
+    "counter_section",
     "build_summary",
 ]
 
@@ -203,6 +211,26 @@ class RunRecords:
         """Every logged visit time of ``node``, sorted."""
         return list(self._node_times.get(node, ()))
 
+    def add_monitor(self, judgements: Iterable[RobotJudgement], t: float) -> None:
+        """One central-monitor period: a row per judged robot."""
+        for j in judgements:
+            self.monitor.append(MonitorRow(
+                t=t, robot=j.robot, max_refresh_s=j.max_refresh_s, avg_refresh_s=j.avg_refresh_s,
+                theta_m=j.theta_m, theta_a=j.theta_a, observation=j.observation, excused=j.excused,
+                trusted=j.trusted,
+            ))
+
+    def add_trust(self, snapshots: Iterable[TrustSnapshot], t: float) -> None:
+        """Every given robot's trust state at ``t``."""
+        for s in snapshots:
+            self.trust.append(TrustRow(t, s.robot, s.alpha, s.beta, s.tau, s.gamma, s.trusted))
+
+    def add_transition(self, change: Transition, t: float, snapshot: TrustSnapshot | None = None) -> None:
+        """A membership change; with ``snapshot`` (a change between ticks) also the robot's trust row."""
+        self.transitions.append(TransitionRow(t, change.robot, change.to_trusted, change.tau, change.gamma))
+        if snapshot is not None:
+            self.add_trust([snapshot], t)
+
     def csv_tables(self) -> dict[str, list[list[object]]]:
         """Every table as CSV rows (header first), keyed by file name."""
         return {
@@ -219,55 +247,91 @@ def _num(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
 
-def build_summary(core: AuthorityCore, now: float) -> dict[str, Any]:
+@dataclass(frozen=True)
+class SummaryState:
+    """What the summary needs besides the records: the authority's state at the end of the run.
+
+    Attributes:
+        strategy: the run's strategy name.
+        period: P (s).
+        robots: the team, in team order.
+        tracker: the refresh tracker (every robot's and the team's refresh statistics).
+        ledger: the trust ledger (trust records, assistors).
+        owners: the owner table (current and original nodes, its version).
+        poor: the robots that perform poorly in this run.
+        failed: robot -> sim time it was found dead.
+        counters: the ``counters`` section (``counter_section``).
+    """
+
+    strategy: str
+    period: float
+    robots: Sequence[str]
+    tracker: RefreshTracker
+    ledger: TrustLedger
+    owners: OwnerTable
+    poor: frozenset[str]
+    failed: Mapping[str, float]
+    counters: Mapping[str, Any]
+
+
+def counter_section(
+    *, rejected: Counter[str], ignored: Counter[str], counters: Counter[str], dedup: Deduplicator,
+    sender: ReliableSender,
+) -> dict[str, Any]:
+    """The summary's ``counters``: ``rejected`` by reason, ``duplicates``, ``late_visits``, ``first_sends``,
+    ``retransmissions``, ``given_up``, ``outstanding``, ``ignored`` by message type, then every other event counter (sorted)."""
+    section: dict[str, Any] = {
+        "rejected": dict(sorted(rejected.items())),
+        "duplicates": dedup.duplicates,
+        "late_visits": counters["late_visits"],
+        "first_sends": sender.first_sends,
+        "retransmissions": sender.retransmissions,
+        "given_up": sender.given_up,
+        "outstanding": sender.outstanding,
+        "ignored": dict(sorted(ignored.items())),
+    }
+    section.update({k: v for k, v in sorted(counters.items()) if k not in section})
+    return section
+
+
+def build_summary(records: RunRecords, state: SummaryState, now: float) -> dict[str, Any]:
     """The authority's run summary as plain JSON-ready values (NaN becomes None).
 
     Keys: ``strategy``, ``patrol_period_s``, ``max_refresh_s`` (every completed refresh and every open gap
     at ``now``), ``running_max_mean_s`` and ``running_max_std_s`` (mean and population std of the team's
-    running max refresh M_k^R sampled at every period tick: the paper's bar chart), ``visits``, ``assignment_version``, ``robots`` (per id: ``nodes``, ``original_nodes``,
-    ``max_refresh_s``, ``avg_refresh_s``, ``alpha``, ``beta``, ``tau``, ``gamma``, ``trusted``,
-    ``poor_performer``, ``assisting``, ``assisted_by``, ``failed``, ``failed_at`` (sim s, None if alive)), ``reassignments`` (``t, node, from, to, reason``),
-    ``transitions`` (``t, robot, to_trusted, tau, gamma``) and ``counters`` (``rejected`` by reason,
-    ``duplicates``, ``late_visits``, ``retransmissions``, ``given_up``, ``outstanding``, ``ignored`` by message
-    type, and every other event counter of the core).
+    running max refresh M_k^R sampled at every period tick: the paper's bar chart), ``visits``,
+    ``assignment_version``, ``robots`` (per id: ``nodes``, ``original_nodes``, ``max_refresh_s``,
+    ``avg_refresh_s``, ``alpha``, ``beta``, ``tau``, ``gamma``, ``trusted``, ``poor_performer``,
+    ``assisting``, ``assisted_by``, ``failed``, ``failed_at`` (sim s, None if alive)), ``reassignments``
+    (``t, node, from, to, reason``), ``transitions`` (``t, robot, to_trusted, tau, gamma``) and ``counters``
+    (``state.counters``).
     """
-    tracker, ledger = core.tracker, core.ledger
+    tracker, ledger, owners = state.tracker, state.ledger, state.owners
     robots: dict[str, Any] = {}
-    for r in core.robots:
+    for r in state.robots:
         s = ledger.record(r).snapshot()
         robots[r] = {
-            "nodes": core.nodes_of(r),
-            "original_nodes": list(core.original_nodes(r)),
+            "nodes": owners.nodes_of(r),
+            "original_nodes": list(owners.original[r]),
             "max_refresh_s": _num(tracker.robot_max_refresh_overall(r, now)),
             "avg_refresh_s": _num(tracker.robot_avg_refresh_overall(r, now)),
             "alpha": s.alpha, "beta": s.beta, "tau": s.tau, "gamma": s.gamma, "trusted": s.trusted,
-            "poor_performer": r in core.poor,
+            "poor_performer": r in state.poor,
             "assisting": sorted(ledger.assisting(r), key=robot_sort_key),
             "assisted_by": sorted(ledger.assisted_by(r), key=robot_sort_key),
-            "failed": r in core.failed, "failed_at": core.failed.get(r),
+            "failed": r in state.failed, "failed_at": state.failed.get(r),
         }
-    counters: dict[str, Any] = {
-        "rejected": dict(sorted(core.rejected.items())),
-        "duplicates": core.dedup.duplicates,
-        "late_visits": core.counters["late_visits"],
-        "retransmissions": core.sender.retransmissions,
-        "given_up": core.sender.given_up,
-        "outstanding": core.sender.outstanding,
-        "ignored": dict(sorted(core.ignored.items())),
-    }
-    counters.update({k: v for k, v in sorted(core.counters.items()) if k not in counters})
-    records = core.records
     team = [row.running_max_s for row in records.team]
     mean = sum(team) / len(team) if team else math.nan
     std = math.sqrt(sum((x - mean) ** 2 for x in team) / len(team)) if team else math.nan
     return {
-        "strategy": core.strategy,
-        "patrol_period_s": core.period,
+        "strategy": state.strategy,
+        "patrol_period_s": state.period,
         "max_refresh_s": _num(tracker.max_refresh_overall(now)),
         "running_max_mean_s": _num(mean),
         "running_max_std_s": _num(std),
         "visits": len(records.visits),
-        "assignment_version": core.version,
+        "assignment_version": owners.version,
         "robots": robots,
         "reassignments": [
             {"t": x.t, "node": x.node, "from": x.from_robot, "to": x.to_robot, "reason": x.reason}
@@ -277,5 +341,5 @@ def build_summary(core: AuthorityCore, now: float) -> dict[str, Any]:
             {"t": x.t, "robot": x.robot, "to_trusted": x.to_trusted, "tau": x.tau, "gamma": x.gamma}
             for x in records.transitions
         ],
-        "counters": counters,
+        "counters": dict(state.counters),
     }

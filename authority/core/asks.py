@@ -1,0 +1,83 @@
+"""The authority's answers to requests: trust queries and assist claims (pure).
+
+Choices where the brief and the paper are silent:
+
+* Trust queries are answered for any sender (subjects that are not team robots are left out and
+  counted); assist claims only for team robots.
+* Assist claims under ``local.coordination`` "first" are granted iff no other robot assists the claimed
+  robot (a repeated claim by the holder is granted again); under "none" always. Either way a granted
+  claimant becomes an assistor at once.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter
+from typing import TYPE_CHECKING
+
+from trustpatrol.common.model.partition import robot_sort_key
+from trustpatrol.common.wire.messages import AssistClaim, AssistGrant, TrustAnswer, TrustEntry, TrustQuery
+
+if TYPE_CHECKING:
+    from trustpatrol.common.model.owners import OwnerTable
+    from trustpatrol.common.model.trust_ledger import TrustLedger
+    from trustpatrol.common.wire.contract import Stamper
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["assist_grant", "trust_answer", "trust_entry"]
+
+
+def trust_entry(robot: str, ledger: TrustLedger, owners: OwnerTable) -> TrustEntry:
+    """``robot``'s trust record, its assistors and its current nodes, as a TrustAnswer entry."""
+    snap = ledger.record(robot).snapshot()
+    return TrustEntry(
+        robot=robot, alpha=snap.alpha, beta=snap.beta, tau=snap.tau, gamma=snap.gamma, trusted=snap.trusted,
+        assisted_by=sorted(ledger.assisted_by(robot), key=robot_sort_key), nodes=owners.nodes_of(robot),
+    )
+
+
+def trust_answer(
+    msg: TrustQuery, now: float, *, robots: list[str], ledger: TrustLedger, owners: OwnerTable,
+    stamper: Stamper, rejected: Counter[str],
+) -> TrustAnswer:
+    """The entries of the queried subjects (every robot when none is named), in the order asked."""
+    team = frozenset(robots)
+    subjects = list(dict.fromkeys(msg.subjects)) if msg.subjects else robots
+    entries = []
+    for robot in subjects:
+        if robot in team:
+            entries.append(trust_entry(robot, ledger, owners))
+        else:
+            rejected["unknown_robot"] += 1
+    return stamper.make(TrustAnswer, t=now, entries=entries)
+
+
+def assist_grant(
+    msg: AssistClaim, now: float, *, team: frozenset[str], nodes: frozenset[int], ledger: TrustLedger,
+    coordination: str, stamper: Stamper, counters: Counter[str], rejected: Counter[str],
+) -> AssistGrant | None:
+    """The grant or refusal of a claim to assist ``msg.assisted`` (None for a sender outside the team)."""
+    if msg.sender not in team:
+        rejected["unknown_sender"] += 1
+        return None
+
+    def grant(granted: bool, holder: str = "") -> AssistGrant:
+        return stamper.make(AssistGrant, t=now, assisted=msg.assisted, node=msg.node, granted=granted, holder=holder)
+
+    if msg.assisted not in team:
+        rejected["unknown_robot"] += 1
+        return grant(False)
+    if msg.assisted == msg.sender:
+        rejected["self_assist"] += 1
+        return grant(False)
+    if msg.node not in nodes:
+        rejected["unknown_node"] += 1
+        return grant(False)
+    others = sorted(ledger.assisted_by(msg.assisted) - {msg.sender}, key=robot_sort_key)
+    if coordination == "first" and others:
+        counters["assist_refused"] += 1
+        return grant(False, others[0])
+    ledger.add_assistor(msg.sender, msg.assisted)
+    counters["assist_granted"] += 1
+    return grant(True, msg.sender)

@@ -1,0 +1,166 @@
+"""Trust intake: the robots' reliable reports to the authority, pure.
+
+VisitReport, TrustObservation and AssistingNeighbour are acknowledged on every copy and processed once
+per (sender, seq). Choices where the brief and the paper are silent:
+
+* A copy is acknowledged also when it is rejected for its content (an unknown node, say): a retry could
+  not succeed, so it is counted once and not retried. A visit more than ``future_tolerance_s`` ahead of
+  ``now`` (a clock out of step) is not acknowledged, so that the robot sends it again later. (A sender
+  that is not a team robot gets no acknowledgement either; the dispatcher refuses it before this.)
+* Visits go to the refresh tracker (in time order, also a late one: ``common/model/refresh.py``) and to
+  the visit log (``records.py``, which logs a late visit against the visit before it in time).
+* Trust observations from robots are applied only where the policy has local monitors (counted and
+  ignored otherwise); a robot cannot observe itself, a dead robot is not judged, and a negative about an
+  assistor is ignored (the paper allows for an assistor's decreased performance). With
+  ``local.reporter_weighting`` each observation is weighted by its reporter's credibility
+  (``reputation.py``).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import Counter
+from collections.abc import Mapping
+from typing import TYPE_CHECKING
+
+from trustpatrol.authority.core.records import RunRecords
+from trustpatrol.authority.core.reputation import ReporterCredibility
+from trustpatrol.common.model.trust import TrustError
+from trustpatrol.common.model.trust_ledger import TrustLedger
+from trustpatrol.common.wire.contract import Action, Send, Stamper
+from trustpatrol.common.wire.messages import Ack, AssistingNeighbour, TrustObservation, VisitReport
+from trustpatrol.common.wire.reliable import Deduplicator
+
+if TYPE_CHECKING:
+    from trustpatrol.common.model.refresh import RefreshTracker
+    from trustpatrol.common.model.strategy import StrategyPolicy
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["ReliableReport", "TrustIntake"]
+
+ReliableReport = VisitReport | TrustObservation | AssistingNeighbour
+
+
+class TrustIntake:
+    """Takes in visits, trust observations and assisting notices (see the module docstring)."""
+
+    def __init__(
+        self,
+        *,
+        team: frozenset[str],
+        nodes: frozenset[int],
+        tracker: RefreshTracker,
+        ledger: TrustLedger,
+        records: RunRecords,
+        policy: StrategyPolicy,
+        reporter_weighting: bool,
+        failed: Mapping[str, float],
+        stamper: Stamper,
+        dedup: Deduplicator,
+        counters: Counter[str],
+        rejected: Counter[str],
+        future_tolerance_s: float,
+    ) -> None:
+        """Wire the intake to the core's shared state (held by reference, never copied)."""
+        self._team = team
+        self._nodes = nodes
+        self._tracker = tracker
+        self._ledger = ledger
+        self._records = records
+        self._policy = policy
+        self._weighting = reporter_weighting
+        self._failed = failed
+        self._stamper = stamper
+        self._dedup = dedup
+        self._counters = counters
+        self._rejected = rejected
+        self.future_tolerance_s = future_tolerance_s
+        self.reporters = ReporterCredibility()  # used iff local.reporter_weighting
+        #: the latest accepted visit time (statistics are evaluated at ``max(now, latest)``)
+        self.latest = 0.0
+
+    def on_report(self, msg: ReliableReport, now: float) -> list[Action]:
+        """One copy of a reliable report from a team robot: its Ack (or nothing), after processing it once."""
+        ack = Send("ack", self._stamper.make(Ack, t=now, of_sender=msg.sender, of_seq=msg.seq), to=msg.sender)
+        if self._dedup.seen(msg.sender, msg.seq):
+            self._dedup.first_time(msg.sender, msg.seq)  # counts the duplicate
+            return [ack]
+        if isinstance(msg, VisitReport) and msg.t > now + self.future_tolerance_s:
+            self._rejected["future_visit"] += 1  # not acknowledged: the robot sends it again later
+            return []
+        self._dedup.first_time(msg.sender, msg.seq)
+        match msg:
+            case VisitReport():
+                self._on_visit(msg)
+            case TrustObservation():
+                self._on_observation(msg, now)
+            case AssistingNeighbour():
+                self._on_assisting(msg)
+        return [ack]
+
+    def _on_visit(self, msg: VisitReport) -> None:
+        if msg.node not in self._nodes:
+            self._rejected["unknown_node"] += 1
+            return
+        if not (math.isfinite(msg.t) and msg.t >= 0.0):
+            self._rejected["bad_time"] += 1
+            return
+        if msg.t < self._tracker.last_visit(msg.node):
+            self._counters["late_visits"] += 1  # inserted in time order by the tracker (common/model/refresh.py)
+        self._tracker.record_visit(msg.node, msg.sender, msg.t)
+        self._records.add_visit(msg.t, msg.sender, msg.node)
+        self.latest = max(self.latest, msg.t)
+
+    def _on_observation(self, msg: TrustObservation, now: float) -> None:
+        self._counters["observations_received"] += 1  # once per (sender, seq): duplicates never get here
+        if not self._policy.applies_observations:
+            self._counters["observations_ignored_strategy"] += 1
+            return
+        if msg.subject not in self._team:
+            self._rejected["unknown_robot"] += 1
+            return
+        if msg.subject == msg.sender:
+            self._rejected["self_observation"] += 1
+            return
+        if msg.subject in self._failed:
+            self._counters["observations_of_failed_ignored"] += 1  # a dead robot is not judged
+            return
+        if not msg.positive and msg.subject in self._ledger.assistors():
+            self._counters["assistor_negatives_ignored"] += 1  # paper: allow for an assistor's decreased performance
+            return
+        try:
+            weight = msg.weight
+            if self._weighting:  # trust-weighted reputation, authority/core/reputation.py
+                weight *= self._weigh_reporter(msg)
+            change = self._ledger.observe(
+                msg.subject, msg.positive, weight=weight, observer=msg.sender, dimension=msg.dimension
+            )
+        except TrustError:
+            self._rejected["bad_observation"] += 1
+            return
+        if change is not None:
+            self._records.add_transition(change, now, self._ledger.record(change.robot).snapshot())
+
+    def _weigh_reporter(self, msg: TrustObservation) -> float:
+        """The reporter's credibility before this report, then its report judged against the others'."""
+        ledger = self._ledger
+        tau = lambda robot: ledger.record(robot).tau  # noqa: E731
+        weight = self.reporters.credibility(msg.sender, tau(msg.sender))
+        subject = ledger.record(msg.subject)
+        self.reporters.judge(msg.sender, msg.positive, subject.observers(),
+                             lambda o: subject.counts(observer=o, dimension=msg.dimension), tau)
+        return weight
+
+    def _on_assisting(self, msg: AssistingNeighbour) -> None:
+        if msg.assisted not in self._team:
+            self._rejected["unknown_robot"] += 1
+        elif msg.assisted == msg.sender:
+            self._rejected["self_assist"] += 1
+        elif msg.node not in self._nodes:
+            self._rejected["unknown_node"] += 1
+        elif msg.active:
+            self._ledger.add_assistor(msg.sender, msg.assisted)
+        else:
+            self._ledger.remove_assistor(msg.sender, msg.assisted)
