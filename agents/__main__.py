@@ -1,4 +1,4 @@
-"""``python -m agents``: start one robot process."""
+"""``python -m trustpatrol.agents``: start one robot process."""
 
 import sys
 

@@ -1,4 +1,4 @@
-"""``python -m authority``: start the trust authority process."""
+"""``python -m trustpatrol.authority``: start the trust authority process."""
 
 import sys
 

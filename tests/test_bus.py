@@ -1,7 +1,8 @@
-"""Keys, sim clock, the router process and the Zenoh bus (real router, real client sessions on loopback).
+"""The sim clock, the router process and the Zenoh bus (real router, real client sessions on loopback).
 
 Every bus test gets its own router on a fresh port. Conditions are awaited with timeouts (matching
-status, subscription counters, the next message); nothing sleeps to synchronise.
+status, subscription counters, the next message); nothing sleeps to synchronise. The key expressions
+are tested in tests/test_keys.py.
 """
 
 from __future__ import annotations
@@ -17,91 +18,11 @@ import time
 import pytest
 
 from trustpatrol.common.wire import keys
-from trustpatrol.common.runtime.bus import Bus, BusClosed, LivelinessEvent, Reply, Sample, zenoh_config
+from trustpatrol.common.runtime.bus import Bus, BusClosed, Inbox, LivelinessEvent, Reply, Sample, zenoh_config
 from trustpatrol.common.runtime.sim_clock import SimClock
 
 T = 5.0  # seconds: generous bound for any single condition on loopback
 RUN = "run1"
-
-
-# --------------------------------------------------------------------------------------------- keys
-
-
-def test_keys_are_built_under_the_sender_prefix() -> None:
-    assert keys.visit(RUN, "r1") == "trustpatrol/@v1/run1/from/r1/visit"
-    assert keys.pose(RUN, "r2") == "trustpatrol/@v1/run1/from/r2/pose"
-    assert keys.observation(RUN, "r3") == "trustpatrol/@v1/run1/from/r3/observation"
-    assert keys.heartbeat(RUN, "r4") == "trustpatrol/@v1/run1/from/r4/heartbeat"
-    assert keys.ready(RUN, "authority") == "trustpatrol/@v1/run1/from/authority/ready"
-    assert keys.direct(RUN, "r1", "r2", "task") == "trustpatrol/@v1/run1/from/r1/to/r2/task"
-    assert keys.direct(RUN, "r2", "authority", "ack") == "trustpatrol/@v1/run1/from/r2/to/authority/ack"
-    assert keys.control(RUN) == "trustpatrol/@v1/run1/from/authority/control"
-    assert keys.assignment(RUN) == "trustpatrol/@v1/run1/from/authority/assignment"
-    assert keys.trust_query(RUN) == "trustpatrol/@v1/run1/authority/trust"
-    assert keys.assist_claim(RUN) == "trustpatrol/@v1/run1/authority/assist"
-    assert keys.alive(RUN, "r7") == "trustpatrol/@v1/run1/alive/r7"
-    assert keys.all_from(RUN, "visit") == "trustpatrol/@v1/run1/from/*/visit"
-    assert keys.to_me(RUN, "r5", "assist") == "trustpatrol/@v1/run1/from/*/to/r5/assist"
-    assert keys.alive_all(RUN) == "trustpatrol/@v1/run1/alive/*"
-    assert keys.sender_scope(RUN, "r1") == "trustpatrol/@v1/run1/from/r1/**"
-    assert keys.AUTHORITY_ID == "authority"
-
-
-def test_keys_parse() -> None:
-    assert keys.parse("trustpatrol/@v1/run1/from/r1/visit") == keys.KeyInfo("run1", "r1", "visit", None)
-    assert keys.parse("trustpatrol/@v1/x/from/r1/to/r9/ack") == keys.KeyInfo("x", "r1", "ack", "r9")
-    assert keys.parse("trustpatrol/@v1/x/from/authority/control") == keys.KeyInfo("x", "authority", "control")
-    assert keys.parse("trustpatrol/@v1/x/authority/trust") == keys.KeyInfo("x", "authority", "trust")
-    assert keys.parse("trustpatrol/@v1/x/alive/r3") == keys.KeyInfo("x", "r3", "alive")
-
-
-@pytest.mark.parametrize(
-    "key",
-    [
-        "",
-        "trustpatrol/@v2/run1/from/r1/visit",
-        "other/@v1/run1/from/r1/visit",
-        "trustpatrol/@v1/run1",
-        "trustpatrol/@v1/run1/from/r1",
-        "trustpatrol/@v1/run1/from/r1/teleport",
-        "trustpatrol/@v1/run1/from/*/visit",
-        "trustpatrol/@v1/run1/from/r1/to/r2/visit",
-        "trustpatrol/@v1/run1/from/r1/at/r2/task",
-        "trustpatrol/@v1/run1/authority/secrets",
-        "trustpatrol/@v1/run1/alive/r1/extra",
-        "trustpatrol/@v1/run1/from/r1/visit/extra",
-        "trustpatrol/@v1//from/r1/visit",
-    ],
-)
-def test_keys_parse_rejects_keys_outside_the_scheme(key: str) -> None:
-    with pytest.raises(ValueError):
-        keys.parse(key)
-
-
-@pytest.mark.parametrize("bad", ["", "a/b", "r*", "$x", "a#", "q?", "@v1"])
-def test_keys_reject_bad_ids(bad: str) -> None:
-    with pytest.raises(ValueError):
-        keys.visit(bad, "r1")
-    with pytest.raises(ValueError):
-        keys.visit("run1", bad)
-    with pytest.raises(ValueError):
-        keys.direct("run1", "r1", bad, "task")
-
-
-def test_keys_reject_unknown_kinds() -> None:
-    with pytest.raises(ValueError):
-        keys.direct(RUN, "r1", "r2", "visit")
-    with pytest.raises(ValueError):
-        keys.all_from(RUN, "task")
-
-
-def test_keys_round_trip() -> None:
-    for kind in sorted(keys.BROADCAST_KINDS):
-        assert keys.parse(keys.broadcast(RUN, "r2", kind)) == keys.KeyInfo(RUN, "r2", kind)
-    for kind in sorted(keys.QUERY_KINDS):
-        assert keys.parse(keys.authority_query(RUN, kind)) == keys.KeyInfo(RUN, "authority", kind)
-    for kind in sorted(keys.DIRECT_KINDS):
-        assert keys.parse(keys.direct(RUN, "r2", "r3", kind)) == keys.KeyInfo(RUN, "r2", kind, "r3")
 
 
 # -------------------------------------------------------------------------------------------- clock
@@ -212,16 +133,42 @@ async def test_raw_pubsub_and_subscription_close_ends_iteration(router: str) -> 
 
 async def test_queue_overflow_drops_and_counts(router: str) -> None:
     async with Bus.open([router], name="a") as a, Bus.open([router], name="b") as b:
-        sub = b.subscribe(keys.all_from(RUN, "heartbeat"), maxsize=3)
-        assert await a.wait_for_subscribers(keys.heartbeat(RUN, "r1"), T)
+        sub = b.subscribe(keys.all_from(RUN, "pose"), maxsize=3)
+        assert await a.wait_for_subscribers(keys.pose(RUN, "r1"), T)
         for i in range(20):
-            await a.publish(keys.heartbeat(RUN, "r1"), bytes([i]))
+            await a.publish(keys.pose(RUN, "r1"), bytes([i]))
         await sub.wait_seen(20, T)  # nobody consumed: 3 queued, 17 dropped
         assert (sub.received, sub.dropped) == (3, 17)
         assert b.counters["dropped"] == 17 and b.counters["received"] == 3
         assert [(await sub.next(T)).payload for _ in range(3)] == [b"\x00", b"\x01", b"\x02"]
-        await a.publish(keys.heartbeat(RUN, "r1"), b"next")  # room again: delivered
+        await a.publish(keys.pose(RUN, "r1"), b"next")  # room again: delivered
         assert (await sub.next(T)).payload == b"next"
+
+
+async def test_subscriptions_share_one_bounded_inbox_and_tokens_always_fit(router: str) -> None:
+    async with Bus.open([router], name="a") as a, Bus.open([router], name="b") as b:
+        inbox = Inbox(3)
+        visits = b.subscribe(keys.all_from(RUN, "visit"), inbox=inbox)
+        poses = b.subscribe(keys.all_from(RUN, "pose"), inbox=inbox)
+        tokens = b.subscribe_liveliness(keys.alive_all(RUN), inbox=inbox)
+        assert await a.wait_for_subscribers(keys.visit(RUN, "r1"), T)
+        assert await a.wait_for_subscribers(keys.pose(RUN, "r1"), T)
+        for i in range(4):
+            await a.publish(keys.visit(RUN, "r1"), bytes([i]))
+        await visits.wait_seen(4, T)
+        for i in range(2):
+            await a.publish(keys.pose(RUN, "r1"), bytes([i]))
+        await poses.wait_seen(2, T)
+        a.declare_token(keys.alive(RUN, "r1"))
+        await tokens.wait_seen(1, T)
+        assert (visits.received, visits.dropped, poses.received, poses.dropped) == (3, 1, 0, 2)
+        assert inbox.dropped == 3 and b.counters["dropped"] == 3
+        assert [await inbox.get(T) for _ in range(4)] == [
+            *(Sample(keys.visit(RUN, "r1"), bytes([i])) for i in range(3)),
+            LivelinessEvent(keys.alive(RUN, "r1"), True),
+        ]
+        with pytest.raises(TypeError):  # a shared inbox is read, not the subscription
+            visits.__aiter__()
 
 
 async def test_query_and_queryable_round_trip_on_the_loop(router: str) -> None:

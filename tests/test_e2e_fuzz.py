@@ -36,9 +36,10 @@ import msgspec
 from trustpatrol.common.wire import keys
 from trustpatrol.common.runtime.bus import Bus
 from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+from trustpatrol.common.model.strategy import policy_for
 from trustpatrol.common.wire.messages import (
-    Ack, AssistClaim, Assignment, AssistingNeighbour, Heartbeat, Pose, ReassignTask, RunStart, TrustObservation,
-    TrustQuery, VisitReport, encode,
+    Ack, AssistClaim, Assignment, AssistingNeighbour, Pose, ReassignTask, RunStart, TrustObservation, TrustQuery,
+    VisitReport, encode,
 )
 
 RUN = "fuzz-run"
@@ -47,6 +48,7 @@ HIGH = 10**9  # sequence numbers of the fuzzer's messages in a team robot's name
 BAD_NODE = 999
 BAD_ROBOT = "r99"
 SEED = 20240501
+POLICY = policy_for("local")
 
 
 def _with(msg: Any, **fields: Any) -> Any:
@@ -54,15 +56,15 @@ def _with(msg: Any, **fields: Any) -> Any:
     return msgspec.structs.replace(msg, **fields)
 
 
+def matches(pattern: str, key: str) -> bool:
+    """Whether the subscriber pattern ``pattern`` (``*`` = one chunk, no ``**``) matches the concrete ``key``."""
+    chunks, parts = pattern.split("/"), key.split("/")
+    return len(chunks) == len(parts) and all(c in ("*", p) for c, p in zip(chunks, parts))
+
+
 def _hears(process: str, key: str) -> bool:
-    """Whether ``process`` subscribes to ``key`` in a local-strategy run."""
-    info = keys.parse(key)
-    if process == keys.AUTHORITY_ID:
-        return info.kind in ("visit", "observation", "task") or (
-            info.kind in ("ack", "assist") and info.receiver == keys.AUTHORITY_ID)
-    if info.kind in ("control", "assignment", "visit"):
-        return True
-    return info.kind in ("task", "ack") and info.receiver == process
+    """Whether ``process`` subscribes to ``key`` in a local-strategy run (by the channel table)."""
+    return any(matches(pattern, key) for pattern in keys.subscriptions(RUN, process, POLICY))
 
 
 def _valid(key: str) -> Any:
@@ -71,13 +73,14 @@ def _valid(key: str) -> Any:
     return _with(_semantic(info), seq=HIGH + 10 * KINDS.index(info.kind))  # (sender, seq) unique over kinds
 
 
-KINDS = ("visit", "observation", "task", "ack", "assist", "assignment", "control")
+KINDS = ("visit", "observation", "resend", "task", "ack", "assist", "assignment", "control")
 
 
 def _semantic(info: keys.KeyInfo) -> Any:
     s = info.sender
     return {
         "visit": VisitReport(sender=s, seq=HIGH, t=0.0, node=BAD_NODE),
+        "resend": VisitReport(sender=s, seq=HIGH, t=0.0, node=BAD_NODE),
         "observation": TrustObservation(sender=s, seq=HIGH, t=0.0, subject=BAD_ROBOT, positive=False),
         "task": ReassignTask(sender=s, seq=HIGH, t=0.0, node=BAD_NODE, from_robot=BAD_ROBOT,
                              to_robot=info.receiver or "r2"),
@@ -96,7 +99,7 @@ def fuzz_keys() -> list[str]:
         keys.visit(RUN, "r1"), keys.visit(RUN, "r6"), keys.observation(RUN, "r2"),
         keys.direct(RUN, "r1", "r2", "task"), keys.direct(RUN, keys.AUTHORITY_ID, "r1", "task"),
         keys.direct(RUN, "r4", keys.AUTHORITY_ID, "ack"), keys.direct(RUN, keys.AUTHORITY_ID, "r1", "ack"),
-        keys.direct(RUN, "r5", keys.AUTHORITY_ID, "assist"),
+        keys.direct(RUN, "r5", keys.AUTHORITY_ID, "assist"), keys.direct(RUN, "r3", keys.AUTHORITY_ID, "resend"),
         keys.control(RUN), keys.assignment(RUN),
     ]
 
@@ -113,8 +116,7 @@ def payloads(key: str, rng: random.Random) -> list[bytes]:
     return [
         *(rng.randbytes(rng.randint(1, 64)) for _ in range(3)),
         encode(good)[: len(encode(good)) // 2],
-        encode(Pose(sender=info.sender, seq=HIGH + 1, t=10.0, x=0.0, y=0.0, theta=0.0)
-               if info.kind != "pose" else Heartbeat(sender=info.sender, seq=HIGH + 1, t=10.0)),
+        encode(Pose(sender=info.sender, seq=HIGH + 1, t=10.0, x=0.0, y=0.0, theta=0.0)),  # no fuzzed key carries poses
         encode(_with(good, t=-5.0, seq=HIGH + 2)),
         encode(_with(good, t=math.nan, seq=HIGH + 3)),
         encode(_with(good, sender=other, seq=HIGH + 4)),
@@ -200,6 +202,13 @@ def test_fuzzing_every_key_and_queryable_is_counted_by_reason(router: str, tmp_p
         truth.update(_visits(tmp_path / "robots" / f"{rid}.csv"))
         assert max(t for _, _, t in _visits(tmp_path / "robots" / f"{rid}.csv")) > 800.0
     assert _visits(tmp_path / "visits.csv") == truth
+
+
+def test_the_fuzzer_covers_every_subscription() -> None:
+    """Every pattern the authority and a robot subscribe to gets fuzzed (a new channel cannot be missed)."""
+    for process in (keys.AUTHORITY_ID, "r1"):
+        for pattern in keys.subscriptions(RUN, process, POLICY):
+            assert any(matches(pattern, key) for key in fuzz_keys()), (process, pattern)
 
 
 def test_robot_core_acknowledges_but_does_not_apply_unknown_ids() -> None:

@@ -33,6 +33,7 @@ from typing import Any
 import zenoh
 from zenoh.handlers import Callback
 
+from trustpatrol.common.runtime.inbox import Inbox
 from trustpatrol.common.runtime.subscriptions import (
     BusClosed,
     LivelinessEvent,
@@ -48,6 +49,7 @@ from trustpatrol.common.runtime.subscriptions import (
 __all__ = [
     "Bus",
     "BusClosed",
+    "Inbox",
     "LivelinessEvent",
     "Queryable",
     "Reply",
@@ -273,10 +275,13 @@ class Bus:
             self._session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
         self._counters["published"] += 1
 
-    def subscribe(self, key_expr: str, *, maxsize: int = 10000) -> Subscription[Sample]:
-        """Subscribe to ``key_expr``; iterate the result for :class:`Sample` items."""
+    def subscribe(self, key_expr: str, *, maxsize: int = 10000, inbox: Inbox | None = None) -> Subscription[Sample]:
+        """Subscribe to ``key_expr``: :class:`Sample` items into ``inbox``, or into the subscription's own
+        inbox of ``maxsize`` (iterate the result)."""
         self._check_open()
-        sub: Subscription[Sample] = Subscription(key_expr, maxsize, self._counters, self._subscriptions.discard)
+        sub: Subscription[Sample] = Subscription(
+            key_expr, self._counters, self._subscriptions.discard, maxsize=maxsize, inbox=inbox
+        )
         loop = self._loop
 
         def on_sample(s: zenoh.Sample) -> None:  # Zenoh thread
@@ -287,12 +292,17 @@ class Bus:
         return sub
 
     def subscribe_liveliness(
-        self, key_expr: str, *, history: bool = True, maxsize: int = 10000
+        self, key_expr: str, *, history: bool = True, maxsize: int = 10000, inbox: Inbox | None = None
     ) -> Subscription[LivelinessEvent]:
-        """Liveliness events on ``key_expr``; with ``history`` the tokens alive now are reported first."""
+        """Liveliness events on ``key_expr``; with ``history`` the tokens alive now are reported first.
+
+        Into a shared ``inbox`` the events always fit (``bounded=False``: one per token change, and a lost
+        one would hide a robot's death); otherwise into the subscription's own inbox of ``maxsize``.
+        """
         self._check_open()
         sub: Subscription[LivelinessEvent] = Subscription(
-            key_expr, maxsize, self._counters, self._subscriptions.discard
+            key_expr, self._counters, self._subscriptions.discard, maxsize=maxsize, inbox=inbox,
+            bounded=inbox is None,
         )
         loop = self._loop
 

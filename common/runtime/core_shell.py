@@ -1,49 +1,93 @@
 """The thin I/O shell around a protocol core: Zenoh messages in, the core's actions out, on a sim clock.
 
-One ``CoreShell`` per process. Subscriptions feed one inbox; the main loop waits for the next inbox
-item or the core's next deadline (whichever comes first, converted to wall time by the shared
-``SimClock``), calls the core and carries out its actions. No polling: the only waits are on the inbox
-with a timeout equal to the time left until the core's deadline.
+One ``CoreShell`` per process, with one bounded :class:`~common.runtime.inbox.Inbox`: every subscription
+hands its samples straight into it, and so do the answers to the core's asks, the liveliness events
+and the stop request (see ``inbox.py`` for what is bounded). Samples are decoded when they are taken
+out (the MessageBus counts and skips malformed ones). The main loop waits for the next inbox item or
+the first deadline: the core's (sim time, converted to wall time by the shared ``SimClock``) or the
+watcher's (wall time; the authority's liveliness), whichever comes first. No polling: the only waits
+are on the inbox, with a timeout equal to the time left until that deadline.
+
+Two rules of the loop: a deadline that has come runs before the inputs that are waiting (a robot's
+motion is not held up by a backlog), and the loop yields once per input, so the network's handoffs
+reach the inbox's bound (and its drop counter) while the core works through a backlog, and the
+queryable handlers run in between.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
-from collections.abc import Awaitable
-from typing import Any
+import signal
+import time
+from collections.abc import Awaitable, Callable
+from typing import Any, Protocol
 
-from trustpatrol.common.wire import keys
+from trustpatrol.common.runtime.bus import LivelinessEvent, Sample, Subscription
+from trustpatrol.common.runtime.inbox import Inbox
+from trustpatrol.common.runtime.message_bus import MessageBus
 from trustpatrol.common.runtime.sim_clock import SimClock
-from trustpatrol.common.wire.messages import MessageDecodeError, RunStart, decode, encode
-from trustpatrol.common.runtime.message_bus import MessageBus, MessageSubscription
+from trustpatrol.common.wire import keys
 from trustpatrol.common.wire.contract import Ask, Send
+from trustpatrol.common.wire.messages import MessageDecodeError, RunStart, decode, encode
 
 log = logging.getLogger(__name__)
 
-ASK_KEYS = {"trust": keys.trust_query, "assist": keys.assist_claim}
+#: Items the inbox holds before a publication is dropped (one inbox per process).
+INBOX_MAXSIZE = 10000
 STOP = object()  # inbox sentinel: end the loop
 
 
+class Watcher(Protocol):
+    """A pure component the shell runs beside the core, fed with liveliness events on the wall clock.
+
+    What it returns are core inputs, fed to ``core.on_message`` in order; its times are wall seconds.
+    """
+
+    def on_token(self, participant: str, alive: bool, now: float, /) -> list[Any]: ...
+
+    def on_timer(self, now: float, /) -> list[Any]: ...
+
+    def next_deadline(self) -> float | None: ...
+
+
 def key_for(run: str, action: Send) -> str:
-    """The key expression a core's ``Send`` is published on."""
+    """The key expression a core's ``Send`` is published on (under its sender's own prefix)."""
     sender = action.msg.sender
     if action.to is not None:
         return keys.direct(run, sender, action.to, action.channel)
-    if action.channel in ("control", "assignment"):
-        return keys.control(run) if action.channel == "control" else keys.assignment(run)
     return keys.broadcast(run, sender, action.channel)
 
 
 class CoreShell:
-    """Runs one core over a ``MessageBus``."""
+    """Runs one core over a ``MessageBus``.
 
-    def __init__(self, core: Any, mbus: MessageBus, run_id: str, *, ask_timeout: float = 2.0) -> None:
+    Args:
+        core: the protocol core (``common.wire.contract.Core``; the authority's also ``on_ask``).
+        mbus: the process's message bus.
+        run_id: the run, for the key expressions.
+        ask_timeout: wall seconds an ask waits for its answer.
+        inbox_size: the bound of the inbox.
+        wall: the wall clock for the watcher and for the process's own waits (monotonic seconds).
+    """
+
+    def __init__(
+        self,
+        core: Any,
+        mbus: MessageBus,
+        run_id: str,
+        *,
+        ask_timeout: float = 2.0,
+        inbox_size: int = INBOX_MAXSIZE,
+        wall: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.core = core
         self.mbus = mbus
         self.run_id = run_id
         self.clock: SimClock | None = None
-        self.inbox: asyncio.Queue[Any] = asyncio.Queue()
+        self.inbox = Inbox(inbox_size)
+        self.wall = wall
+        self.watcher: Watcher | None = None
         self.ask_timeout = ask_timeout
         self.ask_failures = 0
         self._tasks: set[asyncio.Task[Any]] = set()
@@ -52,18 +96,62 @@ class CoreShell:
     def request_stop(self) -> None:
         """End the loop at the next step (signal handlers call this)."""
         self.stopping = True
-        self.inbox.put_nowait(STOP)
+        self.inbox.push(STOP, bounded=False)
 
     # -- inputs ----------------------------------------------------------------------------------
-    def listen(self, key_expr: str) -> MessageSubscription:
-        """Subscribe to ``key_expr`` and feed every valid message into the inbox."""
-        sub = self.mbus.subscribe(key_expr)
-        self._spawn(self._pump(sub), f"pump {key_expr}")
-        return sub
+    def listen(self, key_expr: str) -> Subscription[Sample]:
+        """Subscribe to ``key_expr``; its publications go straight into the inbox."""
+        return self.mbus.bus.subscribe(key_expr, inbox=self.inbox)
 
-    async def _pump(self, sub: MessageSubscription) -> None:
-        async for _key, msg in sub:
-            self.inbox.put_nowait(msg)
+    def follow(self, key_expr: str, watcher: Watcher) -> Subscription[LivelinessEvent]:
+        """Follow the liveliness tokens on ``key_expr`` (through the inbox) and feed them to ``watcher``."""
+        self.watcher = watcher
+        return self.mbus.bus.subscribe_liveliness(key_expr, inbox=self.inbox)
+
+    def post(self, item: Any) -> None:
+        """A core input from the process itself, handled in inbox order (never dropped)."""
+        self.inbox.push(item, bounded=False)
+
+    def serve(self, key_expr: str) -> None:
+        """Answer the asks on the queryable ``key_expr`` with ``core.on_ask`` (run on the loop, not queued)."""
+        target = keys.parse(key_expr).kind
+
+        async def handler(key: str, payload: bytes) -> bytes | None:
+            try:
+                msg = decode(payload)
+            except MessageDecodeError as err:
+                self.mbus.reject(err.reason, key, str(err))
+                return None
+            answer, actions = self.core.on_ask(target, msg, max(self.now(), 0.0))
+            await self.execute(actions)
+            return encode(answer) if answer is not None else None
+
+        self.mbus.bus.queryable(key_expr, handler)
+
+    # -- outputs ---------------------------------------------------------------------------------
+    async def execute(self, actions: list[Any]) -> None:
+        """Publish every ``Send``; start every ``Ask`` (its answer comes back through the inbox)."""
+        for action in actions:
+            if isinstance(action, Ask):
+                self._spawn(self._ask(action), f"ask {action.target}")
+            else:
+                await self.mbus.send(key_for(self.run_id, action), action.msg)
+
+    async def _ask(self, action: Ask) -> None:
+        key = keys.authority_query(self.run_id, action.target)
+        replies = await self.mbus.bus.query(key, encode(action.msg), timeout=self.ask_timeout)
+        for reply in replies:
+            if not reply.ok:
+                self.ask_failures += 1
+                continue
+            try:
+                self.inbox.push(decode(reply.payload), bounded=False)
+            except MessageDecodeError as err:
+                self.ask_failures += 1
+                log.warning("malformed answer to %s: %s", key, err)
+        if not replies:
+            self.ask_failures += 1
+            log.debug("no answer to %s", key)
 
     def _spawn(self, coro: Awaitable[Any], name: str) -> None:
         task = asyncio.ensure_future(coro)
@@ -76,87 +164,105 @@ class CoreShell:
         if not task.cancelled() and task.exception() is not None:
             log.error("shell task %s failed: %r", task.get_name(), task.exception())
 
-    # -- outputs ---------------------------------------------------------------------------------
-    async def execute(self, actions: list[Any]) -> None:
-        """Publish every ``Send``; start every ``Ask`` (its answer comes back through the inbox)."""
-        for action in actions:
-            if isinstance(action, Ask):
-                self._spawn(self._ask(action), f"ask {action.target}")
-            else:
-                await self.mbus.send(key_for(self.run_id, action), action.msg)
-
-    async def _ask(self, action: Ask) -> None:
-        key = ASK_KEYS[action.target](self.run_id)
-        replies = await self.mbus.bus.query(key, encode(action.msg), timeout=self.ask_timeout)
-        for reply in replies:
-            if not reply.ok:
-                self.ask_failures += 1
-                continue
-            try:
-                self.inbox.put_nowait(decode(reply.payload))
-            except MessageDecodeError as err:
-                self.ask_failures += 1
-                log.warning("malformed answer to %s: %s", key, err)
-        if not replies:
-            self.ask_failures += 1
-            log.debug("no answer to %s", key)
-
     # -- the loop --------------------------------------------------------------------------------
     def now(self) -> float:
+        """Sim time by the shared clock (0 before the run's epoch is known)."""
         return self.clock.now() if self.clock is not None else 0.0
 
     async def step(self, *, until: float | None = None) -> bool:
         """Handle the next inbox item or deadline; False once the sim time passed ``until``."""
         deadline = self.core.next_deadline()
-        if until is not None and (deadline is None or deadline > until):
-            deadline_for_wait = until
-        else:
-            deadline_for_wait = deadline
-        timeout = None
-        if deadline_for_wait is not None and self.clock is not None:
-            timeout = self.clock.wall_delay_until(deadline_for_wait)
+        due = until if until is not None and (deadline is None or deadline > until) else deadline
+        wait = self.clock.wall_delay_until(due) if due is not None and self.clock is not None else None
+        watch = self._watch_wait()
+        if watch is not None and (wait is None or watch < wait):
+            return await self._input_or_watch(watch)
         try:
-            msg = await asyncio.wait_for(self.inbox.get(), timeout)
+            item = await self._get(wait)
         except TimeoutError:
-            now = max(self.now(), deadline_for_wait or 0.0)
+            now = max(self.now(), due or 0.0)
             if until is not None and now >= until and (deadline is None or deadline > until):
                 return False
             await self.execute(self.core.on_timer(now))
             return True
-        return await self._handle(msg)
+        return await self._handle(item)
 
-    async def _handle(self, msg: Any) -> bool:
-        if msg is STOP:
+    async def drain_step(self, wall_timeout: float) -> bool:
+        """Handle one inbox item (or a due watcher timer) without the core's timers; False after
+        ``wall_timeout`` s of silence or on the stop request."""
+        wait = max(wall_timeout, 0.0)
+        watch = self._watch_wait()
+        if watch is not None and watch < wait:
+            return await self._input_or_watch(watch)
+        try:
+            item = await self._get(wait)
+        except TimeoutError:
             return False
+        return await self._handle(item)
+
+    async def _get(self, wait: float | None) -> Any:
+        if wait is not None and wait <= 0.0:
+            raise TimeoutError  # a deadline that has come goes before the waiting inputs
+        if len(self.inbox):
+            await asyncio.sleep(0)  # one loop turn per input (see the module docstring)
+        return await self.inbox.get(wait)
+
+    def _watch_wait(self) -> float | None:
+        at = self.watcher.next_deadline() if self.watcher is not None else None
+        return None if at is None else max(0.0, at - self.wall())
+
+    async def _input_or_watch(self, wait: float) -> bool:
+        try:
+            item = await self._get(wait)
+        except TimeoutError:
+            assert self.watcher is not None
+            at = self.watcher.next_deadline()
+            now = self.wall() if at is None else max(self.wall(), at)
+            await self._feed_all(self.watcher.on_timer(now))
+            return True
+        return await self._handle(item)
+
+    async def _handle(self, item: Any) -> bool:
+        if item is STOP:
+            return False
+        if isinstance(item, Sample):
+            msg = self.mbus.accept(item.key, item.payload)
+            if msg is not None:
+                await self._feed(msg)
+        elif isinstance(item, LivelinessEvent):
+            await self._feed_all(self._on_token(item))
+        else:
+            await self._feed(item)
+        return True
+
+    def _on_token(self, event: LivelinessEvent) -> list[Any]:
+        if self.watcher is None:
+            return []
+        try:
+            participant = keys.parse(event.key).sender
+        except ValueError:
+            log.debug("liveliness event on a key outside the scheme: %s", event.key)
+            return []
+        return self.watcher.on_token(participant, event.alive, self.wall())
+
+    async def _feed_all(self, inputs: list[Any]) -> None:
+        for item in inputs:
+            await self._feed(item)
+
+    async def _feed(self, msg: Any) -> None:
         if isinstance(msg, RunStart) and self.clock is None:
             self.clock = SimClock(msg.epoch_wall, msg.time_scale)
         await self.execute(self.core.on_message(msg, max(self.now(), 0.0)))
-        return True
 
-    async def drain_step(self, wall_timeout: float) -> bool:
-        """Handle one inbox item without running timers; False after ``wall_timeout`` s of silence."""
-        try:
-            msg = await asyncio.wait_for(self.inbox.get(), max(wall_timeout, 0.0))
-        except TimeoutError:
-            return False
-        return await self._handle(msg)
-
-    async def serve(self, key_expr: str, target: str) -> None:
-        """Answer ``target`` asks (the authority's queryables) with ``core.on_ask``."""
-
-        async def handler(_key: str, payload: bytes) -> bytes | None:
-            try:
-                msg = decode(payload)
-            except MessageDecodeError as err:
-                self.mbus._reject(err.reason, _key, str(err))
-                return None
-            answer, actions = self.core.on_ask(target, msg, max(self.now(), 0.0))
-            await self.execute(actions)
-            return encode(answer) if answer is not None else None
-
-        self.mbus.bus.queryable(key_expr, handler)
+    @property
+    def counters(self) -> dict[str, Any]:
+        """The bus counters plus the shell's: ``ask_failures``, ``inbox_dropped`` (publications the full
+        inbox dropped) and ``inbox_max_depth`` (the most items that waited in it at once)."""
+        return {**self.mbus.counters, "ask_failures": self.ask_failures, "inbox_dropped": self.inbox.dropped,
+                "inbox_max_depth": self.inbox.high_water}
 
     async def aclose(self) -> None:
+        """Cancel the asks in flight and close the inbox (the bus is closed by its owner)."""
         for task in list(self._tasks):
             task.cancel()
         for task in list(self._tasks):
@@ -164,12 +270,11 @@ class CoreShell:
                 await task
             except (asyncio.CancelledError, Exception):  # noqa: PERF203 - shutting down
                 pass
+        self.inbox.close()
 
 
 def install_stop_signals(shell: CoreShell, name: str) -> None:
     """SIGINT/SIGTERM end ``shell``'s loop cleanly (the process then writes its files and exits)."""
-    import signal
-
     loop = asyncio.get_running_loop()
 
     def handler(sig: int) -> None:

@@ -1,7 +1,8 @@
 """Typed messages over :class:`common.runtime.bus.Bus`: encode on send, decode (on the loop) on receive.
 
 A receiver never lets a bad publication reach the protocol: bytes that do not decode, a key outside
-the scheme, a message of a type the key's kind does not carry (a Pose on a visit key, say), and a
+the scheme, a message of a type the key's channel does not carry (a Pose on a visit key, say: the
+channel table, ``common/wire/channels.py``, says which types each channel carries), and a
 message whose ``sender`` differs from the sender named by its key are counted in
 ``malformed[reason]``, logged once per reason at warning level, and skipped. The sender check is
 what makes the per-sender key prefixes meaningful: with access control a robot can only publish
@@ -19,26 +20,16 @@ from typing import Any
 
 import zenoh
 
-from trustpatrol.common.wire import keys
+from trustpatrol.common.wire import channels, keys
 from trustpatrol.common.runtime.bus import Bus, BusClosed, Subscription
 from trustpatrol.common.wire.loss import LossModel
-from trustpatrol.common.wire.messages import (
-    Ack, AnyMessage, Assignment, AssistingNeighbour, Heartbeat, MessageDecodeError, Pose, Ready, ReassignTask,
-    ReturnAllTasks, RunStart, RunStop, TrustObservation, VisitReport, decode, encode,
-)
+from trustpatrol.common.wire.messages import AnyMessage, MessageDecodeError, decode, encode
 
 log = logging.getLogger(__name__)
 
 SENDER_MISMATCH = "sender mismatch"
 BAD_KEY = "bad key"
 WRONG_TYPE = "wrong type for key"
-
-#: The message types each key kind may carry; anything else is counted as WRONG_TYPE and skipped.
-KIND_TYPES: dict[str, tuple[type, ...]] = {
-    "visit": (VisitReport,), "pose": (Pose,), "observation": (TrustObservation,), "heartbeat": (Heartbeat,),
-    "ready": (Ready,), "control": (RunStart, RunStop), "assignment": (Assignment,),
-    "task": (ReassignTask, ReturnAllTasks), "ack": (Ack,), "assist": (AssistingNeighbour,),
-}
 
 
 class MessageSubscription:
@@ -72,7 +63,7 @@ class MessageSubscription:
     async def __anext__(self) -> tuple[str, AnyMessage]:
         while True:
             sample = await self._sub.__anext__()
-            msg = self._owner._accept(sample.key, sample.payload)
+            msg = self._owner.accept(sample.key, sample.payload)
             if msg is not None:
                 return sample.key, msg
 
@@ -98,7 +89,7 @@ class MessageBus:
 
     def __init__(self, bus: Bus, *, loss: LossModel | None = None) -> None:
         self.bus = bus
-        self.loss = loss  # injected message loss (common/loss.py): publications only, never queries
+        self.loss = loss  # injected message loss (common/wire/loss.py): publications only, never queries
         self._published = 0
         self._received = 0
         self._malformed: Counter[str] = Counter()
@@ -130,7 +121,7 @@ class MessageBus:
         info = keys.parse(key)
         if info.sender != msg.sender:
             raise ValueError(
-                f"common/msgbus.py: key {key!r} is for sender {info.sender!r}, message is from {msg.sender!r}"
+                f"common/runtime/message_bus.py: key {key!r} is for sender {info.sender!r}, message is from {msg.sender!r}"
             )
         if self.loss is not None and self.loss.drop(msg):
             return  # injected loss: counted in the loss model, never published
@@ -141,29 +132,30 @@ class MessageBus:
         """Subscribe to ``key_expr``; iterate for decoded ``(key, message)`` pairs."""
         return MessageSubscription(self, self.bus.subscribe(key_expr, maxsize=maxsize))
 
-    def _accept(self, key: str, payload: bytes) -> AnyMessage | None:
+    def accept(self, key: str, payload: bytes) -> AnyMessage | None:
         """Decode one publication on the loop; None (counted, logged once per reason) if malformed."""
         try:
             info = keys.parse(key)
         except ValueError as exc:
-            self._reject(BAD_KEY, key, str(exc))
+            self.reject(BAD_KEY, key, str(exc))
             return None
         try:
             msg = decode(payload)
         except MessageDecodeError as exc:
-            self._reject(exc.reason, key, str(exc))
+            self.reject(exc.reason, key, str(exc))
             return None
         if msg.sender != info.sender:
-            self._reject(SENDER_MISMATCH, key, f"message sender {msg.sender!r}, key sender {info.sender!r}")
+            self.reject(SENDER_MISMATCH, key, f"message sender {msg.sender!r}, key sender {info.sender!r}")
             return None
-        allowed = KIND_TYPES.get(info.kind)
+        allowed = channels.types_for_kind(info.kind)
         if allowed is not None and not isinstance(msg, allowed):
-            self._reject(WRONG_TYPE, key, f"a {type(msg).__name__} on a {info.kind!r} key")
+            self.reject(WRONG_TYPE, key, f"a {type(msg).__name__} on a {info.kind!r} key")
             return None
         self._received += 1
         return msg
 
-    def _reject(self, reason: str, key: str, detail: str) -> None:
+    def reject(self, reason: str, key: str, detail: str) -> None:
+        """Count one malformed input on ``key`` under ``reason``; the first of each reason is logged."""
         self._malformed[reason] += 1
         if reason not in self._warned:
             self._warned.add(reason)

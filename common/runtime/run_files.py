@@ -58,14 +58,14 @@ def write_authority(out: Path, core: Any, now: float, extra: dict[str, Any] | No
     return summary
 
 
-def write_robot(out: Path, core: Any, *, pid: int, bus_counters: dict[str, Any]) -> None:
-    """One robot's ground-truth visit log, trajectory and counters."""
+def write_robot(out: Path, core: Any, *, pid: int, bus_counters: dict[str, Any]) -> dict[str, Any]:
+    """One robot's ground-truth visit log, trajectory and counters; returns its record (``robots/<id>.json``)."""
     rid = core.node_id
     write_csv(out / "robots" / f"{rid}.csv",
                [["t", "robot", "node"]] + [[repr(t), rid, node] for t, node in core.visit_log])
     write_csv(out / "robots" / f"{rid}_poses.csv",
                [["t", "x", "y", "theta"]] + [[f"{v:.4f}" for v in row] for row in core.trajectory])
-    write_json(out / "robots" / f"{rid}.json", {
-        "robot": rid, "pid": pid, "nodes": list(core.nodes), "visits": len(core.visit_log),
-        "counters": core.counters, "bus": bus_counters,
-    })
+    record = {"robot": rid, "pid": pid, "nodes": list(core.nodes), "visits": len(core.visit_log),
+              "counters": core.counters, "bus": bus_counters}
+    write_json(out / "robots" / f"{rid}.json", record)
+    return record

@@ -2,6 +2,8 @@
 
 Everything here runs on the event loop except :func:`handoff`, which Zenoh callback threads call to
 move an item onto the loop (see :mod:`common.runtime.bus` for the shutdown rules of that handoff).
+A subscription hands its items into an :class:`~common.runtime.inbox.Inbox`: its own, or the one inbox
+its process shares between all its subscriptions (``common/runtime/core_shell.py``).
 """
 
 from __future__ import annotations
@@ -14,13 +16,14 @@ from typing import Any, Generic, TypeVar
 
 import zenoh
 
+from trustpatrol.common.runtime.inbox import BusClosed, Inbox
+
+__all__ = ["BusClosed", "LivelinessEvent", "Queryable", "Reply", "Sample", "Subscription", "Token", "handoff",
+           "undeclare"]
+
 log = logging.getLogger(__name__)
 
 T = TypeVar("T")
-
-
-class BusClosed(RuntimeError):
-    """The bus (or one of its entities) was used after ``close()``."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -66,28 +69,40 @@ def undeclare(entity: Any, what: str) -> None:
 
 
 class Subscription(Generic[T]):
-    """Async iterator over a bounded queue fed by a Zenoh callback (items: ``Sample`` or ``LivelinessEvent``).
+    """A Zenoh subscriber whose items (``Sample`` or ``LivelinessEvent``) go into a bounded inbox.
 
-    A full queue drops the new item and counts it in :attr:`dropped`. After :meth:`close` the
-    iteration ends (items still queued are discarded).
+    Without ``inbox`` the subscription has its own of ``maxsize`` items and is an async iterator over
+    it; after :meth:`close` the iteration ends (items still queued are discarded). With a shared
+    ``inbox`` its items go there instead (the process's one inbox, bounded by it) and the inbox's
+    consumer reads them: the subscription itself is then not iterable. Either way an item that does not
+    fit is dropped and counted in :attr:`dropped`; with ``bounded=False`` every item fits (see ``inbox.py``).
     """
 
-    _CLOSED = object()
-
-    def __init__(self, key_expr: str, maxsize: int, counters: dict[str, int], on_close: Callable[[Any], None]) -> None:
-        if maxsize < 1:
-            raise ValueError(f"common/bus_entities.py: maxsize must be >= 1, got {maxsize}")
+    def __init__(
+        self,
+        key_expr: str,
+        counters: dict[str, int],
+        on_close: Callable[[Any], None],
+        *,
+        maxsize: int = 10000,
+        inbox: Inbox | None = None,
+        bounded: bool = True,
+    ) -> None:
         self.key_expr = key_expr
-        self.maxsize = maxsize
         self.received = 0
         self.dropped = 0
+        self._own = inbox is None
+        self._inbox = Inbox(maxsize) if inbox is None else inbox
+        self._bounded = bounded
         self._counters = counters
         self._on_close = on_close
-        # Unbounded queue, bound enforced in _push, so the close sentinel always fits.
-        self._queue: asyncio.Queue[Any] = asyncio.Queue()
         self._zsub: Any = None
         self._closed = False
         self._waiters: list[tuple[int, asyncio.Future[None]]] = []
+
+    @property
+    def maxsize(self) -> int:
+        return self._inbox.maxsize
 
     @property
     def closed(self) -> bool:
@@ -99,15 +114,14 @@ class Subscription(Generic[T]):
         return self.received + self.dropped
 
     def _push(self, item: T) -> None:  # on the loop
-        if self._closed:
+        if self._closed or self._inbox.closed:
             return
-        if self._queue.qsize() >= self.maxsize:
-            self.dropped += 1
-            self._counters["dropped"] += 1
-        else:
+        if self._inbox.push(item, bounded=self._bounded):
             self.received += 1
             self._counters["received"] += 1
-            self._queue.put_nowait(item)
+        else:
+            self.dropped += 1
+            self._counters["dropped"] += 1
         if self._waiters:
             self._wake()
 
@@ -142,15 +156,17 @@ class Subscription(Generic[T]):
             raise BusClosed(f"subscription {self.key_expr!r} is closed")
 
     def __aiter__(self) -> Subscription[T]:
+        if not self._own:
+            raise TypeError(f"subscription {self.key_expr!r} feeds a shared inbox: read the inbox")
         return self
 
     async def __anext__(self) -> T:
         if self._closed:
             raise StopAsyncIteration
-        item = await self._queue.get()
-        if item is self._CLOSED or self._closed:
-            raise StopAsyncIteration
-        return item
+        try:
+            return await self._inbox.get()
+        except BusClosed:
+            raise StopAsyncIteration from None
 
     async def next(self, timeout: float | None = None) -> T:
         """Next item, waiting at most ``timeout`` seconds.
@@ -159,20 +175,22 @@ class Subscription(Generic[T]):
             TimeoutError: nothing arrived in time.
             BusClosed: the subscription is closed.
         """
+        self.__aiter__()
         try:
-            return await asyncio.wait_for(self.__anext__(), timeout)
-        except StopAsyncIteration:
+            return await self._inbox.get(timeout)
+        except BusClosed:
             raise BusClosed(f"subscription {self.key_expr!r} is closed") from None
 
     def close(self) -> None:
-        """Undeclare the subscriber and end the iteration (idempotent)."""
+        """Undeclare the subscriber and end the iteration (idempotent); a shared inbox stays open."""
         if self._closed:
             return
         self._closed = True
         if self._zsub is not None:
             undeclare(self._zsub, f"subscriber {self.key_expr!r}")
             self._zsub = None
-        self._queue.put_nowait(self._CLOSED)
+        if self._own:
+            self._inbox.close()
         for _, fut in self._waiters:
             if not fut.done():
                 fut.set_exception(BusClosed(f"subscription {self.key_expr!r} is closed"))
