@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test experiment bench clean
+.PHONY: demo test unit e2e bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -15,8 +15,18 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/trustpatrol demo
 
+# The whole suite: the unit tests, then the e2e tests (real processes over Zenoh on loopback; a few minutes).
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -m "not e2e"
+	$(PY) -m pytest -q -m e2e
+
+# The quick part: everything that starts no process and opens no Zenoh session (tests/conftest.py marks e2e).
+unit: $(STAMP)
+	$(PY) -m pytest -q -m "not e2e"
+
+# Only the tests that start processes or open Zenoh sessions.
+e2e: $(STAMP)
+	$(PY) -m pytest -q -m e2e
 
 bench: $(STAMP)
 	$(PY) -m bench.benchmark --out bench.json

@@ -193,7 +193,7 @@ async def _launch_with_client(scenario: Any, out: Path) -> tuple[dict[str, Any],
 def run_processes(team: int, duration: float, scale: float, strategy: str, folder: Path,
                   reference: dict[str, Any] | None) -> dict[str, Any]:
     """One multi-process run with its figures; a run that fails to start or end is a row that says so."""
-    from trustpatrol.deploy.launcher import LaunchError
+    from trustpatrol.deploy.errors import LaunchError
 
     try:
         return _run_processes(team, duration, scale, strategy, folder, reference)

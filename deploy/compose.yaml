@@ -27,46 +27,46 @@ services:
       dockerfile: deploy/Dockerfile
     depends_on: [router]
     command: ["trustpatrol.authority", "--router", "tcp/router:7447", "--run-id", "compose",
-              "--scenario", "/app/deploy/scenarios/museum.toml", "--out", "/results",
+              "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results",
               "--start-timeout", "120"]
     volumes: ["../results:/results"]
 
   r1:
     <<: *robot
     command: ["trustpatrol.agents", "--id", "r1", "--router", "tcp/router:7447", "--run-id", "compose",
-              "--scenario", "/app/deploy/scenarios/museum.toml", "--out", "/results"]
+              "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results"]
 
   r2:
     <<: *robot
     command: ["trustpatrol.agents", "--id", "r2", "--router", "tcp/router:7447", "--run-id", "compose",
-              "--scenario", "/app/deploy/scenarios/museum.toml", "--out", "/results"]
+              "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results"]
 
   r3:
     <<: *robot
     command: ["trustpatrol.agents", "--id", "r3", "--router", "tcp/router:7447", "--run-id", "compose",
-              "--scenario", "/app/deploy/scenarios/museum.toml", "--out", "/results"]
+              "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results"]
 
   r4:
     <<: *robot
     command: ["trustpatrol.agents", "--id", "r4", "--router", "tcp/router:7447", "--run-id", "compose",
-              "--scenario", "/app/deploy/scenarios/museum.toml", "--out", "/results"]
+              "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results"]
 
   r5:
     <<: *robot
     command: ["trustpatrol.agents", "--id", "r5", "--router", "tcp/router:7447", "--run-id", "compose",
-              "--scenario", "/app/deploy/scenarios/museum.toml", "--out", "/results"]
+              "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results"]
 
   r6:
     <<: *robot
     command: ["trustpatrol.agents", "--id", "r6", "--router", "tcp/router:7447", "--run-id", "compose",
-              "--scenario", "/app/deploy/scenarios/museum.toml", "--out", "/results"]
+              "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results"]
 
   r7:
     <<: *robot
     command: ["trustpatrol.agents", "--id", "r7", "--router", "tcp/router:7447", "--run-id", "compose",
-              "--scenario", "/app/deploy/scenarios/museum.toml", "--out", "/results"]
+              "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results"]
 
   r8:
     <<: *robot
     command: ["trustpatrol.agents", "--id", "r8", "--router", "tcp/router:7447", "--run-id", "compose",
-              "--scenario", "/app/deploy/scenarios/museum.toml", "--out", "/results"]
+              "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results"]

@@ -32,10 +32,10 @@ from typing import Any
 from trustpatrol.agents.core.robot_core import RobotCore
 from trustpatrol.authority.core.authority_core import AuthorityCore
 from trustpatrol.common.model.config import Scenario
-from trustpatrol.common.wire.keys import AUTHORITY_ID
-from trustpatrol.common.wire.contract import Ask
 from trustpatrol.common.model.world import World, build_world
-from trustpatrol.deploy.delivery import receivers
+from trustpatrol.common.wire import channels
+from trustpatrol.common.wire.channels import AUTHORITY_ID
+from trustpatrol.common.wire.contract import Ask
 
 log = logging.getLogger(__name__)
 
@@ -51,19 +51,19 @@ class InProcessRun:
     run_id: str = "inprocess"
     latency: float = 0.0
     world: World | None = None
-    #: poses have no receivers (deploy/delivery.py): let the robots record them without timer events
+    #: poses have no receivers (common/wire/channels.py): let the robots record them without timer events
     batch_poses: bool = True
     counters: Counter = field(default_factory=Counter)
 
     def __post_init__(self) -> None:
         self.world = self.world or build_world(self.scenario)
         graph, partition = self.world.graph, self.world.partition
-        self.authority = AuthorityCore(graph, partition, self.scenario)
-        self.robots = {r: RobotCore(r, graph, partition, self.scenario) for r in partition.robots()}
+        self.authority = AuthorityCore(graph, partition, self.scenario, world=self.world)
+        self.robots = {r: RobotCore(r, graph, partition, self.scenario, world=self.world) for r in partition.robots()}
         for robot in self.robots.values():
             robot.batch_poses = self.batch_poses
         self.cores: dict[str, Any] = {AUTHORITY_ID: self.authority, **self.robots}
-        self._local = self.scenario.strategy == "local"
+        self._policy = self.scenario.policy
         self._robot_ids = list(self.robots)
         self._routes: dict[tuple[str, str, str | None], list[str]] = {}  # (channel, sender, to) -> receivers
         self._rank = {core_id: i for i, core_id in enumerate(self.cores)}
@@ -84,14 +84,11 @@ class InProcessRun:
                                                 (sender, action)))
                 continue
             self.counters["published"] += 1
-            channel = action.channel
-            if channel == "pose":  # nobody subscribes to poses (deploy/delivery.py)
-                continue
-            key = (channel, action.msg.sender, action.to)
+            key = (action.channel, action.msg.sender, action.to)
             route = self._routes.get(key)
-            if route is None:  # who hears it depends on channel, sender and receiver only
-                route = self._routes[key] = [r for r in receivers(action, self._robot_ids, local_monitors=self._local)
-                                             if r in self.cores]
+            if route is None:  # who hears it depends on channel, sender and receiver only (the channel table)
+                route = self._routes[key] = [
+                    r for r in channels.receivers(*key, self._robot_ids, self._policy) if r in self.cores]
             at = now + self.latency
             for receiver in route:
                 self._post(at, receiver, action.msg)
@@ -178,17 +175,19 @@ class InProcessRun:
         return self.counters["published"] + sum(r.poses_batched for r in self.robots.values())
 
     def write(self, out: Path) -> dict[str, Any]:
-        """Write the same result files as a multi-process run; returns the summary."""
+        """Write the same result files as a multi-process run; returns the summary, assembled in memory."""
         from trustpatrol.common.runtime import run_files
-        from trustpatrol.deploy import summary
+        from trustpatrol.deploy import provenance, summary
 
         out.mkdir(parents=True, exist_ok=True)
         pid = os.getpid()
-        run_files.write_authority(out, self.authority, self.now)
-        for robot in self.robots.values():
-            run_files.write_robot(out, robot, pid=pid, bus_counters={})
+        authority = run_files.write_authority(out, self.authority, self.now)
+        robots = {rid: run_files.write_robot(out, robot, pid=pid, bus_counters={}) for rid, robot in self.robots.items()}
         meta = {"driver": "inprocess", "run_id": self.run_id, "wall_s": self.wall_s,
                 "time_scale": None, "seed": self.scenario.seed, "duration_s": self.scenario.duration_s,
                 "messages": {"published": self.published,
                              "received": self.counters["delivered"], "malformed": 0}}
-        return summary.merge_summary(out, meta)
+        result = summary.build_summary(authority, robots, meta)
+        run_files.write_json(out / "summary.json", result)
+        provenance.write(out, self.scenario, driver="inprocess")
+        return result

@@ -5,6 +5,9 @@ its ready line, lets the run play out (the processes end themselves after the si
 whatever is left (SIGINT, then SIGTERM, then SIGKILL), and merges the per-process files into
 ``summary.json``. Every child's output is echoed with its name in front; a child that dies is reported
 by name with its exit code and the tail of its output.
+
+:func:`execute_run` is the one entry point for a run with either driver (the CLI, the experiment sweep
+and the API call it): ``zenoh`` launches the processes, ``inprocess`` runs the cores in virtual time.
 """
 
 from __future__ import annotations
@@ -22,12 +25,13 @@ import uuid
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from trustpatrol.common.model.config import Scenario
 from trustpatrol.common.runtime.run_files import write_run_scenario
 from trustpatrol.common.model.world import robot_ids
-from trustpatrol.deploy import summary
+from trustpatrol.deploy import provenance, summary
+from trustpatrol.deploy.errors import LaunchError
 
 log = logging.getLogger(__name__)
 
@@ -35,9 +39,9 @@ READY_TIMEOUT_S = 60.0
 STOP_STEPS = ((signal.SIGINT, 5.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0))
 TAIL_LINES = 30
 
-
-class LaunchError(RuntimeError):
-    """A run that could not start or did not end well; the message names the process."""
+Driver = Literal["zenoh", "inprocess"]
+#: The drivers a run can use (the command line's ``--driver`` choices).
+DRIVERS: tuple[Driver, ...] = ("zenoh", "inprocess")
 
 
 @dataclass
@@ -170,7 +174,7 @@ class Launch:
             from trustpatrol.deploy.security import prepare
 
             self._security = prepare(Path(tempfile.mkdtemp(prefix="trustpatrol-secure-")), self.run_id,
-                                     robot_ids(self.scenario.robots.count))
+                                     robot_ids(self.scenario.robots.count), policy=self.scenario.policy)
         try:
             endpoint = self.router or await self._start_router()
             common = ["--router", endpoint, "--run-id", self.run_id, "--scenario", str(scenario_path),
@@ -194,7 +198,9 @@ class Launch:
                 "duration_s": self.scenario.duration_s, "time_scale": self.scenario.time_scale,
                 "router": self.router or "embedded", "secure": self.secure, "processes": {
                     name: {"pid": c.pid, "exit_code": c.proc.returncode} for name, c in self.children.items()}}
-        return summary.merge_summary(self.out, meta)
+        result = summary.merge_summary(self.out, meta)
+        provenance.write(self.out, self.scenario, driver="zenoh")
+        return result
 
     async def _start_router(self) -> str:
         for _attempt in range(3):
@@ -239,3 +245,26 @@ def launch(scenario: Scenario, out: Path, *, router: str | None = None, echo: bo
            secure: bool = False) -> dict[str, Any]:
     """Run ``scenario`` as separate processes and return its summary (``secure``: see deploy/security.py)."""
     return asyncio.run(Launch(scenario, out, router=router, echo=echo, secure=secure).run())
+
+
+def execute_run(scenario: Scenario, out: Path, *, driver: Driver = "zenoh", router: str | None = None,
+                echo: bool = True, secure: bool = False) -> dict[str, Any]:
+    """Run ``scenario`` with ``driver`` into the run folder ``out`` and return its summary.
+
+    Args:
+        scenario: the effective scenario (every override applied).
+        out: the run folder; both drivers write the same files into it.
+        driver: ``zenoh`` (separate processes, :func:`launch`) or ``inprocess`` (one process, virtual time).
+        router, echo, secure: the multi-process run's options (see :func:`launch`); ignored in-process.
+
+    Raises:
+        LaunchError: a multi-process run could not start or did not end well.
+        ValueError: ``driver`` is not one of :data:`DRIVERS`.
+    """
+    if driver == "inprocess":
+        from trustpatrol.deploy.inprocess import InProcessRun
+
+        return InProcessRun(scenario).run().write(out)
+    if driver != "zenoh":
+        raise ValueError(f"driver: {driver!r} is not one of {', '.join(DRIVERS)}")
+    return launch(scenario, out, router=router, echo=echo, secure=secure)

@@ -1,4 +1,5 @@
-"""Result files of a run: each process writes its own part, ``merge_summary`` joins them.
+"""The run's summary, assembled in one place: ``build_summary`` from the parts in memory (the in-process
+driver), ``merge_summary`` from the per-process files of a run folder (the launcher, ``trustpatrol merge``).
 
 Layout of a run folder::
 
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -24,45 +26,59 @@ from trustpatrol.common.runtime.run_files import write_json
 
 
 def _clean(value: Any) -> Any:
+    """The value as JSON holds it: non-finite floats become None, tuples lists (so both ways agree)."""
     if isinstance(value, float) and not math.isfinite(value):
         return None
     if isinstance(value, dict):
         return {k: _clean(v) for k, v in value.items()}
-    if isinstance(value, list):
+    if isinstance(value, (list, tuple)):
         return [_clean(v) for v in value]
     return value
 
 
-def merge_summary(out: Path, meta: dict[str, Any]) -> dict[str, Any]:
-    """Join ``authority.json`` and every ``robots/<id>.json`` into ``summary.json``.
+def _bus_total(bus: Mapping[str, Any], key: str) -> int:
+    value = bus.get(key, 0)
+    return value if isinstance(value, int) else int(value.get("total", 0))
 
-    ``meta`` carries what only the driver knows (seed, wall time, time scale, driver, message
-    counts of processes that are not cores, ...); it wins over the authority's values.
+
+def build_summary(authority: Mapping[str, Any], robots: Mapping[str, Mapping[str, Any]],
+                  meta: Mapping[str, Any]) -> dict[str, Any]:
+    """The run's summary from its parts in memory: the one place that assembles ``summary.json``.
+
+    Args:
+        authority: what ``authority.json`` holds: ``AuthorityCore.summary(now)``, plus ``bus`` (the
+            process's bus counters) when the authority ran as a process.
+        robots: robot id -> what ``robots/<id>.json`` holds (``pid``, ``nodes``, ``visits``, ``counters``,
+            ``bus``; missing keys count as absent or zero).
+        meta: what only the driver knows (seed, wall time, time scale, driver, run id, the message counts
+            of a driver whose cores have no bus, ...); it wins over the authority's values.
+
+    Returns:
+        The summary, JSON-ready (non-finite numbers as None); the caller writes it.
     """
-    authority = json.loads((out / "authority.json").read_text())
-    robot_files = sorted((out / "robots").glob("*.json"), key=lambda p: robot_sort_key(p.stem))
-    robot_info = {p.stem: json.loads(p.read_text()) for p in robot_files}
-    robots: dict[str, Any] = {}
+    out_robots: dict[str, Any] = {}
     for rid, record in authority["robots"].items():
-        own = robot_info.get(rid, {})
-        robots[rid] = {"pid": own.get("pid"), **record,
-                       "visits_reported": own.get("visits"), "robot_counters": own.get("counters", {})}
-    messages = {"published": 0, "received": 0, "malformed": 0}
-    for info in list(robot_info.values()) + [{"bus": authority.get("bus", {})}]:
-        bus = info.get("bus") or {}
-        for key in messages:
-            value = bus.get(key, 0)
-            messages[key] += value if isinstance(value, int) else int(value.get("total", 0))
+        own = robots.get(rid, {})
+        out_robots[rid] = {"pid": own.get("pid"), **record,
+                           "visits_reported": own.get("visits"), "robot_counters": own.get("counters", {})}
+    buses = [own.get("bus") or {} for own in robots.values()] + [authority.get("bus") or {}]
+    messages = {key: sum(_bus_total(bus, key) for bus in buses) for key in ("published", "received", "malformed")}
     # delivery counters of the acknowledgement scheme, summed over every process
-    counters = [own.get("counters") or {} for own in robot_info.values()]
+    counters = [own.get("counters") or {} for own in robots.values()]
     auth_counters = authority.get("counters") or {}
-    messages["injected_drops"] = sum(int((info.get("bus") or {}).get("injected_drops", 0))
-                                     for info in list(robot_info.values()) + [{"bus": authority.get("bus", {})}])
+    messages["injected_drops"] = sum(int(bus.get("injected_drops", 0)) for bus in buses)
     messages["retransmissions"] = sum(int(c.get("retransmissions", 0)) for c in counters) + int(
         auth_counters.get("retransmissions", 0))
     messages["duplicates_ignored"] = sum(int(c.get("duplicates_ignored", 0)) for c in counters) + int(
         auth_counters.get("duplicates", 0))
     messages["given_up"] = sum(int(c.get("given_up", 0)) for c in counters) + int(auth_counters.get("given_up", 0))
+    messages["first_sends"] = sum(int(c.get("first_sends", 0)) for c in counters) + int(
+        auth_counters.get("first_sends", 0))
+    messages["retransmissions_per_first_send"] = (
+        messages["retransmissions"] / messages["first_sends"] if messages["first_sends"] else 0.0)
+    # publications dropped by a full process inbox (common/runtime/inbox.py), and the deepest it got
+    messages["inbox_dropped"] = sum(int(bus.get("inbox_dropped", 0)) for bus in buses)
+    messages["inbox_max_depth"] = max((int(bus.get("inbox_max_depth", 0)) for bus in buses), default=0)
     if meta.get("messages"):
         messages = {**messages, **meta["messages"]}
     summary = {
@@ -77,13 +93,29 @@ def merge_summary(out: Path, meta: dict[str, Any]) -> dict[str, Any]:
         "running_max_mean_s": authority.get("running_max_mean_s"),
         "running_max_std_s": authority.get("running_max_std_s"),
         "patrol_period_s": authority.get("patrol_period_s"),
-        "robots": robots,
+        "robots": out_robots,
         "reassignments": authority["reassignments"],
         "transitions": authority.get("transitions", []),
         "messages": messages,
         "authority_counters": authority.get("counters", {}),
     }
     summary.update({k: v for k, v in meta.items() if k not in summary and k != "messages"})
-    summary = _clean(summary)
+    return _clean(summary)
+
+
+def read_parts(out: Path) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+    """The per-process files of a run folder: ``authority.json`` and robot id -> ``robots/<id>.json``."""
+    authority = json.loads((out / "authority.json").read_text())
+    robot_files = sorted((out / "robots").glob("*.json"), key=lambda p: robot_sort_key(p.stem))
+    return authority, {p.stem: json.loads(p.read_text()) for p in robot_files}
+
+
+def merge_summary(out: Path, meta: dict[str, Any]) -> dict[str, Any]:
+    """Join ``authority.json`` and every ``robots/<id>.json`` into ``summary.json`` and return it.
+
+    ``meta``: see :func:`build_summary`.
+    """
+    authority, robots = read_parts(out)
+    summary = build_summary(authority, robots, meta)
     write_json(out / "summary.json", summary)
     return summary

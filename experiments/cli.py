@@ -1,4 +1,8 @@
-"""The ``trustpatrol experiment`` and ``trustpatrol plot`` sub-commands (registered by ``deploy/cli.py``)."""
+"""The ``trustpatrol experiment`` and ``trustpatrol plot`` sub-commands (registered by ``trustpatrol/cli.py``).
+
+The command line imports this module, never the other way: user errors are the run layer's
+:class:`~trustpatrol.deploy.errors.CliError`.
+"""
 
 from __future__ import annotations
 
@@ -7,24 +11,27 @@ import logging
 import sys
 from pathlib import Path
 
+from trustpatrol.deploy.errors import CliError
+
 log = logging.getLogger(__name__)
 
 __all__ = ["add_commands", "cmd_experiment", "cmd_plot"]
 
 
 def _strategies(text: str) -> list[str]:
-    from trustpatrol.common.model.config import STRATEGIES
+    from trustpatrol.common.model.strategy import POLICIES, STRATEGY_NAMES
 
     names = [s.strip() for s in text.replace(" ", ",").split(",") if s.strip()]
-    bad = [s for s in names if s not in STRATEGIES]
+    bad = [s for s in names if s not in POLICIES]
     if bad or not names:
         raise argparse.ArgumentTypeError(f"unknown strategy {bad[0] if bad else text!r} "
-                                         f"(choose from {', '.join(STRATEGIES)})")
+                                         f"(choose from {', '.join(STRATEGY_NAMES)})")
     return list(dict.fromkeys(names))
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Add ``experiment`` and ``plot`` to the ``trustpatrol`` sub-command parser."""
+    from trustpatrol.deploy.launcher import DRIVERS
     from trustpatrol.experiments.runner import DEFAULT_STRATEGIES
 
     exp = sub.add_parser("experiment", help="the paper's Section V-VI: every strategy x trials, results.csv, "
@@ -37,7 +44,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     exp.add_argument("--seed", type=int, default=1, help="experiment seed; trial k uses seed + k - 1")
     exp.add_argument("--out", default="runs/experiment", help="experiment folder (default runs/experiment)")
     exp.add_argument("--jobs", type=int, default=1, help="runs at the same time (default 1)")
-    exp.add_argument("--driver", choices=("zenoh", "inprocess"), default="zenoh",
+    exp.add_argument("--driver", choices=DRIVERS, default="zenoh",
                      help="zenoh: real processes (default); inprocess: virtual time")
     exp.add_argument("--noise", nargs="?", const="both", default="off", choices=("off", "on", "both"),
                      help="transient slowdowns of every robot: --noise alone runs every strategy with and "
@@ -55,8 +62,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
+    """``trustpatrol experiment``: the sweep into ``--out``; exit code 1 when a run failed."""
     from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
-    from trustpatrol.cli import CliError
     from trustpatrol.experiments.runner import run_experiment
 
     out = Path(args.out)
@@ -88,7 +95,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from trustpatrol.cli import CliError
+    """``trustpatrol plot``: redraw the figures of a folder and print their paths."""
     from trustpatrol.experiments.figures import plot_path
 
     try:

@@ -11,8 +11,9 @@
 * Fig. 7 / 10 ``fig7_trajectories.png``: every robot's trajectory on the map.
 
 ``plot_run(folder)`` draws the four run figures into ``folder/figures``; ``plot_experiment(dir)`` draws
-Fig. 13 and the run figures of the first trial of central, local and threshold (and naive when they are
-missing) into ``dir/figures``, with the strategy in the file names. Nothing is run: only files are read.
+Fig. 13 and the run figures of the first trial of every acting strategy (its policy moves tasks or runs
+local monitors: central, local, threshold; the first strategy of the rows when none of them ran) into
+``dir/figures``, with the strategy in the file names. Nothing is run: only files are read.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from matplotlib.patches import Rectangle  # noqa: E402
 
 from trustpatrol.common.model.config import default_scenario_path, load_scenario, override  # noqa: E402
 from trustpatrol.common.model.partition import robot_sort_key  # noqa: E402
+from trustpatrol.common.model.strategy import POLICIES  # noqa: E402
 from trustpatrol.common.runtime.run_files import load_run_scenario  # noqa: E402
 from trustpatrol.common.model.world import build_world  # noqa: E402
 from trustpatrol.experiments import stats  # noqa: E402
@@ -277,7 +279,8 @@ def plot_experiment(folder: Path) -> list[Path]:
     rows = [r for r in stats.read_rows(folder / "results.csv") if not r.get("error")]
     outdir = folder / "figures"
     paths = [fig13(rows, outdir / "fig13_running_max.png")]
-    wanted = [s for s in ("central", "local", "threshold") if any(r["strategy"] == s for r in rows)]
+    acting = [name for name, p in POLICIES.items() if p.central_acts or p.local_monitor]
+    wanted = [s for s in acting if any(r["strategy"] == s for r in rows)]
     if not wanted:
         wanted = list(dict.fromkeys(r["strategy"] for r in rows))[:1]
     for strategy in wanted:

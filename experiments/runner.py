@@ -10,10 +10,14 @@ Layout of an experiment folder::
     <strategy>[-noise]/trial<k>/   the run folder (summary.json, visits.csv, trust.csv, robots/, ...)
     twins/<strategy>[-noise]/trial<k>/
 
-Seeds: trial k (1-based) of every strategy uses ``seed + k - 1`` (``deploy/scenarios/museum.toml``: run i of
+Seeds: trial k (1-based) of every strategy uses ``seed + k - 1`` (``common/model/scenarios/museum.toml``: run i of
 a sweep uses seed + i), so the strategies of one trial share their random draws (paired comparisons), and
-the noisy runs of a trial share them too. Runs go through ``cli.execute_run``; with ``jobs > 1`` a
-process pool runs that many at once (each real-process run starts its own router on a free port).
+the noisy runs of a trial share them too. Runs go through ``deploy.launcher.execute_run``; with
+``jobs > 1`` a process pool runs that many at once (each real-process run starts its own router on a free
+port).
+
+Strategies are named here (analysis code compares them) but every name is checked against the policy
+table (``common/model/strategy.py``); the default sweep is every strategy of that table.
 """
 
 from __future__ import annotations
@@ -31,17 +35,18 @@ from typing import Any, TextIO
 import msgspec
 
 from trustpatrol.common.model.config import Scenario, override
+from trustpatrol.common.model.strategy import STRATEGY_NAMES, policy_for
 from trustpatrol.experiments import stats
 
 log = logging.getLogger(__name__)
 
 __all__ = [
-    "PAPER_STRATEGIES", "DEFAULT_STRATEGIES", "NOISE", "RunSpec", "Progress", "run_seed", "plan_runs",
+    "DEFAULT_STRATEGIES", "NOISE", "RunSpec", "Progress", "run_seed", "plan_runs",
     "execute_spec", "run_experiment",
 ]
 
-PAPER_STRATEGIES = ("naive", "central", "local", "all-perform")
-DEFAULT_STRATEGIES = (*PAPER_STRATEGIES, "threshold")
+#: The default sweep: every strategy of the policy table (the paper's, then the baselines).
+DEFAULT_STRATEGIES = STRATEGY_NAMES
 #: The ``--noise`` slowdowns (choice): every robot, 4 per sim hour on average, each 120 s at 30 % speed, i.e.
 #: a localization failure that nearly stops a robot for about two room loops (the paper's robots 4 and 6).
 NOISE = {"robots.slowdown_rate_per_h": 4.0, "robots.slowdown_factor": 0.3, "robots.slowdown_duration_s": 120.0}
@@ -71,7 +76,13 @@ def run_seed(experiment_seed: int, trial: int) -> int:
 
 
 def plan_runs(strategies: Sequence[str], trials: int, seed: int, noise_modes: Sequence[bool] = (False,)) -> list[RunSpec]:
-    """Every run, trial by trial (so a partial sweep has every strategy of its first trials)."""
+    """Every run, trial by trial (so a partial sweep has every strategy of its first trials).
+
+    Raises:
+        ValueError: a name in ``strategies`` is not in the policy table.
+    """
+    for name in strategies:
+        policy_for(name)
     return [RunSpec(s, noisy, k, run_seed(seed, k))
             for k in range(1, trials + 1) for noisy in noise_modes for s in strategies]
 
@@ -98,11 +109,11 @@ def execute_spec(job: dict[str, Any]) -> dict[str, Any]:
     ``job`` is plain data (picklable): ``spec`` (RunSpec fields), ``scenario`` (JSON bytes of the run's
     scenario), ``out`` (experiment folder), ``driver``, ``twin`` (also run the in-process twin).
     """
-    from trustpatrol.cli import execute_run
+    from trustpatrol.deploy.launcher import execute_run
 
     if not log.isEnabledFor(logging.DEBUG):  # the cores' INFO lines would tear the progress bar apart
         for name in ("agents", "authority", "common", "deploy"):
-            logging.getLogger(name).setLevel(logging.WARNING)
+            logging.getLogger(f"trustpatrol.{name}").setLevel(logging.WARNING)
     spec = RunSpec(**job["spec"])
     scenario = msgspec.json.decode(job["scenario"], type=Scenario)
     out = Path(job["out"])
@@ -127,10 +138,8 @@ def execute_spec(job: dict[str, Any]) -> dict[str, Any]:
                    driver=job["driver"], folder=spec.folder, error=error)
         result["row"] = row
     if job["twin"] and job["driver"] != "inprocess":
-        from trustpatrol.deploy.inprocess import InProcessRun
-
         folder = out / "twins" / spec.folder
-        summary = InProcessRun(scenario).run().write(folder)
+        summary = execute_run(scenario, folder, driver="inprocess")
         _keep_scenario(folder, scenario)
         result["twin"] = stats.row_from_summary(summary, noise=spec.noise, trial=spec.trial,
                                                 folder=str(folder.relative_to(out)))

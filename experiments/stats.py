@@ -11,7 +11,7 @@ Conventions (stated in ``summary.md`` as well):
 * ``running_max_mean_s`` (the team's running max refresh M_k^R averaged over the patrol periods) is the
   Fig. 13 quantity; ``max_refresh_s`` (the largest refresh of the run) is reported beside it.
 * A *false untrusted event* is a transition to untrusted of a robot that is not a poor performer in that run
-  (under all-perform nobody is a poor performer).
+  (under a strategy whose policy has ``poor_active`` off, all-perform, nobody is a poor performer).
 * Claims are checked on the runs without noise; the noise comparison uses both.
 """
 
@@ -25,6 +25,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from trustpatrol.common.model.strategy import POLICIES, STRATEGY_NAMES, policy_for
 
 logger = logging.getLogger(__name__)
 
@@ -41,11 +43,10 @@ COLUMNS = (
 _FLOATS = {"running_max_mean_s", "running_max_std_s", "max_refresh_s", "poor_untrusted_s", "wall_s"}
 _INTS = {"trial", "seed", "reassignments", "returns", "false_untrusted"}
 #: Strategies whose trust decisions come from the beta model (threshold is the reference [10] baseline).
-BETA_STRATEGIES = ("naive", "central", "local", "all-perform")
-#: Beta strategies that act on their trust decisions (reassign tasks).
-ACTING_BETA = ("central", "local")
+BETA_STRATEGIES = tuple(name for name, p in POLICIES.items() if p.judge == "beta")
+#: Beta strategies that act on their trust decisions (the central monitor moves tasks, or local monitors assist).
+ACTING_BETA = tuple(name for name in BETA_STRATEGIES if POLICIES[name].central_acts or POLICIES[name].local_monitor)
 _RETURN_REASONS = frozenset({"returned", "return"})
-_ORDER = ("naive", "central", "local", "all-perform", "threshold")
 
 
 # ------------------------------------------------------------------------------------------- rows
@@ -149,7 +150,7 @@ class GroupStats:
 
 
 def _strategy_key(name: str) -> tuple[int, str]:
-    return (_ORDER.index(name) if name in _ORDER else len(_ORDER), name)
+    return (STRATEGY_NAMES.index(name) if name in STRATEGY_NAMES else len(STRATEGY_NAMES), name)
 
 
 def group_stats(rows: Iterable[Mapping[str, Any]]) -> list[GroupStats]:
@@ -162,7 +163,7 @@ def group_stats(rows: Iterable[Mapping[str, Any]]) -> list[GroupStats]:
         rm, rs_std, _ = mean_std(r["running_max_mean_s"] for r in rs)
         mx, mx_std, _ = mean_std(r["max_refresh_s"] for r in rs)
         det, det_std, n_det = mean_std(r["poor_untrusted_s"] for r in rs)
-        with_poor = 0 if strategy == "all-perform" else len(rs)
+        with_poor = len(rs) if policy_for(strategy).poor_active else 0
         out.append(GroupStats(
             strategy=strategy, noise=noise, runs=len(rs), running_max=(rm, rs_std), max_refresh=(mx, mx_std),
             detected=n_det, with_poor=with_poor, detection=(det, det_std),

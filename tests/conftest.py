@@ -1,11 +1,26 @@
-"""Shared fixtures: free loopback ports and a real router process per test.
+"""Shared fixtures (free loopback ports, a real router process per test) and the ``e2e`` marker.
 
-The router is ``python -m deploy.router`` in a subprocess. Readiness is its ``router ready`` line on
-stdout, read with a deadline (never a sleep); stop is SIGINT, then SIGKILL after a timeout.
+The router is ``python -m trustpatrol.deploy.router`` in a subprocess. Readiness is its ``router ready``
+line on stdout, read with a deadline (never a sleep); stop is SIGINT, then SIGKILL after a timeout.
+
+``e2e`` marks every test that starts processes of this package or opens Zenoh sessions: ``make unit``
+(``pytest -m "not e2e"``) leaves them out, ``make test`` runs them too. Besides an explicit
+``pytest.mark.e2e``, :func:`pytest_collection_modifyitems` marks a test
+
+* in a file ``test_e2e_*.py``;
+* that uses a fixture of :data:`E2E_FIXTURES` (directly or through another fixture);
+* whose module holds, at module level, a spawn helper or a Zenoh entry point (:data:`E2E_MODULES`:
+  ``launch``, ``Launch``, ``spawn`` ... of the launcher, ``Bus``, ``start_router``, the ``zenoh`` module).
+
+What these rules cannot see (a subprocess in a helper, an import inside the test) the tripwire catches: a
+test without the mark that starts a Python process or opens a Zenoh session fails, saying so, instead of
+slowing ``make unit`` down unnoticed (:func:`_no_processes_outside_e2e`). Other tools (git, docker) are not
+caught: a test that needs docker marks itself.
 """
 
 from __future__ import annotations
 
+import multiprocessing.process
 import os
 import queue
 import signal
@@ -15,15 +30,26 @@ import sys
 import tempfile
 import threading
 import time
+import types
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
 
+pytest_plugins = ("pytester",)  # tests/test_markers.py runs the marking rules on synthetic test files
+
 REPO = Path(__file__).resolve().parents[1]
 READY_TIMEOUT = 15.0
 STOP_TIMEOUT = 5.0
+
+E2E = "e2e"
+#: Fixtures that only a test talking to real processes or sockets uses.
+E2E_FIXTURES = frozenset({"router", "router_factory", "free_port"})
+#: Modules whose objects, imported into a test module, make all its tests e2e (the spawn helpers and Zenoh).
+E2E_MODULES = frozenset({"zenoh", "trustpatrol.deploy.launcher", "trustpatrol.common.runtime.bus"})
+#: Helpers of this conftest that count (imported as ``tests.conftest`` or as ``conftest``).
+E2E_HELPERS = frozenset({"start_router"})
 
 
 def find_free_port() -> int:
@@ -128,3 +154,129 @@ def router_factory() -> Iterator[Callable[..., RouterProcess]]:
 def router(router_factory: Callable[..., RouterProcess]) -> str:
     """The endpoint (``tcp/127.0.0.1:<port>``) of a router started for this test."""
     return router_factory().endpoint
+
+
+# ------------------------------------------------------------------------------------- the e2e marker
+
+def _in_e2e_module(module: str) -> bool:
+    return module in E2E_MODULES or module.split(".")[0] == "zenoh"
+
+
+def spawns(value: object) -> bool:
+    """Is ``value`` (a global of a test module) a spawn helper or a Zenoh entry point?"""
+    if isinstance(value, types.ModuleType):
+        return _in_e2e_module(value.__name__)
+    module = getattr(value, "__module__", None)
+    if not isinstance(module, str):
+        return False
+    if module.rpartition(".")[2] == "conftest":
+        return getattr(value, "__name__", None) in E2E_HELPERS
+    return _in_e2e_module(module)
+
+
+def is_e2e(item: pytest.Item) -> bool:
+    """Whether the rules of the module docstring mark ``item`` e2e (an explicit mark counts too)."""
+    if item.get_closest_marker(E2E) is not None:
+        return True
+    if item.path.name.startswith("test_e2e_"):
+        return True
+    if E2E_FIXTURES & set(getattr(item, "fixturenames", ())):
+        return True
+    module = getattr(item, "module", None)
+    return module is not None and any(spawns(v) for v in vars(module).values())
+
+
+@pytest.hookimpl(tryfirst=True)  # before ``-m`` deselects by mark
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        if item.get_closest_marker(E2E) is None and is_e2e(item):
+            item.add_marker(E2E)
+
+
+class Tripwire:
+    """Notes the Python processes and Zenoh sessions started while a test that is not e2e runs.
+
+    Installed once per session (the start functions stay patched); it records only while :attr:`item`,
+    the test whose setup, call or teardown is running (module-scoped fixtures included), lacks the mark.
+    """
+
+    def __init__(self) -> None:
+        self.item: pytest.Item | None = None
+        self.started: list[str] = []
+        self._undo: list[tuple[object, str, object]] = []
+
+    @staticmethod
+    def is_python(argv: object) -> bool:
+        """Does the command line ``argv`` (a string or a sequence) run a Python interpreter?"""
+        args = [os.fsdecode(a) for a in ([argv] if isinstance(argv, (str, bytes, os.PathLike)) else argv)]
+        return any(a == sys.executable or os.path.basename(a).startswith("python") for a in args)
+
+    def note(self, what: str) -> None:
+        if self.item is not None and self.item.get_closest_marker(E2E) is None:
+            self.started.append(what)
+
+    def install(self) -> None:
+        """Wrap ``Popen``'s start, ``multiprocessing``'s and ``zenoh.open`` (when zenoh is installed)."""
+        execute_child = subprocess.Popen._execute_child  # type: ignore[attr-defined]
+        start = multiprocessing.process.BaseProcess.start
+        tripwire = self
+
+        def _execute_child(popen: subprocess.Popen, args, *rest, **kwargs):  # type: ignore[no-untyped-def]
+            if tripwire.is_python(args):
+                tripwire.note(f"the process {args!r}")
+            return execute_child(popen, args, *rest, **kwargs)
+
+        def _start(process: multiprocessing.process.BaseProcess) -> None:
+            tripwire.note(f"the multiprocessing process {process.name}")
+            start(process)
+
+        self._patch(subprocess.Popen, "_execute_child", _execute_child)
+        self._patch(multiprocessing.process.BaseProcess, "start", _start)
+        try:
+            import zenoh
+        except ImportError:
+            return
+        zenoh_open = zenoh.open
+
+        def _open(*args, **kwargs):  # type: ignore[no-untyped-def]
+            tripwire.note("a Zenoh session")
+            return zenoh_open(*args, **kwargs)
+
+        self._patch(zenoh, "open", _open)
+
+    def _patch(self, owner: object, name: str, value: object) -> None:
+        self._undo.append((owner, name, getattr(owner, name)))
+        setattr(owner, name, value)
+
+    def uninstall(self) -> None:
+        """Put the original start functions back."""
+        while self._undo:
+            owner, name, value = self._undo.pop()
+            setattr(owner, name, value)
+
+
+TRIPWIRE = Tripwire()
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    TRIPWIRE.install()
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    TRIPWIRE.uninstall()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> Iterator[None]:
+    TRIPWIRE.item, TRIPWIRE.started = item, []
+    yield
+    TRIPWIRE.item = None
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_runtest_teardown(item: pytest.Item, nextitem: pytest.Item | None) -> None:
+    """A test without the e2e mark that started a Python process or a Zenoh session errors here."""
+    if TRIPWIRE.started:
+        started, TRIPWIRE.started = TRIPWIRE.started, []
+        pytest.fail(f"{item.nodeid} is not marked e2e but started {'; '.join(started)}: mark it "
+                    "pytest.mark.e2e (tests/conftest.py)", pytrace=False)

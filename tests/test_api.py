@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -82,12 +81,13 @@ def test_experiment_returns_one_row_per_strategy_and_trial() -> None:
         tp.experiment(strategies=["nonsense"])
 
 
-def test_the_worked_example_runs_and_draws_its_figure(tmp_path: Path) -> None:
-    script = REPO / "docs" / "examples" / "compare_strategies.py"
-    result = subprocess.run([sys.executable, str(script), "--out", str(tmp_path), "--trials", "2",
-                             "--duration", "700"], capture_output=True, text=True, timeout=300)
-    assert result.returncode == 0, result.stderr
-    lines = {line.split()[0]: float(line.split()[2]) for line in result.stdout.splitlines() if "M^R" in line}
+def test_the_worked_example_runs_and_draws_its_figure(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    spec = importlib.util.spec_from_file_location("compare_strategies", REPO / "docs" / "examples" / "compare_strategies.py")
+    example = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(example)
+    assert example.main(["--out", str(tmp_path), "--trials", "2", "--duration", "700"]) == 0
+    out = capsys.readouterr().out
+    lines = {line.split()[0]: float(line.split()[2]) for line in out.splitlines() if "M^R" in line}
     assert set(lines) == {"naive", "central", "local", "all-perform"}
     assert lines["all-perform"] < lines["naive"]
     assert (tmp_path / "fig13_running_max.png").stat().st_size > 1000

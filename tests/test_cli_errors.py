@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.e2e  # every case starts the command as a process
+
 GRAPH_TEXT = "garbage here\n1 2\n"  # patrolling_sim .graph: the first line must be the node count
 JSON_GRAPH = '{"nodes": [{"id": 1, "x": 0.0, "y": 0.0}]}'  # node-link JSON without "edges"
 

@@ -48,6 +48,7 @@ def _compose_command() -> list[str] | None:
     return None
 
 
+@pytest.mark.e2e  # runs docker
 @pytest.mark.skipif(_compose_command() is None, reason="no docker compose client on this machine")
 def test_docker_compose_config_accepts_the_file() -> None:
     result = subprocess.run([*_compose_command(), "-f", str(COMPOSE), "config", "-q"],

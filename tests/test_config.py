@@ -37,7 +37,7 @@ def error_of(text: str, source: str = "museum.toml") -> str:
 def test_default_path_is_the_shipped_file() -> None:
     path = default_scenario_path()
     assert path.name == "museum.toml" and path.parent.name == "scenarios" and path.is_file()
-    assert path.resolve() == (Path(__file__).parent.parent / "deploy" / "scenarios" / "museum.toml").resolve()
+    assert path.resolve() == (Path(__file__).parent.parent / "common" / "model" / "scenarios" / "museum.toml").resolve()
 
 
 def test_shipped_museum_has_the_papers_values() -> None:

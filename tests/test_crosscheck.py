@@ -38,6 +38,8 @@ from trustpatrol.deploy.crosscheck import compare, time_offsets
 from trustpatrol.deploy.inprocess import InProcessRun
 from trustpatrol.deploy.launcher import launch
 
+pytestmark = pytest.mark.e2e  # real processes over Zenoh
+
 DURATION_S = 1200.0
 TIME_SCALE = 150.0
 SEED = 1

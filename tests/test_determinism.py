@@ -17,6 +17,8 @@ import pytest
 from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
 from trustpatrol.deploy.inprocess import InProcessRun
 
+pytestmark = pytest.mark.e2e  # each run happens in its own interpreter (its own PYTHONHASHSEED)
+
 ROOT = Path(__file__).resolve().parents[1]
 STRATEGIES = ("naive", "central", "local", "all-perform")
 DURATION = 700.0  # long enough for r3 to become untrusted (central: about 660 s) and the local monitor to act
@@ -27,6 +29,8 @@ import sys
 from pathlib import Path
 from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
 from trustpatrol.deploy.inprocess import InProcessRun
+
+pytestmark = pytest.mark.e2e  # each run happens in its own interpreter (its own PYTHONHASHSEED)
 out, seed, duration = Path(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3])
 base = load_scenario(default_scenario_path())
 for strategy in sys.argv[4:]:

@@ -15,7 +15,9 @@ import pytest
 from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
 from trustpatrol.experiments import stats
 from trustpatrol.experiments.cli import add_commands  # noqa: F401 - the sub-commands import
-from trustpatrol.experiments.runner import Progress, run_experiment
+from trustpatrol.experiments.runner import run_experiment
+
+pytestmark = pytest.mark.e2e  # real processes over Zenoh
 
 STRATEGIES = ("naive", "central")
 
@@ -91,12 +93,3 @@ def test_progress_bar_reported_every_run(experiment) -> None:
     assert lines[0].startswith("[") and "0/4 runs" in lines[0]
     assert "4/4 runs" in lines[-1] and "elapsed" in lines[-1] and "remaining" in lines[-1]
     assert len(lines) == 5
-
-
-def test_progress_line_format() -> None:
-    now = [100.0]
-    bar = Progress(4, io.StringIO(), width=8, clock=lambda: now[0])
-    now[0] = 130.0
-    bar.step("x")
-    # 1 of 4 done after 30 s: 90 s remain
-    assert bar.line() == "[##......] 1/4 runs  elapsed 0:00:30  remaining ~0:01:30"

@@ -5,13 +5,17 @@ Every expected number below is worked out by hand in the comment beside it.
 
 from __future__ import annotations
 
+import dataclasses
+import io
 import math
 from pathlib import Path
 
 import pytest
 
+from trustpatrol.common.model import strategy as strategy_table
+from trustpatrol.common.model.strategy import POLICIES, STRATEGY_NAMES
 from trustpatrol.experiments import stats
-from trustpatrol.experiments.runner import plan_runs, run_seed
+from trustpatrol.experiments.runner import DEFAULT_STRATEGIES, Progress, plan_runs, run_seed
 
 
 def row(strategy: str, trial: int, rm: float, *, poor_t: float | None = 600.0, false: int = 0, noise: bool = False,
@@ -156,3 +160,31 @@ def test_seeds_derive_from_the_experiment_seed() -> None:
         ("naive", 1): 7, ("central", 1): 7, ("naive", 2): 8, ("central", 2): 8}
     assert {s.folder for s in specs if s.noise} == {"naive-noise/trial1", "central-noise/trial1",
                                                     "naive-noise/trial2", "central-noise/trial2"}
+
+
+def test_plan_runs_checks_the_names_against_the_policy_table() -> None:
+    assert DEFAULT_STRATEGIES == STRATEGY_NAMES
+    with pytest.raises(ValueError, match="'fastest' is not one of"):
+        plan_runs(["central", "fastest"], 1, 1)
+
+
+def test_the_strategy_sets_of_the_claims_come_from_the_policies() -> None:
+    assert stats.BETA_STRATEGIES == ("naive", "central", "local", "all-perform")
+    assert stats.ACTING_BETA == ("central", "local")
+
+
+def test_who_has_a_poor_performer_is_the_policys_word(monkeypatch: pytest.MonkeyPatch) -> None:
+    # a table in which central runs without its poor performer: its group counts no run with one
+    table = {**POLICIES, "central": dataclasses.replace(POLICIES["central"], poor_active=False)}
+    monkeypatch.setattr(strategy_table, "POLICIES", table)
+    groups = stats.group_stats(ROWS)
+    assert (by(groups, "central").with_poor, by(groups, "naive").with_poor) == (0, 2)
+
+
+def test_progress_line_format() -> None:
+    now = [100.0]
+    bar = Progress(4, io.StringIO(), width=8, clock=lambda: now[0])
+    now[0] = 130.0
+    bar.step("x")
+    # 1 of 4 done after 30 s: 90 s remain
+    assert bar.line() == "[##......] 1/4 runs  elapsed 0:00:30  remaining ~0:01:30"

@@ -308,7 +308,7 @@ def test_short_cost_is_raised_quietly(tmp_path, caplog):
     # 3-4-5 triangle in px at 1 m/px, stated cost 4 < 5
     path = tmp_path / "short.graph"
     path.write_text("2 10 10 1 0 0\n0 0 0 1 1 NE 4\n1 3 4 1 0 SW 4\n")
-    with caplog.at_level(logging.DEBUG, logger="trustpatrol.common.model.graph"):
+    with caplog.at_level(logging.DEBUG, logger="trustpatrol.common.model.graph_formats"):
         pg = PatrolGraph.load(path)
     assert pg.edge_length(0, 1) == pytest.approx(5.0)
     assert not [r for r in caplog.records if r.levelno >= logging.WARNING]

@@ -8,6 +8,7 @@ process the editable install's .pth hook), and run from a folder outside the rep
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -22,10 +23,19 @@ REPO = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.e2e
 
 
+#: What the wheel is built from (a copy, so that the build leaves nothing in the checkout).
+SOURCES = ("pyproject.toml", "README.md", "trustpatrol", "agents", "authority", "common", "deploy", "experiments")
+
+
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("wheel")
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--quiet", "-w", str(out), str(REPO)],
+    src, out = tmp_path_factory.mktemp("src"), tmp_path_factory.mktemp("wheel")
+    for name in SOURCES:
+        if (REPO / name).is_dir():
+            shutil.copytree(REPO / name, src / name, ignore=shutil.ignore_patterns("__pycache__"))
+        else:
+            shutil.copy2(REPO / name, src / name)
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--quiet", "-w", str(out), str(src)],
                    check=True, timeout=300, capture_output=True)
     (path,) = out.glob("trustpatrol-*.whl")
     return path
@@ -37,7 +47,7 @@ def test_wheel_holds_only_the_trustpatrol_package(wheel: Path) -> None:
     assert top == {"trustpatrol", f"{wheel.name.split('-')[0]}-{wheel.name.split('-')[1]}.dist-info"}, top
     for sub in ("agents", "authority", "common", "deploy", "experiments"):
         assert f"trustpatrol/{sub}/__init__.py" in names
-    assert "trustpatrol/deploy/scenarios/museum.toml" in names
+    assert "trustpatrol/common/model/scenarios/museum.toml" in names
 
 
 def test_installed_wheel_runs_the_api_outside_the_checkout(wheel: Path, tmp_path: Path) -> None:

@@ -7,17 +7,8 @@ import math
 import pytest
 from scipy import integrate, stats
 
-from trustpatrol.common.model.trust import (
-    TrustError,
-    TrustLedger,
-    TrustParams,
-    TrustRecord,
-    TrustSnapshot,
-    Transition,
-    UnknownRobotError,
-    confidence,
-    expected_trust,
-)
+from trustpatrol.common.model.trust import TrustError, TrustParams, TrustRecord, TrustSnapshot, Transition, UnknownRobotError, confidence, expected_trust
+from trustpatrol.common.model.trust_ledger import TrustLedger
 
 
 def gamma_quad(a: float, b: float, eps: float) -> float:

@@ -26,6 +26,7 @@ import numpy as np
 
 from trustpatrol.common.model.config import ConfigError, Scenario
 from trustpatrol.deploy import provenance
+from trustpatrol.deploy.errors import LaunchError
 from trustpatrol.deploy.provenance import ResultsSchemaError
 
 __all__ = ["ConfigError", "LaunchError", "ResultsSchemaError", "RunResult", "Scenario", "experiment", "run"]
@@ -40,10 +41,6 @@ _TABLES: dict[str, dict[str, type]] = {
     "transitions": {"t": float, "robot": str, "to_trusted": bool, "tau": float, "gamma": float},
     "team": {"t": float, "running_max_s": float},
 }
-
-
-class LaunchError(RuntimeError):
-    """A multi-process run that could not be started or did not finish (the message says which process)."""
 
 
 def _column(values: list[str], kind: type) -> np.ndarray:
@@ -132,24 +129,10 @@ def _with(scenario: Scenario | None, strategy: str | None, seed: int | None, ove
 
 def _execute(scenario: Scenario, out: Path, driver: Driver, router: str | None) -> None:
     from trustpatrol.common.model.world import build_world
+    from trustpatrol.deploy.launcher import execute_run
 
     build_world(scenario)  # a bad map fails before anything is written
-    if driver == "inprocess":
-        from trustpatrol.deploy.inprocess import InProcessRun
-
-        InProcessRun(scenario).run().write(out)
-    elif driver == "zenoh":
-        from trustpatrol.deploy.launcher import LaunchError as _LaunchError
-        from trustpatrol.deploy.launcher import launch
-
-        try:
-            launch(scenario, out, router=router, echo=False)
-        except _LaunchError as err:
-            raise LaunchError(str(err)) from err
-    else:
-        raise ValueError(f"driver: {driver!r} is not 'inprocess' or 'zenoh'")
-    if not (out / provenance.FILE_NAME).exists():
-        provenance.write(out, scenario, driver=driver)
+    execute_run(scenario, out, driver=driver, router=router, echo=False)
 
 
 def run(scenario: Scenario | None = None, *, strategy: str | None = None, seed: int | None = None,

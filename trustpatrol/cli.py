@@ -1,4 +1,9 @@
-"""The ``trustpatrol`` command line: one entry point, one sub-command per job."""
+"""The ``trustpatrol`` command line: one entry point, one sub-command per job.
+
+The top of the layers: it imports the sub-commands of ``experiments/`` and the run layer of ``deploy/``,
+and nothing imports it. User errors (:class:`~trustpatrol.deploy.errors.CliError`, a failed launch, a bad
+scenario or graph file) end as one line on stderr and exit code 2.
+"""
 
 from __future__ import annotations
 
@@ -6,14 +11,15 @@ import argparse
 import logging
 import sys
 from collections.abc import Sequence
-from typing import NoReturn
 from pathlib import Path
+from typing import TYPE_CHECKING, NoReturn
+
+from trustpatrol.deploy.errors import CliError, LaunchError
+
+if TYPE_CHECKING:
+    from trustpatrol.common.model.config import Scenario
 
 log = logging.getLogger(__name__)
-
-
-class CliError(Exception):
-    """A user error: printed as one line, exit code 2."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -62,6 +68,7 @@ def _graph_report(graph, robots: int | None, speed: float) -> list[str]:
 
 
 def cmd_graph(args: argparse.Namespace) -> int:
+    """``trustpatrol graph``: build or load a graph, optionally save it as JSON, print its partition figures."""
     from trustpatrol.common.model.graph import PatrolGraph
     from trustpatrol.common.model.museum import museum_graph
 
@@ -88,6 +95,7 @@ def cmd_graph(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The parser of every sub-command (the experiment sub-commands come from ``experiments/cli.py``)."""
     parser = _Parser(prog="trustpatrol", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -121,12 +129,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-STRATEGY_CHOICES = ("naive", "central", "local", "all-perform", "threshold")
-
-
 def _add_run_arguments(p: argparse.ArgumentParser) -> None:
+    from trustpatrol.common.model.strategy import STRATEGY_NAMES
+    from trustpatrol.deploy.launcher import DRIVERS
+
     p.add_argument("--config", help="scenario TOML (default: the shipped museum.toml)")
-    p.add_argument("--strategy", choices=STRATEGY_CHOICES, help="overrides the scenario's strategy")
+    p.add_argument("--strategy", choices=STRATEGY_NAMES, help="overrides the scenario's strategy")
     p.add_argument("--robots", type=int, help="team size (robots.count)")
     p.add_argument("--poor", help="comma-separated poor performers, e.g. r3 ('' for none)")
     p.add_argument("--duration", type=float, help="sim seconds (duration_s)")
@@ -138,14 +146,19 @@ def _add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--loss-ack", type=float, metavar="P", help="drop probability of acknowledgements (wins over --loss)")
     p.add_argument("--out", required=True, help="run folder to write results into")
     p.add_argument("--router", help="endpoint of an existing Zenoh router (default: start one)")
-    p.add_argument("--driver", choices=("zenoh", "inprocess"), default="zenoh",
+    p.add_argument("--driver", choices=DRIVERS, default="zenoh",
                    help="zenoh: separate processes; inprocess: one process, virtual time")
     p.add_argument("--quiet", action="store_true", help="do not echo the processes' output")
     p.add_argument("--secure", action="store_true", help="a Zenoh login per process and router access control: "
                    "each robot may publish only as itself (deploy/security.py; embedded router only)")
 
 
-def scenario_from_args(args: argparse.Namespace):
+def scenario_from_args(args: argparse.Namespace) -> Scenario:
+    """The scenario of ``--config`` (default: the shipped museum) with the ``run`` options applied.
+
+    Raises:
+        ConfigError: an option's value is out of range (the message names the field).
+    """
     from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
 
     scenario = load_scenario(args.config or default_scenario_path())
@@ -163,28 +176,16 @@ def scenario_from_args(args: argparse.Namespace):
     return override(scenario, updates, source="command line") if updates else scenario
 
 
-def execute_run(scenario, out: Path, *, driver: str, router: str | None, echo: bool, secure: bool = False) -> dict:
-    if driver == "inprocess":
-        from trustpatrol.deploy.inprocess import InProcessRun
-
-        return InProcessRun(scenario).run().write(out)
-    from trustpatrol.deploy.launcher import LaunchError, launch
-
-    try:
-        return launch(scenario, out, router=router, echo=echo, secure=secure)
-    except LaunchError as err:
-        raise CliError(str(err)) from err
-
-
 def cmd_run(args: argparse.Namespace) -> int:
+    """``trustpatrol run``: one run into an empty ``--out`` folder, then its human summary."""
+    from trustpatrol.common.model.world import build_world
     from trustpatrol.deploy.console_report import human_summary
+    from trustpatrol.deploy.launcher import execute_run
 
     out = Path(args.out)
     if out.exists() and any(out.iterdir()):
         raise CliError(f"--out {out}: folder exists and is not empty")
     scenario = scenario_from_args(args)
-    from trustpatrol.common.model.world import build_world
-
     build_world(scenario)  # the map file and the partition too: a bad graph fails before anything is written
     if args.secure and (args.router or args.driver != "zenoh"):
         raise CliError("--secure needs the zenoh driver and the embedded router (no --router)")
@@ -196,6 +197,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_merge(args: argparse.Namespace) -> int:
+    """``trustpatrol merge``: build ``summary.json`` from the per-process files of a run folder."""
     from trustpatrol.deploy.console_report import human_summary
     from trustpatrol.deploy.summary import merge_summary
 
@@ -208,10 +210,12 @@ def cmd_merge(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    """``trustpatrol demo``: the museum with its poor performer under the central strategy, as processes."""
     import shutil
 
     from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
     from trustpatrol.deploy.console_report import human_summary
+    from trustpatrol.deploy.launcher import execute_run
 
     out = Path(args.out)
     if out.exists():
@@ -226,16 +230,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Parse ``argv`` (default: the command line), run the sub-command and return the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(levelname)s %(name)s: %(message)s")
     try:
         return args.func(args)
-    except CliError as err:
-        print(f"trustpatrol: error: {err}", file=sys.stderr)
-        return 2
-    except ValueError as err:  # GraphFileError, ConfigError: already one line naming file and field
+    except (CliError, LaunchError, ValueError) as err:  # ValueError: GraphFileError, ConfigError, one line each
         print(f"trustpatrol: error: {err}", file=sys.stderr)
         return 2
 

@@ -1,26 +1,24 @@
 """Scenario configuration: TOML decoded into frozen msgspec Structs that reject unknown keys.
 
 Every field has a default (documented by the comment beside it), so an empty TOML file is the paper's
-setup; ``deploy/scenarios/museum.toml`` spells every value out with the reason for each choice the paper
+setup; ``common/model/scenarios/museum.toml`` spells every value out with the reason for each choice the paper
 leaves open. Errors are :class:`ConfigError` with one line naming the source, the field path and the
 problem, e.g. ``museum.toml: $.robots.speed: expected a number > 0, got -1``.
 """
 
 from __future__ import annotations
 
-import importlib.resources
 import logging
 import os
-import re
 import sys
 from pathlib import Path
 from typing import Annotated, Any, Literal, Mapping
 
 import msgspec
-import msgspec.inspect as mi
 import msgspec.structs
 import msgspec.toml
 
+from trustpatrol.common.model.config_errors import describe
 from trustpatrol.common.model.strategy import STRATEGY_NAMES, StrategyPolicy, policy_for
 
 logger = logging.getLogger(__name__)
@@ -197,86 +195,6 @@ class Scenario(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=
 
 # ----------------------------------------------------------------------------------------- errors
 
-_AT = re.compile(r"^(?P<body>.*?)(?: - at `(?P<path>\$[^`]*)`)?$", re.DOTALL)
-_UNKNOWN = re.compile(r"^Object contains unknown field `(?P<field>[^`]*)`$")
-_EXPECTED = re.compile(r"^Expected `(?P<type>[^`]*)`(?P<rest>.*?)(?:, got `(?P<got>[^`]*)`)?$", re.DOTALL)
-_ENUM = re.compile(r"^Invalid enum value (?P<value>.*)$")
-_TOKEN = re.compile(r"\.([^.\[]+)|\[(\d+)\]")
-_NOUNS = {
-    "float": "a number",
-    "float | null": "a number",
-    "int": "an integer",
-    "str": "a string",
-    "bool": "a boolean",
-    "object": "a table",
-    "array": "an array",
-    "null": "nothing",
-}
-_MISSING = object()
-
-
-def _tokens(path: str) -> list[str | int]:
-    return [name if name is not None and name != "" else int(index) for name, index in _TOKEN.findall(path)]
-
-
-def _value_at(raw: Any, path: str) -> Any:
-    node = raw
-    for tok in _tokens(path):
-        try:
-            node = node[tok]
-        except (KeyError, IndexError, TypeError):
-            return _MISSING
-    return node
-
-
-def _choices_at(path: str) -> tuple[Any, ...]:
-    info: Any = mi.type_info(Scenario)
-    for tok in _tokens(path):
-        while isinstance(info, mi.UnionType):
-            info = next((t for t in info.types if not isinstance(t, mi.NoneType)), info.types[0])
-        if isinstance(info, mi.StructType) and isinstance(tok, str):
-            info = next((f.type for f in info.fields if f.encode_name == tok), None)
-        elif isinstance(info, (mi.ListType, mi.TupleType)) and isinstance(tok, int):
-            info = info.item_type if isinstance(info, mi.ListType) else info.item_types[tok]
-        else:
-            return ()
-    return tuple(info.values) if isinstance(info, mi.LiteralType) else ()
-
-
-def _show(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, dict):
-        return "a table"
-    return repr(value)
-
-
-def _describe(err: msgspec.ValidationError, raw: Any) -> str:
-    """Rewrites a msgspec validation message as ``$.path: problem``."""
-    m = _AT.match(str(err))
-    body, path = (m.group("body"), m.group("path") or "$") if m else (str(err), "$")
-    if unknown := _UNKNOWN.match(body):
-        return f"unknown field {unknown.group('field')!r} in {path}"
-    value = _value_at(raw, path)
-    if enum := _ENUM.match(body):
-        choices = ", ".join(repr(c) for c in _choices_at(path))
-        return f"{path}: expected one of {choices}, got {enum.group('value')}"
-    if expected := _EXPECTED.match(body):
-        noun = _NOUNS.get(expected.group("type"), f"`{expected.group('type')}`")
-        rest = expected.group("rest")
-        if "e+308" in rest:  # the finiteness bound stands for "finite", not for a number to quote
-            rest = re.sub(r",? ?[<>]= -?1\.7976931348623157e\+308", "", rest)
-            noun = f"a finite {noun.removeprefix('a ').removeprefix('an ')}"
-        rest = re.sub(r"(?<![\d.])(\d+)\.0(?![\d])", r"\1", rest)
-        if value is not _MISSING:
-            got = _show(value)
-        else:
-            got_type = expected.group("got")
-            got = _NOUNS.get(got_type, got_type) if got_type else "an invalid value"
-        return f"{path}: expected {noun}{rest}, got {got}"
-    return f"{path}: {body[:1].lower()}{body[1:]}"
-
-
 def _check(s: Scenario, source: str) -> None:
     """Cross-field validation (what per-field constraints cannot express)."""
 
@@ -322,7 +240,7 @@ def _convert(raw: Any, source: str, *, strict: bool = True) -> Scenario:
     try:
         scenario = msgspec.convert(raw, Scenario, strict=strict)
     except msgspec.ValidationError as err:
-        raise ConfigError(f"{source}: {_describe(err, raw)}") from None
+        raise ConfigError(f"{source}: {describe(err, raw, Scenario)}") from None
     _check(scenario, source)
     return scenario
 
@@ -346,7 +264,7 @@ def parse_scenario(text: str, source: str = "<string>", *, base_dir: str | os.Pa
     try:
         scenario = msgspec.toml.decode(text, type=Scenario)
     except msgspec.ValidationError as err:
-        raise ConfigError(f"{source}: {_describe(err, msgspec.toml.decode(text))}") from None
+        raise ConfigError(f"{source}: {describe(err, msgspec.toml.decode(text), Scenario)}") from None
     except msgspec.DecodeError as err:
         raise ConfigError(f"{source}: invalid TOML: {err}") from None
     _check(scenario, source)
@@ -431,5 +349,5 @@ def override(
 
 
 def default_scenario_path() -> Path:
-    """Path of the shipped ``deploy/scenarios/museum.toml`` (the paper's setup)."""
-    return Path(str(importlib.resources.files("trustpatrol.deploy.scenarios").joinpath("museum.toml")))
+    """Path of the shipped ``common/model/scenarios/museum.toml`` (the paper's setup, every value explained)."""
+    return Path(__file__).with_name("scenarios") / "museum.toml"

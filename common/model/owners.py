@@ -33,10 +33,12 @@ class OwnerTable:
     broadcasts. ``original`` keeps each robot's initial block (the nodes a ReturnAllTasks gives back).
     """
 
-    def __init__(self, blocks: Mapping[str, Iterable[int]]) -> None:
+    def __init__(self, blocks: Mapping[str, Iterable[int]], *, version: int = 0) -> None:
+        """The initial partition ``blocks`` at ``version`` (a robot's mirror starts at -1, below the
+        authority's first table, so that it adopts that table too)."""
         self.original: dict[str, tuple[int, ...]] = {r: tuple(sorted(int(v) for v in b)) for r, b in blocks.items()}
         self._owners: dict[int, str] = owners_of_blocks(self.original)
-        self.version = 0
+        self.version = version
 
     def owner(self, node: int) -> str | None:
         return self._owners.get(node)
