@@ -30,7 +30,6 @@ from pathlib import Path
 from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
 from trustpatrol.deploy.inprocess import InProcessRun
 
-pytestmark = pytest.mark.e2e  # each run happens in its own interpreter (its own PYTHONHASHSEED)
 out, seed, duration = Path(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3])
 base = load_scenario(default_scenario_path())
 for strategy in sys.argv[4:]:
