@@ -142,7 +142,7 @@ def test_publications_stay_under_the_own_prefix() -> None:
     assert not any(k.endswith(("/control", "/assignment")) for k in robot)  # the authority's broadcasts
     authority = keys.publications(RUN, "authority")
     assert sorted(authority) == sorted([keys.control(RUN), keys.assignment(RUN), f"{P}/from/authority/to/*/task",
-                                        f"{P}/from/authority/to/*/ack"])
+                                        f"{P}/from/authority/to/*/ack", f"{P}/from/authority/trust_report"])
 
 
 def test_asks_served_tokens_followed() -> None:

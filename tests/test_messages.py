@@ -25,6 +25,7 @@ SPEC_TAGS = {
     "assist_claim": m.AssistClaim,
     "assist_grant": m.AssistGrant,
     "assignment": m.Assignment,
+    "trust_report": m.TrustReport,
     "run_start": m.RunStart,
     "pose": m.Pose,
 }
@@ -54,6 +55,10 @@ SAMPLES: list[m.Message] = [
     m.AssistGrant(**H, assisted="r3", node=9, granted=False, holder="r2"),
     m.AssistGrant(**H, assisted="r3", node=9, granted=True),
     m.Assignment(**H, owners=[(0, "r1"), (1, "r1"), (8, "r3")], version=3),
+    m.TrustReport(**H, entries=[m.TrustEntry(robot="r3", alpha=1.0, beta=12.0, tau=1 / 13, gamma=0.9, trusted=False)],
+                  transitions=[m.TransitionEntry(t=600.0, robot="r3", to_trusted=False, tau=1 / 13, gamma=0.9)],
+                  reassignments=[m.MoveEntry(t=600.0, node=10, from_robot="r3", to_robot="r2", reason="untrusted")],
+                  running_max_s=180.5),
     m.RunStart(**H, run_id="run-20240101.1", epoch_wall=1.7e9, time_scale=60.0, duration_s=1800.0, strategy="central"),
     m.Pose(**H, x=-1.5, y=20.25, theta=-3.1),
 ]

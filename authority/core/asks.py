@@ -1,4 +1,4 @@
-"""The authority's answers to requests: trust queries and assist claims (pure).
+"""The authority's answers to requests (trust queries, assist claims) and its period report to observers (pure).
 
 Choices where the brief and the paper are silent:
 
@@ -12,20 +12,25 @@ Choices where the brief and the paper are silent:
 from __future__ import annotations
 
 import logging
+import math
 from collections import Counter
 from typing import TYPE_CHECKING
 
 from trustpatrol.common.model.partition import robot_sort_key
-from trustpatrol.common.wire.messages import AssistClaim, AssistGrant, TrustAnswer, TrustEntry, TrustQuery
+from trustpatrol.common.wire.contract import Send
+from trustpatrol.common.wire.messages import (
+    AssistClaim, AssistGrant, MoveEntry, TransitionEntry, TrustAnswer, TrustEntry, TrustQuery, TrustReport,
+)
 
 if TYPE_CHECKING:
+    from trustpatrol.authority.core.records import RunRecords
     from trustpatrol.common.model.owners import OwnerTable
     from trustpatrol.common.model.trust_ledger import TrustLedger
     from trustpatrol.common.wire.contract import Stamper
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["assist_grant", "trust_answer", "trust_entry"]
+__all__ = ["TrustReporter", "assist_grant", "trust_answer", "trust_entry"]
 
 
 def trust_entry(robot: str, ledger: TrustLedger, owners: OwnerTable) -> TrustEntry:
@@ -81,3 +86,31 @@ def assist_grant(
     ledger.add_assistor(msg.sender, msg.assisted)
     counters["assist_granted"] += 1
     return grant(True, msg.sender)
+
+
+class TrustReporter:
+    """Builds the period's :class:`TrustReport` for observers: every robot's record, and the membership
+    changes and node moves recorded since the previous report (a cursor into the run records)."""
+
+    def __init__(self, robots: list[str], records: RunRecords, stamper: Stamper) -> None:
+        self._robots = robots
+        self._records = records
+        self._stamper = stamper
+        self._transitions = 0
+        self._moves = 0
+
+    def report(self, now: float, ledger: TrustLedger, owners: OwnerTable, running_max_s: float) -> Send:
+        """The ``trust_report`` broadcast at ``now`` (sim s)."""
+        new_transitions = self._records.transitions[self._transitions:]
+        new_moves = self._records.reassignments[self._moves:]
+        self._transitions += len(new_transitions)
+        self._moves += len(new_moves)
+        msg = self._stamper.make(
+            TrustReport, t=now, entries=[trust_entry(r, ledger, owners) for r in self._robots],
+            transitions=[TransitionEntry(t=x.t, robot=x.robot, to_trusted=x.to_trusted, tau=x.tau, gamma=x.gamma)
+                         for x in new_transitions],
+            reassignments=[MoveEntry(t=x.t, node=x.node, from_robot=x.from_robot, to_robot=x.to_robot,
+                                     reason=x.reason) for x in new_moves],
+            running_max_s=running_max_s if math.isfinite(running_max_s) else None,
+        )
+        return Send("trust_report", msg)

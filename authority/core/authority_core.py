@@ -33,7 +33,7 @@ from collections import Counter
 from typing import TYPE_CHECKING, Any
 
 from trustpatrol.authority.core.announcer import RunAnnouncer
-from trustpatrol.authority.core.asks import assist_grant, trust_answer
+from trustpatrol.authority.core.asks import TrustReporter, assist_grant, trust_answer
 from trustpatrol.authority.core.central_monitor import ReassignPlan
 from trustpatrol.authority.core.central_step import Decision, PeriodTicks, central_step, judge_trusted
 from trustpatrol.authority.core.events import AuthorityError, RobotBack, RobotLost
@@ -149,6 +149,7 @@ class AuthorityCore:
             stamper=self.stamper, dedup=self.dedup, counters=self.counters, rejected=self.rejected,
             future_tolerance_s=future_tolerance_s)
         self.reporters = self.intake.reporters
+        self.reporter = TrustReporter(self.robots, self.records, self.stamper)  # the dashboard's trust_report
         self.failed: dict[str, float] = self.failures.failed
         self.failovers: list[FailoverPlan] = self.failures.failovers
 
@@ -278,9 +279,11 @@ class AuthorityCore:
             for decision in step.decisions:
                 self.records.add_transition(decision.transition, now)
                 actions.extend(self._carry_out(decision, now))
-        self.records.team.append(TeamRow(now, self.tracker.team_running_max(at)))
+        team_max = self.tracker.team_running_max(at)
+        self.records.team.append(TeamRow(now, team_max))
         self.records.add_trust(self.ledger.snapshots(), now)
         actions.append(self.tasks.assignment(now))
+        actions.append(self.reporter.report(now, self.ledger, self.tasks.table, team_max))
         return actions
 
     def _carry_out(self, decision: Decision, now: float) -> list[Action]:

@@ -28,7 +28,7 @@ from typing import Literal
 from trustpatrol.common.model.strategy import StrategyPolicy
 from trustpatrol.common.wire.messages import (
     Ack, AssistClaim, AssistGrant, Assignment, AssistingNeighbour, Message, Pose, ReassignTask, ReturnAllTasks,
-    RunStart, TrustAnswer, TrustObservation, TrustQuery, VisitReport,
+    RunStart, TrustAnswer, TrustObservation, TrustQuery, TrustReport, VisitReport,
 )
 
 Role = Literal["authority", "robot"]
@@ -114,6 +114,8 @@ CHANNELS: dict[str, Channel] = {c.name: c for c in (
             audience=("robots",), summary="the owner table, versioned, on every change and every period"),
     Channel("control", (RunStart,), directed=False, reliable=True, acked_by="receiver", publishers=_AUTHORITY,
             audience=("robots",), summary="the run start, resent until every robot acknowledged it"),
+    Channel("trust_report", (TrustReport,), directed=False, reliable=False, acked_by="", publishers=_AUTHORITY,
+            audience=(), summary="every robot's trust, the membership changes and node moves, each period (for observers)"),
 )}
 
 ASKS: dict[str, AskTarget] = {a.name: a for a in (

@@ -35,6 +35,9 @@ __all__ = [
     "TrustQuery",
     "TrustEntry",
     "TrustAnswer",
+    "TrustReport",
+    "TransitionEntry",
+    "MoveEntry",
     "ReassignTask",
     "ReturnAllTasks",
     "AssistingNeighbour",
@@ -201,6 +204,36 @@ class RunStart(Message, tag="run_start"):
     strategy: Annotated[str, msgspec.Meta(min_length=1, max_length=64)]
 
 
+class TransitionEntry(msgspec.Struct, frozen=True, forbid_unknown_fields=False):
+    """A change of trust membership inside a :class:`TrustReport` (``to_trusted`` True: back to trusted)."""
+
+    t: SimTime
+    robot: Id
+    to_trusted: bool
+    tau: Unit
+    gamma: Unit
+
+
+class MoveEntry(msgspec.Struct, frozen=True, forbid_unknown_fields=False):
+    """A node move inside a :class:`TrustReport`: ``node`` from ``from_robot`` to ``to_robot`` for ``reason``."""
+
+    t: SimTime
+    node: NodeId
+    from_robot: OptionalId
+    to_robot: Id
+    reason: Text
+
+
+class TrustReport(Message, tag="trust_report"):
+    """The authority's view each patrol period, for observers (the dashboard): every robot's trust record,
+    the membership changes and node moves since the previous report, and the team's running max M_k^R."""
+
+    entries: list[TrustEntry]
+    transitions: list[TransitionEntry] = []
+    reassignments: list[MoveEntry] = []
+    running_max_s: Annotated[float, msgspec.Meta(ge=0.0, le=_FMAX)] | None = None
+
+
 class Pose(Message, tag="pose"):
     """The sender's pose in the map frame: metres and radians."""
 
@@ -221,6 +254,7 @@ AnyMessage = Union[
     AssistClaim,
     AssistGrant,
     Assignment,
+    TrustReport,
     RunStart,
     Pose,
 ]
