@@ -23,6 +23,7 @@ would not be matched by the ``*`` of the subscriber patterns).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -173,6 +174,7 @@ def alive_all(run: str) -> str:
     return f"{run_prefix(run)}/{ALIVE_KIND}/*"
 
 
+@functools.lru_cache(maxsize=4096)  # a run has few distinct keys; every received message parses one
 def parse(key: str) -> KeyInfo:
     """Parse a concrete key of the scheme.
 
