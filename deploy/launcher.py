@@ -3,8 +3,10 @@
 It starts the router (unless an endpoint is given), the authority and the robots, waits for each to print
 its ready line, lets the run play out (the processes end themselves after the sim duration), stops
 whatever is left (SIGINT, then SIGTERM, then SIGKILL), and merges the per-process files into
-``summary.json``. Every child's output is echoed with its name in front; a child that dies is reported
-by name with its exit code and the tail of its output.
+``summary.json``; a run that did not keep its time scale (``faithful: false``, see ``deploy/summary.py``)
+is logged as one warning line, unless the caller reports it itself (``warn=False``). Every child's output
+is echoed with its name in front; a child that dies is reported by name with its exit code and the tail
+of its output.
 
 :func:`execute_run` is the one entry point for a run with either driver (the CLI, the experiment sweep
 and the API call it): ``zenoh`` launches the processes, ``inprocess`` runs the cores in virtual time.
@@ -147,6 +149,8 @@ class Launch:
     env: dict[str, str] = field(default_factory=dict)
     #: An argv prefix per child name, e.g. ``{"r3": ["ip", "netns", "exec", "ns1"]}``.
     wrap: dict[str, list[str]] = field(default_factory=dict)
+    #: Log one warning line after a run that was not faithful to its time scale.
+    warn: bool = True
     _security: Any = field(default=None, init=False, repr=False)  # deploy.security.SecurityFiles of a secure run
 
     def _python(self, module: str, *args: str) -> list[str]:
@@ -200,6 +204,9 @@ class Launch:
                     name: {"pid": c.pid, "exit_code": c.proc.returncode} for name, c in self.children.items()}}
         result = summary.merge_summary(self.out, meta)
         provenance.write(self.out, self.scenario, driver="zenoh")
+        warning = summary.faithful_warning(result) if self.warn else None
+        if warning:
+            log.warning("%s: %s", self.out, warning)
         return result
 
     async def _start_router(self) -> str:
@@ -242,20 +249,22 @@ class Launch:
 
 
 def launch(scenario: Scenario, out: Path, *, router: str | None = None, echo: bool = True,
-           secure: bool = False) -> dict[str, Any]:
-    """Run ``scenario`` as separate processes and return its summary (``secure``: see deploy/security.py)."""
-    return asyncio.run(Launch(scenario, out, router=router, echo=echo, secure=secure).run())
+           secure: bool = False, warn: bool = True) -> dict[str, Any]:
+    """Run ``scenario`` as separate processes and return its summary (``secure``: see deploy/security.py;
+    ``warn``: log a warning line if the run was not faithful to its time scale)."""
+    return asyncio.run(Launch(scenario, out, router=router, echo=echo, secure=secure, warn=warn).run())
 
 
 def execute_run(scenario: Scenario, out: Path, *, driver: Driver = "zenoh", router: str | None = None,
-                echo: bool = True, secure: bool = False) -> dict[str, Any]:
+                echo: bool = True, secure: bool = False, warn: bool = True) -> dict[str, Any]:
     """Run ``scenario`` with ``driver`` into the run folder ``out`` and return its summary.
 
     Args:
         scenario: the effective scenario (every override applied).
         out: the run folder; both drivers write the same files into it.
         driver: ``zenoh`` (separate processes, :func:`launch`) or ``inprocess`` (one process, virtual time).
-        router, echo, secure: the multi-process run's options (see :func:`launch`); ignored in-process.
+        router, echo, secure, warn: the multi-process run's options (see :func:`launch`); ignored in-process
+            (an in-process run keeps virtual time: always faithful).
 
     Raises:
         LaunchError: a multi-process run could not start or did not end well.
@@ -267,4 +276,4 @@ def execute_run(scenario: Scenario, out: Path, *, driver: Driver = "zenoh", rout
         return InProcessRun(scenario).run().write(out)
     if driver != "zenoh":
         raise ValueError(f"driver: {driver!r} is not one of {', '.join(DRIVERS)}")
-    return launch(scenario, out, router=router, echo=echo, secure=secure)
+    return launch(scenario, out, router=router, echo=echo, secure=secure, warn=warn)

@@ -11,18 +11,33 @@ Layout of a run folder::
     robots/<id>.csv       t,robot,node: the visits the robot made (its ground truth)
     robots/<id>_poses.csv t,x,y,theta: its trajectory
     robots/<id>.json      its pid, final nodes and counters
+
+Timing fidelity (``common/runtime/timing.py``): every process of the Zenoh driver reports its timer lateness
+and delivery lag in its bus counters (``timing``); the summary lists them under ``timing`` (per process, and
+the run's worst of each) and judges the run: ``faithful`` is true when every process kept the bounds,
+false with ``faithful_reason`` naming the worst breach otherwise, and ``fitting_time_scale`` is a time scale
+that would have fitted (the run's own when it did). Sim-time lateness is wall delay x time scale, so the
+scale that fits is the run's scale x allowed / observed for the worst breach, rounded down to two
+significant digits (conservative: an overloaded loop's wall delays also shrink at a lower scale). The
+in-process driver keeps virtual time: its runs are faithful by construction.
 """
 
 from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
 from trustpatrol.common.model.partition import robot_sort_key
 from trustpatrol.common.runtime.run_files import write_json
+from trustpatrol.common.runtime.timing import Bounds, breaches
+
+#: ``faithful_reason`` of an in-process run.
+VIRTUAL_TIME = "virtual time"
+_WORST = ("lateness_p50_s", "lateness_p99_s", "lateness_max_s", "lag_p50_s", "lag_p99_s", "lag_max_s")
+_SUMMED = ("lateness_samples", "lag_samples", "late_messages", "duplicate_arrivals")
 
 
 def _clean(value: Any) -> Any:
@@ -81,6 +96,9 @@ def build_summary(authority: Mapping[str, Any], robots: Mapping[str, Mapping[str
     messages["inbox_max_depth"] = max((int(bus.get("inbox_max_depth", 0)) for bus in buses), default=0)
     if meta.get("messages"):
         messages = {**messages, **meta["messages"]}
+    timing = judge_timing({"authority": (authority.get("bus") or {}).get("timing"),
+                           **{rid: (own.get("bus") or {}).get("timing") for rid, own in robots.items()}},
+                          time_scale=meta.get("time_scale"), virtual=meta.get("driver") == "inprocess")
     summary = {
         "strategy": authority["strategy"],
         "seed": meta.get("seed"),
@@ -89,6 +107,9 @@ def build_summary(authority: Mapping[str, Any], robots: Mapping[str, Mapping[str
         "time_scale": meta.get("time_scale"),
         "driver": meta.get("driver"),
         "run_id": meta.get("run_id"),
+        "faithful": timing["faithful"],
+        "faithful_reason": timing["faithful_reason"],
+        "fitting_time_scale": timing["fitting_time_scale"],
         "max_refresh_s": authority["max_refresh_s"],
         "running_max_mean_s": authority.get("running_max_mean_s"),
         "running_max_std_s": authority.get("running_max_std_s"),
@@ -97,10 +118,79 @@ def build_summary(authority: Mapping[str, Any], robots: Mapping[str, Mapping[str
         "reassignments": authority["reassignments"],
         "transitions": authority.get("transitions", []),
         "messages": messages,
+        "timing": timing["timing"],
         "authority_counters": authority.get("counters", {}),
     }
     summary.update({k: v for k, v in meta.items() if k not in summary and k != "messages"})
     return _clean(summary)
+
+
+def judge_timing(reports: Mapping[str, Mapping[str, Any] | None], *, time_scale: float | None,
+                 virtual: bool = False) -> dict[str, Any]:
+    """The run's ``timing`` section and its verdict, from each process's ``timing`` report.
+
+    Args:
+        reports: process name -> its ``Timing.report()`` (None or empty for a process without one).
+        time_scale: the run's time scale (None if unknown: then no fitting scale).
+        virtual: the run kept virtual time (the in-process driver): faithful by construction.
+
+    Returns:
+        ``{"timing": {"processes": ..., "run": ...}, "faithful": bool | None, "faithful_reason": str,
+        "fitting_time_scale": float | None}``; ``faithful`` is None when no process reported timing.
+    """
+    if virtual:
+        return {"timing": {"processes": {}, "run": None}, "faithful": True, "faithful_reason": VIRTUAL_TIME,
+                "fitting_time_scale": None}
+    processes = {name: dict(report) for name, report in reports.items() if report}
+    section = {"processes": processes, "run": _worst(processes.values()) if processes else None}
+    if not processes:
+        return {"timing": section, "faithful": None, "faithful_reason": "no timing telemetry in the process files",
+                "fitting_time_scale": None}
+    found = [(name, breach) for name, report in processes.items() for breach in breaches(report)]
+    if not found:
+        bounds = next(iter(processes.values()))
+        return {"timing": section, "faithful": True, "fitting_time_scale": time_scale, "faithful_reason": (
+            f"every process within p99 {bounds.get('allowed_p99_s', Bounds().p99_s):g} sim s and max "
+            f"{bounds.get('allowed_max_s', Bounds().max_s):g} sim s of timer lateness and delivery lag")}
+    name, worst = max(found, key=lambda item: item[1].ratio)
+    out_of_bounds = len({n for n, _ in found})
+    reason = f"{name}: {worst.describe()} ({out_of_bounds} of {len(processes)} processes out of bounds)"
+    fitting = _round_down(time_scale / worst.ratio) if time_scale else None
+    return {"timing": section, "faithful": False, "faithful_reason": reason, "fitting_time_scale": fitting}
+
+
+def _worst(reports: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
+    """The run's worst of each statistic over its processes, and the sample counts summed."""
+    reports = list(reports)
+    out: dict[str, Any] = {}
+    for key in _WORST:
+        values = [r[key] for r in reports if r.get(key) is not None]
+        out[key] = max(values) if values else None
+    for key in _SUMMED:
+        out[key] = sum(int(r.get(key) or 0) for r in reports)
+    return out
+
+
+def _round_down(value: float) -> float:
+    """``value`` rounded down to two significant digits (23.8 -> 23, 6.67 -> 6.6, 4321 -> 4300)."""
+    if value <= 0 or not math.isfinite(value):
+        return 0.0
+    exponent = math.floor(math.log10(value)) - 1
+    digits = math.floor(value / 10.0 ** exponent + 1e-9)  # 0.3 / 0.01 is 29.999...
+    return round(digits * 10.0 ** exponent, max(0, -exponent))
+
+
+def faithful_warning(summary: Mapping[str, Any]) -> str | None:
+    """The one-line warning of a run that was not faithful (None for a faithful or an unjudged run)."""
+    if summary.get("faithful") is not False:
+        return None
+    line = f"run not faithful to its time scale: {summary.get('faithful_reason')}"
+    fitting, scale = summary.get("fitting_time_scale"), summary.get("time_scale")
+    if fitting is not None:
+        line += f"; a time scale of {fitting:g}x would have fitted"
+        if scale is not None:
+            line += f" (this run: {scale:g}x)"
+    return line
 
 
 def read_parts(out: Path) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:

@@ -10,6 +10,10 @@ Layout of an experiment folder::
     <strategy>[-noise]/trial<k>/   the run folder (summary.json, visits.csv, trust.csv, robots/, ...)
     twins/<strategy>[-noise]/trial<k>/
 
+A real-process run that did not keep its time scale (``faithful: false`` in its summary) is marked: its
+``faithful`` cell in results.csv, a note in summary.md, and the progress line after it (the launcher's
+own warning is switched off here, it would tear the progress bar).
+
 Seeds: trial k (1-based) of every strategy uses ``seed + k - 1`` (``common/model/scenarios/museum.toml``: run i of
 a sweep uses seed + i), so the strategies of one trial share their random draws (paired comparisons), and
 the noisy runs of a trial share them too. Runs go through ``deploy.launcher.execute_run``; with
@@ -104,12 +108,16 @@ def _keep_scenario(folder: Path, scenario: Scenario) -> None:
 
 
 def execute_spec(job: dict[str, Any]) -> dict[str, Any]:
-    """Run one spec (in a pool worker or inline) and return ``{"row": ..., "twin": ... | None}``.
+    """Run one spec (in a pool worker or inline) and return ``{"row": ..., "twin": ..., "warning": ...}``.
+
+    ``twin``: the in-process twin's row or None; ``warning``: the one line of a run that was not faithful
+    to its time scale, else None.
 
     ``job`` is plain data (picklable): ``spec`` (RunSpec fields), ``scenario`` (JSON bytes of the run's
     scenario), ``out`` (experiment folder), ``driver``, ``twin`` (also run the in-process twin).
     """
     from trustpatrol.deploy.launcher import execute_run
+    from trustpatrol.deploy.summary import faithful_warning
 
     if not log.isEnabledFor(logging.DEBUG):  # the cores' INFO lines would tear the progress bar apart
         for name in ("agents", "authority", "common", "deploy"):
@@ -117,14 +125,15 @@ def execute_spec(job: dict[str, Any]) -> dict[str, Any]:
     spec = RunSpec(**job["spec"])
     scenario = msgspec.json.decode(job["scenario"], type=Scenario)
     out = Path(job["out"])
-    result: dict[str, Any] = {"spec": job["spec"], "row": None, "twin": None}
+    result: dict[str, Any] = {"spec": job["spec"], "row": None, "twin": None, "warning": None}
     error = ""
     for attempt in (1, 2):  # a real-process run that could not start (a port race, say) is tried once more
         folder = out / spec.folder
         if attempt == 2:
             folder = out / f"{spec.folder}-retry"
         try:
-            summary = execute_run(scenario, folder, driver=job["driver"], router=None, echo=False)
+            summary = execute_run(scenario, folder, driver=job["driver"], router=None, echo=False, warn=False)
+            result["warning"] = faithful_warning(summary)
             _keep_scenario(folder, scenario)
             result["row"] = stats.row_from_summary(summary, noise=spec.noise, trial=spec.trial,
                                                    folder=str(folder.relative_to(out)))
@@ -223,6 +232,8 @@ def run_experiment(
     def note(res: dict[str, Any]) -> str:
         row = res["row"]
         state = f"FAILED ({row['error']})" if row.get("error") else f"M^R {row['running_max_mean_s']:.1f} s"
+        if res.get("warning"):
+            state += f", {res['warning']}"
         return f"last: {RunSpec(**res['spec']).folder} {state}"
 
     if jobs <= 1:

@@ -13,6 +13,10 @@ Conventions (stated in ``summary.md`` as well):
 * A *false untrusted event* is a transition to untrusted of a robot that is not a poor performer in that run
   (under a strategy whose policy has ``poor_active`` off, all-perform, nobody is a poor performer).
 * Claims are checked on the runs without noise; the noise comparison uses both.
+* ``faithful`` is the run's verdict on its timing (``summary.json``, ``deploy/summary.py``): false for a
+  real-process run that did not keep its time scale, empty when unknown. Such runs stay in the statistics
+  and are marked in ``summary.md`` (a "not faithful" column, shown when a run needs it, and a note
+  naming them).
 """
 
 from __future__ import annotations
@@ -38,7 +42,7 @@ __all__ = [
 
 COLUMNS = (
     "strategy", "noise", "trial", "seed", "driver", "running_max_mean_s", "running_max_std_s", "max_refresh_s",
-    "poor_untrusted_s", "reassignments", "returns", "false_untrusted", "wall_s", "folder", "error",
+    "poor_untrusted_s", "reassignments", "returns", "false_untrusted", "wall_s", "faithful", "folder", "error",
 )
 _FLOATS = {"running_max_mean_s", "running_max_std_s", "max_refresh_s", "poor_untrusted_s", "wall_s"}
 _INTS = {"trial", "seed", "reassignments", "returns", "false_untrusted"}
@@ -72,6 +76,7 @@ def row_from_summary(summary: Mapping[str, Any], *, noise: bool, trial: int, fol
         "returns": sum(1 for m in moves if m.get("reason") in _RETURN_REASONS),
         "false_untrusted": sum(1 for t in transitions if not t["to_trusted"] and t["robot"] not in poor),
         "wall_s": summary.get("wall_s"),
+        "faithful": summary.get("faithful"),
         "folder": folder,
         "error": "",
     }
@@ -99,6 +104,8 @@ def write_rows(path: Path, rows: Iterable[Mapping[str, Any]]) -> None:
 def _parse(column: str, text: str) -> Any:
     if column == "noise":
         return text.strip().lower() == "true"
+    if column == "faithful":
+        return {"true": True, "false": False}.get(text.strip().lower())
     if text == "":
         return None if column in _FLOATS | _INTS else ""
     if column in _FLOATS:
@@ -361,20 +368,29 @@ def render_summary(
         lines.append(f"{len(failed)} run(s) failed and are left out: "
                      + "; ".join(f"{r['strategy']} trial {r['trial']}: {r['error']}" for r in failed))
         lines.append("")
+    unfaithful = [r for r in ok if r.get("faithful") is False]
+    extra = (" not faithful |", "---|") if unfaithful else ("", "")  # the column only when a run needs it
     lines += [
         "| strategy | noise | runs | running max M^R (s) | max refresh (s) | poor untrusted at (s) | "
-        "reassignments | false untrusted | wall (s) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        f"reassignments | false untrusted | wall (s) |{extra[0]}",
+        f"|---|---|---|---|---|---|---|---|---|{extra[1]}",
     ]
     for g in group_stats(ok):
         det = f"{_pm(g.detection)} ({g.detected}/{g.with_poor})" if g.with_poor else "-"
+        marked = sum(1 for r in unfaithful if (r["strategy"], bool(r["noise"])) == (g.strategy, g.noise))
         lines.append(f"| {g.strategy} | {'yes' if g.noise else 'no'} | {g.runs} | {_pm(g.running_max)} | "
                      f"{_pm(g.max_refresh)} | {det} | {g.reassignments:.1f} | {g.false_untrusted} | "
-                     f"{_fmt(g.wall, '')} |")
+                     f"{_fmt(g.wall, '')} |" + (f" {marked} |" if unfaithful else ""))
     lines += ["", "mean ± sample std over the trials; running max M^R = the team's running max refresh averaged "
               "over the patrol periods (the paper's Fig. 13); reassignments = tasks moved away per run "
-              "(returns not counted); false untrusted = transitions to untrusted of good robots, total.", "",
-              "## The paper's claims", ""]
+              "(returns not counted); false untrusted = transitions to untrusted of good robots, total.", ""]
+    if unfaithful:
+        lines += [f"Not faithful to the time scale ({len(unfaithful)} run(s), kept in the numbers above): "
+                  + "; ".join(f"{r['strategy']}{' noise' if r['noise'] else ''} trial {r['trial']} "
+                              f"(`{r['folder']}/summary.json`: `faithful_reason`)" for r in unfaithful)
+                  + ". Their processes ran timers or got messages later than the bounds allow; re-run them at "
+                    "the summary's `fitting_time_scale` or on a quieter machine.", ""]
+    lines += ["## The paper's claims", ""]
     for c in check_claims(ok):
         lines.append(f"- **{c.name}**: {c.verdict} — {c.evidence}")
     lines += ["", "## Noise robustness (transient slowdowns of any robot)", ""]

@@ -2,7 +2,8 @@
 
 The top of the layers: it imports the sub-commands of ``experiments/`` and the run layer of ``deploy/``,
 and nothing imports it. User errors (:class:`~trustpatrol.deploy.errors.CliError`, a failed launch, a bad
-scenario or graph file) end as one line on stderr and exit code 2.
+scenario or graph file) end as one line on stderr and exit code 2. A run that did not keep its time scale
+(``faithful: false`` in its summary) prints one warning line; under ``run --strict`` it exits with code 3.
 """
 
 from __future__ import annotations
@@ -20,6 +21,9 @@ if TYPE_CHECKING:
     from trustpatrol.common.model.config import Scenario
 
 log = logging.getLogger(__name__)
+
+#: Exit code of ``trustpatrol run --strict`` after a run that was not faithful to its time scale.
+EXIT_UNFAITHFUL = 3
 
 
 class _Parser(argparse.ArgumentParser):
@@ -110,8 +114,14 @@ def build_parser() -> argparse.ArgumentParser:
     graph.add_argument("--speed", type=float, default=0.25, help="robot speed for refresh figures (m/s)")
     graph.set_defaults(func=cmd_graph)
 
-    run = sub.add_parser("run", help="one run of a strategy (router, authority, one process per robot)")
+    run = sub.add_parser("run", help="one run of a strategy (router, authority, one process per robot)",
+                         epilog=f"exit codes: 0 done; 2 a usage, scenario or launch error; {EXIT_UNFAITHFUL} "
+                                "(only with --strict) the run was not faithful to its time scale")
     _add_run_arguments(run)
+    run.add_argument("--strict", action="store_true",
+                     help=f"exit with code {EXIT_UNFAITHFUL} if the run was not faithful to its time scale "
+                          "(summary.json 'faithful': false: a process ran its timers or got its messages later "
+                          "than the bounds allow); the warning line says which process and a scale that fits")
     run.set_defaults(func=cmd_run)
 
     merge = sub.add_parser("merge", help="join the per-process files of a run folder into summary.json "
@@ -190,10 +200,22 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.secure and (args.router or args.driver != "zenoh"):
         raise CliError("--secure needs the zenoh driver and the embedded router (no --router)")
     summary = execute_run(scenario, out, driver=args.driver, router=args.router, echo=not args.quiet,
-                          secure=args.secure)
+                          secure=args.secure, warn=False)
     print("\n".join(human_summary(summary)))
     print(f"results in {out}/ (summary.json, visits.csv, trust.csv, robots/)")
+    if _warn_unfaithful(summary) and args.strict:
+        return EXIT_UNFAITHFUL
     return 0
+
+
+def _warn_unfaithful(summary: dict[str, object]) -> bool:
+    """Print the one-line warning of a run that was not faithful to its time scale; True if it was not."""
+    from trustpatrol.deploy.summary import faithful_warning
+
+    warning = faithful_warning(summary)
+    if warning:
+        print(f"trustpatrol: warning: {warning}", file=sys.stderr, flush=True)
+    return warning is not None
 
 
 def cmd_merge(args: argparse.Namespace) -> int:
@@ -223,9 +245,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
     scenario = override(load_scenario(default_scenario_path()), {"strategy": "central"})
     print(f"museum, 8 robot processes + authority + router, poor performer {scenario.robots.poor}, "
           f"{scenario.duration_s:.0f} sim s at {scenario.time_scale:g}x")
-    summary = execute_run(scenario, out, driver="zenoh", router=None, echo=False)
+    summary = execute_run(scenario, out, driver="zenoh", router=None, echo=False, warn=False)
     print("\n".join(human_summary(summary)))
     print(f"results in {out}/")
+    _warn_unfaithful(summary)
     return 0
 
 

@@ -12,6 +12,10 @@ Two rules of the loop: a deadline that has come runs before the inputs that are 
 motion is not held up by a backlog), and the loop yields once per input, so the network's handoffs
 reach the inbox's bound (and its drop counter) while the core works through a backlog, and the
 queryable handlers run in between.
+
+The shell also measures how well the loop kept the sim clock (``timing.py``): the lateness of every core
+timer it runs, and the delivery lag of every stamped message whose first copy reaches the core once the
+run's clock exists (publications, answers to asks, the asks it serves); ``counters["timing"]`` reports them.
 """
 
 from __future__ import annotations
@@ -27,9 +31,10 @@ from trustpatrol.common.runtime.bus import LivelinessEvent, Sample, Subscription
 from trustpatrol.common.runtime.inbox import Inbox
 from trustpatrol.common.runtime.message_bus import MessageBus
 from trustpatrol.common.runtime.sim_clock import SimClock
+from trustpatrol.common.runtime.timing import Timing
 from trustpatrol.common.wire import keys
 from trustpatrol.common.wire.contract import Ask, Send
-from trustpatrol.common.wire.messages import MessageDecodeError, RunStart, decode, encode
+from trustpatrol.common.wire.messages import Message, MessageDecodeError, RunStart, decode, encode
 
 log = logging.getLogger(__name__)
 
@@ -69,6 +74,7 @@ class CoreShell:
         ask_timeout: wall seconds an ask waits for its answer.
         inbox_size: the bound of the inbox.
         wall: the wall clock for the watcher and for the process's own waits (monotonic seconds).
+        timing: the telemetry accumulator (default: one with the default bounds).
     """
 
     def __init__(
@@ -80,6 +86,7 @@ class CoreShell:
         ask_timeout: float = 2.0,
         inbox_size: int = INBOX_MAXSIZE,
         wall: Callable[[], float] = time.monotonic,
+        timing: Timing | None = None,
     ) -> None:
         self.core = core
         self.mbus = mbus
@@ -88,6 +95,7 @@ class CoreShell:
         self.inbox = Inbox(inbox_size)
         self.wall = wall
         self.watcher: Watcher | None = None
+        self.timing = timing or Timing()
         self.ask_timeout = ask_timeout
         self.ask_failures = 0
         self._tasks: set[asyncio.Task[Any]] = set()
@@ -122,6 +130,7 @@ class CoreShell:
             except MessageDecodeError as err:
                 self.mbus.reject(err.reason, key, str(err))
                 return None
+            self._arrived(msg)
             answer, actions = self.core.on_ask(target, msg, max(self.now(), 0.0))
             await self.execute(actions)
             return encode(answer) if answer is not None else None
@@ -183,6 +192,8 @@ class CoreShell:
             now = max(self.now(), due or 0.0)
             if until is not None and now >= until and (deadline is None or deadline > until):
                 return False
+            if deadline is not None and due == deadline:
+                self.timing.timer(deadline, now)
             await self.execute(self.core.on_timer(now))
             return True
         return await self._handle(item)
@@ -250,16 +261,23 @@ class CoreShell:
             await self._feed(item)
 
     async def _feed(self, msg: Any) -> None:
+        self._arrived(msg)
         if isinstance(msg, RunStart) and self.clock is None:
             self.clock = SimClock(msg.epoch_wall, msg.time_scale)
         await self.execute(self.core.on_message(msg, max(self.now(), 0.0)))
 
+    def _arrived(self, msg: Any) -> None:
+        """Measure the delivery lag of a stamped message's first copy (not before the run's clock exists)."""
+        if isinstance(msg, Message) and self.timing.heard(msg.sender, msg.seq) and self.clock is not None:
+            self.timing.arrival(msg.t, self.clock.now())
+
     @property
     def counters(self) -> dict[str, Any]:
         """The bus counters plus the shell's: ``ask_failures``, ``inbox_dropped`` (publications the full
-        inbox dropped) and ``inbox_max_depth`` (the most items that waited in it at once)."""
+        inbox dropped), ``inbox_max_depth`` (the most items that waited in it at once) and ``timing``
+        (``Timing.report``)."""
         return {**self.mbus.counters, "ask_failures": self.ask_failures, "inbox_dropped": self.inbox.dropped,
-                "inbox_max_depth": self.inbox.high_water}
+                "inbox_max_depth": self.inbox.high_water, "timing": self.timing.report()}
 
     async def aclose(self) -> None:
         """Cancel the asks in flight and close the inbox (the bus is closed by its owner)."""

@@ -11,7 +11,8 @@ What every process does, in this order:
    follows (``keys.followed``, fed to its watcher) and declare its own token (``keys.tokens``);
 4. install the stop signals and print the ready line ``ready <id> pid=<pid>`` (the launcher and the tests
    wait for it);
-5. run the process's own body, and in ``finally`` write its files (whatever happened);
+5. run the process's own body, and in ``finally`` write its files (whatever happened); the shell's bus
+   counters carry its lateness telemetry (``timing``, judged against the scenario's bounds: ``timing.py``);
 
 and a ``ValueError`` (a bad scenario, an id not in the team, ...) ends it with one line
 ``<label>: error: <message>`` on stderr and exit code 2.
@@ -34,6 +35,7 @@ from trustpatrol.common.model.world import World, build_world
 from trustpatrol.common.runtime.core_shell import CoreShell, Watcher, install_stop_signals
 from trustpatrol.common.runtime.message_bus import MessageBus
 from trustpatrol.common.runtime.run_files import load_run_scenario
+from trustpatrol.common.runtime.timing import Bounds, Timing
 from trustpatrol.common.wire import keys
 from trustpatrol.common.wire.loss import LossModel
 
@@ -108,7 +110,7 @@ async def run_core(
         raise ValueError(f"{me} follows liveliness tokens ({', '.join(followed)}) but has no watcher")
     async with MessageBus.open(connect=[setup.args.router], name=me,
                                loss=LossModel.for_process(setup.scenario, me)) as mbus:
-        shell = CoreShell(core, mbus, run)
+        shell = CoreShell(core, mbus, run, timing=Timing(Bounds.for_scenario(setup.scenario)))
         try:
             for key in keys.subscriptions(run, me, setup.scenario.policy):
                 shell.listen(key)
