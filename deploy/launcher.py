@@ -38,6 +38,8 @@ from trustpatrol.deploy.errors import LaunchError
 log = logging.getLogger(__name__)
 
 READY_TIMEOUT_S = 60.0
+#: Child name and Zenoh login of the live dashboard (a read-only observer).
+DASHBOARD_ID = "dashboard"
 STOP_STEPS = ((signal.SIGINT, 5.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0))
 TAIL_LINES = 30
 
@@ -151,6 +153,8 @@ class Launch:
     wrap: dict[str, list[str]] = field(default_factory=dict)
     #: Log one warning line after a run that was not faithful to its time scale.
     warn: bool = True
+    #: Port of a live dashboard attached to the run (deploy/dashboard; None: no dashboard).
+    dashboard: int | None = None
     _security: Any = field(default=None, init=False, repr=False)  # deploy.security.SecurityFiles of a secure run
 
     def _python(self, module: str, *args: str) -> list[str]:
@@ -178,11 +182,18 @@ class Launch:
             from trustpatrol.deploy.security import prepare
 
             self._security = prepare(Path(tempfile.mkdtemp(prefix="trustpatrol-secure-")), self.run_id,
-                                     robot_ids(self.scenario.robots.count), policy=self.scenario.policy)
+                                     robot_ids(self.scenario.robots.count), policy=self.scenario.policy,
+                                     observers=[DASHBOARD_ID] if self.dashboard is not None else [])
         try:
             endpoint = self.router or await self._start_router()
             common = ["--router", endpoint, "--run-id", self.run_id, "--scenario", str(scenario_path),
                       "--out", str(self.out)]
+            if self.dashboard is not None:  # attached before the run starts, so it sees the RunStart
+                view = await self._spawn(DASHBOARD_ID, "trustpatrol.deploy.dashboard", str(self.out), "--router",
+                                         endpoint, "--run-id", self.run_id, "--port", str(self.dashboard))
+                self.children[DASHBOARD_ID] = view
+                await wait_ready([view], READY_TIMEOUT_S)
+                print(f"dashboard: {view.ready_line.split()[-1]} (live while the run lasts)", flush=True)
             authority = await self._spawn("authority", "trustpatrol.authority", *common)
             self.children["authority"] = authority
             await wait_ready([authority], READY_TIMEOUT_S)
@@ -228,7 +239,8 @@ class Launch:
         """Wait for the run to end; a process that dies with an error ends it with a LaunchError."""
         budget = self.scenario.duration_s / self.scenario.time_scale + READY_TIMEOUT_S + 30.0
         deadline = time.monotonic() + budget
-        waits = {asyncio.create_task(c.proc.wait()): c for name, c in self.children.items() if name != "router"}
+        waits = {asyncio.create_task(c.proc.wait()): c for name, c in self.children.items()
+                 if name not in ("router", DASHBOARD_ID)}
         try:
             while waits:
                 done, _ = await asyncio.wait(set(waits), timeout=max(0.0, deadline - time.monotonic()),
@@ -249,21 +261,24 @@ class Launch:
 
 
 def launch(scenario: Scenario, out: Path, *, router: str | None = None, echo: bool = True,
-           secure: bool = False, warn: bool = True) -> dict[str, Any]:
+           secure: bool = False, warn: bool = True, dashboard: int | None = None) -> dict[str, Any]:
     """Run ``scenario`` as separate processes and return its summary (``secure``: see deploy/security.py;
     ``warn``: log a warning line if the run was not faithful to its time scale)."""
-    return asyncio.run(Launch(scenario, out, router=router, echo=echo, secure=secure, warn=warn).run())
+    return asyncio.run(Launch(scenario, out, router=router, echo=echo, secure=secure, warn=warn,
+                              dashboard=dashboard).run())
 
 
 def execute_run(scenario: Scenario, out: Path, *, driver: Driver = "zenoh", router: str | None = None,
-                echo: bool = True, secure: bool = False, warn: bool = True) -> dict[str, Any]:
+                echo: bool = True, secure: bool = False, warn: bool = True,
+                dashboard: int | None = None) -> dict[str, Any]:
     """Run ``scenario`` with ``driver`` into the run folder ``out`` and return its summary.
 
     Args:
         scenario: the effective scenario (every override applied).
         out: the run folder; both drivers write the same files into it.
         driver: ``zenoh`` (separate processes, :func:`launch`) or ``inprocess`` (one process, virtual time).
-        router, echo, secure, warn: the multi-process run's options (see :func:`launch`); ignored in-process
+        router, echo, secure, warn, dashboard: the multi-process run's options (see :func:`launch`;
+            ``dashboard``: the port of a live dashboard attached to the run); ignored in-process
             (an in-process run keeps virtual time: always faithful).
 
     Raises:
@@ -276,4 +291,4 @@ def execute_run(scenario: Scenario, out: Path, *, driver: Driver = "zenoh", rout
         return InProcessRun(scenario).run().write(out)
     if driver != "zenoh":
         raise ValueError(f"driver: {driver!r} is not one of {', '.join(DRIVERS)}")
-    return launch(scenario, out, router=router, echo=echo, secure=secure, warn=warn)
+    return launch(scenario, out, router=router, echo=echo, secure=secure, warn=warn, dashboard=dashboard)

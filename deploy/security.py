@@ -85,7 +85,7 @@ def _grants(run: str, user: str, policy: StrategyPolicy | None) -> dict[str, tup
 
 
 def access_control(run: str, robots: Iterable[str], extra_robot_users: Iterable[str] = (),
-                   policy: StrategyPolicy | None = None) -> dict[str, Any]:
+                   policy: StrategyPolicy | None = None, observers: Iterable[str] = ()) -> dict[str, Any]:
     """The router's ``access_control`` section for one run (see the module docstring).
 
     Args:
@@ -95,6 +95,8 @@ def access_control(run: str, robots: Iterable[str], extra_robot_users: Iterable[
             own id.
         policy: the run's strategy, which decides what robots subscribe to; None grants what any
             strategy would.
+        observers: read-only logins (the live dashboard): they may subscribe to every key of the run and
+            follow the liveliness tokens, and nothing else (no put, query, queryable or token).
     """
     rules = [_rule("egress_run", ALL_MESSAGES, ["egress"], [keys.run_all(run)])]
     subjects, policies = [], []
@@ -104,6 +106,14 @@ def access_control(run: str, robots: Iterable[str], extra_robot_users: Iterable[
         for name, (messages, key_exprs) in _grants(run, user, policy).items():
             own.append(f"{user}_{name}")
             rules.append(_rule(own[-1], messages, ["ingress"], key_exprs))
+        subjects.append({"id": f"s_{user}", "usernames": [user]})
+        policies.append({"id": f"p_{user}", "subjects": [f"s_{user}"], "rules": ["egress_run", *own]})
+    for user in observers:
+        keys.validate_id(user, "observer")
+        own = [f"{user}_subscribe", f"{user}_liveliness"]
+        rules.append(_rule(own[0], ["declare_subscriber"], ["ingress"], [keys.run_all(run)]))
+        rules.append(_rule(own[1], ["declare_liveliness_subscriber", "liveliness_query"], ["ingress"],
+                           [keys.alive_all(run)]))
         subjects.append({"id": f"s_{user}", "usernames": [user]})
         policies.append({"id": f"p_{user}", "subjects": [f"s_{user}"], "rules": ["egress_run", *own]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
@@ -117,18 +127,19 @@ def _write_private(path: Path, text: str) -> None:
 
 
 def prepare(folder: Path, run: str, robots: Iterable[str], extra_robot_users: Iterable[str] = (),
-            policy: StrategyPolicy | None = None) -> SecurityFiles:
+            policy: StrategyPolicy | None = None, observers: Iterable[str] = ()) -> SecurityFiles:
     """Write the logins, the router's dictionary and its access control for ``run`` into ``folder``.
 
-    ``policy`` is the run's strategy (see :func:`access_control`).
+    ``policy`` is the run's strategy, ``observers`` the read-only logins (see :func:`access_control`).
     """
     robots = list(robots)
+    observers = list(observers)
     extra = list(extra_robot_users)
     folder.mkdir(parents=True, exist_ok=True)
     folder.chmod(0o700)
     logins: dict[str, Path] = {}
     lines = []
-    for user in [keys.AUTHORITY_ID, *robots, *extra]:
+    for user in [keys.AUTHORITY_ID, *robots, *extra, *observers]:
         password = secrets.token_urlsafe(18)  # [A-Za-z0-9_-]: never a ':' or a newline
         lines.append(f"{user}:{password}")
         logins[user] = folder / f"{user}.login"
@@ -136,5 +147,6 @@ def prepare(folder: Path, run: str, robots: Iterable[str], extra_robot_users: It
     usrpwd = folder / "usrpwd.txt"
     _write_private(usrpwd, "\n".join(lines) + "\n")
     router_config = folder / "router.json5"
-    _write_private(router_config, json.dumps({"access_control": access_control(run, robots, extra, policy)}, indent=1))
+    _write_private(router_config, json.dumps({"access_control": access_control(run, robots, extra, policy, observers)},
+                                               indent=1))
     return SecurityFiles(folder, usrpwd, router_config, logins)

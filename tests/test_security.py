@@ -91,6 +91,18 @@ def test_rules_are_the_channel_tables_grants_per_process() -> None:
     assert keys.all_from(RUN, "visit") not in central["r1_subscribe"]["key_exprs"]
 
 
+def test_an_observer_may_only_listen() -> None:
+    control = access_control(RUN, ["r1"], policy=policy_for("central"), observers=["dashboard"])
+    rules = {r["id"]: r for r in control["rules"]}
+    own = [r for r in rules if r.startswith("dashboard_")]
+    assert sorted(own) == ["dashboard_liveliness", "dashboard_subscribe"]
+    assert rules["dashboard_subscribe"]["messages"] == ["declare_subscriber"]
+    assert rules["dashboard_subscribe"]["key_exprs"] == [keys.run_all(RUN)]
+    assert set(rules["dashboard_liveliness"]["messages"]) == {"declare_liveliness_subscriber", "liveliness_query"}
+    policy = next(p for p in control["policies"] if p["subjects"] == ["s_dashboard"])
+    assert sorted(policy["rules"]) == ["dashboard_liveliness", "dashboard_subscribe", "egress_run"]
+
+
 def test_wrong_or_missing_password_is_refused_at_open(tmp_path: Path) -> None:
     async def main() -> None:
         async with secure_router(tmp_path) as (endpoint, files):

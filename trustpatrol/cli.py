@@ -133,6 +133,13 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", default="runs/demo", help="run folder (default runs/demo)")
     demo.set_defaults(func=cmd_demo)
 
+    from trustpatrol.deploy.dashboard.command import add_arguments as add_dashboard_arguments
+    from trustpatrol.deploy.dashboard.command import cmd_dashboard
+
+    dashboard = sub.add_parser("dashboard", help="watch a run in the browser: a run folder replayed, or live over Zenoh")
+    add_dashboard_arguments(dashboard)
+    dashboard.set_defaults(func=cmd_dashboard)
+
     from trustpatrol.experiments.cli import add_commands  # experiment, plot
 
     add_commands(sub)
@@ -161,6 +168,8 @@ def _add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="do not echo the processes' output")
     p.add_argument("--secure", action="store_true", help="a Zenoh login per process and router access control: "
                    "each robot may publish only as itself (deploy/security.py; embedded router only)")
+    p.add_argument("--dashboard", nargs="?", const=8765, type=int, metavar="PORT",
+                   help="watch the run live in the browser (zenoh driver; default port 8765; prints the URL)")
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
@@ -199,10 +208,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     build_world(scenario)  # the map file and the partition too: a bad graph fails before anything is written
     if args.secure and (args.router or args.driver != "zenoh"):
         raise CliError("--secure needs the zenoh driver and the embedded router (no --router)")
+    if args.dashboard is not None and args.driver != "zenoh":
+        raise CliError("--dashboard watches real processes (zenoh driver); replay an in-process run with "
+                       "'trustpatrol dashboard RUN_DIR'")
     summary = execute_run(scenario, out, driver=args.driver, router=args.router, echo=not args.quiet,
-                          secure=args.secure, warn=False)
+                          secure=args.secure, warn=False, dashboard=args.dashboard)
     print("\n".join(human_summary(summary)))
     print(f"results in {out}/ (summary.json, visits.csv, trust.csv, robots/)")
+    print(f"replay it in the browser: trustpatrol dashboard {out}")
     if _warn_unfaithful(summary) and args.strict:
         return EXIT_UNFAITHFUL
     return 0
@@ -248,6 +261,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     summary = execute_run(scenario, out, driver="zenoh", router=None, echo=False, warn=False)
     print("\n".join(human_summary(summary)))
     print(f"results in {out}/")
+    print(f"watch it in the browser: .venv/bin/trustpatrol dashboard {out}   (then open http://127.0.0.1:8765/)")
     _warn_unfaithful(summary)
     return 0
 
