@@ -199,11 +199,15 @@ class RobotCore:
         return self.started and not self.stopped
 
     def next_deadline(self) -> float | None:
-        times = [self.reliable.next_deadline()]
-        if self._running:
-            times.append(self.duration)
-            times += [t for t, kind in self._events() if kind != _POSE or not self.poses.record_only]
-        return min((t for t in times if t is not None), default=None)
+        best = self.reliable.next_deadline()
+        if self._running:  # a hot path of the in-process driver: no lists, one pass
+            leg, monitor = self.patrol.leg, self.monitor
+            for t in (self.duration, leg.arrival if leg is not None else None, self.tasks.next_time(),
+                      monitor.next_deadline() if monitor is not None else None,
+                      None if self.poses.record_only else self.poses.next_time()):
+                if t is not None and (best is None or t < best):
+                    best = t
+        return best
 
     def on_timer(self, now: float) -> list[Action]:
         actions: list[Action] = []
