@@ -15,14 +15,15 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/trustpatrol demo
 
-# The whole suite: the unit tests, then the e2e tests (real processes over Zenoh on loopback; a few minutes).
+# The whole suite: everything in one process (unit, golden, figures), then the e2e tests (real processes over
+# Zenoh on loopback; a few minutes).
 test: $(STAMP)
 	$(PY) -m pytest -q -m "not e2e"
 	$(PY) -m pytest -q -m e2e
 
-# The quick part: everything that starts no process and opens no Zenoh session (tests/conftest.py marks e2e).
+# The quick inner loop: no process, no Zenoh session, no whole-run goldens or figures (marks e2e and slow).
 unit: $(STAMP)
-	$(PY) -m pytest -q -m "not e2e"
+	$(PY) -m pytest -q -m "not e2e and not slow"
 
 # Only the tests that start processes or open Zenoh sessions.
 e2e: $(STAMP)

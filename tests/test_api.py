@@ -73,6 +73,7 @@ def test_another_results_schema_is_refused(tmp_path: Path) -> None:
         tp.RunResult.load(folder)
 
 
+@pytest.mark.slow
 def test_experiment_returns_one_row_per_strategy_and_trial() -> None:
     rows = tp.experiment(tp.Scenario.museum(duration_s=400.0), strategies=["naive", "all-perform"], trials=2)
     assert sorted((r["strategy"], r["trial"], r["seed"]) for r in rows) == [
@@ -81,6 +82,7 @@ def test_experiment_returns_one_row_per_strategy_and_trial() -> None:
         tp.experiment(strategies=["nonsense"])
 
 
+@pytest.mark.slow
 def test_the_worked_example_runs_and_draws_its_figure(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     spec = importlib.util.spec_from_file_location("compare_strategies", REPO / "docs" / "examples" / "compare_strategies.py")
     example = importlib.util.module_from_spec(spec)

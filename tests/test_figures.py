@@ -6,6 +6,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # renders the figures of whole runs
+
 from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
 from trustpatrol.common.runtime.run_files import write_run_scenario
 from trustpatrol.deploy.inprocess import InProcessRun

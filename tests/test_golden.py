@@ -13,6 +13,8 @@ import pytest
 
 from tests.golden import record
 
+pytestmark = pytest.mark.slow  # 32 whole in-process runs
+
 
 @pytest.fixture(scope="module")
 def expected() -> dict:
