@@ -41,7 +41,9 @@ from trustpatrol.deploy.launcher import launch
 pytestmark = pytest.mark.e2e  # real processes over Zenoh
 
 DURATION_S = 1200.0
-TIME_SCALE = 150.0
+#: The default scale: at 150x a fresh-clone suite once saw the local strategy's observations differ, since the
+#: local monitors still decide on what has arrived by their check (event time is issue 11's next step).
+TIME_SCALE = 100.0
 SEED = 1
 
 
