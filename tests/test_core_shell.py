@@ -44,11 +44,11 @@ async def test_inbox_get_waits_times_out_and_ends_on_close() -> None:
     with pytest.raises(TimeoutError):
         await inbox.get(0.01)
     waiting = asyncio.create_task(inbox.get())
-    await asyncio.sleep(0)  # let it start waiting
+    await asyncio.sleep(0)  # ok: one loop turn, no wall time, so the getter is parked before the push
     inbox.push("x")
     assert await asyncio.wait_for(waiting, 5.0) == "x"
     waiting = asyncio.create_task(inbox.get())
-    await asyncio.sleep(0)
+    await asyncio.sleep(0)  # ok: one loop turn, so the getter is parked before the close
     inbox.close()
     with pytest.raises(BusClosed):
         await asyncio.wait_for(waiting, 5.0)
