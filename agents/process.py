@@ -1,11 +1,15 @@
 """One robot as its own OS process: the pure ``RobotCore`` inside a Zenoh shell (``common/runtime/process.py``).
 
-    python -m trustpatrol.agents --id r3 --router tcp/127.0.0.1:7447 --run-id RUN --scenario RUN/scenario.json --out RUN
+    trustpatrol robot --id r3 --router tcp/base-station:7447 [--out DIR] [--deployment NAME] [--tls DIR]
 
-It prints ``ready <id> pid=<pid>`` once its subscriptions and liveliness token are declared, waits for the
-authority's RunStart, patrols until the run's sim duration, delivers what is still unacknowledged (the
-pure ``agents/core/final_flush.py`` decides when to resend and when to give up), writes
-``robots/<id>.csv`` (its ground truth), ``robots/<id>_poses.csv`` and ``robots/<id>.json``, and exits 0.
+(``python -m trustpatrol.agents`` takes the same options.) The robot knows nothing of its run: it asks the
+authority of its deployment to join (``common/runtime/join.py``, waiting for the authority if it is not up)
+and gets the run id, the scenario, its route and its sequence base (``agents/core/rejoin.py``). Then it
+prints ``ready <id> pid=<pid>`` once its subscriptions and liveliness token are declared, waits for the
+authority's RunStart (or, restarted mid-run, starts at once where the authority last saw it), patrols until
+the run's sim duration, delivers what is still unacknowledged (the pure ``agents/core/final_flush.py``
+decides when to resend and when to give up) and exits 0. With ``--out`` it writes ``robots/<id>.csv`` (its
+ground truth), ``robots/<id>_poses.csv`` and ``robots/<id>.json`` there, on its own host; without, nothing.
 """
 
 from __future__ import annotations
@@ -13,11 +17,15 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+from pathlib import Path
 
 from trustpatrol.agents.core.final_flush import FinalFlush
+from trustpatrol.agents.core.rejoin import take_up
 from trustpatrol.agents.core.robot_core import RobotCore
 from trustpatrol.common.runtime import process, run_files
 from trustpatrol.common.runtime.core_shell import CoreShell
+from trustpatrol.common.runtime.join import join, setup_of
+from trustpatrol.common.runtime.sim_clock import SimClock
 from trustpatrol.common.wire.reliable import RetryPolicy
 
 log = logging.getLogger(__name__)
@@ -27,28 +35,39 @@ async def run_robot(args: argparse.Namespace) -> int:
     """The robot process (see the module docstring); its exit code.
 
     Raises:
-        ValueError: ``--id`` is not in the run's team, or the scenario is invalid.
+        ValueError: the authority refused the id, sent an invalid scenario, or never answered (``--join-timeout``).
     """
-    setup = process.load(args, args.id)
-    if args.id not in setup.world.robots:
-        raise ValueError(f"--id {args.id!r} is not in the team {setup.world.robots}")
-    scenario = setup.scenario
-    core = RobotCore(args.id, setup.world.graph, setup.world.partition, scenario,
-                     retry=RetryPolicy.for_time_scale(scenario.time_scale).lasting(scenario.duration_s))
+    async with process.open_bus(args, args.id) as mbus:
+        welcome = await join(mbus, args.deployment, args.id, timeout=args.join_timeout or None)
+        setup = setup_of(welcome, args.id, Path(args.out) if args.out else None)
+        scenario = setup.scenario
+        core = RobotCore(args.id, setup.world.graph, setup.world.partition, scenario, world=setup.world,
+                         retry=RetryPolicy.for_time_scale(scenario.time_scale).lasting(scenario.duration_s))
+        if welcome.incarnation:
+            print(f"{args.id}: rejoining run {welcome.run_id} (incarnation {welcome.incarnation}, "
+                  f"{len(welcome.nodes)} nodes)", flush=True)
 
-    async def body(shell: CoreShell) -> int:
-        while not shell.stopping:
-            if not await shell.step(until=core.duration if core.started else None):
-                break
-        if not shell.stopping and core.started:
-            await _flush(shell, core)
-        log.info("%s: done, %d visits", args.id, len(core.visit_log))
-        return 0
+        async def body(shell: CoreShell) -> int:
+            if welcome.run_start is not None:  # the run is under way: take it up now
+                start = welcome.run_start
+                shell.clock = SimClock(start.epoch_wall, start.time_scale)
+                await shell.execute(take_up(core, welcome, max(shell.now(), 0.0)))
+            else:
+                take_up(core, welcome, 0.0)
+            while not shell.stopping:
+                if not await shell.step(until=core.duration if core.started else None):
+                    break
+            if not shell.stopping and core.started:
+                await _flush(shell, core)
+            log.info("%s: done, %d visits", args.id, len(core.visit_log))
+            return 0
 
-    def write(shell: CoreShell) -> None:
-        run_files.write_robot(setup.out, core, pid=os.getpid(), bus_counters=shell.counters)
+        def write(shell: CoreShell) -> None:
+            if setup.out is not None:
+                run_files.write_robot(setup.out, core, pid=os.getpid(), bus_counters=shell.counters,
+                                      incarnation=welcome.incarnation)
 
-    return await process.run_core(setup, core, body, write)
+        return await process.run_core(setup, mbus, core, body, write)
 
 
 async def _flush(shell: CoreShell, core: RobotCore) -> None:
@@ -67,14 +86,27 @@ async def _flush(shell: CoreShell, core: RobotCore) -> None:
                     ", ".join(f"{type(a.msg).__name__} {a.msg.seq} to {a.to}" for a in unacked))
 
 
+def parser(prog: str = "trustpatrol robot", *, add_help: bool = True) -> argparse.ArgumentParser:
+    """The robot's command line: the common options, ``--id``, ``--out`` and ``--join-timeout``."""
+    p = process.base_parser(prog, "one trustpatrol robot: joins the run of its deployment's authority",
+                            add_help=add_help)
+    p.add_argument("--id", required=True, help="robot id, r1..rN")
+    p.add_argument("--out", help="folder for the robot's own files (robots/<id>.*); default: none written")
+    p.add_argument("--join-timeout", type=float, default=0.0, metavar="S",
+                   help="wall s to wait for the authority (default 0: for ever)")
+    return p
+
+
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    """The robot's command line: the common options and ``--id``."""
-    parser = process.base_parser("python -m trustpatrol.agents", "one trustpatrol robot")
-    parser.add_argument("--id", required=True, help="robot id, r1..rN")
-    return parser.parse_args(argv)
+    """Parse the robot's command line (``python -m trustpatrol.agents``)."""
+    return parser("python -m trustpatrol.agents").parse_args(argv)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run one robot with parsed ``args``; the process's exit code."""
+    return process.main(args, me=args.id, label=f"robot {args.id}", run=run_robot)
 
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m trustpatrol.agents``: run one robot; the process's exit code."""
-    args = parse_args(argv)
-    return process.main(args, me=args.id, label=f"robot {args.id}", run=run_robot)
+    return run(parse_args(argv))

@@ -1,14 +1,19 @@
 """The trust authority as its own OS process: the pure ``AuthorityCore`` inside a Zenoh shell
 (``common/runtime/process.py``).
 
-    python -m trustpatrol.authority --router tcp/127.0.0.1:7447 --run-id RUN --scenario RUN/scenario.json --out RUN
+    trustpatrol authority --router tcp/base-station:7447 --scenario museum.toml --out runs/today \
+        [--run-id ID] [--strategy NAME] [--deployment NAME] [--tls DIR]
 
-It prints ``ready authority pid=<pid>``, waits until every robot's liveliness token is present, announces
-RunStart (epoch a little in the future, so every robot hears it before sim time 0; the core resends it on
-its timer until every robot acknowledged it), serves trust queries and assist claims, runs the central
-monitor, and after the run's sim duration waits for the robots to deliver their last reports and leave,
-then writes visits.csv, trust.csv, ... and authority.json. The robots' tokens go to the pure
-``authority/core/liveliness.py``, which tells the core which robot died (and which came back).
+(``python -m trustpatrol.authority`` takes the same options.) It writes the effective scenario (``--strategy``
+applied) to ``OUT/scenario.json``, picks a run id unless given, prints ``ready authority pid=<pid>`` and a line
+naming the run, and serves the join ask of its deployment: each robot, started with its id and the router
+only, gets the run id, the scenario, its route and its sequence base from it (``authority/core/joins.py``).
+It waits until every robot's liveliness token is present, announces RunStart (epoch a little in the future,
+so every robot hears it before sim time 0; the core resends it on its timer until every robot acknowledged
+it), serves trust queries and assist claims, runs the central monitor, and after the run's sim duration
+waits for the robots to deliver their last reports and leave, then writes visits.csv, trust.csv, ... and
+authority.json. The robots' tokens go to the pure ``authority/core/liveliness.py``, which tells the core
+which robot died (and which came back, e.g. restarted and joined again).
 """
 
 from __future__ import annotations
@@ -18,12 +23,17 @@ import logging
 import os
 import sys
 import time
+import uuid
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from trustpatrol.authority.core.authority_core import AuthorityCore
 from trustpatrol.authority.core.liveliness import Liveliness
 from trustpatrol.authority.storage import DB_NAME, AuthorityStore, DurableCore, replay
+from trustpatrol.common.model.config import override
+from trustpatrol.common.model.strategy import STRATEGY_NAMES
+from trustpatrol.common.model.world import build_world
 from trustpatrol.common.runtime import process, run_files
 from trustpatrol.common.runtime.core_shell import CoreShell
 from trustpatrol.common.runtime.sim_clock import SimClock
@@ -33,17 +43,40 @@ from trustpatrol.common.wire.reliable import RetryPolicy
 log = logging.getLogger(__name__)
 
 
+def _setup(args: argparse.Namespace) -> process.Setup:
+    """The run: its id (given, the resumed log's, or a new one), the effective scenario (written to OUT), the world.
+
+    Raises:
+        ValueError: an unreadable or invalid scenario, a bad run id, a log that cannot be resumed.
+    """
+    out = Path(args.out)
+    run_id = args.run_id
+    if run_id is None and args.resume:
+        run_id = AuthorityStore.run_id_of(out / DB_NAME)
+    run_id = keys.validate_id(run_id or f"run-{uuid.uuid4().hex[:10]}", "--run-id")
+    scenario = run_files.load_run_scenario(Path(args.scenario))
+    if args.strategy:
+        scenario = override(scenario, {"strategy": args.strategy}, source="--strategy")
+    world = build_world(scenario)
+    run_files.write_run_scenario(out / "scenario.json", scenario)
+    return process.Setup(keys.AUTHORITY_ID, run_id, scenario, world, out)
+
+
 async def run_authority(args: argparse.Namespace) -> int:
     """The authority process (see the module docstring); its exit code.
 
     Raises:
         ValueError: an invalid scenario, or an input log that cannot be resumed (``StorageError``).
     """
-    setup = process.load(args, keys.AUTHORITY_ID)
+    setup = _setup(args)
+    assert setup.out is not None
     scenario = setup.scenario
     core = AuthorityCore(setup.world.graph, setup.world.partition, scenario,
                          retry=RetryPolicy.for_time_scale(scenario.time_scale), world=setup.world)
-    store = AuthorityStore(setup.out / DB_NAME, setup.run, resume=args.resume)
+    joins = core.open_joins(setup.run_id)
+    if scenario.map.kind == "file":  # robots on other hosts get the graph file with their Welcome
+        joins.map_name, joins.map_file = Path(scenario.map.file).name, Path(scenario.map.file).read_bytes()
+    store = AuthorityStore(setup.out / DB_NAME, setup.run_id, resume=args.resume)
     try:
         storage: dict[str, Any] = {"resumed": bool(args.resume)}
         if args.resume:
@@ -58,14 +91,21 @@ async def run_authority(args: argparse.Namespace) -> int:
         def write(shell: CoreShell) -> None:
             storage.update(appended=store.appended, append_s=store.commit_s, journal_mode=store.journal_mode)
             now = min(shell.now(), scenario.duration_s) if shell.clock else 0.0
+            assert setup.out is not None
             run_files.write_authority(setup.out, durable, now, extra={
-                "pid": os.getpid(), "bus": shell.counters, "storage": storage,
-                "wall_clock": {"epoch": shell.clock.epoch_wall if shell.clock else None}})
+                "pid": os.getpid(), "bus": shell.counters, "storage": storage, "run_id": setup.run_id,
+                "joins": dict(joins.incarnations), "wall_clock": {"epoch": shell.clock.epoch_wall if shell.clock else None}})
 
         async def body(shell: CoreShell) -> int:
+            shell.serve(keys.join_all(args.deployment), target="join", asker=keys.joiner)
+            print(f"authority: run {setup.run_id} of deployment {args.deployment!r}, robots "
+                  f"{', '.join(setup.world.robots)}; start each with: trustpatrol robot --id rN --router "
+                  f"{args.router}" + (f" --deployment {args.deployment}" if args.deployment != process.DEFAULT_DEPLOYMENT
+                                      else ""), flush=True)
             return await _run(args, durable, shell, liveliness)
 
-        return await process.run_core(setup, durable, body, write, watcher=liveliness)
+        async with process.open_bus(args, keys.AUTHORITY_ID) as mbus:
+            return await process.run_core(setup, mbus, durable, body, write, watcher=liveliness)
     finally:
         store.close()
 
@@ -111,20 +151,35 @@ async def _wait_until(shell: CoreShell, predicate: Callable[[], bool], timeout: 
     return True
 
 
-def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+def parser(prog: str = "trustpatrol authority", *, add_help: bool = True) -> argparse.ArgumentParser:
     """The authority's command line: the common options and its own."""
-    parser = process.base_parser("python -m trustpatrol.authority", "the trustpatrol trust authority")
-    parser.add_argument("--start-timeout", type=float, default=60.0, help="wall s to wait for every robot")
-    parser.add_argument("--drain-timeout", type=float, default=10.0, help="wall s to wait for robots to leave")
-    parser.add_argument("--lead", type=float, default=0.3, help="wall s between RunStart and sim time 0")
-    parser.add_argument("--resume", action="store_true",
-                        help=f"restart after a crash: replay OUT/{DB_NAME} and continue the announced run")
-    parser.add_argument("--resume-grace", type=float, default=3.0,
-                        help="wall s a resumed authority, or one whose router came back, waits for a robot's "
-                             "token before counting it lost")
-    return parser.parse_args(argv)
+    p = process.base_parser(prog, "the trustpatrol trust authority: serves one run to the robots that join it",
+                            add_help=add_help)
+    p.add_argument("--scenario", required=True, help="the scenario: a TOML file or a run's scenario.json")
+    p.add_argument("--out", required=True, help="the run folder the authority writes its files into")
+    p.add_argument("--run-id", help="run id (namespaces every key; default: a new one, or the resumed log's)")
+    p.add_argument("--strategy", choices=STRATEGY_NAMES, help="overrides the scenario's strategy")
+    p.add_argument("--start-timeout", type=float, default=60.0, help="wall s to wait for every robot")
+    p.add_argument("--drain-timeout", type=float, default=10.0, help="wall s to wait for robots to leave")
+    p.add_argument("--lead", type=float, default=0.3, help="wall s between RunStart and sim time 0")
+    p.add_argument("--resume", action="store_true",
+                   help=f"restart after a crash: replay OUT/{DB_NAME} and continue the announced run")
+    p.add_argument("--resume-grace", type=float, default=3.0,
+                   help="wall s a resumed authority, or one whose router came back, waits for a robot's "
+                        "token before counting it lost")
+    return p
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """Parse the authority's command line (``python -m trustpatrol.authority``)."""
+    return parser("python -m trustpatrol.authority").parse_args(argv)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the trust authority with parsed ``args``; the process's exit code."""
+    return process.main(args, me=keys.AUTHORITY_ID, label="authority", run=run_authority)
 
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m trustpatrol.authority``: run the trust authority; the process's exit code."""
-    return process.main(parse_args(argv), me=keys.AUTHORITY_ID, label="authority", run=run_authority)
+    return run(parse_args(argv))

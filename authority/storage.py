@@ -23,6 +23,7 @@ survive that too, at one fsync per input.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import sqlite3
@@ -97,6 +98,24 @@ class AuthorityStore:
             self._db.execute("INSERT INTO meta VALUES ('run_id', ?)", (run_id,))
         self.appended = 0
         self.commit_s = 0.0
+
+    @staticmethod
+    def run_id_of(path: Path) -> str:
+        """The run id of the log at ``path`` (what ``--resume`` without ``--run-id`` resumes).
+
+        Raises:
+            StorageError: no log there, or one without a run id.
+        """
+        if not Path(path).exists():
+            raise StorageError(f"{path}: --resume: no authority log to resume")
+        with contextlib.closing(sqlite3.connect(f"file:{path}?mode=ro", uri=True)) as db:
+            try:
+                row = db.execute("SELECT value FROM meta WHERE key = 'run_id'").fetchone()
+            except sqlite3.DatabaseError as err:
+                raise StorageError(f"{path}: --resume: not an authority log ({err})") from None
+        if not row:
+            raise StorageError(f"{path}: --resume: the log holds no run id")
+        return str(row[0])
 
     def meta(self, key: str) -> str | None:
         row = self._db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()

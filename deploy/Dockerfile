@@ -10,4 +10,4 @@ COPY common ./common
 COPY deploy ./deploy
 COPY experiments ./experiments
 RUN pip install --no-cache-dir .
-ENTRYPOINT ["python", "-m"]
+ENTRYPOINT ["trustpatrol"]

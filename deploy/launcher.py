@@ -1,6 +1,9 @@
 """The launcher: router, authority and one OS process per robot, docker-compose style on one machine.
 
-It starts the router (unless an endpoint is given), the authority and the robots, waits for each to print
+It is a thin user of the per-host commands (``trustpatrol authority``, ``trustpatrol robot``: the same
+options as ``python -m trustpatrol.authority`` / ``trustpatrol.agents``, which it runs), with the run id as
+the deployment's name, so runs sharing a router never join each other's authority. It starts the router
+(unless an endpoint is given), the authority and the robots, waits for each to print
 its ready line, lets the run play out (the processes end themselves after the sim duration), stops
 whatever is left (SIGINT, then SIGTERM, then SIGKILL), and merges the per-process files into
 ``summary.json``; a run that did not keep its time scale (``faithful: false``, see ``deploy/summary.py``)
@@ -59,16 +62,28 @@ class Child:
     ready_line: str = ""
     tail: deque[str] = field(default_factory=lambda: deque(maxlen=TAIL_LINES))
     reader: asyncio.Task[None] | None = None
+    _awaited: list[tuple[str, asyncio.Event]] = field(default_factory=list)
 
     @property
     def pid(self) -> int:
         return self.proc.pid
+
+    def seen(self, prefix: str) -> asyncio.Event:
+        """An event set once the child prints (or, among its last lines, printed) a line starting with ``prefix``."""
+        event = asyncio.Event()
+        if any(line.startswith(prefix) for line in self.tail):
+            event.set()
+        self._awaited.append((prefix, event))
+        return event
 
     async def read_output(self) -> None:
         assert self.proc.stdout is not None
         async for raw in self.proc.stdout:
             line = raw.decode(errors="replace").rstrip("\n")
             self.tail.append(line)
+            for prefix, event in self._awaited:
+                if line.startswith(prefix):
+                    event.set()
             if not self.ready.is_set() and (line.startswith("ready ") or line.startswith("router ready ")):
                 self.ready_line = line
                 self.ready.set()
@@ -157,6 +172,16 @@ class Launch:
     dashboard: int | None = None
     _security: Any = field(default=None, init=False, repr=False)  # deploy.security.SecurityFiles of a secure run
 
+    def authority_args(self, endpoint: str, *extra: str) -> list[str]:
+        """The ``trustpatrol authority`` options of this run (``extra``: e.g. ``--resume``)."""
+        return ["--router", endpoint, "--scenario", str(self.out / "scenario.json"), "--out", str(self.out),
+                "--run-id", self.run_id, "--deployment", self.run_id, *extra]
+
+    def robot_args(self, rid: str, endpoint: str) -> list[str]:
+        """The ``trustpatrol robot`` options of robot ``rid`` in this run."""
+        return ["--id", rid, "--router", endpoint, "--deployment", self.run_id, "--out", str(self.out),
+                "--join-timeout", f"{READY_TIMEOUT_S:g}"]
+
     def _python(self, module: str, *args: str) -> list[str]:
         return [sys.executable, "-m", module, *args]
 
@@ -186,20 +211,19 @@ class Launch:
                                      observers=[DASHBOARD_ID] if self.dashboard is not None else [])
         try:
             endpoint = self.router or await self._start_router()
-            common = ["--router", endpoint, "--run-id", self.run_id, "--scenario", str(scenario_path),
-                      "--out", str(self.out)]
             if self.dashboard is not None:  # attached before the run starts, so it sees the RunStart
                 view = await self._spawn(DASHBOARD_ID, "trustpatrol.deploy.dashboard", str(self.out), "--router",
                                          endpoint, "--run-id", self.run_id, "--port", str(self.dashboard))
                 self.children[DASHBOARD_ID] = view
                 await wait_ready([view], READY_TIMEOUT_S)
                 print(f"dashboard: {view.ready_line.split()[-1]} (live while the run lasts)", flush=True)
-            authority = await self._spawn("authority", "trustpatrol.authority", *common)
+            # the per-host commands (trustpatrol authority / robot), one deployment per run: the run id
+            authority = await self._spawn("authority", "trustpatrol.authority", *self.authority_args(endpoint))
             self.children["authority"] = authority
             await wait_ready([authority], READY_TIMEOUT_S)
             robots = robot_ids(self.scenario.robots.count)
             for rid in robots:
-                self.children[rid] = await self._spawn(rid, "trustpatrol.agents", "--id", rid, *common)
+                self.children[rid] = await self._spawn(rid, "trustpatrol.agents", *self.robot_args(rid, endpoint))
             await wait_ready([self.children[r] for r in robots], READY_TIMEOUT_S)
             await self._watch(authority, robots)
         finally:

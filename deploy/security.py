@@ -21,6 +21,8 @@ the channel table (``common/wire/channels.py``) through ``common/wire/keys.py``,
   hear (without a policy, what any strategy would);
 - query only the authority's queryables its role may ask (:func:`~trustpatrol.common.wire.keys.asks`);
   the authority alone declares and replies on them (:func:`~trustpatrol.common.wire.keys.served`);
+- a robot may ask only its own join key (``keys.join(deployment, <id>)``), the authority alone serves them
+  (``keys.join_all``); the deployment is the run id unless named;
 - declare only its own liveliness token ``alive/<id>``; follow ``alive/*`` only if its role follows
   liveliness (the authority);
 - what the router *sends* to a logged-in client inside the run (``egress``) is allowed: a client only
@@ -69,15 +71,17 @@ def _rule(rid: str, messages: list[str], flows: list[str], key_exprs: list[str])
     return {"id": rid, "messages": messages, "flows": flows, "permission": "allow", "key_exprs": key_exprs}
 
 
-def _grants(run: str, user: str, policy: StrategyPolicy | None) -> dict[str, tuple[list[str], list[str]]]:
+def _grants(run: str, user: str, policy: StrategyPolicy | None,
+            deployment: str) -> dict[str, tuple[list[str], list[str]]]:
     """Rule suffix -> (messages, key expressions) of one process, each rule only if it grants something."""
     hearing = [policy] if policy is not None else list(POLICIES.values())
     subscribe = list(dict.fromkeys(k for p in hearing for k in keys.subscriptions(run, user, p)))
     grants = {
         "put": (INGRESS_PUT, keys.publications(run, user)),
         "subscribe": (["declare_subscriber"], subscribe),
-        "query": (["query"], keys.asks(run, user)),
-        "serve": (["declare_queryable", "reply"], keys.served(run, user)),
+        "query": (["query"], keys.asks(run, user) + ([keys.join(deployment, user)] if keys.asks(run, user) else [])),
+        "serve": (["declare_queryable", "reply"],
+                  keys.served(run, user) + ([keys.join_all(deployment)] if keys.served(run, user) else [])),
         "token": (["liveliness_token"], keys.tokens(run, user)),
         "liveliness": (["declare_liveliness_subscriber", "liveliness_query"], keys.followed(run, user)),
     }
@@ -85,7 +89,8 @@ def _grants(run: str, user: str, policy: StrategyPolicy | None) -> dict[str, tup
 
 
 def access_control(run: str, robots: Iterable[str], extra_robot_users: Iterable[str] = (),
-                   policy: StrategyPolicy | None = None, observers: Iterable[str] = ()) -> dict[str, Any]:
+                   policy: StrategyPolicy | None = None, observers: Iterable[str] = (),
+                   deployment: str | None = None) -> dict[str, Any]:
     """The router's ``access_control`` section for one run (see the module docstring).
 
     Args:
@@ -97,13 +102,15 @@ def access_control(run: str, robots: Iterable[str], extra_robot_users: Iterable[
             strategy would.
         observers: read-only logins (the live dashboard): they may subscribe to every key of the run and
             follow the liveliness tokens, and nothing else (no put, query, queryable or token).
+        deployment: the deployment whose join keys the robots ask (default: the run id, as the launcher names it).
     """
-    rules = [_rule("egress_run", ALL_MESSAGES, ["egress"], [keys.run_all(run)])]
+    deployment = deployment or run
+    rules = [_rule("egress_run", ALL_MESSAGES, ["egress"], [keys.run_all(run), keys.join_all(deployment)])]
     subjects, policies = [], []
     for user in [keys.AUTHORITY_ID, *robots, *extra_robot_users]:
         keys.validate_id(user, "user")
         own = []
-        for name, (messages, key_exprs) in _grants(run, user, policy).items():
+        for name, (messages, key_exprs) in _grants(run, user, policy, deployment).items():
             own.append(f"{user}_{name}")
             rules.append(_rule(own[-1], messages, ["ingress"], key_exprs))
         subjects.append({"id": f"s_{user}", "usernames": [user]})

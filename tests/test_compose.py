@@ -9,8 +9,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from trustpatrol.agents.process import parse_args as robot_args
-from trustpatrol.authority.process import parse_args as authority_args
+from trustpatrol.cli import build_parser
 
 REPO = Path(__file__).resolve().parents[1]
 COMPOSE = REPO / "deploy" / "compose.yaml"
@@ -28,15 +27,18 @@ def test_compose_has_router_authority_and_eight_robots() -> None:
 
 def test_every_command_is_accepted_by_its_process() -> None:
     services = _services()
-    args = authority_args(services["authority"]["command"][1:])
+    command = services["authority"]["command"]
+    assert command[0] == "authority"
+    args = build_parser().parse_args(command)
     assert args.router == "tcp/router:7447"
+    scenario = Path(args.scenario.replace("/app/", str(REPO) + "/"))
+    assert scenario.exists(), scenario
     for i in range(1, 9):
         command = services[f"r{i}"]["command"]
-        assert command[0] == "trustpatrol.agents"
-        parsed = robot_args(command[1:])
-        assert parsed.id == f"r{i}" and parsed.run_id == args.run_id
-        scenario = Path(parsed.scenario.replace("/app/", str(REPO) + "/"))
-        assert scenario.exists(), scenario
+        assert command[0] == "robot"
+        parsed = build_parser().parse_args(command)
+        assert parsed.id == f"r{i}" and parsed.deployment == args.deployment and parsed.router == args.router
+        assert not hasattr(parsed, "scenario")  # a robot gets its scenario from the authority
 
 
 def _compose_command() -> list[str] | None:

@@ -32,7 +32,7 @@ def test_keys_are_built_under_the_sender_prefix() -> None:
 def test_key_kinds_are_the_channel_tables_names() -> None:
     assert keys.BROADCAST_KINDS == {n for n, c in channels.CHANNELS.items() if not c.directed}
     assert keys.DIRECT_KINDS == {n for n, c in channels.CHANNELS.items() if c.directed}
-    assert keys.QUERY_KINDS == set(channels.ASKS)
+    assert keys.QUERY_KINDS == {n for n, a in channels.ASKS.items() if a.scope == "run"}
     assert not {"heartbeat", "ready"} & (keys.BROADCAST_KINDS | keys.DIRECT_KINDS)  # retired: nothing sends them
 
 

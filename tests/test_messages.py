@@ -28,6 +28,8 @@ SPEC_TAGS = {
     "trust_report": m.TrustReport,
     "run_start": m.RunStart,
     "pose": m.Pose,
+    "join": m.JoinRequest,
+    "welcome": m.Welcome,
 }
 
 H = {"sender": "r1", "seq": 7, "t": 12.5}  # a valid header
@@ -61,6 +63,12 @@ SAMPLES: list[m.Message] = [
                   running_max_s=180.5),
     m.RunStart(**H, run_id="run-20240101.1", epoch_wall=1.7e9, time_scale=60.0, duration_s=1800.0, strategy="central"),
     m.Pose(**H, x=-1.5, y=20.25, theta=-3.1),
+    m.JoinRequest(**H, host="robot-3.lan"),
+    m.Welcome(**H, run_id="run-1", incarnation=0, first_seq=0, scenario=b"{}"),
+    m.Welcome(**H, run_id="run-1", incarnation=2, first_seq=2 * m.SEQ_STRIDE, scenario=b'{"seed": 1}', nodes=[8, 9],
+              at_node=9, run_start=m.RunStart(**H, run_id="run-1", epoch_wall=1.7e9, time_scale=60.0,
+                                              duration_s=1800.0, strategy="central"),
+              map_name="grid.graph", map_file=b"3\n"),
 ]
 
 

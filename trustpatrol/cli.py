@@ -143,6 +143,10 @@ def build_parser() -> argparse.ArgumentParser:
     from trustpatrol.experiments.cli import add_commands  # experiment, plot
 
     add_commands(sub)
+
+    from trustpatrol.cli_hosts import add_commands as add_host_commands  # authority, robot (one host each)
+
+    add_host_commands(sub)
     return parser
 
 

@@ -39,6 +39,7 @@ from trustpatrol.authority.core.central_step import Decision, PeriodTicks, centr
 from trustpatrol.authority.core.events import AuthorityError, RobotBack, RobotLost
 from trustpatrol.authority.core.failover import FailoverPlan
 from trustpatrol.authority.core.intake import TrustIntake
+from trustpatrol.authority.core.joins import Joins
 from trustpatrol.authority.core.records import RunRecords, SummaryState, TeamRow, build_summary, counter_section
 from trustpatrol.authority.core.robot_loss import RobotFailures
 from trustpatrol.authority.core.tasks import TaskBoard
@@ -50,8 +51,8 @@ from trustpatrol.common.model.trust_ledger import TrustLedger
 from trustpatrol.common.model.world import World
 from trustpatrol.common.wire.contract import Action, Stamper
 from trustpatrol.common.wire.messages import (
-    Ack, AssistClaim, AssistingNeighbour, ReassignTask, ReturnAllTasks, RunStart, TrustObservation, TrustQuery,
-    VisitReport,
+    Ack, AssistClaim, AssistingNeighbour, JoinRequest, ReassignTask, ReturnAllTasks, RunStart, TrustObservation,
+    TrustQuery, VisitReport,
 )
 from trustpatrol.common.wire.reliable import Deduplicator, ReliableSender, RetryPolicy
 
@@ -152,6 +153,7 @@ class AuthorityCore:
         self.reporter = TrustReporter(self.robots, self.records, self.stamper)  # the dashboard's trust_report
         self.failed: dict[str, float] = self.failures.failed
         self.failovers: list[FailoverPlan] = self.failures.failovers
+        self.joins: Joins | None = None  # the join ask, once the run id is known (open_joins)
 
     # ------------------------------------------------------------------------------ state
     @property
@@ -204,6 +206,12 @@ class AuthorityCore:
         """Robots that have not acknowledged RunStart yet."""
         return self.announcer.awaiting()
 
+    def open_joins(self, run_id: str) -> Joins:
+        """Answer the join ask of robot processes for run ``run_id`` from now on (``joins.py``)."""
+        self.joins = Joins(run_id, self.scenario, team=self._team, owners=self.tasks.table, records=self.records,
+                           announcer=self.announcer, stamper=self.stamper, counters=self.counters)
+        return self.joins
+
     # ------------------------------------------------------------------------------ inputs
     def on_message(self, msg: Any, now: float) -> list[Action]:
         match msg:
@@ -232,8 +240,11 @@ class AuthorityCore:
         return []
 
     def on_ask(self, target: str, msg: Any, now: float) -> tuple[Any | None, list[Action]]:
-        """Answer a request: ``"trust"`` + TrustQuery -> TrustAnswer, ``"assist"`` + AssistClaim -> AssistGrant."""
+        """Answer a request: ``"trust"`` + TrustQuery -> TrustAnswer, ``"assist"`` + AssistClaim -> AssistGrant,
+        ``"join"`` + JoinRequest -> Welcome (after :meth:`open_joins`)."""
         match target, msg:
+            case "join", JoinRequest() if self.joins is not None:
+                return self.joins.answer(msg, now), []
             case "trust", TrustQuery():
                 return trust_answer(msg, now, robots=self.robots, ledger=self.ledger, owners=self.tasks.table,
                                     stamper=self.stamper, rejected=self.rejected), []

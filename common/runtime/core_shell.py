@@ -29,7 +29,7 @@ from typing import Any, Protocol
 
 from trustpatrol.common.runtime.bus import LivelinessEvent, Sample, Subscription
 from trustpatrol.common.runtime.inbox import Inbox
-from trustpatrol.common.runtime.message_bus import MessageBus
+from trustpatrol.common.runtime.message_bus import SENDER_MISMATCH, MessageBus
 from trustpatrol.common.runtime.sim_clock import SimClock
 from trustpatrol.common.runtime.timing import Timing
 from trustpatrol.common.wire import keys
@@ -120,15 +120,26 @@ class CoreShell:
         """A core input from the process itself, handled in inbox order (never dropped)."""
         self.inbox.push(item, bounded=False)
 
-    def serve(self, key_expr: str) -> None:
-        """Answer the asks on the queryable ``key_expr`` with ``core.on_ask`` (run on the loop, not queued)."""
-        target = keys.parse(key_expr).kind
+    def serve(self, key_expr: str, *, target: str | None = None,
+              asker: Callable[[str], str] | None = None) -> None:
+        """Answer the asks on the queryable ``key_expr`` with ``core.on_ask`` (run on the loop, not queued).
+
+        Args:
+            key_expr: the queryable's key expression (a run's ``authority/<target>`` key by default).
+            target: the ask's name (default: the kind ``key_expr`` parses to).
+            asker: gives the asker a concrete key names (the join keys name their robot); a request whose
+                sender differs is counted as malformed and not answered.
+        """
+        target = target or keys.parse(key_expr).kind
 
         async def handler(key: str, payload: bytes) -> bytes | None:
             try:
                 msg = decode(payload)
             except MessageDecodeError as err:
                 self.mbus.reject(err.reason, key, str(err))
+                return None
+            if asker is not None and asker(key) != msg.sender:
+                self.mbus.reject(SENDER_MISMATCH, key, f"{msg.sender!r} asked on another's key")
                 return None
             self._arrived(msg)
             answer, actions = self.core.on_ask(target, msg, max(self.now(), 0.0))

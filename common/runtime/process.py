@@ -3,15 +3,17 @@
 
 What every process does, in this order:
 
-1. parse ``--router``, ``--run-id``, ``--scenario``, ``--out``, ``-v`` (:func:`base_parser`; the process adds
-   its own options) and log to stderr, each line tagged with the process's id (:func:`main`);
-2. load the run's ``scenario.json`` and build its world (:func:`load`);
-3. open the MessageBus with the process's loss model, subscribe to what the channel table says it hears
+1. parse ``--router``, ``--deployment``, ``--tls``, ``-v`` (:func:`base_parser`; the process adds its own
+   options) and log to stderr, each line tagged with the process's id (:func:`main`);
+2. open its MessageBus to the router (:func:`open_bus`; ``--tls DIR`` goes through :data:`tls_config`);
+3. know its run: the authority reads its scenario file, a robot asks the authority to join (``join.py``);
+   either way it ends with a :class:`Setup` (scenario, world, run id, run folder);
+4. give the bus the process's loss model, subscribe to what the channel table says it hears
    (``keys.subscriptions``), serve its queryables (``keys.served``), follow the liveliness tokens it
    follows (``keys.followed``, fed to its watcher) and declare its own token (``keys.tokens``);
-4. install the stop signals and print the ready line ``ready <id> pid=<pid>`` (the launcher and the tests
+5. install the stop signals and print the ready line ``ready <id> pid=<pid>`` (the launcher and the tests
    wait for it);
-5. run the process's own body, and in ``finally`` write its files (whatever happened); the shell's bus
+6. run the process's own body, and in ``finally`` write its files (whatever happened); the shell's bus
    counters carry its lateness telemetry (``timing``, judged against the scenario's bounds: ``timing.py``);
 
 and a ``ValueError`` (a bad scenario, an id not in the team, ...) ends it with one line
@@ -25,77 +27,98 @@ import asyncio
 import logging
 import os
 import sys
-from collections.abc import Awaitable, Callable, Coroutine
+from collections.abc import AsyncIterator, Awaitable, Callable, Coroutine
+from contextlib import asynccontextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import zenoh
+
 from trustpatrol.common.model.config import Scenario
-from trustpatrol.common.model.world import World, build_world
+from trustpatrol.common.model.world import World
+from trustpatrol.common.runtime.bus import zenoh_config
 from trustpatrol.common.runtime.core_shell import CoreShell, Watcher, install_stop_signals
 from trustpatrol.common.runtime.message_bus import MessageBus
-from trustpatrol.common.runtime.run_files import load_run_scenario
 from trustpatrol.common.runtime.timing import Bounds, Timing
 from trustpatrol.common.wire import keys
 from trustpatrol.common.wire.loss import LossModel
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Setup", "base_parser", "load", "main", "run_core"]
+__all__ = ["DEFAULT_DEPLOYMENT", "Setup", "base_parser", "main", "open_bus", "run_core", "tls_config"]
+
+#: The deployment a robot joins and an authority serves when ``--deployment`` is not given.
+DEFAULT_DEPLOYMENT = "default"
+
+#: ``(tls_dir, router_endpoint, participant) -> zenoh.Config``: the client configuration of ``--tls DIR``
+#: (mutual TLS with the deployment's certificates). Set by the layer that knows the certificate files'
+#: layout; while it is None, ``--tls`` is refused with one line.
+tls_config: Callable[[str, str, str], zenoh.Config] | None = None
 
 
-def base_parser(prog: str, description: str) -> argparse.ArgumentParser:
-    """A parser with the options every process takes; the process adds its own."""
-    parser = argparse.ArgumentParser(prog=prog, description=description)
+def base_parser(prog: str, description: str, *, add_help: bool = True) -> argparse.ArgumentParser:
+    """A parser with the options every process takes; the process adds its own (``add_help=False``: a parent
+    parser of a ``trustpatrol`` sub-command)."""
+    parser = argparse.ArgumentParser(prog=prog, description=description, add_help=add_help)
     parser.add_argument("--router", required=True, help="Zenoh endpoint of the router, e.g. tcp/127.0.0.1:7447")
-    parser.add_argument("--run-id", required=True, help="run id (namespaces every key)")
-    parser.add_argument("--scenario", required=True, help="the run's scenario.json (written by the launcher)")
-    parser.add_argument("--out", required=True, help="the run folder the process writes its files into")
+    parser.add_argument("--deployment", default=DEFAULT_DEPLOYMENT,
+                        help=f"the deployment's name: robots join the authority serving the same one (default "
+                             f"{DEFAULT_DEPLOYMENT!r}; one router may carry several)")
+    parser.add_argument("--tls", metavar="DIR", help="mutual TLS with the certificates in DIR "
+                        "(written by 'trustpatrol secure init')")
     parser.add_argument("-v", "--verbose", action="store_true", help="log at debug level")
     return parser
 
 
 @dataclass(frozen=True)
 class Setup:
-    """What a process knows before it connects: its arguments, its id, the run's scenario and world."""
+    """What a process knows once it knows its run: its id, the run's id, scenario and world, its folder."""
 
-    args: argparse.Namespace
     me: str
+    run_id: str
     scenario: Scenario
     world: World
+    out: Path | None  # None: the process writes no files (a robot started without --out)
 
     @property
     def run(self) -> str:
-        return self.args.run_id
-
-    @property
-    def out(self) -> Path:
-        return Path(self.args.out)
+        return self.run_id
 
 
-def load(args: argparse.Namespace, me: str) -> Setup:
-    """Read the run's scenario and build its world for participant ``me``.
+@asynccontextmanager
+async def open_bus(args: argparse.Namespace, me: str) -> AsyncIterator[MessageBus]:
+    """``async with open_bus(args, me) as mbus``: the process's MessageBus to ``--router`` (``--tls``: mutual TLS).
 
     Raises:
-        ValueError: an unreadable or invalid scenario (``ConfigError``), a bad id.
+        ValueError: a bad id, or ``--tls`` while no TLS configuration is available.
     """
     keys.validate_id(me, "participant id")
-    scenario = load_run_scenario(Path(args.scenario))
-    return Setup(args, me, scenario, build_world(scenario))
+    if args.tls:
+        if tls_config is None:
+            raise ValueError("--tls: mutual TLS is not available in this installation (no certificate layout "
+                             "registered)")
+        config = tls_config(args.tls, args.router, me)
+    else:
+        config = zenoh_config(connect=[args.router])
+    async with MessageBus.open(name=me, config=config) as mbus:
+        yield mbus
 
 
 async def run_core(
     setup: Setup,
+    mbus: MessageBus,
     core: Any,
     body: Callable[[CoreShell], Awaitable[int]],
     write: Callable[[CoreShell], None],
     *,
     watcher: Watcher | None = None,
 ) -> int:
-    """Connect ``core`` (steps 3-5 of the module docstring) and return ``body``'s exit code.
+    """Connect ``core`` (steps 4-6 of the module docstring) and return ``body``'s exit code.
 
     Args:
-        setup: from :func:`load`.
+        setup: the process's run.
+        mbus: the process's bus (:func:`open_bus`).
         core: the process's protocol core.
         body: the process's run, given the ready shell.
         write: writes the process's files; called in ``finally``, before the shell closes.
@@ -108,28 +131,26 @@ async def run_core(
     followed = keys.followed(run, me)
     if followed and watcher is None:
         raise ValueError(f"{me} follows liveliness tokens ({', '.join(followed)}) but has no watcher")
-    async with MessageBus.open(connect=[setup.args.router], name=me,
-                               loss=LossModel.for_process(setup.scenario, me)) as mbus:
-        shell = CoreShell(core, mbus, run, timing=Timing(Bounds.for_scenario(setup.scenario)))
+    mbus.loss = LossModel.for_process(setup.scenario, me)
+    shell = CoreShell(core, mbus, run, timing=Timing(Bounds.for_scenario(setup.scenario)))
+    try:
+        for key in keys.subscriptions(run, me, setup.scenario.policy):
+            shell.listen(key)
+        for key in keys.served(run, me):
+            shell.serve(key)
+        for key in followed:
+            assert watcher is not None
+            shell.follow(key, watcher)
+        for key in keys.tokens(run, me):
+            mbus.bus.declare_token(key)
+        install_stop_signals(shell, me)
+        print(f"ready {me} pid={os.getpid()}", flush=True)
         try:
-            for key in keys.subscriptions(run, me, setup.scenario.policy):
-                shell.listen(key)
-            for key in keys.served(run, me):
-                shell.serve(key)
-            for key in followed:
-                assert watcher is not None
-                shell.follow(key, watcher)
-            for key in keys.tokens(run, me):
-                mbus.bus.declare_token(key)
-            install_stop_signals(shell, me)
-            print(f"ready {me} pid={os.getpid()}", flush=True)
-            try:
-                return await body(shell)
-            finally:
-                write(shell)
+            return await body(shell)
         finally:
-            await shell.aclose()
-
+            write(shell)
+    finally:
+        await shell.aclose()
 
 def main(args: argparse.Namespace, *, me: str, label: str,
          run: Callable[[argparse.Namespace], Coroutine[Any, Any, int]]) -> int:
@@ -138,7 +159,7 @@ def main(args: argparse.Namespace, *, me: str, label: str,
     A ``ValueError`` becomes ``<label>: error: <message>`` on stderr and exit code 2.
     """
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
-                        format=f"%(levelname)s {me} %(name)s: %(message)s")
+                        format=f"%(levelname)s {me} %(name)s: %(message)s", force=True)
     try:
         return asyncio.run(run(args))
     except ValueError as err:

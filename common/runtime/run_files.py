@@ -58,14 +58,19 @@ def write_authority(out: Path, core: Any, now: float, extra: dict[str, Any] | No
     return summary
 
 
-def write_robot(out: Path, core: Any, *, pid: int, bus_counters: dict[str, Any]) -> dict[str, Any]:
-    """One robot's ground-truth visit log, trajectory and counters; returns its record (``robots/<id>.json``)."""
+def write_robot(out: Path, core: Any, *, pid: int, bus_counters: dict[str, Any],
+                incarnation: int = 0) -> dict[str, Any]:
+    """One robot's ground-truth visit log, trajectory and counters; returns its record (``robots/<id>.json``).
+
+    ``incarnation``: how often the robot had joined the run before this process (0: its first start);
+    a restarted robot's files hold this process's visits only.
+    """
     rid = core.node_id
     write_csv(out / "robots" / f"{rid}.csv",
                [["t", "robot", "node"]] + [[repr(t), rid, node] for t, node in core.visit_log])
     write_csv(out / "robots" / f"{rid}_poses.csv",
                [["t", "x", "y", "theta"]] + [[f"{v:.4f}" for v in row] for row in core.trajectory])
     record = {"robot": rid, "pid": pid, "nodes": list(core.nodes), "visits": len(core.visit_log),
-              "counters": core.counters, "bus": bus_counters}
+              "counters": core.counters, "bus": bus_counters, "incarnation": incarnation}
     write_json(out / "robots" / f"{rid}.json", record)
     return record

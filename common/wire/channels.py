@@ -28,7 +28,7 @@ from typing import Literal
 from trustpatrol.common.model.strategy import StrategyPolicy
 from trustpatrol.common.wire.messages import (
     Ack, AssistClaim, AssistGrant, Assignment, AssistingNeighbour, Message, Pose, ReassignTask, ReturnAllTasks,
-    RunStart, TrustAnswer, TrustObservation, TrustQuery, TrustReport, VisitReport,
+    JoinRequest, RunStart, TrustAnswer, TrustObservation, TrustQuery, TrustReport, VisitReport, Welcome,
 )
 
 Role = Literal["authority", "robot"]
@@ -69,13 +69,18 @@ class Channel:
 
 @dataclass(frozen=True, slots=True)
 class AskTarget:
-    """A request/response served by the authority (a Zenoh queryable at ``authority/<name>``)."""
+    """A request/response served by the authority.
+
+    A ``run`` ask is a Zenoh queryable at ``<run>/authority/<name>``; a ``deployment`` ask one at
+    ``@join/<deployment>/<asker>`` (keys.py): asked before the asker knows the run.
+    """
 
     name: str
     request: type[Message]
     answer: type[Message]
     askers: frozenset[Role]
     summary: str
+    scope: Literal["run", "deployment"] = "run"
 
 
 @dataclass(frozen=True, slots=True)
@@ -121,7 +126,12 @@ CHANNELS: dict[str, Channel] = {c.name: c for c in (
 ASKS: dict[str, AskTarget] = {a.name: a for a in (
     AskTarget("trust", TrustQuery, TrustAnswer, _ROBOT, summary="a local monitor asks for its neighbours' trust"),
     AskTarget("assist", AssistClaim, AssistGrant, _ROBOT, summary="a robot claims the right to assist"),
+    AskTarget("join", JoinRequest, Welcome, _ROBOT, scope="deployment",
+              summary="a robot process starting (or restarting) gets its run, scenario, route and sequence base"),
 )}
+
+#: The asks under a run's prefix (the cores' ``Ask`` targets); the others are asked by the processes themselves.
+RUN_ASKS = tuple(name for name, a in ASKS.items() if a.scope == "run")
 
 LIVELINESS = Liveliness(declarers=_ANY, followers=_AUTHORITY,
                         summary="each process is alive while its token is; the authority follows them all")
@@ -189,6 +199,7 @@ def markdown_table() -> str:
                      f"{', '.join(sorted(chan.publishers))} | {', '.join(chan.audience) or 'nobody'} | "
                      f"{', '.join(sorted(chan.addressed_to)) or '-'} | {reliable} | {chan.summary} |")
     for ask in ASKS.values():
+        to = "authority" if ask.scope == "run" else "authority (a deployment's key, outside the runs)"
         lines.append(f"| ask {ask.name} | {ask.request.__name__} -> {ask.answer.__name__} | "
-                     f"{', '.join(sorted(ask.askers))} | authority | authority | answered | {ask.summary} |")
+                     f"{', '.join(sorted(ask.askers))} | authority | {to} | answered | {ask.summary} |")
     return "\n".join(lines) + "\n"

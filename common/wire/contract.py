@@ -47,13 +47,13 @@ class Send:
 
 @dataclass(frozen=True, slots=True)
 class Ask:
-    """Ask the authority's ``target`` queryable; the answer is fed back with ``on_message``."""
+    """Ask the authority's ``target`` queryable (a run-scoped ask); the answer is fed back with ``on_message``."""
 
     target: str
     msg: Any
 
     def __post_init__(self) -> None:
-        if self.target not in channels.ASKS:
+        if self.target not in channels.RUN_ASKS:
             raise ValueError(f"unknown ask target {self.target!r}")
 
 

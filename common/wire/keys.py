@@ -6,7 +6,11 @@ The scheme, under ``trustpatrol/@v1/<run_id>``:
   and ``assignment`` live under ``from/authority/``);
 - ``from/<sender>/to/<receiver>/<kind>``: directed messages, kind in :data:`DIRECT_KINDS`;
 - ``authority/<kind>``: the authority's queryables, kind in :data:`QUERY_KINDS`;
-- ``alive/<sender>``: liveliness tokens.
+- ``alive/<sender>``: liveliness tokens;
+
+and, outside every run, ``trustpatrol/@v1/@join/<deployment>/<robot>``: the authority's ``join`` queryable
+(:func:`join`), which a robot asks before it knows its run. ``@join`` is verbatim too: no run pattern
+matches it, and a run id (never starting with ``@``) cannot collide with it.
 
 The kinds are the channel table's names (``channels.py``); so are the keys each participant may put on,
 subscribe to, query, serve and declare (:func:`publications`, :func:`subscriptions`, :func:`asks`,
@@ -39,8 +43,10 @@ AUTHORITY_ID = channels.AUTHORITY_ID
 BROADCAST_KINDS = channels.BROADCAST
 #: Kinds published as ``from/<sender>/to/<receiver>/<kind>``: the table's directed channels.
 DIRECT_KINDS = channels.DIRECTED
-#: Queryables served by the authority, at ``authority/<kind>``: the table's asks.
-QUERY_KINDS = frozenset(channels.ASKS)
+#: Queryables served by the authority, at ``authority/<kind>``: the table's run-scoped asks.
+QUERY_KINDS = frozenset(channels.RUN_ASKS)
+#: The chunk under which the deployment-scoped join queryable lives.
+JOIN_CHUNK = "@join"
 #: The kind reported by :func:`parse` for a liveliness key.
 ALIVE_KIND = "alive"
 
@@ -147,6 +153,34 @@ def assist_claim(run: str) -> str:
     return authority_query(run, "assist")
 
 
+def join(deployment: str, robot: str) -> str:
+    """``trustpatrol/@v1/@join/<deployment>/<robot>``: the key robot ``robot`` asks to join its run on."""
+    return f"{_join_prefix(deployment)}/{validate_id(robot, 'robot')}"
+
+
+def join_all(deployment: str) -> str:
+    """The authority's join queryable for every robot of ``deployment``: ``.../@join/<deployment>/*``."""
+    return f"{_join_prefix(deployment)}/*"
+
+
+def _join_prefix(deployment: str) -> str:
+    return f"{PREFIX}/{JOIN_CHUNK}/{validate_id(deployment, 'deployment')}"
+
+
+def joiner(key: str) -> str:
+    """The robot a concrete join key names.
+
+    Raises:
+        ValueError: not a join key.
+    """
+    parts = key.split("/") if isinstance(key, str) else []
+    if len(parts) != len(_PREFIX_PARTS) + 3 or tuple(parts[:len(_PREFIX_PARTS)]) != _PREFIX_PARTS \
+            or parts[len(_PREFIX_PARTS)] != JOIN_CHUNK:
+        raise ValueError(f"common/keys.py: key {key!r} is not a {PREFIX}/{JOIN_CHUNK}/<deployment>/<robot> key")
+    validate_id(parts[-2], "deployment")
+    return validate_id(parts[-1], "robot")
+
+
 def alive(run: str, sender: str) -> str:
     """The liveliness token of ``sender``."""
     return f"{run_prefix(run)}/{ALIVE_KIND}/{validate_id(sender, 'sender')}"
@@ -250,12 +284,13 @@ def publications(run: str, me: str) -> list[str]:
 def asks(run: str, me: str) -> list[str]:
     """The queryables participant ``me`` may query."""
     role = channels.role_of(me)
-    return [authority_query(run, name) for name, ask in channels.ASKS.items() if role in ask.askers]
+    return [authority_query(run, name) for name, ask in channels.ASKS.items()
+            if role in ask.askers and ask.scope == "run"]
 
 
 def served(run: str, me: str) -> list[str]:
-    """The queryables participant ``me`` serves (the authority serves every ask)."""
-    return [authority_query(run, name) for name in channels.ASKS] if me == AUTHORITY_ID else []
+    """The run's queryables participant ``me`` serves (the authority serves every run-scoped ask)."""
+    return [authority_query(run, name) for name in channels.RUN_ASKS] if me == AUTHORITY_ID else []
 
 
 def tokens(run: str, me: str) -> list[str]:

@@ -46,6 +46,9 @@ __all__ = [
     "Assignment",
     "RunStart",
     "Pose",
+    "JoinRequest",
+    "Welcome",
+    "SEQ_STRIDE",
     "AnyMessage",
     "TAGS",
     "MessageDecodeError",
@@ -242,6 +245,37 @@ class Pose(Message, tag="pose"):
     theta: Finite
 
 
+#: Sequence numbers one incarnation of a robot may use: incarnation ``i`` stamps from ``i x SEQ_STRIDE`` on, so a
+#: robot restarted mid-run never reuses a (sender, seq) pair of its previous life (see :class:`Welcome`).
+SEQ_STRIDE = 1 << 40
+
+
+class JoinRequest(Message, tag="join"):
+    """A robot process asks its deployment's authority for its run (``seq`` and ``t`` 0: it knows neither yet)."""
+
+    host: Text = ""
+
+
+class Welcome(Message, tag="welcome"):
+    """The answer to a :class:`JoinRequest` (``authority/core/joins.py`` says what each field holds).
+
+    The run, the effective ``scenario`` (JSON) and graph file, the robot's ``incarnation`` and ``first_seq``, its
+    current ``nodes``, the node of its latest reported visit, the RunStart once announced, or an ``error``.
+    Every authority message with a seq below the Welcome's own is reflected in it.
+    """
+
+    run_id: Id
+    incarnation: Count
+    first_seq: Count
+    scenario: bytes
+    nodes: list[NodeId] = []
+    at_node: NodeId | None = None
+    run_start: RunStart | None = None
+    map_name: Text = ""
+    map_file: bytes = b""
+    error: Text = ""
+
+
 AnyMessage = Union[
     VisitReport,
     Ack,
@@ -257,6 +291,8 @@ AnyMessage = Union[
     TrustReport,
     RunStart,
     Pose,
+    JoinRequest,
+    Welcome,
 ]
 
 _TYPES: tuple[type[Message], ...] = AnyMessage.__args__  # type: ignore[attr-defined]

@@ -225,6 +225,16 @@ class Deduplicator:
     def seen(self, sender: str, seq: int) -> bool:
         return seq <= self._floor.get(sender, -1) or seq in self._above.get(sender, ())
 
+    def seen_below(self, sender: str, seq: int) -> None:
+        """Count every seq of ``sender`` below ``seq`` as processed (a restarted robot's view of the authority's
+        messages that its Welcome already reflects); later copies of them are duplicates."""
+        floor = max(self._floor.get(sender, -1), seq - 1)
+        above = {s for s in self._above.get(sender, ()) if s > floor}
+        while floor + 1 in above:
+            floor += 1
+            above.discard(floor)
+        self._floor[sender], self._above[sender] = floor, above
+
     def state(self) -> dict[str, tuple[int, list[int]]]:
         """A plain snapshot (for durable storage)."""
         return {s: (self._floor.get(s, -1), sorted(self._above.get(s, ()))) for s in
