@@ -1,0 +1,193 @@
+"""The per-host commands with real processes on loopback: ``trustpatrol authority`` and ``trustpatrol robot``.
+
+Each process is started the way a person starts it on its own host (``python -m trustpatrol.cli authority``,
+``... robot --id rN``): the robots get only their id, the router and the deployment's name. No sleeping:
+the test waits for the processes' own lines (a robot's "joining" line, the ready lines) and for the run's
+visits on the bus.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import csv
+import json
+import os
+import signal
+import sqlite3
+import sys
+import time
+from pathlib import Path
+
+from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+from trustpatrol.common.runtime.bus import Bus
+from trustpatrol.common.runtime.run_files import write_run_scenario
+from trustpatrol.common.wire import keys
+from trustpatrol.common.wire.messages import SEQ_STRIDE, MessageDecodeError, VisitReport, decode
+from trustpatrol.deploy import summary
+from trustpatrol.deploy.crosscheck import compare, time_offsets
+from trustpatrol.deploy.inprocess import InProcessRun
+from trustpatrol.deploy.launcher import Child, spawn, stop, wait_ready
+
+READY_S = 90.0
+ROBOTS = [f"r{i}" for i in range(1, 9)]
+
+
+def cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "trustpatrol.cli", *args]
+
+
+class Hosts:
+    """The processes of one deployment, started by hand as on separate machines."""
+
+    def __init__(self, router: str, out: Path, deployment: str, overrides: dict) -> None:
+        self.router, self.out, self.deployment = router, out, deployment
+        self.scenario = override(load_scenario(default_scenario_path()), overrides)
+        self.scenario_file = out.parent / f"{deployment}-scenario.json"
+        write_run_scenario(self.scenario_file, self.scenario)
+        self.children: dict[str, Child] = {}
+
+    def robot_argv(self, rid: str, *, out: bool = True) -> list[str]:
+        return cli("robot", "--id", rid, "--router", self.router, "--deployment", self.deployment,
+                   *(["--out", str(self.out)] if out else []))
+
+    async def robot(self, rid: str, *, out: bool = True) -> Child:
+        child = self.children[rid] = await spawn(rid, self.robot_argv(rid, out=out), echo=False)
+        return child
+
+    async def authority(self, *extra: str) -> Child:
+        child = self.children["authority"] = await spawn("authority", cli(
+            "authority", "--router", self.router, "--scenario", str(self.scenario_file), "--out", str(self.out),
+            "--deployment", self.deployment, "--run-id", self.deployment, *extra), echo=False)
+        return child
+
+    def tails(self) -> str:
+        return "\n".join(f"{name} (exit {c.proc.returncode}): " + " | ".join(c.tail) for name, c in self.children.items())
+
+    async def finish(self) -> dict[str, int | None]:
+        budget = self.scenario.duration_s / self.scenario.time_scale + 60.0
+        live = [c for c in self.children.values() if c.proc.returncode is None]
+        try:
+            await asyncio.wait_for(asyncio.gather(*(c.proc.wait() for c in live)), budget)
+        except TimeoutError:
+            raise AssertionError(f"the run did not end within {budget:.0f} wall s\n{self.tails()}") from None
+        finally:
+            await asyncio.gather(*(stop(c) for c in self.children.values()))
+        return {name: c.proc.returncode for name, c in self.children.items()}
+
+
+async def _wait(event: asyncio.Event, what: str, hosts: Hosts) -> None:
+    try:
+        await asyncio.wait_for(event.wait(), READY_S)
+    except TimeoutError:
+        raise AssertionError(f"{what} within {READY_S:.0f} s\n{hosts.tails()}") from None
+
+
+# ------------------------------------------------------------------------------ any start order
+
+
+async def _any_order(router: str, out: Path) -> tuple[dict, dict, float]:
+    hosts = Hosts(router, out, "hosts-order", {"strategy": "central", "duration_s": 1200.0, "time_scale": 100.0,
+                                               "seed": 1})
+    started = time.monotonic()
+    first = [await hosts.robot(rid, out=rid <= "r4") for rid in ROBOTS[:4]]  # r5..r8 keep no files
+    for child in first:  # robots first: they wait for the authority
+        await _wait(child.seen(f"{child.name}: joining"), f"{child.name} did not start joining", hosts)
+    assert all(not c.ready.is_set() for c in first)  # nobody to join yet
+    authority = await hosts.authority()
+    for rid in ROBOTS[4:]:
+        await hosts.robot(rid, out=False)
+    await wait_ready([authority, *(hosts.children[r] for r in ROBOTS)], READY_S)
+    codes = await hosts.finish()
+    wall = time.monotonic() - started
+    merged = summary.merge_summary(out, {"driver": "external", "run_id": "hosts-order"})
+    return codes, merged, wall
+
+
+def test_robots_started_before_the_authority_join_its_run_and_it_matches_the_reference(
+        router: str, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    codes, merged, wall = asyncio.run(_any_order(router, out))
+    assert all(code == 0 for code in codes.values()), codes
+    authority = json.loads((out / "authority.json").read_text())
+    assert authority["run_id"] == "hosts-order" and authority["joins"] == {r: 1 for r in ROBOTS}
+    assert sorted(p.name for p in (out / "robots").glob("*.json")) == [f"r{i}.json" for i in range(1, 5)]
+    reference = InProcessRun(override(load_scenario(default_scenario_path()), {
+        "strategy": "central", "duration_s": 1200.0, "time_scale": 100.0, "seed": 1})).run().write(tmp_path / "ref")
+    assert reference["reassignments"], "the reference moved nothing: the check would be empty"
+    assert compare(reference, merged) == [], time_offsets(reference, merged)
+    for rid in ROBOTS[:4]:  # the robots that kept their files: the authority has each visit they made
+        info = merged["robots"][rid]
+        assert info["visits_reported"] == info["robot_counters"]["visits"], rid
+        assert info["robot_counters"]["outstanding"] == 0 and info["robot_counters"]["given_up"] == 0, rid
+    print(f"\nper-host run: {wall:.1f} wall s, {merged['messages']['published']} published by the processes "
+          f"with files, decisions match the reference ({time_offsets(reference, merged)})")
+
+
+# ------------------------------------------------------------------------------ a robot host reboots
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with path.open() as handle:
+        return list(csv.DictReader(handle))
+
+
+async def _reboot(router: str, out: Path) -> tuple[dict, float, float]:
+    hosts = Hosts(router, out, "hosts-reboot", {"strategy": "central", "duration_s": 1800.0, "time_scale": 100.0})
+    authority = await hosts.authority()
+    for rid in ROBOTS:
+        await hosts.robot(rid)
+    await wait_ready([authority, *(hosts.children[r] for r in ROBOTS)], READY_S)
+    async with Bus.open(connect=[router], name="test-reboot") as bus:
+        visits = bus.subscribe(keys.visit("hosts-reboot", "r6"))
+        latest = 0.0
+        while latest < 300.0:  # r6 has patrolled a while
+            sample = await asyncio.wait_for(visits.__anext__(), READY_S)
+            try:
+                msg = decode(sample.payload)
+            except MessageDecodeError:
+                continue
+            if isinstance(msg, VisitReport):
+                latest = max(latest, msg.t)
+        os.kill(hosts.children["r6"].pid, signal.SIGKILL)
+        await asyncio.wait_for(hosts.children["r6"].proc.wait(), 10.0)
+        t_kill = latest
+        again = await hosts.robot("r6")  # the same command, as after a reboot
+        await wait_ready([again], READY_S)
+        t_back = 0.0
+        while t_back == 0.0:  # the new life's first visit
+            sample = await asyncio.wait_for(visits.__anext__(), READY_S)
+            msg = decode(sample.payload)
+            if isinstance(msg, VisitReport) and msg.seq >= SEQ_STRIDE:
+                t_back = msg.t
+        visits.close()
+    codes = await hosts.finish()
+    return codes, t_kill, t_back
+
+
+def test_a_robot_killed_and_started_again_rejoins_and_is_counted_once(router: str, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    codes, t_kill, t_back = asyncio.run(_reboot(router, out))
+    assert all(code == 0 for code in codes.values()), codes  # the second r6 ended well too
+    authority = json.loads((out / "authority.json").read_text())
+    assert authority["joins"]["r6"] == 2 and authority["counters"]["rejoins"] == 1
+    r6 = json.loads((out / "robots" / "r6.json").read_text())
+    assert r6["incarnation"] == 1 and r6["counters"]["outstanding"] == 0 and r6["counters"]["given_up"] == 0
+    # the second life's ground truth is in the authority's record, each visit once
+    second = [(round(float(r["t"]), 6), int(r["node"])) for r in _rows(out / "robots" / "r6.csv")]
+    recorded = [(round(float(r["t"]), 6), int(r["node"])) for r in _rows(out / "visits.csv") if r["robot"] == "r6"]
+    assert second and min(t for t, _ in second) >= t_back - 1e-6
+    assert len(recorded) == len(set(recorded)), "a visit of r6 was counted twice"
+    assert sorted(v for v in recorded if v[0] >= t_back - 1e-6) == sorted(second)
+    # sequence numbers: the first life's below SEQ_STRIDE, the second's from it on, each processed once
+    with sqlite3.connect(out / "authority.db") as db:
+        payloads = [row[0] for row in db.execute("SELECT payload FROM inputs WHERE kind = 'message'")]
+    seqs = [m.seq for m in map(decode, payloads) if isinstance(m, VisitReport) and m.sender == "r6"]
+    lives = ([s for s in seqs if s < SEQ_STRIDE], [s for s in seqs if s >= SEQ_STRIDE])
+    assert lives[0] and len(lives[1]) == len(second), (len(lives[1]), len(second))
+    assert len(set(seqs)) == len(recorded)  # every logged distinct seq is one recorded visit
+    # the authority took it back: failed on the kill, back on the rejoin, its nodes its own again
+    robot = authority["robots"]["r6"]
+    assert authority["counters"]["robots_failed"] == 1 and authority["counters"]["robots_back"] == 1
+    assert robot["failed"] is False and sorted(robot["nodes"]) == sorted(robot["original_nodes"])
+    print(f"\nr6 killed after its visit at sim {t_kill:.1f} s, back (first new visit) at sim {t_back:.1f} s; "
+          f"{len(lives[0])} + {len(lives[1])} visits recorded once each")
