@@ -67,7 +67,7 @@ async def run_robot(args: argparse.Namespace) -> int:
                 run_files.write_robot(setup.out, core, pid=os.getpid(), bus_counters=shell.counters,
                                       incarnation=welcome.incarnation)
 
-        return await process.run_core(setup, mbus, core, body, write)
+        return await process.run_core(setup, mbus, core, body, write, partitions=args.partition)
 
 
 async def _flush(shell: CoreShell, core: RobotCore) -> None:

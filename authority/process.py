@@ -42,6 +42,9 @@ from trustpatrol.common.wire.reliable import RetryPolicy
 
 log = logging.getLogger(__name__)
 
+#: The line the authority prints once it announced the run (the launcher's fault injection reads the epoch).
+ANNOUNCED = "authority: run announced"
+
 
 def _setup(args: argparse.Namespace) -> process.Setup:
     """The run: its id (given, the resumed log's, or a new one), the effective scenario (written to OUT), the world.
@@ -105,7 +108,8 @@ async def run_authority(args: argparse.Namespace) -> int:
             return await _run(args, durable, shell, liveliness)
 
         async with process.open_bus(args, keys.AUTHORITY_ID) as mbus:
-            return await process.run_core(setup, mbus, durable, body, write, watcher=liveliness)
+            return await process.run_core(setup, mbus, durable, body, write, watcher=liveliness,
+                                          partitions=args.partition)
     finally:
         store.close()
 
@@ -130,6 +134,7 @@ async def _run(args: argparse.Namespace, core: DurableCore, shell: CoreShell, li
         shell.clock = SimClock(epoch, scenario.time_scale)
         liveliness.arm()
         await shell.execute(core.announce(args.run_id, epoch, scenario.time_scale, shell.now()))
+        print(f"{ANNOUNCED} epoch={epoch!r} time_scale={scenario.time_scale!r}", flush=True)
     while not shell.stopping and await shell.step(until=scenario.duration_s):
         pass
     liveliness.disarm()  # from now on robots leave because the run is over

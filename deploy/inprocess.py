@@ -36,6 +36,7 @@ from trustpatrol.common.model.world import World, build_world
 from trustpatrol.common.wire import channels
 from trustpatrol.common.wire.channels import AUTHORITY_ID
 from trustpatrol.common.wire.contract import Ask
+from trustpatrol.deploy.inprocess_faults import FaultCore
 
 log = logging.getLogger(__name__)
 
@@ -54,6 +55,8 @@ class InProcessRun:
     #: poses have no receivers (common/wire/channels.py): let the robots record them without timer events
     batch_poses: bool = True
     counters: Counter = field(default_factory=Counter)
+    #: robot kills and partitions at sim times (common/model/faults.py; played by deploy/inprocess_faults.py)
+    faults: list[Any] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.world = self.world or build_world(self.scenario)
@@ -74,6 +77,7 @@ class InProcessRun:
         self._deadline: dict[str, float | None] = {}  # each core's deadline as last read
         self.now = 0.0
         self.wall_s = 0.0
+        self.fault_core = FaultCore.install(self, self.faults) if self.faults else None
 
     # -- message plumbing -------------------------------------------------------------------------
     def _dispatch(self, sender: str, actions: list[Any], now: float) -> None:
@@ -186,7 +190,8 @@ class InProcessRun:
         meta = {"driver": "inprocess", "run_id": self.run_id, "wall_s": self.wall_s,
                 "time_scale": None, "seed": self.scenario.seed, "duration_s": self.scenario.duration_s,
                 "messages": {"published": self.published,
-                             "received": self.counters["delivered"], "malformed": 0}}
+                             "received": self.counters["delivered"], "malformed": 0},
+                **({"faults": self.fault_core.log} if self.fault_core is not None else {})}
         result = summary.build_summary(authority, robots, meta)
         run_files.write_json(out / "summary.json", result)
         provenance.write(out, self.scenario, driver="inprocess")

@@ -33,10 +33,12 @@ from pathlib import Path
 from typing import Any, Literal
 
 from trustpatrol.common.model.config import Scenario
+from trustpatrol.common.model.faults import Fault, parse_faults
 from trustpatrol.common.runtime.run_files import write_run_scenario
 from trustpatrol.common.model.world import robot_ids
 from trustpatrol.deploy import provenance, summary
 from trustpatrol.deploy.errors import LaunchError
+from trustpatrol.deploy.fault_injection import partitions_of, play
 
 log = logging.getLogger(__name__)
 
@@ -62,6 +64,7 @@ class Child:
     ready_line: str = ""
     tail: deque[str] = field(default_factory=lambda: deque(maxlen=TAIL_LINES))
     reader: asyncio.Task[None] | None = None
+    lines: dict[str, str] = field(default_factory=dict)  # prefix -> the line that set its event (seen)
     _awaited: list[tuple[str, asyncio.Event]] = field(default_factory=list)
 
     @property
@@ -69,10 +72,13 @@ class Child:
         return self.proc.pid
 
     def seen(self, prefix: str) -> asyncio.Event:
-        """An event set once the child prints (or, among its last lines, printed) a line starting with ``prefix``."""
+        """An event set once the child prints (or, among its last lines, printed) a line starting with ``prefix``;
+        :attr:`lines` then holds that line under ``prefix``."""
         event = asyncio.Event()
-        if any(line.startswith(prefix) for line in self.tail):
-            event.set()
+        for line in self.tail:
+            if line.startswith(prefix):
+                self.lines[prefix] = line
+                event.set()
         self._awaited.append((prefix, event))
         return event
 
@@ -82,7 +88,8 @@ class Child:
             line = raw.decode(errors="replace").rstrip("\n")
             self.tail.append(line)
             for prefix, event in self._awaited:
-                if line.startswith(prefix):
+                if line.startswith(prefix) and not event.is_set():
+                    self.lines[prefix] = line
                     event.set()
             if not self.ready.is_set() and (line.startswith("ready ") or line.startswith("router ready ")):
                 self.ready_line = line
@@ -170,17 +177,47 @@ class Launch:
     warn: bool = True
     #: Port of a live dashboard attached to the run (deploy/dashboard; None: no dashboard).
     dashboard: int | None = None
+    #: Faults to inject (common/model/faults.py, parsed for this run's team and duration; deploy/fault_injection.py).
+    faults: list[Fault] = field(default_factory=list)
+    #: What the faults did (summary.json ``faults``) and which processes died (``deaths``).
+    fault_log: list[dict[str, Any]] = field(default_factory=list, init=False)
+    deaths: list[dict[str, Any]] = field(default_factory=list, init=False)
     _security: Any = field(default=None, init=False, repr=False)  # deploy.security.SecurityFiles of a secure run
+    _endpoint: str = field(default="", init=False, repr=False)
+    _planned: set[int] = field(default_factory=set, init=False, repr=False)  # pids a fault kills
+    _changed: asyncio.Event = field(default_factory=asyncio.Event, init=False, repr=False)
 
     def authority_args(self, endpoint: str, *extra: str) -> list[str]:
         """The ``trustpatrol authority`` options of this run (``extra``: e.g. ``--resume``)."""
         return ["--router", endpoint, "--scenario", str(self.out / "scenario.json"), "--out", str(self.out),
-                "--run-id", self.run_id, "--deployment", self.run_id, *extra]
+                "--run-id", self.run_id, "--deployment", self.run_id,
+                *partitions_of(self.faults, "authority"), *extra]
 
     def robot_args(self, rid: str, endpoint: str) -> list[str]:
         """The ``trustpatrol robot`` options of robot ``rid`` in this run."""
         return ["--id", rid, "--router", endpoint, "--deployment", self.run_id, "--out", str(self.out),
-                "--join-timeout", f"{READY_TIMEOUT_S:g}"]
+                "--join-timeout", f"{READY_TIMEOUT_S:g}", *partitions_of(self.faults, rid)]
+
+    async def kill(self, name: str) -> int | None:
+        """SIGKILL child ``name`` (a fault: its death does not end the run); its exit code."""
+        child = self.children[name]
+        self._planned.add(child.pid)
+        try:
+            child.proc.send_signal(signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        return await child.proc.wait()
+
+    async def respawn(self, name: str) -> Child:
+        """Start child ``name`` again with its command (the authority with ``--resume``) and wait for it."""
+        if name == "authority":
+            child = await self._spawn(name, "trustpatrol.authority", *self.authority_args(self._endpoint, "--resume"))
+        else:
+            child = await self._spawn(name, "trustpatrol.agents", *self.robot_args(name, self._endpoint))
+        self.children[name] = child
+        self._changed.set()
+        await wait_ready([child], READY_TIMEOUT_S)
+        return child
 
     def _python(self, module: str, *args: str) -> list[str]:
         return [sys.executable, "-m", module, *args]
@@ -210,7 +247,7 @@ class Launch:
                                      robot_ids(self.scenario.robots.count), policy=self.scenario.policy,
                                      observers=[DASHBOARD_ID] if self.dashboard is not None else [])
         try:
-            endpoint = self.router or await self._start_router()
+            endpoint = self._endpoint = self.router or await self._start_router()
             if self.dashboard is not None:  # attached before the run starts, so it sees the RunStart
                 view = await self._spawn(DASHBOARD_ID, "trustpatrol.deploy.dashboard", str(self.out), "--router",
                                          endpoint, "--run-id", self.run_id, "--port", str(self.dashboard))
@@ -236,7 +273,8 @@ class Launch:
         meta = {"driver": "zenoh", "run_id": self.run_id, "wall_s": wall, "seed": self.scenario.seed,
                 "duration_s": self.scenario.duration_s, "time_scale": self.scenario.time_scale,
                 "router": self.router or "embedded", "secure": self.secure, "processes": {
-                    name: {"pid": c.pid, "exit_code": c.proc.returncode} for name, c in self.children.items()}}
+                    name: {"pid": c.pid, "exit_code": c.proc.returncode} for name, c in self.children.items()},
+                "faults": self.fault_log, "deaths": self.deaths}
         result = summary.merge_summary(self.out, meta)
         provenance.write(self.out, self.scenario, driver="zenoh")
         warning = summary.faithful_warning(result) if self.warn else None
@@ -260,41 +298,71 @@ class Launch:
         raise LaunchError("router: could not start on a free loopback port after 3 tries")
 
     async def _watch(self, authority: Child, robots: list[str]) -> None:
-        """Wait for the run to end; a process that dies with an error ends it with a LaunchError."""
-        budget = self.scenario.duration_s / self.scenario.time_scale + READY_TIMEOUT_S + 30.0
+        """Wait for the run to end while the faults are played.
+
+        A robot that dies is a fault under study: its death is recorded (``deaths``) and the run goes on. The
+        authority or the router dying ends the run with a LaunchError, unless a fault killed it (a restart
+        starts it again).
+        """
+        restarts = sum(1 for f in self.faults if f.action == "restart")
+        budget = self.scenario.duration_s / self.scenario.time_scale + READY_TIMEOUT_S * (1 + restarts) + 30.0
         deadline = time.monotonic() + budget
-        waits = {asyncio.create_task(c.proc.wait()): c for name, c in self.children.items()
-                 if name not in ("router", DASHBOARD_ID)}
+        injector = asyncio.create_task(play(self, self.faults), name="faults")
+        watched: dict[asyncio.Task[int], Child] = {}
+        known: set[int] = set()
         try:
-            while waits:
-                done, _ = await asyncio.wait(set(waits), timeout=max(0.0, deadline - time.monotonic()),
+            while True:
+                for name, child in self.children.items():  # the first processes, and any started again
+                    if name != DASHBOARD_ID and child.pid not in known:
+                        known.add(child.pid)
+                        watched[asyncio.create_task(child.proc.wait())] = child
+                if not any(c.name != "router" for c in watched.values()):
+                    break
+                self._changed.clear()
+                changed = asyncio.create_task(self._changed.wait())
+                waits: set[asyncio.Task[Any]] = {*watched, changed, *([injector] if not injector.done() else [])}
+                done, _ = await asyncio.wait(waits, timeout=max(0.0, deadline - time.monotonic()),
                                              return_when=asyncio.FIRST_COMPLETED)
+                changed.cancel()
+                if injector in done:
+                    injector.result()  # a fault that could not be played ends the run
                 if not done:
                     raise LaunchError(f"the run did not end within {budget:.0f} wall s; still running: "
-                                      f"{', '.join(c.name for c in waits.values())}")
-                for task in done:
-                    child = waits.pop(task)
-                    if child.reader is not None:
-                        await child.reader
-                    if child.proc.returncode != 0:
-                        raise LaunchError(f"{child.describe_exit()}")
-                    log.debug("%s finished", child.name)
+                                      f"{', '.join(c.name for c in watched.values())}")
+                for task in done & set(watched):
+                    self._ended(watched.pop(task))
         finally:
-            for task in waits:
+            injector.cancel()
+            for task in watched:
                 task.cancel()
 
+    def _ended(self, child: Child) -> None:
+        """One child ended: a fault's victim, a robot's death (recorded), or the run's end (authority, router)."""
+        code = child.proc.returncode
+        planned = child.pid in self._planned
+        if child.name == "router":
+            raise LaunchError(f"the router died: {child.describe_exit()}")
+        if planned or (child.name != "authority" and code != 0):
+            self.deaths.append({"process": child.name, "pid": child.pid, "exit_code": code, "planned": planned})
+            if not planned:
+                log.warning("%s; the run goes on without it", child.describe_exit())
+            return
+        if code != 0:
+            raise LaunchError(child.describe_exit())
+        log.debug("%s finished", child.name)
 
 def launch(scenario: Scenario, out: Path, *, router: str | None = None, echo: bool = True,
-           secure: bool = False, warn: bool = True, dashboard: int | None = None) -> dict[str, Any]:
+           secure: bool = False, warn: bool = True, dashboard: int | None = None,
+           faults: list[Fault] | None = None) -> dict[str, Any]:
     """Run ``scenario`` as separate processes and return its summary (``secure``: see deploy/security.py;
-    ``warn``: log a warning line if the run was not faithful to its time scale)."""
+    ``warn``: log a warning line if the run was not faithful to its time scale; ``faults``: to inject)."""
     return asyncio.run(Launch(scenario, out, router=router, echo=echo, secure=secure, warn=warn,
-                              dashboard=dashboard).run())
+                              dashboard=dashboard, faults=list(faults or [])).run())
 
 
 def execute_run(scenario: Scenario, out: Path, *, driver: Driver = "zenoh", router: str | None = None,
                 echo: bool = True, secure: bool = False, warn: bool = True,
-                dashboard: int | None = None) -> dict[str, Any]:
+                dashboard: int | None = None, faults: list[str] | None = None) -> dict[str, Any]:
     """Run ``scenario`` with ``driver`` into the run folder ``out`` and return its summary.
 
     Args:
@@ -304,15 +372,19 @@ def execute_run(scenario: Scenario, out: Path, *, driver: Driver = "zenoh", rout
         router, echo, secure, warn, dashboard: the multi-process run's options (see :func:`launch`;
             ``dashboard``: the port of a live dashboard attached to the run); ignored in-process
             (an in-process run keeps virtual time: always faithful).
+        faults: ``--fault`` specs (``common/model/faults.py``), checked against the team, the duration and
+            what ``driver`` can inject.
 
     Raises:
         LaunchError: a multi-process run could not start or did not end well.
-        ValueError: ``driver`` is not one of :data:`DRIVERS`.
+        ValueError: ``driver`` is not one of :data:`DRIVERS`; a bad fault spec (``FaultError``).
     """
+    if driver not in DRIVERS:
+        raise ValueError(f"driver: {driver!r} is not one of {', '.join(DRIVERS)}")
+    planned = parse_faults(faults or [], robot_ids(scenario.robots.count), scenario.duration_s, driver=driver)
     if driver == "inprocess":
         from trustpatrol.deploy.inprocess import InProcessRun
 
-        return InProcessRun(scenario).run().write(out)
-    if driver != "zenoh":
-        raise ValueError(f"driver: {driver!r} is not one of {', '.join(DRIVERS)}")
-    return launch(scenario, out, router=router, echo=echo, secure=secure, warn=warn, dashboard=dashboard)
+        return InProcessRun(scenario, faults=planned).run().write(out)
+    return launch(scenario, out, router=router, echo=echo, secure=secure, warn=warn, dashboard=dashboard,
+                  faults=planned)

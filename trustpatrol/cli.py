@@ -172,6 +172,10 @@ def _add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="do not echo the processes' output")
     p.add_argument("--secure", action="store_true", help="a Zenoh login per process and router access control: "
                    "each robot may publish only as itself (deploy/security.py; embedded router only)")
+    p.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                   help="inject a fault at a sim time (repeatable): rN:kill@T, rN:restart@T, authority:restart@T, "
+                        "rN:partition@T+D or authority:partition@T+D (the in-process driver: kill and partition "
+                        "of a robot)")
     p.add_argument("--dashboard", nargs="?", const=8765, type=int, metavar="PORT",
                    help="watch the run live in the browser (zenoh driver; default port 8765; prints the URL)")
 
@@ -216,7 +220,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise CliError("--dashboard watches real processes (zenoh driver); replay an in-process run with "
                        "'trustpatrol dashboard RUN_DIR'")
     summary = execute_run(scenario, out, driver=args.driver, router=args.router, echo=not args.quiet,
-                          secure=args.secure, warn=False, dashboard=args.dashboard)
+                          secure=args.secure, warn=False, dashboard=args.dashboard, faults=args.fault)
     print("\n".join(human_summary(summary)))
     print(f"results in {out}/ (summary.json, visits.csv, trust.csv, robots/)")
     print(f"replay it in the browser: trustpatrol dashboard {out}")

@@ -13,6 +13,10 @@ motion is not held up by a backlog), and the loop yields once per input, so the 
 reach the inbox's bound (and its drop counter) while the core works through a backlog, and the
 queryable handlers run in between.
 
+A partition injected from the command line (``--partition T+D``, ``common/model/faults.py``) is played here:
+while one of :attr:`CoreShell.partitions` holds, every publication the core would send, every ask it would
+make, every sample it would receive and every ask it would answer is dropped (``partition_dropped``).
+
 The shell also measures how well the loop kept the sim clock (``timing.py``): the lateness of every core
 timer it runs, and the delivery lag of every stamped message whose first copy reaches the core once the
 run's clock exists (publications, answers to asks, the asks it serves); ``counters["timing"]`` reports them.
@@ -100,6 +104,8 @@ class CoreShell:
         self.ask_failures = 0
         self._tasks: set[asyncio.Task[Any]] = set()
         self.stopping = False
+        self.partitions: list[Any] = []  # common.model.faults.Fault windows cutting this process off
+        self.partition_dropped = 0
 
     def request_stop(self) -> None:
         """End the loop at the next step (signal handlers call this)."""
@@ -141,6 +147,9 @@ class CoreShell:
             if asker is not None and asker(key) != msg.sender:
                 self.mbus.reject(SENDER_MISMATCH, key, f"{msg.sender!r} asked on another's key")
                 return None
+            if self.cut_off():
+                self.partition_dropped += 1
+                return None
             self._arrived(msg)
             answer, actions = self.core.on_ask(target, msg, max(self.now(), 0.0))
             await self.execute(actions)
@@ -150,7 +159,11 @@ class CoreShell:
 
     # -- outputs ---------------------------------------------------------------------------------
     async def execute(self, actions: list[Any]) -> None:
-        """Publish every ``Send``; start every ``Ask`` (its answer comes back through the inbox)."""
+        """Publish every ``Send``; start every ``Ask`` (its answer comes back through the inbox); during a
+        partition, drop them."""
+        if actions and self.cut_off():
+            self.partition_dropped += len(actions)
+            return
         for action in actions:
             if isinstance(action, Ask):
                 self._spawn(self._ask(action), f"ask {action.target}")
@@ -183,6 +196,10 @@ class CoreShell:
         self._tasks.discard(task)
         if not task.cancelled() and task.exception() is not None:
             log.error("shell task %s failed: %r", task.get_name(), task.exception())
+
+    def cut_off(self) -> bool:
+        """Whether an injected partition holds now (sim time; never before the run's clock exists)."""
+        return bool(self.partitions) and self.clock is not None and any(p.active(self.now()) for p in self.partitions)
 
     # -- the loop --------------------------------------------------------------------------------
     def now(self) -> float:
@@ -248,6 +265,9 @@ class CoreShell:
         if item is STOP:
             return False
         if isinstance(item, Sample):
+            if self.cut_off():
+                self.partition_dropped += 1
+                return True
             msg = self.mbus.accept(item.key, item.payload)
             if msg is not None:
                 await self._feed(msg)
@@ -288,6 +308,7 @@ class CoreShell:
         inbox dropped), ``inbox_max_depth`` (the most items that waited in it at once) and ``timing``
         (``Timing.report``)."""
         return {**self.mbus.counters, "ask_failures": self.ask_failures, "inbox_dropped": self.inbox.dropped,
+                "partition_dropped": self.partition_dropped,
                 "inbox_max_depth": self.inbox.high_water, "timing": self.timing.report()}
 
     async def aclose(self) -> None:

@@ -27,7 +27,7 @@ import asyncio
 import logging
 import os
 import sys
-from collections.abc import AsyncIterator, Awaitable, Callable, Coroutine
+from collections.abc import AsyncIterator, Awaitable, Callable, Coroutine, Iterable
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,6 +36,7 @@ from typing import Any
 import zenoh
 
 from trustpatrol.common.model.config import Scenario
+from trustpatrol.common.model.faults import parse_faults
 from trustpatrol.common.model.world import World
 from trustpatrol.common.runtime.bus import zenoh_config
 from trustpatrol.common.runtime.core_shell import CoreShell, Watcher, install_stop_signals
@@ -67,6 +68,9 @@ def base_parser(prog: str, description: str, *, add_help: bool = True) -> argpar
                              f"{DEFAULT_DEPLOYMENT!r}; one router may carry several)")
     parser.add_argument("--tls", metavar="DIR", help="mutual TLS with the certificates in DIR "
                         "(written by 'trustpatrol secure init')")
+    parser.add_argument("--partition", action="append", default=[], metavar="T+D",
+                        help="fault injection: drop everything this process sends and receives from sim time T "
+                             "for D sim s, as if cut off the router (repeatable; trustpatrol run --fault)")
     parser.add_argument("-v", "--verbose", action="store_true", help="log at debug level")
     return parser
 
@@ -113,6 +117,7 @@ async def run_core(
     write: Callable[[CoreShell], None],
     *,
     watcher: Watcher | None = None,
+    partitions: Iterable[str] = (),
 ) -> int:
     """Connect ``core`` (steps 4-6 of the module docstring) and return ``body``'s exit code.
 
@@ -123,16 +128,19 @@ async def run_core(
         body: the process's run, given the ready shell.
         write: writes the process's files; called in ``finally``, before the shell closes.
         watcher: fed the liveliness tokens the process follows (the authority's).
+        partitions: ``T+D`` windows (sim s) during which the process is cut off (``--partition``).
 
     Raises:
-        ValueError: the process follows liveliness tokens but was given no watcher.
+        ValueError: the process follows liveliness tokens but was given no watcher, or a bad partition.
     """
     run, me = setup.run, setup.me
     followed = keys.followed(run, me)
     if followed and watcher is None:
         raise ValueError(f"{me} follows liveliness tokens ({', '.join(followed)}) but has no watcher")
     mbus.loss = LossModel.for_process(setup.scenario, me)
+    cuts = parse_faults([f"{me}:partition@{p}" for p in partitions], setup.world.robots, setup.scenario.duration_s)
     shell = CoreShell(core, mbus, run, timing=Timing(Bounds.for_scenario(setup.scenario)))
+    shell.partitions = cuts
     try:
         for key in keys.subscriptions(run, me, setup.scenario.policy):
             shell.listen(key)
