@@ -15,9 +15,10 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from trustpatrol.agents.core.local_clock import LocalClock
 from trustpatrol.authority.core import AuthorityCore, AuthorityError
 from trustpatrol.authority.core.records import TRUST_COLUMNS, VISIT_COLUMNS, to_csv_rows
-from trustpatrol.common.model.config import LocalConfig, Scenario
+from trustpatrol.common.model.config import LocalConfig, MonitorConfig, Scenario
 from trustpatrol.common.wire.messages import (
     Ack,
     Assignment,
@@ -45,7 +46,7 @@ ROBOTS = [f"r{i}" for i in range(1, 9)]
 CYCLES = {"r1": 48.0, "r2": 49.0, "r3": 100.0, "r4": 50.0, "r5": 51.0, "r6": 52.0, "r7": 47.0, "r8": 50.0}
 
 
-END_SLOW = 800.0  # r3 is slow until then (it turns untrusted after 11 periods, about 664 s)
+END_SLOW = 800.0  # r3 is slow until then (untrusted at tick 12, about 724 s: one period of grace, 11 negatives)
 END = 2400.0
 
 
@@ -307,6 +308,22 @@ def test_naive_observes_but_never_reassigns() -> None:
     assert c.version == 0
 
 
+@pytest.mark.parametrize("grace", [0, 1, 2])
+def test_no_observation_from_the_first_grace_periods_central_and_local_alike(grace: int) -> None:
+    s = Scenario(strategy="central", duration_s=3600.0, monitor=MonitorConfig(startup_grace_periods=grace))
+    c = AuthorityCore(GRAPH, PARTITION, s)
+    sim = Sim(c, dict(CYCLES))
+    sim.run_until(3.5 * c.period)
+    judged = [k * c.period for k in range(grace + 1, 4)]  # grace n: ticks 1..n judge nobody
+    assert sorted({row.t for row in c.records.monitor}) == pytest.approx(judged)
+    assert sorted({row.t for row in c.records.trust}) == pytest.approx([c.period, 2 * c.period, 3 * c.period])
+    r3 = [row.observation for row in monitor_rows(c, "r3")]
+    assert r3 == ["negative"] * len(judged) and c.ledger.record("r3").n_observations == len(judged)
+    clock = LocalClock(c.period, s, rank=0, team_size=8)  # a local monitor's first check: the same period
+    clock.start()
+    assert clock.next_check == pytest.approx((grace + 1) * c.period)
+
+
 def test_local_strategy_runs_no_central_monitor() -> None:
     c = core("local")
     sim = Sim(c, dict(CYCLES))
@@ -496,17 +513,18 @@ def test_run_start_needs_a_positive_time_scale() -> None:
 def test_unacknowledged_tasks_are_retransmitted() -> None:
     c = core()
     sim = Sim(c, dict(CYCLES), ack_tasks=False)
-    sim.run_until(700.0)
+    end = 12 * c.period + 31.0  # tick 1 is the start-up grace, ticks 2..12 the 11 negatives; 4 copies by +30 s
+    sim.run_until(end)
     (t0, first), (_, second) = sim.task_sends(ReassignTask)[:2]
-    assert 664.0 - 1.0 < t0 < 700.0 - 30.0
+    assert t0 == pytest.approx(12 * c.period)
     again = [(t, a.to) for t, a in sim.task_sends(ReassignTask)[2:]]
     # RetryPolicy defaults: waits of 2, 4, 8, 16 s before the next copy, to each receiver
     want = sorted((t0 + dt, to) for dt in (2.0, 6.0, 14.0, 30.0) for to in ("r3", "r2"))
     assert sorted(again) == [(pytest.approx(t), to) for t, to in want]
     assert c.sender.retransmissions == 8
-    c.on_message(Stamper("r3").make(Ack, t=701.0, of_sender="authority", of_seq=first.msg.seq), 701.0)
+    c.on_message(Stamper("r3").make(Ack, t=end, of_sender="authority", of_seq=first.msg.seq), end)
     assert c.sender.outstanding_to("r3") == 0 and c.sender.outstanding_to("r2") == 1
-    assert c.summary(701.0)["counters"]["retransmissions"] == 8
+    assert c.summary(end)["counters"]["retransmissions"] == 8
 
 
 def test_own_echoes_and_unreliable_traffic_are_ignored() -> None:

@@ -1,6 +1,6 @@
 """The dashboard in a real browser: headless Chromium (Debian's ``chromium`` and ``chromium-driver``) via Selenium.
 
-(a) a replayed run folder (an in-process run: r3 becomes untrusted at 663.9 s), and (b) a live 8-robot run
+(a) a replayed run folder (an in-process run: r3 becomes untrusted at 724.3 s), and (b) a live 8-robot run
 over Zenoh, with its own router, the dashboard attached as one more client before the run starts. Checked
 from the DOM and the page's state (``window.dashboard``): 8 robot markers whose positions change, node
 colours that change, trust chart points for every robot (replay: trust is not on the wire yet), r3's
@@ -159,10 +159,10 @@ def test_a_replayed_run_folder(browser: Any, replay_folder: Path, tmp_path: Path
         event = browser.find_element("css selector", 'li.event.untrusted[data-robot="r3"]')
         assert "r3 became untrusted" in event.text
         event.click()
-        wait_for(browser, "return Math.abs(window.dashboard.time - 663.909) < 0.01", 10, "the click jumped to 663.9 s")
+        wait_for(browser, "return Math.abs(window.dashboard.time - 724.264) < 0.01", 10, "the click jumped to 724.3 s")
         assert next(r for r in view(browser)["robots"] if r["id"] == "r3")["untrusted"]
         browser.execute_script("window.dashboard.setSpeed(300); window.dashboard.play()")
-        wait_for(browser, "return window.dashboard.time > 700", 20, "the replay plays")
+        wait_for(browser, "return window.dashboard.time > 760", 20, "the replay plays")
         browser.save_screenshot(str(tmp_path / "dashboard_replay.png"))
         assert console_errors(browser) == []
     finally:

@@ -21,7 +21,7 @@ DATA = Path(__file__).parent / "data" / "patrolling_sim"
 
 @pytest.fixture(scope="module")
 def museum_run(tmp_path_factory) -> Path:
-    """The shipped museum scenario, central strategy, 900 sim s: r3 becomes untrusted at 663.9 s."""
+    """The shipped museum scenario, central strategy, 900 sim s: r3 becomes untrusted at 724.3 s."""
     scenario = override(load_scenario(default_scenario_path()), {"strategy": "central", "duration_s": 900.0})
     folder = tmp_path_factory.mktemp("museum-run")
     InProcessRun(scenario).run().write(folder)
@@ -39,7 +39,7 @@ def test_the_document_of_a_run_folder(museum_run: Path) -> None:
     visits = sum(1 for _ in (museum_run / "visits.csv").open()) - 1
     assert len(series["visits"][0]) == visits and series["visits"][0] == sorted(series["visits"][0])
     assert set(series["trust"][1]) == set(scene["robots"])
-    assert series["moves"] == [[pytest.approx(663.909, abs=1e-3)], [10], ["r2"]]
+    assert series["moves"] == [[pytest.approx(724.264, abs=1e-3)], [10], ["r2"]]
     assert len(series["poses"]["r1"][0]) == 901  # 1 Hz over 900 s, under the bound: all kept
     kinds = [(e[1], e[2]) for e in doc["events"]]
     assert kinds == [("run", ""), ("untrusted", "r3"), ("moved", "r3"), ("run", "")]

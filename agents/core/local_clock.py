@@ -1,7 +1,7 @@
 """When a local monitor checks and queries: Fig. 3 line 2, "Do Every P Seconds" (pure).
 
-The first check comes at ``(startup_grace_periods + 1) * P``, so that no check looks at the start-up
-window, then one every P. The trust query comes every ``P * local.query_period_factor``, the first a little
+The first check comes at ``monitor.first_observed_period * P`` (``startup_grace_periods`` + 1 periods:
+the meaning is documented there, the same as the central monitor's), then one every P. The trust query comes every ``P * local.query_period_factor``, the first a little
 after the first check: ``local.query_offset_periods`` P later (so this period's observations have reached
 the authority), plus ``local.query_stagger_periods * rank / N`` P by the robot's rank in the team (r1
 first), so "first" coordination has the same winner whatever the network timing. A driver that calls late
@@ -36,7 +36,7 @@ class LocalClock:
         self.query_period = period * local.query_period_factor
         self.query_offset = period * (local.query_offset_periods
                                       + local.query_stagger_periods * rank / max(1, team_size))
-        self.first_check = (scenario.monitor.startup_grace_periods + 1) * period
+        self.first_check = scenario.monitor.first_observed_period * period
         self.next_check: float | None = None
         self.next_query: float | None = None
 

@@ -6,8 +6,8 @@ node joined by a graph edge to one of r's initial nodes (fixed for the run, ``Wo
 ``V_n^r`` is :mod:`agents.core.local_view`'s.
 
 Every patrol period ``P`` (``World.period``: the partition's expected max refresh at the nominal speed x
-``monitor.patrol_period_factor``), from ``(startup_grace_periods + 1) * P`` on, so that no check looks at
-the start-up window (the timers: :mod:`agents.core.local_clock`):
+``monitor.patrol_period_factor``), from ``monitor.first_observed_period * P`` on, the same start-up grace as
+the central monitor's (the timers: :mod:`agents.core.local_clock`):
 
 1. the check: for each ``v`` in ``V_n^r``, ``A_k^v`` (:meth:`RefreshTracker.node_average_refresh` over the
    last ``local.node_window_periods`` x P, open gap included) is compared with ``E(MaxCycle)`` of v's

@@ -20,7 +20,7 @@ The dispatcher's own choices: a sender that is not a team robot is refused (no A
 a message it may have sent under a wrong name; the authority's own echoes are counted apart). The period
 tick runs at k * P (k = 1, 2, ...) up to ``duration_s``: trust rows, the team's M_k^R and the Assignment
 broadcast every tick, the central monitor (where the policy observes) from tick
-``startup_grace_periods`` on; it acts on its decisions only where the policy acts. A late timer call
+``monitor.first_observed_period`` (``startup_grace_periods`` + 1) on; it acts on its decisions only where the policy acts. A late timer call
 runs one tick at ``now`` and counts the ticks it skipped. Statistics are evaluated at
 ``max(now, latest accepted visit)``.
 """
@@ -267,7 +267,7 @@ class AuthorityCore:
     def _period(self, now: float, tick: int) -> list[Action]:
         actions: list[Action] = []
         at = max(now, self.intake.latest)
-        if self.policy.central_observes and tick >= self.scenario.monitor.startup_grace_periods:
+        if self.policy.central_observes and tick >= self.scenario.monitor.first_observed_period:
             step = central_step(
                 self.tracker, self.ledger, self.tasks.table, self.policy, at, world=self.world,
                 monitor=self.scenario.monitor, speed=self.speed, live=self.active_robots(),

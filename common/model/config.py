@@ -98,7 +98,19 @@ class MonitorConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_
     sigma_floor: NonNeg = 0.05  # sigma >= sigma_floor * leave-one-out mean (relative, dimensionless)
     patrol_period_factor: Pos = 1.25  # P = expected max refresh of the largest partition * this
     expected_cycle_factor: Pos = 1.3  # local monitor: E(MaxCycle) = expected good cycle * this
-    startup_grace_periods: Annotated[int, msgspec.Meta(ge=0)] = 1  # no observations during the first n * P
+    startup_grace_periods: Annotated[int, msgspec.Meta(ge=0)] = 1  # n: the first n periods make no observation
+
+    @property
+    def first_observed_period(self) -> int:
+        """k of the first period the monitors judge: n = ``startup_grace_periods`` start-up periods, then n + 1.
+
+        Period k is ``((k - 1) P, k P]``. The central monitor's tick k and a local monitor's check at k P
+        make the first trust observation at ``(n + 1) P``; neither observes at or before ``n P``, so grace 1
+        means "no observation from the first P" and grace 0 observes from the first tick. The statistics of
+        an observation are the usual ones: M_k^r's last k visits and a local A_k^v's window may reach back
+        into the start-up periods.
+        """
+        return self.startup_grace_periods + 1
 
 
 class TrustConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
