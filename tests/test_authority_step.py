@@ -153,3 +153,19 @@ def test_period_ticks_every_p_up_to_the_duration_and_a_late_call_skips() -> None
     assert ticks.next == 40.0 and ticks.take(40.0) == (4, 0) and ticks.next is None
     assert ticks.take(100.0) is None
     assert PeriodTicks(50.0, 45.0).next is None
+
+
+def test_a_robot_that_stays_untrusted_without_help_is_planned_for_again() -> None:
+    for strategy, replans in (("central", True), ("naive", False)):
+        tracker, ledger, owners = setup()
+        for robot in ("r2", "r3"):  # the 11th negative before this period: untrusted already, nobody helps yet
+            ledger.observe(robot, False)
+        ledger.add_assistor("r4", "r3")  # except r3, which r4 already assists
+        result = central_step(tracker, ledger, owners, policy_for(strategy), END, world=WORLD, monitor=MONITOR,
+                              speed=1.0, live=ROBOTS)
+        if not replans:
+            assert result.decisions == ()
+            continue
+        (again,) = result.decisions
+        assert again.transition is None and not again.return_all
+        assert (again.reassign.robot, again.reassign.choice.helper, again.reassign.choice.node) == ("r2", "r1", 2)

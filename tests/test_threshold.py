@@ -112,7 +112,7 @@ def drive(core: AuthorityCore, cycles: dict[str, float], end: float, state: dict
 
 
 def test_authority_acts_on_threshold_transitions_like_central() -> None:
-    scenario = Scenario(strategy="threshold", duration_s=3600.0, monitor=MonitorConfig(startup_grace_periods=3))
+    scenario = Scenario(strategy="threshold", duration_s=3600.0)  # the museum's grace: first judged at 2 P
     core = AuthorityCore(GRAPH, PARTITION, scenario)
     state: dict = {}
     cycles = dict(CYCLES)
@@ -141,3 +141,24 @@ def test_authority_acts_on_threshold_transitions_like_central() -> None:
     assert core.nodes_of("r3") == sorted(PARTITION.blocks["r3"])
     assert core.threshold.is_trusted("r3")
     assert [(t.robot, t.to_trusted) for t in core.records.transitions][:2] == [("r3", False), ("r3", True)]
+
+
+def test_threshold_replans_every_period_until_a_move_helps() -> None:
+    """Grace 0: r3 is condemned at the first tick, where no move beats its M yet; the next tick's re-plan moves."""
+    scenario = Scenario(strategy="threshold", duration_s=3600.0, monitor=MonitorConfig(startup_grace_periods=0))
+    core = AuthorityCore(GRAPH, PARTITION, scenario)
+    sends = drive(core, dict(CYCLES), 800.0, {})
+    p = core.period
+    assert [(x.robot, x.to_trusted, x.t) for x in core.records.transitions] == [("r3", False, pytest.approx(p))]
+    # tick 1: r3 has visited 2 of its 4 nodes (one every 25 s), the other two are open since 0: M = P
+    first = core.plans[0]
+    assert first.max_refresh_s == pytest.approx(p) and first.reason == "no improvement"
+    assert first.best is not None and first.best.expected_helper_s >= p
+    # tick 2: its slowest interval so far is the 4th node's first visit, 0 -> 100 s; the re-plan helps
+    tasks = [(t, a.msg) for t, a in sends if isinstance(a.msg, ReassignTask)]
+    assert [t for t, _ in tasks] == [pytest.approx(2 * p)] * 2  # to r3 and to the helper, and never again
+    assert len(core.plans) == 2 and core.plans[1].max_refresh_s == pytest.approx(100.0)
+    assert core.plans[1].reason == "ok" and core.counters["replans"] == 1
+    (msg,) = {m for _, m in tasks}
+    assert msg.from_robot == "r3" and core.owners()[msg.node] == msg.to_robot != "r3"
+    assert core.ledger.assisted_by("r3") == frozenset({msg.to_robot})

@@ -277,7 +277,10 @@ class AuthorityCore:
             if step.threshold is not None:
                 self.threshold_reports.append(step.threshold)
             for decision in step.decisions:
-                self.records.add_transition(decision.transition, now)
+                if decision.transition is not None:
+                    self.records.add_transition(decision.transition, now)
+                else:
+                    self.counters["replans"] += 1
                 actions.extend(self._carry_out(decision, now))
         team_max = self.tracker.team_running_max(at)
         self.records.team.append(TeamRow(now, team_max))
@@ -288,7 +291,7 @@ class AuthorityCore:
 
     def _carry_out(self, decision: Decision, now: float) -> list[Action]:
         """Fig. 2 lines 15 and 18: the messages and moves of one decision."""
-        if decision.return_all:
+        if decision.return_all and decision.transition is not None:
             return self.tasks.return_all(decision.transition.robot, now)
         plan = decision.reassign
         if plan is None:

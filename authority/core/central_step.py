@@ -2,7 +2,8 @@
 
 :func:`central_step` runs lines 3-20 of Fig. 2 for one period: it judges every live robot and applies
 the observations to the trust ledger (``UpdateTrustModel``, lines 5 and 8), then decides, for every
-robot whose membership changed, the reassignment (lines 13-15) or the return of all tasks (lines 17-18).
+robot whose membership changed, the reassignment (lines 13-15) or the return of all tasks (lines 17-18),
+and re-plans the robots that stayed untrusted without help (ours, below).
 It sends nothing and moves nothing: the core carries the decisions out (``tasks.TaskBoard``), in the
 order they are returned. Decisions within one period see the owner table as the earlier ones leave it.
 Line 2, "Do Every P Seconds", is :class:`PeriodTicks`.
@@ -14,6 +15,12 @@ Choices where the paper is silent (the statistics' own are in ``central_monitor.
   transitions are neither noted nor acted on.
 * Strategies that observe but do not act (naive, all-perform) get their transitions noted, nothing else.
 * T in line 14 is the judge's trusted set without the robots found dead.
+* Re-planning (where ``policy.replan_untrusted``): Fig. 2 plans only at the T -> Upsilon transition, so a
+  robot whose first plan moved no node (no improving pair yet, e.g. the threshold rule condemning it at its
+  first period) would never be helped. Every later period, each live robot that is still untrusted and has
+  no assistor is planned for again by the same rule (line 14), after the period's transitions, in team
+  order; a re-plan that finds a move is a decision without a transition, one that finds none decides nothing.
+  Once a node has moved the robot is helped and nothing more is planned for it until it is trusted again.
 """
 
 from __future__ import annotations
@@ -44,16 +51,16 @@ __all__ = ["Decision", "PeriodStep", "PeriodTicks", "central_step", "judge_trust
 
 @dataclass(frozen=True, slots=True)
 class Decision:
-    """Fig. 2 lines 12-20 for one robot whose membership changed.
+    """Fig. 2 lines 12-20 for one robot whose membership changed, or a re-plan of one that stayed untrusted.
 
     Attributes:
-        transition: the change (``to_trusted`` False: T -> Upsilon).
+        transition: the change (``to_trusted`` False: T -> Upsilon); None for a re-plan.
         reassign: lines 14-15, the plan for an untrusted robot (its ``choice`` None: no node moves);
             None when nothing is reassigned (a return, or a strategy that does not act).
         return_all: line 18, the robot gets all its original tasks back.
     """
 
-    transition: Transition
+    transition: Transition | None
     reassign: ReassignPlan | None = None
     return_all: bool = False
 
@@ -168,6 +175,15 @@ def central_step(
             # 18:   SendReturnAllTasksMessage(r)
             working.update(dict.fromkeys(owners.original[r], r))
             decisions.append(Decision(change, return_all=True))
+    if policy.central_acts and policy.replan_untrusted:
+        changed = {change.robot for change in changes}
+        for r in live:  # still untrusted, not helped yet: plan again (see the module docstring)
+            if r in trusted or r in changed or ledger.assisted_by(r):
+                continue
+            plan = plan_reassignment(world.graph, working, r, trusted, report.judgement(r).max_refresh_s, speed)
+            if plan.choice is not None:
+                working[plan.choice.node] = plan.choice.helper
+                decisions.append(Decision(None, reassign=plan))
     return PeriodStep(report, rule, tuple(decisions))
 
 

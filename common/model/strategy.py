@@ -29,6 +29,9 @@ class StrategyPolicy:
             its confidence test, or the running-max threshold of the paper's reference [10].
         failover: a robot found dead has its nodes re-partitioned among the live robots.
         poor_active: the scenario's poor performers perform poorly (False: every robot is nominal).
+        replan_untrusted: where the central monitor acts, a robot that stays untrusted and has no helper yet
+            (its transition's plan moved no node) is planned for again every period, not only at the
+            transition (``authority/core/central_step.py``).
     """
 
     name: str
@@ -39,6 +42,7 @@ class StrategyPolicy:
     judge: Judge
     failover: bool
     poor_active: bool
+    replan_untrusted: bool = False
 
     @property
     def applies_observations(self) -> bool:
@@ -57,7 +61,7 @@ POLICIES: dict[str, StrategyPolicy] = {p.name: p for p in (
                    failover=False, poor_active=True),
     StrategyPolicy("central", "the authority's monitor judges every robot and moves tasks (paper Fig. 2)",
                    central_observes=True, central_acts=True, local_monitor=False, judge="beta",
-                   failover=True, poor_active=True),
+                   failover=True, poor_active=True, replan_untrusted=True),
     StrategyPolicy("local", "each robot's monitor judges its neighbours and assists them (paper Fig. 3)",
                    central_observes=False, central_acts=False, local_monitor=True, judge="beta",
                    failover=True, poor_active=True),
@@ -66,7 +70,7 @@ POLICIES: dict[str, StrategyPolicy] = {p.name: p for p in (
                    failover=False, poor_active=False),
     StrategyPolicy("threshold", "the baseline of the paper's ref. [10]: untrusted above mean + 1 sd, acts as central",
                    central_observes=True, central_acts=True, local_monitor=False, judge="threshold",
-                   failover=True, poor_active=True),
+                   failover=True, poor_active=True, replan_untrusted=True),
 )}
 
 #: Every strategy name, in the paper's order then the baselines.
