@@ -187,7 +187,8 @@ class InProcessRun:
                 "time_scale": None, "seed": self.scenario.seed, "duration_s": self.scenario.duration_s,
                 "messages": {"published": self.published,
                              "received": self.counters["delivered"], "malformed": 0}}
-        result = summary.build_summary(authority, robots, meta)
+        visits = [(v.t, v.node) for v in self.authority.records.visits]
+        result = summary.build_summary(authority, robots, meta, visits)
         run_files.write_json(out / "summary.json", result)
         provenance.write(out, self.scenario, driver="inprocess")
         return result

@@ -20,16 +20,23 @@ that would have fitted (the run's own when it did). Sim-time lateness is wall de
 scale that fits is the run's scale x allowed / observed for the worst breach, rounded down to two
 significant digits (conservative: an overloaded loop's wall delays also shrink at a lower scale). The
 in-process driver keeps virtual time: its runs are faithful by construction.
+
+Node idleness (``idleness``): the patrolling_sim metrics of ``common/model/idleness.py`` computed from the
+authority's visit log (``visits.csv``, the same visits ``running_max_mean_s`` comes from, so the two views of
+patrol quality agree on what happened; a robot killed mid-run keeps its reported visits) over every patrol
+node (the union of the robots' original partitions). Per-vertex keys are the node ids as strings (JSON).
 """
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+from trustpatrol.common.model.idleness import idleness_metrics
 from trustpatrol.common.model.partition import robot_sort_key
 from trustpatrol.common.runtime.run_files import write_json
 from trustpatrol.common.runtime.timing import Bounds, breaches
@@ -56,8 +63,31 @@ def _bus_total(bus: Mapping[str, Any], key: str) -> int:
     return value if isinstance(value, int) else int(value.get("total", 0))
 
 
+def idleness_section(visits: Iterable[tuple[float, int]], authority: Mapping[str, Any]) -> dict[str, Any]:
+    """The summary's ``idleness``: patrolling_sim's metrics of the visit log over every patrol node.
+
+    Args:
+        visits: ``(t, node)`` of every visit the authority recorded.
+        authority: the authority's summary; its robots' ``original_nodes`` (else ``nodes``) are the vertices.
+    """
+    vertices = sorted({int(n) for record in authority["robots"].values()
+                       for n in record.get("original_nodes", record.get("nodes", ()))})
+    metrics = idleness_metrics(visits, vertices)
+    metrics["per_vertex"] = {str(v): m for v, m in metrics["per_vertex"].items()}
+    return metrics
+
+
+def read_visits(out: Path) -> list[tuple[float, int]]:
+    """``(t, node)`` of every row of a run folder's ``visits.csv`` (none if the file is absent)."""
+    path = out / "visits.csv"
+    if not path.exists():
+        return []
+    with path.open(newline="") as handle:
+        return [(float(row["t"]), int(row["node"])) for row in csv.DictReader(handle)]
+
+
 def build_summary(authority: Mapping[str, Any], robots: Mapping[str, Mapping[str, Any]],
-                  meta: Mapping[str, Any]) -> dict[str, Any]:
+                  meta: Mapping[str, Any], visits: Iterable[tuple[float, int]] | None = None) -> dict[str, Any]:
     """The run's summary from its parts in memory: the one place that assembles ``summary.json``.
 
     Args:
@@ -67,6 +97,8 @@ def build_summary(authority: Mapping[str, Any], robots: Mapping[str, Mapping[str
             ``bus``; missing keys count as absent or zero).
         meta: what only the driver knows (seed, wall time, time scale, driver, run id, the message counts
             of a driver whose cores have no bus, ...); it wins over the authority's values.
+        visits: ``(t, node)`` of every visit the authority recorded (its ``visits.csv``); None: no
+            ``idleness`` section (its value is None).
 
     Returns:
         The summary, JSON-ready (non-finite numbers as None); the caller writes it.
@@ -117,6 +149,7 @@ def build_summary(authority: Mapping[str, Any], robots: Mapping[str, Mapping[str
         "robots": out_robots,
         "reassignments": authority["reassignments"],
         "transitions": authority.get("transitions", []),
+        "idleness": idleness_section(visits, authority) if visits is not None else None,
         "messages": messages,
         "timing": timing["timing"],
         "authority_counters": authority.get("counters", {}),
@@ -206,6 +239,6 @@ def merge_summary(out: Path, meta: dict[str, Any]) -> dict[str, Any]:
     ``meta``: see :func:`build_summary`.
     """
     authority, robots = read_parts(out)
-    summary = build_summary(authority, robots, meta)
+    summary = build_summary(authority, robots, meta, read_visits(out))
     write_json(out / "summary.json", summary)
     return summary

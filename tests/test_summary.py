@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import math
+import statistics
 from pathlib import Path
 
 import pytest
@@ -28,7 +30,8 @@ def test_in_memory_parts_give_the_merged_summary(run: tuple[InProcessRun, Path])
     sim.write(folder)
     merged = merge_summary(folder, META)
     _, robots = read_parts(folder)
-    in_memory = build_summary(sim.authority.summary(sim.now), robots, META)
+    visits = [(v.t, v.node) for v in sim.authority.records.visits]
+    in_memory = build_summary(sim.authority.summary(sim.now), robots, META, visits)
     assert in_memory == merged
     assert json.loads((folder / "summary.json").read_text()) == merged
     assert merged["extra"] == "kept" and merged["messages"]["published"] == 10  # meta wins
@@ -55,3 +58,35 @@ def test_parts_are_summed_and_made_json_ready() -> None:
                                        "robot_counters": {"retransmissions": 1, "given_up": 1, "first_sends": 10}}
     assert summary["robots"]["r2"]["robot_counters"] == {}
     assert (summary["driver"], summary["seed"], summary["wall_s"]) == ("zenoh", 3, None)
+
+
+def test_idleness_of_a_tiny_visit_log_by_hand() -> None:
+    # node 1 at 0, 10, 30 (intervals 10, 20); node 2 at 5, 9 (4); node 3 (r2's) never visited
+    authority = {"strategy": "naive", "max_refresh_s": 30.0,
+                 "robots": {"r1": {"nodes": [1, 2], "original_nodes": [1, 2]}, "r2": {"nodes": [], "original_nodes": [3]}},
+                 "reassignments": []}
+    visits = [(0.0, 1), (5.0, 2), (9.0, 2), (10.0, 1), (30.0, 1)]
+    idl = build_summary(authority, {}, {"driver": "zenoh"}, visits)["idleness"]
+    assert idl["per_vertex"] == {"1": {"avg": 15.0, "std": 5.0, "visits": 3},
+                                 "2": {"avg": 4.0, "std": 0.0, "visits": 2},
+                                 "3": {"avg": None, "std": None, "visits": 0}}
+    assert (idl["worst_avg"], idl["graph_avg"], idl["graph_median"], idl["graph_std"]) == (15.0, 9.5, 9.5, 5.5)
+    assert (idl["global_min"], idl["global_max"], idl["global_avg"]) == (4.0, 20.0, pytest.approx(34 / 3))
+    assert idl["complete_patrol_cycles"] == 0 and idl["unmeasured_vertices"] == [3]
+    assert build_summary(authority, {}, {"driver": "zenoh"})["idleness"] is None
+
+
+def test_both_drivers_report_the_idleness_of_visits_csv(run: tuple[InProcessRun, Path]) -> None:
+    sim, folder = run
+    written = sim.write(folder)
+    merged = merge_summary(folder, META)
+    times: dict[int, list[float]] = {}
+    with (folder / "visits.csv").open(newline="") as handle:
+        for row in csv.DictReader(handle):
+            times.setdefault(int(row["node"]), []).append(float(row["t"]))
+    averages = {n: statistics.fmean(b - a for a, b in zip(sorted(ts), sorted(ts)[1:])) for n, ts in times.items()}
+    for idl in (written["idleness"], merged["idleness"]):
+        assert idl["worst_avg"] == pytest.approx(max(averages.values()))
+        assert idl["graph_median"] == pytest.approx(statistics.median(averages.values()))
+        assert idl["per_vertex"]["1"]["visits"] == len(times[1])
+        assert len(idl["per_vertex"]) == len(times) == 32  # 4 patrol nodes in each of the 8 rooms, all visited

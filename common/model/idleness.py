@@ -4,12 +4,18 @@ patrolling_sim (``src/monitor.cpp``) measures the idleness of a vertex as the ti
 visits; the first visit of a vertex only starts its measurement (the time from the start to the first visit
 is not an interval). From those intervals:
 
-- per vertex: the average and the (population) standard deviation of its intervals, and its visits;
+- per vertex: the average and the (population) standard deviation of its intervals, and its visits
+  (every visit: patrolling_sim's ``#Visits`` column starts its counter at -1, so it prints ``visits - 1``,
+  the number of intervals);
 - graph: the worst average (max over vertices of the per-vertex average), the average, median and
   (population) standard deviation of the per-vertex averages, and the average of the per-vertex deviations;
 - global: min, average, (population) standard deviation and max over every interval of every vertex;
 - complete patrol cycles: the number of times every vertex has been visited again, i.e. the minimum over
   vertices of (visits - 1), the monitor's counter that starts at -1.
+
+Checked against ``monitor.cpp`` (davidbsp/patrolling_sim): its per-vertex deviation
+``1/n * sqrt(n * S2 - S1^2)`` and its global one are population deviations, its "Worst Idl" is the global
+max, its graph statistics run over every vertex.
 
 A vertex never visited twice has no interval: its average is reported as NaN and it is left out of the graph
 statistics (patrolling_sim would report 0 and count it, which hides a vertex nobody patrols; this module says
