@@ -50,6 +50,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                      help="transient slowdowns of every robot: --noise alone runs every strategy with and "
                           "without them (both), 'on' only with")
     exp.add_argument("--config", help="scenario TOML (default: the shipped museum.toml)")
+    exp.add_argument("--grid", action="append", default=[], metavar="FIELD=V1,V2,...",
+                     help="sweep a scenario field (TOML path and values, e.g. trust.eps=0.05,0.1,0.2); repeat "
+                          "it for more fields: every cell of their product runs every strategy and trial")
     exp.add_argument("--no-twins", action="store_true",
                      help="do not repeat real-process runs in-process (the timing-noise estimate)")
     exp.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
@@ -64,6 +67,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 def cmd_experiment(args: argparse.Namespace) -> int:
     """``trustpatrol experiment``: the sweep into ``--out``; exit code 1 when a run failed."""
     from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+    from trustpatrol.experiments.grid import make_grid, parse_grid_arg
     from trustpatrol.experiments.runner import run_experiment
 
     out = Path(args.out)
@@ -79,14 +83,21 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         updates["time_scale"] = args.time_scale
     if updates:
         base = override(base, updates, source="command line")
+    pairs = [parse_grid_arg(text) for text in args.grid]
+    fields = [field for field, _ in pairs]
+    if len(set(fields)) < len(fields):
+        raise CliError(f"--grid {next(f for f in fields if fields.count(f) > 1)}: given twice")
+    grid = make_grid(base, dict(pairs))
+    cells = len(grid.cells()) if grid.fields else 1
     modes = {"off": (False,), "on": (True,), "both": (False, True)}[args.noise]
-    total = len(args.strategies) * args.trials * len(modes)
-    print(f"experiment: {total} runs ({', '.join(args.strategies)} x {args.trials} trials"
+    total = cells * len(args.strategies) * args.trials * len(modes)
+    print(f"experiment: {total} runs ({f'{cells} grid cells x ' if grid.fields else ''}"
+          f"{', '.join(args.strategies)} x {args.trials} trials"
           f"{' x noise off/on' if len(modes) == 2 else ''}), {base.duration_s:g} sim s each, "
           f"{args.driver} driver, {args.jobs} at a time -> {out}/", file=sys.stderr)
     result = run_experiment(
         base, out, strategies=args.strategies, trials=args.trials, seed=args.seed, noise_modes=modes,
-        driver=args.driver, jobs=args.jobs, twins=not args.no_twins, figures=not args.no_figures,
+        driver=args.driver, jobs=args.jobs, twins=not args.no_twins, figures=not args.no_figures, grid=grid,
     )
     print(result["summary_md"])
     print(f"results in {out}/ (results.csv, summary.md, figures/); {result['wall_s']:.0f} wall s")

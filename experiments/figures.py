@@ -13,7 +13,9 @@
 ``plot_run(folder)`` draws the four run figures into ``folder/figures``; ``plot_experiment(dir)`` draws
 Fig. 13 and the run figures of the first trial of every acting strategy (its policy moves tasks or runs
 local monitors: central, local, threshold; the first strategy of the rows when none of them ran) into
-``dir/figures``, with the strategy in the file names. Nothing is run: only files are read.
+``dir/figures``, with the strategy in the file names; with a grid, Fig. 13 once per cell
+(``fig13_running_max_cell<c>.png``, cells numbered as in summary.md) and the run figures of the first cell.
+Nothing is run: only files are read.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ from trustpatrol.common.model.strategy import POLICIES  # noqa: E402
 from trustpatrol.common.runtime.run_files import load_run_scenario  # noqa: E402
 from trustpatrol.common.model.world import build_world  # noqa: E402
 from trustpatrol.experiments import stats  # noqa: E402
+from trustpatrol.experiments.grid import encode_value  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -278,7 +281,16 @@ def plot_experiment(folder: Path) -> list[Path]:
     folder = Path(folder)
     rows = [r for r in stats.read_rows(folder / "results.csv") if not r.get("error")]
     outdir = folder / "figures"
-    paths = [fig13(rows, outdir / "fig13_running_max.png")]
+    grid = stats.grid_fields_of(folder / "results.csv")
+    if grid:  # a Fig. 13 per grid cell, the run figures of the first cell
+        cells: dict[tuple[str, ...], list[dict[str, Any]]] = {}
+        for r in stats.read_rows(folder / "results.csv"):  # every row: cells numbered as in summary.md
+            cells.setdefault(tuple(encode_value(r[f]) for f in grid), []).extend([] if r.get("error") else [r])
+        paths = [fig13(cell_rows, outdir / f"fig13_running_max_cell{i}.png")
+                 for i, cell_rows in enumerate(cells.values(), 1)]
+        rows = next(iter(cells.values()), [])
+    else:
+        paths = [fig13(rows, outdir / "fig13_running_max.png")]
     acting = [name for name, p in POLICIES.items() if p.central_acts or p.local_monitor]
     wanted = [s for s in acting if any(r["strategy"] == s for r in rows)]
     if not wanted:

@@ -1,4 +1,4 @@
-"""The experiment sweep: strategies x trials (x noise), one run folder each, results.csv and summary.md.
+"""The experiment sweep: grid cells x strategies x trials (x noise), one run folder each, results.csv and summary.md.
 
 Layout of an experiment folder::
 
@@ -9,6 +9,10 @@ Layout of an experiment folder::
     figures/*.png                  experiments/figures.py
     <strategy>[-noise]/trial<k>/   the run folder (summary.json, visits.csv, trust.csv, robots/, ...)
     twins/<strategy>[-noise]/trial<k>/
+    cell<c>/<strategy>[-noise]/trial<k>/   with a grid: the runs of cell c (experiment.json: ``cells``)
+
+A grid (``experiments/grid.py``) sweeps scenario fields: every cell of its cartesian product runs every
+strategy and trial; results.csv has a column per grid field and summary.md the statistics per cell.
 
 A real-process run that did not keep its time scale (``faithful: false`` in its summary) is marked: its
 ``faithful`` cell in results.csv, a note in summary.md, and the progress line after it (the launcher's
@@ -30,7 +34,7 @@ import json
 import logging
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -41,6 +45,7 @@ import msgspec
 from trustpatrol.common.model.config import Scenario, override
 from trustpatrol.common.model.strategy import STRATEGY_NAMES, policy_for
 from trustpatrol.experiments import stats
+from trustpatrol.experiments.grid import Grid
 
 log = logging.getLogger(__name__)
 
@@ -64,6 +69,7 @@ class RunSpec:
     noise: bool
     trial: int
     seed: int
+    cell: int = 0  # 1-based index of the grid cell; 0 without a grid
 
     @property
     def group(self) -> str:
@@ -71,7 +77,8 @@ class RunSpec:
 
     @property
     def folder(self) -> str:
-        return f"{self.group}/trial{self.trial}"
+        inner = f"{self.group}/trial{self.trial}"
+        return f"cell{self.cell}/{inner}" if self.cell else inner
 
 
 def run_seed(experiment_seed: int, trial: int) -> int:
@@ -79,23 +86,29 @@ def run_seed(experiment_seed: int, trial: int) -> int:
     return experiment_seed + trial - 1
 
 
-def plan_runs(strategies: Sequence[str], trials: int, seed: int, noise_modes: Sequence[bool] = (False,)) -> list[RunSpec]:
-    """Every run, trial by trial (so a partial sweep has every strategy of its first trials).
+def plan_runs(strategies: Sequence[str], trials: int, seed: int, noise_modes: Sequence[bool] = (False,),
+              cells: int = 0) -> list[RunSpec]:
+    """Every run, trial by trial (so a partial sweep has every strategy of its first trials), cell by cell.
+
+    Args:
+        cells: the number of grid cells (0: no grid).
 
     Raises:
         ValueError: a name in ``strategies`` is not in the policy table.
     """
     for name in strategies:
         policy_for(name)
-    return [RunSpec(s, noisy, k, run_seed(seed, k))
+    return [RunSpec(s, noisy, k, run_seed(seed, k), c)
+            for c in (range(1, cells + 1) if cells else (0,))
             for k in range(1, trials + 1) for noisy in noise_modes for s in strategies]
 
 
-def scenario_for(base: Scenario, spec: RunSpec, noise: dict[str, float] | None = None) -> Scenario:
-    """The base scenario with the run's strategy, seed and (when noisy) slowdowns."""
-    updates: dict[str, Any] = {"strategy": spec.strategy, "seed": spec.seed}
-    if spec.noise:
-        updates.update(noise or NOISE)
+def scenario_for(base: Scenario, spec: RunSpec, noise: dict[str, float] | None = None,
+                 cell: Mapping[str, Any] | None = None) -> Scenario:
+    """The base scenario with the run's slowdowns (when noisy), grid cell, strategy and seed, in that order."""
+    updates: dict[str, Any] = dict(noise or NOISE) if spec.noise else {}
+    updates.update(cell or {})
+    updates.update(strategy=spec.strategy, seed=spec.seed)
     return override(base, updates, source="experiment")
 
 
@@ -114,7 +127,8 @@ def execute_spec(job: dict[str, Any]) -> dict[str, Any]:
     to its time scale, else None.
 
     ``job`` is plain data (picklable): ``spec`` (RunSpec fields), ``scenario`` (JSON bytes of the run's
-    scenario), ``out`` (experiment folder), ``driver``, ``twin`` (also run the in-process twin).
+    scenario), ``out`` (experiment folder), ``driver``, ``twin`` (also run the in-process twin), ``cell``
+    (grid field -> value, copied into the rows).
     """
     from trustpatrol.deploy.launcher import execute_run
     from trustpatrol.deploy.summary import faithful_warning
@@ -135,8 +149,8 @@ def execute_spec(job: dict[str, Any]) -> dict[str, Any]:
             summary = execute_run(scenario, folder, driver=job["driver"], router=None, echo=False, warn=False)
             result["warning"] = faithful_warning(summary)
             _keep_scenario(folder, scenario)
-            result["row"] = stats.row_from_summary(summary, noise=spec.noise, trial=spec.trial,
-                                                   folder=str(folder.relative_to(out)))
+            result["row"] = {**stats.row_from_summary(summary, noise=spec.noise, trial=spec.trial,
+                                                      folder=str(folder.relative_to(out))), **job["cell"]}
             break
         except Exception as err:  # noqa: BLE001 - recorded in the row, the sweep goes on
             error = f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
@@ -144,14 +158,14 @@ def execute_spec(job: dict[str, Any]) -> dict[str, Any]:
     if result["row"] is None:
         row = {c: None for c in stats.COLUMNS}
         row.update(strategy=spec.strategy, noise=spec.noise, trial=spec.trial, seed=spec.seed,
-                   driver=job["driver"], folder=spec.folder, error=error)
+                   driver=job["driver"], folder=spec.folder, error=error, **job["cell"])
         result["row"] = row
     if job["twin"] and job["driver"] != "inprocess":
         folder = out / "twins" / spec.folder
         summary = execute_run(scenario, folder, driver="inprocess")
         _keep_scenario(folder, scenario)
-        result["twin"] = stats.row_from_summary(summary, noise=spec.noise, trial=spec.trial,
-                                                folder=str(folder.relative_to(out)))
+        result["twin"] = {**stats.row_from_summary(summary, noise=spec.noise, trial=spec.trial,
+                                                   folder=str(folder.relative_to(out))), **job["cell"]}
     return result
 
 
@@ -210,20 +224,35 @@ def run_experiment(
     noise: dict[str, float] | None = None,
     figures: bool = True,
     progress: TextIO | None = None,
+    grid: Grid | None = None,
 ) -> dict[str, Any]:
     """Run the sweep into ``out`` and write results.csv, twins.csv, summary.md and the figures.
 
+    Args:
+        grid: the validated grid (``experiments.grid.make_grid``); None: the base scenario only.
+
     Returns:
-        ``{"rows": [...], "twins": [...], "wall_s": float, "summary_md": str}``.
+        ``{"rows": [...], "twins": [...], "wall_s": float, "summary_md": str}``; with a grid every row also
+        has a key per grid field.
+
+    Raises:
+        ConfigError: a run's scenario is invalid (checked for every run before the first starts).
     """
+    grid = grid or Grid()
+    cells = grid.cells() if grid.fields else []
+    specs = plan_runs(strategies, trials, seed, noise_modes, len(cells))
+    # every run's scenario, validated before anything is written or run
+    jobs_data = [{"spec": asdict(s), "out": str(out), "driver": driver, "twin": twins,
+                  "cell": cells[s.cell - 1] if s.cell else {},
+                  "scenario": msgspec.json.encode(scenario_for(base, s, noise, cells[s.cell - 1] if s.cell else None))}
+                 for s in specs]
     out.mkdir(parents=True, exist_ok=True)
-    specs = plan_runs(strategies, trials, seed, noise_modes)
     params = {"strategies": list(strategies), "trials": trials, "seed": seed, "driver": driver, "jobs": jobs,
               "duration_s": base.duration_s, "time_scale": base.time_scale,
-              "noise": [bool(n) for n in noise_modes], "noise_settings": noise or NOISE, "twins": twins}
+              "noise": [bool(n) for n in noise_modes], "noise_settings": noise or NOISE, "twins": twins,
+              "grid": {f: list(v) for f, v in zip(grid.fields, grid.values)},
+              "cells": {f"cell{i}": cell for i, cell in enumerate(cells, 1)}}
     (out / "experiment.json").write_text(json.dumps({**params, "scenario": msgspec.to_builtins(base)}, indent=2))
-    jobs_data = [{"spec": asdict(s), "scenario": msgspec.json.encode(scenario_for(base, s, noise)),
-                  "out": str(out), "driver": driver, "twin": twins} for s in specs]
     bar = Progress(len(specs), progress)
     bar.show("starting")
     started = time.monotonic()
@@ -255,15 +284,17 @@ def run_experiment(
     results.sort(key=lambda r: order[RunSpec(**r["spec"])])
     rows = [r["row"] for r in results]
     twin_rows = [r["twin"] for r in results if r["twin"] is not None]
-    stats.write_rows(out / "results.csv", rows)
+    stats.write_rows(out / "results.csv", rows, grid.fields)
     if twin_rows:
-        stats.write_rows(out / "twins.csv", twin_rows)
+        stats.write_rows(out / "twins.csv", twin_rows, grid.fields)
     meta = {"trials": trials, "seeds": f"{seed}..{run_seed(seed, trials)}", "duration": f"{base.duration_s:g} sim s",
             "driver": driver, "time scale": f"{base.time_scale:g}x" if driver != "inprocess" else "virtual",
             "jobs": jobs, "wall time": f"{wall:.0f} s"}
     if any(noise_modes):
         meta["noise"] = ", ".join(f"{k.split('.')[-1]} {v:g}" for k, v in (noise or NOISE).items())
-    md = stats.render_summary(rows, twin_rows, meta)
+    if grid.fields:
+        meta["grid"] = f"{len(cells)} cells of " + " x ".join(f"{f} ({len(v)})" for f, v in zip(grid.fields, grid.values))
+    md = stats.render_summary(rows, twin_rows, meta, grid.fields)
     (out / "summary.md").write_text(md)
     if figures:
         from trustpatrol.experiments.figures import plot_experiment

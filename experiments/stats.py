@@ -13,6 +13,11 @@ Conventions (stated in ``summary.md`` as well):
 * A *false untrusted event* is a transition to untrusted of a robot that is not a poor performer in that run
   (under a strategy whose policy has ``poor_active`` off, all-perform, nobody is a poor performer).
 * Claims are checked on the runs without noise; the noise comparison uses both.
+* The node idleness columns are patrolling_sim's metrics of the run (``summary.json`` ``idleness``,
+  ``common/model/idleness.py``); summary.md also reports the gap closed G / G* and paired-seed tests against
+  naive (``experiments/gap.py``).
+* With a grid (``experiments/grid.py``) every row has a column per grid field (first in results.csv) and
+  summary.md has every section once per cell.
 * ``faithful`` is the run's verdict on its timing (``summary.json``, ``deploy/summary.py``): false for a
   real-process run that did not keep its time scale, empty when unknown. Such runs stay in the statistics
   and are marked in ``summary.md`` (a "not faithful" column, shown when a run needs it, and a note
@@ -30,22 +35,33 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from trustpatrol.common.model.strategy import POLICIES, STRATEGY_NAMES, policy_for
+from trustpatrol.common.model.strategy import POLICIES, policy_for
+from trustpatrol.experiments import report
+from trustpatrol.experiments.grid import Grid, decode_value, encode_value
+from trustpatrol.experiments.grouping import groups, mean_std
+from trustpatrol.experiments.grouping import ok as _ok
+from trustpatrol.experiments.grouping import strategy_key as _strategy_key
 
 logger = logging.getLogger(__name__)
 
 __all__ = [
-    "COLUMNS", "BETA_STRATEGIES", "ACTING_BETA", "Claim", "GroupStats", "NoiseLine", "TimingNoise",
-    "row_from_summary", "write_rows", "read_rows", "mean_std", "group_stats", "check_claims",
+    "COLUMNS", "IDLENESS_COLUMNS", "BETA_STRATEGIES", "ACTING_BETA", "Claim", "GroupStats", "NoiseLine", "TimingNoise",
+    "row_from_summary", "write_rows", "grid_fields_of", "read_rows", "mean_std", "groups", "group_stats", "check_claims",
     "noise_comparison", "noise_claim", "timing_noise", "render_summary",
 ]
 
 COLUMNS = (
     "strategy", "noise", "trial", "seed", "driver", "running_max_mean_s", "running_max_std_s", "max_refresh_s",
-    "poor_untrusted_s", "reassignments", "returns", "false_untrusted", "wall_s", "faithful", "folder", "error",
+    "poor_untrusted_s", "reassignments", "returns", "false_untrusted",
+    "worst_avg_idleness_s", "graph_avg_idleness_s", "graph_median_idleness_s", "graph_std_idleness_s",
+    "global_min_idleness_s", "global_avg_idleness_s", "global_std_idleness_s", "global_max_idleness_s",
+    "complete_patrol_cycles", "wall_s", "faithful", "folder", "error",
 )
-_FLOATS = {"running_max_mean_s", "running_max_std_s", "max_refresh_s", "poor_untrusted_s", "wall_s"}
-_INTS = {"trial", "seed", "reassignments", "returns", "false_untrusted"}
+#: results.csv idleness column -> its key in ``summary.json`` ``idleness``.
+IDLENESS_COLUMNS = {f"{key}_idleness_s": key for key in (
+    "worst_avg", "graph_avg", "graph_median", "graph_std", "global_min", "global_avg", "global_std", "global_max")}
+_FLOATS = {"running_max_mean_s", "running_max_std_s", "max_refresh_s", "poor_untrusted_s", "wall_s", *IDLENESS_COLUMNS}
+_INTS = {"trial", "seed", "reassignments", "returns", "false_untrusted", "complete_patrol_cycles"}
 #: Strategies whose trust decisions come from the beta model (threshold is the reference [10] baseline).
 BETA_STRATEGIES = tuple(name for name, p in POLICIES.items() if p.judge == "beta")
 #: Beta strategies that act on their trust decisions (the central monitor moves tasks, or local monitors assist).
@@ -62,6 +78,7 @@ def row_from_summary(summary: Mapping[str, Any], *, noise: bool, trial: int, fol
     transitions = summary.get("transitions", [])
     poor_times = [t["t"] for t in transitions if not t["to_trusted"] and t["robot"] in poor]
     moves = summary.get("reassignments", [])
+    idleness = summary.get("idleness") or {}
     return {
         "strategy": summary["strategy"],
         "noise": bool(noise),
@@ -75,6 +92,8 @@ def row_from_summary(summary: Mapping[str, Any], *, noise: bool, trial: int, fol
         "reassignments": sum(1 for m in moves if m.get("reason") not in _RETURN_REASONS),
         "returns": sum(1 for m in moves if m.get("reason") in _RETURN_REASONS),
         "false_untrusted": sum(1 for t in transitions if not t["to_trusted"] and t["robot"] not in poor),
+        **{column: idleness.get(key) for column, key in IDLENESS_COLUMNS.items()},
+        "complete_patrol_cycles": idleness.get("complete_patrol_cycles"),
         "wall_s": summary.get("wall_s"),
         "faithful": summary.get("faithful"),
         "folder": folder,
@@ -92,13 +111,14 @@ def _cell(value: Any) -> Any:
     return value
 
 
-def write_rows(path: Path, rows: Iterable[Mapping[str, Any]]) -> None:
-    """Write rows as CSV with the :data:`COLUMNS` header (None -> empty cell, bools as true/false)."""
+def write_rows(path: Path, rows: Iterable[Mapping[str, Any]], grid_fields: Sequence[str] = ()) -> None:
+    """Write rows as CSV: the grid fields' columns, then :data:`COLUMNS` (None -> empty cell, bools as
+    true/false; a grid value exactly, as ``experiments.grid.encode_value`` writes it)."""
     with path.open("w", newline="") as handle:
         writer = csv.writer(handle)
-        writer.writerow(COLUMNS)
+        writer.writerow([*grid_fields, *COLUMNS])
         for row in rows:
-            writer.writerow([_cell(row.get(c)) for c in COLUMNS])
+            writer.writerow([encode_value(row[f]) for f in grid_fields] + [_cell(row.get(c)) for c in COLUMNS])
 
 
 def _parse(column: str, text: str) -> Any:
@@ -115,24 +135,22 @@ def _parse(column: str, text: str) -> Any:
     return text
 
 
-def read_rows(path: Path) -> list[dict[str, Any]]:
-    """Read ``results.csv`` back into typed rows (the inverse of :func:`write_rows`)."""
+def grid_fields_of(path: Path) -> tuple[str, ...]:
+    """The grid fields of a ``results.csv``: its columns that are not :data:`COLUMNS`, in file order."""
     with path.open(newline="") as handle:
-        return [{c: _parse(c, rec.get(c, "") or "") for c in COLUMNS} for rec in csv.DictReader(handle)]
+        header = next(csv.reader(handle), [])
+    return tuple(c for c in header if c not in COLUMNS)
 
 
-def _ok(rows: Iterable[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
-    return [r for r in rows if not r.get("error")]
+def read_rows(path: Path) -> list[dict[str, Any]]:
+    """Read ``results.csv`` back into typed rows (the inverse of :func:`write_rows`, grid columns included)."""
+    grid = grid_fields_of(path)
+    with path.open(newline="") as handle:
+        return [{**{f: decode_value(rec[f]) for f in grid}, **{c: _parse(c, rec.get(c, "") or "") for c in COLUMNS}}
+                for rec in csv.DictReader(handle)]
 
 
 # ------------------------------------------------------------------------------------------- statistics
-
-def mean_std(values: Iterable[float | None]) -> tuple[float, float, int]:
-    """Mean and sample std (n - 1) of the values that are not None: ``(mean, std, n)``; NaN where undefined."""
-    xs = [float(v) for v in values if v is not None and math.isfinite(float(v))]
-    if not xs:
-        return math.nan, math.nan, 0
-    return statistics.fmean(xs), statistics.stdev(xs) if len(xs) > 1 else math.nan, len(xs)
 
 
 @dataclass(frozen=True)
@@ -156,17 +174,10 @@ class GroupStats:
         return self.false_untrusted / self.runs if self.runs else math.nan
 
 
-def _strategy_key(name: str) -> tuple[int, str]:
-    return (STRATEGY_NAMES.index(name) if name in STRATEGY_NAMES else len(STRATEGY_NAMES), name)
-
-
 def group_stats(rows: Iterable[Mapping[str, Any]]) -> list[GroupStats]:
     """One :class:`GroupStats` per (strategy, noise), in the paper's strategy order, no-noise first."""
-    groups: dict[tuple[str, bool], list[Mapping[str, Any]]] = {}
-    for row in _ok(rows):
-        groups.setdefault((row["strategy"], bool(row["noise"])), []).append(row)
     out = []
-    for (strategy, noise), rs in sorted(groups.items(), key=lambda kv: (kv[0][1], _strategy_key(kv[0][0]))):
+    for (strategy, noise), rs in groups(rows).items():
         rm, rs_std, _ = mean_std(r["running_max_mean_s"] for r in rs)
         mx, mx_std, _ = mean_std(r["max_refresh_s"] for r in rs)
         det, det_std, n_det = mean_std(r["poor_untrusted_s"] for r in rs)
@@ -355,10 +366,11 @@ def render_summary(
     rows: Sequence[Mapping[str, Any]],
     twins: Sequence[Mapping[str, Any]] = (),
     meta: Mapping[str, Any] | None = None,
+    grid_fields: Sequence[str] = (),
 ) -> str:
-    """``summary.md``: the table, the claims, the noise comparison and the timing noise."""
+    """``summary.md``: the table, the gap closed, the node idleness, the claims, the noise comparison and the
+    timing noise; with ``grid_fields`` all of it once per grid cell (cells in the order of the rows)."""
     meta = dict(meta or {})
-    ok = _ok(rows)
     lines = ["# Experiment summary", ""]
     if meta:
         lines.append(", ".join(f"{k} {v}" for k, v in meta.items()))
@@ -366,8 +378,29 @@ def render_summary(
     failed = [r for r in rows if r.get("error")]
     if failed:
         lines.append(f"{len(failed)} run(s) failed and are left out: "
-                     + "; ".join(f"{r['strategy']} trial {r['trial']}: {r['error']}" for r in failed))
+                     + "; ".join(f"{r['folder']}: {r['error']}" for r in failed))
         lines.append("")
+    if not grid_fields:
+        return "\n".join(lines + _render_cell(rows, twins, "##"))
+    grid = Grid(tuple(grid_fields))
+
+    def key(row: Mapping[str, Any]) -> tuple[str, ...]:
+        return tuple(encode_value(row[f]) for f in grid_fields)
+
+    cells: dict[tuple[str, ...], list[Mapping[str, Any]]] = {}
+    for row in rows:
+        cells.setdefault(key(row), []).append(row)
+    for number, (cell, cell_rows) in enumerate(cells.items(), 1):
+        label = grid.label(dict(zip(grid_fields, (decode_value(v) for v in cell))))
+        lines += [f"## Cell {number}: {label}", ""]
+        lines += _render_cell(cell_rows, [t for t in twins if key(t) == cell], "###")
+    return "\n".join(lines)
+
+
+def _render_cell(rows: Sequence[Mapping[str, Any]], twins: Sequence[Mapping[str, Any]], h: str) -> list[str]:
+    """The sections of one cell's runs, headings at level ``h``."""
+    ok = _ok(rows)
+    lines: list[str] = []
     unfaithful = [r for r in ok if r.get("faithful") is False]
     extra = (" not faithful |", "---|") if unfaithful else ("", "")  # the column only when a run needs it
     lines += [
@@ -390,10 +423,11 @@ def render_summary(
                               f"(`{r['folder']}/summary.json`: `faithful_reason`)" for r in unfaithful)
                   + ". Their processes ran timers or got messages later than the bounds allow; re-run them at "
                     "the summary's `fitting_time_scale` or on a quieter machine.", ""]
-    lines += ["## The paper's claims", ""]
+    lines += report.gap_section(ok, h) + report.idleness_section(ok, h)
+    lines += [f"{h} The paper's claims", ""]
     for c in check_claims(ok):
         lines.append(f"- **{c.name}**: {c.verdict} — {c.evidence}")
-    lines += ["", "## Noise robustness (transient slowdowns of any robot)", ""]
+    lines += ["", f"{h} Noise robustness (transient slowdowns of any robot)", ""]
     comparison = noise_comparison(ok)
     if any(line.runs_noisy for line in comparison):
         lines += ["| strategy | false untrusted per run, no noise | with noise |", "|---|---|---|"]
@@ -405,7 +439,7 @@ def render_summary(
     else:
         lines += ["No runs with noise (run with `--noise` to compare).", ""]
     c = noise_claim(comparison)
-    lines += [f"- **{c.name}**: {c.verdict} — {c.evidence}", "", "## Timing noise of real processes", ""]
+    lines += [f"- **{c.name}**: {c.verdict} — {c.evidence}", "", f"{h} Timing noise of real processes", ""]
     tn = timing_noise(ok, twins)
     if tn is None:
         lines.append("No in-process twins (the runs were in-process, or twins were switched off): in-process "
@@ -420,4 +454,4 @@ def render_summary(
             "pairs have the same numbers of reassignments and false untrusted events. The same command gives "
             "the same table up to differences of this size.")
     lines.append("")
-    return "\n".join(lines)
+    return lines

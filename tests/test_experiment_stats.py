@@ -138,6 +138,16 @@ def test_rows_round_trip_through_csv(tmp_path: Path) -> None:
     assert [g.running_max for g in stats.group_stats(back)] == [g.running_max for g in stats.group_stats(ROWS)]
 
 
+def test_grid_columns_come_first_and_read_back_typed(tmp_path: Path) -> None:
+    path = tmp_path / "results.csv"
+    rows = [{**ROWS[0], "trust.eps": 0.05, "robots.poor": ["r3", "r6"], "local.coordination": "none"}]
+    stats.write_rows(path, rows, ("trust.eps", "robots.poor", "local.coordination"))
+    assert path.read_text().splitlines()[1].startswith('0.05,"[""r3"", ""r6""]",none,naive,')
+    assert stats.grid_fields_of(path) == ("trust.eps", "robots.poor", "local.coordination")
+    back = stats.read_rows(path)[0]
+    assert (back["trust.eps"], back["robots.poor"], back["local.coordination"]) == (0.05, ["r3", "r6"], "none")
+
+
 def test_row_from_summary() -> None:
     summary = {
         "strategy": "central", "seed": 3, "driver": "zenoh", "running_max_mean_s": 170.0, "running_max_std_s": 40.0,
@@ -150,6 +160,12 @@ def test_row_from_summary() -> None:
     }
     r = stats.row_from_summary(summary, noise=False, trial=3, folder="central/trial3")
     assert (r["poor_untrusted_s"], r["false_untrusted"], r["reassignments"], r["returns"]) == (664.0, 1, 2, 1)
+    assert r["worst_avg_idleness_s"] is None and r["complete_patrol_cycles"] is None  # no idleness section
+    idleness = {"worst_avg": 120.0, "graph_avg": 60.0, "graph_median": 55.0, "graph_std": 9.0, "global_min": 40.0,
+                "global_avg": 58.0, "global_std": 12.0, "global_max": 230.0, "complete_patrol_cycles": 14}
+    r = stats.row_from_summary({**summary, "idleness": idleness}, noise=False, trial=3)
+    assert [r[c] for c in stats.IDLENESS_COLUMNS] == [120.0, 60.0, 55.0, 9.0, 40.0, 58.0, 12.0, 230.0]
+    assert r["complete_patrol_cycles"] == 14
 
 
 def test_seeds_derive_from_the_experiment_seed() -> None:

@@ -5,6 +5,7 @@
     result = tp.run(scenario, strategy="central", seed=2)            # in-process, virtual time
     result.summary["running_max_mean_s"], result.visits["t"]
     rows = tp.experiment(scenario, strategies=["naive", "central"], trials=5)
+    rows = tp.experiment(scenario, strategies=["naive", "central"], grid={"trust.eps": [0.05, 0.1]})
     again = tp.RunResult.load("runs/central")                         # any finished run folder
 
 Everything else in the package is private by convention. Errors are the typed errors the CLI turns into
@@ -17,7 +18,7 @@ from __future__ import annotations
 import csv
 import json
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -170,16 +171,23 @@ def run(scenario: Scenario | None = None, *, strategy: str | None = None, seed: 
 def experiment(scenario: Scenario | None = None, *, strategies: Sequence[str] | None = None, trials: int = 5,
                seed: int = 1, noise: Literal["off", "on", "both"] = "off", driver: Driver = "inprocess",
                jobs: int = 1, out: str | Path | None = None, twins: bool = False, figures: bool = False,
-               ) -> list[dict[str, Any]]:
+               grid: Mapping[str, Sequence[Any]] | None = None) -> list[dict[str, Any]]:
     """Run every strategy ``trials`` times (trial k uses seed + k - 1) and return one row per run.
 
     The same sweep as ``trustpatrol experiment`` (``results.csv``'s columns); ``out`` keeps its folder
     (results.csv, summary.md, one run folder per run, figures when ``figures``), None a temporary one.
 
+    Args:
+        grid: scenario fields to sweep, dotted as in the TOML -> their values, e.g. ``{"trust.eps": [0.05,
+            0.1], "robots.count": [8, 16]}``: every cell of the product runs every strategy and trial; each
+            row then has a key per field (summary.md: the statistics per cell).
+
     Raises:
-        ConfigError: an unknown strategy, or ``trials`` / ``jobs`` below 1.
+        ConfigError: an unknown strategy, ``trials`` / ``jobs`` below 1, or a bad grid field or value
+            (checked before any run starts).
     """
     from trustpatrol.common.model.strategy import policy_for
+    from trustpatrol.experiments.grid import make_grid
     from trustpatrol.experiments.runner import DEFAULT_STRATEGIES, run_experiment
 
     names = list(strategies) if strategies is not None else list(DEFAULT_STRATEGIES)
@@ -192,10 +200,12 @@ def experiment(scenario: Scenario | None = None, *, strategies: Sequence[str] | 
         raise ConfigError("trials and jobs must be at least 1")
     modes = {"off": (False,), "on": (True,), "both": (False, True)}[noise]
     base = scenario if scenario is not None else Scenario.museum()
+    cells = make_grid(base, grid, source="grid")
 
     def sweep(folder: Path) -> list[dict[str, Any]]:
         result = run_experiment(base, folder, strategies=names, trials=trials, seed=seed, noise_modes=modes,
-                                driver=driver, jobs=jobs, twins=twins and driver != "inprocess", figures=figures)
+                                driver=driver, jobs=jobs, twins=twins and driver != "inprocess", figures=figures,
+                                grid=cells)
         return result["rows"]
 
     if out is None:

@@ -1,0 +1,99 @@
+"""Two sections of ``summary.md`` (``stats.render_summary`` places them): the gap closed with its paired-seed
+tests against naive (``experiments/gap.py``), and patrolling_sim's node idleness metrics per strategy."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from trustpatrol.experiments.grouping import groups, mean_std
+from trustpatrol.experiments.gap import METRICS, Gap, gap_closed, paired_vs_naive
+
+__all__ = ["gap_section", "idleness_section"]
+
+#: The idleness columns of the table, in order, with their headings.
+_IDLENESS = {"worst_avg_idleness_s": "worst avg", "graph_avg_idleness_s": "graph avg",
+             "graph_median_idleness_s": "graph median", "graph_std_idleness_s": "graph sd",
+             "global_avg_idleness_s": "global avg", "global_std_idleness_s": "global sd",
+             "global_max_idleness_s": "global max"}
+
+
+def _gap(gap: Gap | None) -> str:
+    if gap is None or not gap.per_seed:
+        return "-"
+    return f"{gap.mean:.3f} ± {gap.std:.3f}" if math.isfinite(gap.std) else f"{gap.mean:.3f}"
+
+
+def _pm(values: Any) -> str:
+    mean, std, _ = mean_std(values)
+    if not math.isfinite(mean):
+        return "-"
+    return f"{mean:.1f} ± {std:.1f}" if math.isfinite(std) else f"{mean:.1f}"
+
+
+def _p(value: float) -> str:
+    return "-" if not math.isfinite(value) else f"{value:.3f}"
+
+
+def gap_section(rows: Sequence[Mapping[str, Any]], h: str) -> list[str]:
+    """The gap closed G (and G* when ``clairvoyant`` ran) per strategy, per seed and averaged, on M^R and on
+    the worst average idleness, and the paired-seed comparison with naive; headings at level ``h``."""
+    lines = [f"{h} Gap closed (paired by seed)", ""]
+    strategies = {r["strategy"] for r in rows}
+    if "naive" not in strategies:
+        return lines + ["No naive runs: the gap closed is not computed.", ""]
+    refs = [ref for ref in ("all-perform", "clairvoyant") if ref in strategies]
+    if not refs:
+        return lines + ["No all-perform or clairvoyant runs: the gap closed is not computed.", ""]
+    name = {"all-perform": "G", "clairvoyant": "G*"}
+    head = [f"{name[ref]} on {label}" for label in METRICS.values() for ref in refs]
+    lines += ["| strategy | noise | " + " | ".join(head) + " | M^R - naive (s) | lower than naive | Wilcoxon p "
+              "| paired t p |", "|---|---|" + "---|" * (len(head) + 4)]
+    per_seed: list[str] = []
+    for (strategy, noise) in groups(rows):
+        if strategy == "naive":
+            continue
+        gaps = [gap_closed(rows, strategy, ref, metric=metric, noise=noise) for metric in METRICS for ref in refs]
+        test = paired_vs_naive(rows, strategy, noise=noise)
+        tail = ("- | - | - | - |" if test is None else
+                f"{test.mean_diff:+.1f} | {test.lower}/{test.pairs} | {_p(test.wilcoxon_p)} | {_p(test.ttest_p)} |")
+        lines.append(f"| {strategy} | {'yes' if noise else 'no'} | " + " | ".join(_gap(g) for g in gaps)
+                     + f" | {tail}")
+        main = [g for g in gaps[:len(refs)] if g is not None and g.per_seed]
+        if main:
+            seeds = sorted({seed for g in main for seed, _ in g.per_seed})
+            values = {(g.reference, seed): v for g in main for seed, v in g.per_seed}
+            cells = [f"seed {seed} " + " / ".join(f"{values[(g.reference, seed)]:.3f}" if (g.reference, seed)
+                                                  in values else "-" for g in main) for seed in seeds]
+            per_seed.append(f"- {strategy}{' (noise)' if noise else ''}, "
+                            f"{' / '.join(name[g.reference] for g in main)} on M^R: " + "; ".join(cells))
+    lines += ["", "G = (naive - s) / (naive - all-perform) and G* = (naive - s) / (naive - clairvoyant), computed "
+              "per seed and averaged (mean ± sample std over the seeds; a seed where the reference equals naive "
+              "has none), on M^R and on the node-based worst average idleness. M^R - naive: the mean paired "
+              "difference; p-values of the two-sided Wilcoxon signed-rank test (no normality assumed; its "
+              "smallest p with n seeds is 2/2^n, 0.0625 at 5) and of the paired t-test (can show a consistent "
+              "difference at 5 seeds, assumes normal differences).", ""]
+    if "clairvoyant" not in strategies:
+        lines += ["No clairvoyant runs: G* is not computed.", ""]
+    if per_seed:
+        lines += ["Per seed:", "", *per_seed, ""]
+    return lines
+
+
+def idleness_section(rows: Sequence[Mapping[str, Any]], h: str) -> list[str]:
+    """patrolling_sim's node idleness per strategy: mean ± sample std over the trials."""
+    lines = [f"{h} Node idleness (patrolling_sim metrics)", ""]
+    by_group = groups(rows)
+    if not any(r.get("worst_avg_idleness_s") is not None for rs in by_group.values() for r in rs):
+        return lines + ["No idleness metrics in these runs' summaries.", ""]
+    lines += ["| strategy | noise | " + " | ".join(f"{v} (s)" for v in _IDLENESS.values())
+              + " | complete patrol cycles |", "|---|---|" + "---|" * (len(_IDLENESS) + 1)]
+    for (strategy, noise), rs in by_group.items():
+        cells = [_pm(r.get(c) for r in rs) for c in (*_IDLENESS, "complete_patrol_cycles")]
+        lines.append(f"| {strategy} | {'yes' if noise else 'no'} | " + " | ".join(cells) + " |")
+    lines += ["", "Idleness of a node = time between two successive visits (patrolling_sim's `monitor.cpp`): "
+              "worst avg = the largest per-node average, graph avg / median / sd over the per-node averages, "
+              "global over every interval; complete patrol cycles = times every node was visited again. "
+              "Per node in each run's `summary.json` (`idleness.per_vertex`).", ""]
+    return lines

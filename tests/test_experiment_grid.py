@@ -1,0 +1,124 @@
+"""Parameter sweeps (``--grid`` / ``grid=``): the product and its rows, bad fields and values, a real sweep."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+import trustpatrol as tp
+from trustpatrol.cli import main
+from trustpatrol.common.model.config import ConfigError, Scenario
+from trustpatrol.experiments import stats
+from trustpatrol.experiments.grid import decode_value, encode_value, make_grid, parse_grid_arg
+from trustpatrol.experiments.runner import plan_runs
+
+
+@pytest.fixture(scope="module")
+def museum() -> Scenario:
+    return Scenario.museum()
+
+
+def test_the_cells_are_the_product_first_field_slowest(museum: Scenario) -> None:
+    grid = make_grid(museum, {"trust.eps": [0.05, 0.1, 0.2], "robots.count": [8, 16]})
+    assert grid.fields == ("trust.eps", "robots.count")
+    assert grid.cells() == [{"trust.eps": e, "robots.count": c} for e in (0.05, 0.1, 0.2) for c in (8, 16)]
+    specs = plan_runs(["naive", "central"], 2, 1, cells=len(grid.cells()))
+    assert len(specs) == 6 * 2 * 2
+    assert [s.folder for s in specs[:5]] == ["cell1/naive/trial1", "cell1/central/trial1", "cell1/naive/trial2",
+                                             "cell1/central/trial2", "cell2/naive/trial1"]
+    assert {s.seed for s in specs if s.cell == 6} == {1, 2}  # every cell uses the same seeds: paired
+
+
+def test_values_are_parsed_as_toml_and_validated_like_overrides(museum: Scenario) -> None:
+    assert parse_grid_arg('robots.poor=["r3"],["r3", "r6"],[]') == ("robots.poor", [["r3"], ["r3", "r6"], []])
+    assert parse_grid_arg("local.coordination=first,none") == ("local.coordination", ["first", "none"])
+    assert parse_grid_arg("local.reporter_weighting=true,false")[1] == [True, False]
+    grid = make_grid(museum, {"robots.speed": [1]})  # an integer for a float field, as the TOML allows
+    assert grid.values == ((1.0,),) and isinstance(grid.values[0][0], float)
+    for value in (0.05, 16, True, ["r3", "r6"], "first"):
+        assert decode_value(encode_value(value)) == value
+
+
+@pytest.mark.parametrize(("grid", "words"), [
+    ({"trust.epsilon": [0.1]}, ["unknown field 'epsilon'", "$.trust"]),
+    ({"robotz.count": [8]}, ["unknown field 'robotz'"]),
+    ({"trust.eps": [0.05, 0.7]}, ["trust.eps=0.7", "$.trust.eps", "<= 0.5", "0.7"]),
+    ({"robots.count": [8, "many"]}, ["robots.count=many", "$.robots.count", "expected an integer", "'many'"]),
+    ({"robots.count": [8, 2]}, ["robots.count=2", "$.robots.poor[0]", "'r3'"]),  # r3 is not in a team of 2
+    ({"trust.eps": []}, ["trust.eps", "no values"]),
+    ({"trust.eps": [0.1, 0.1]}, ["trust.eps", "repeated"]),
+    ({"strategy": ["naive"]}, ["strategy", "--strategies"]),
+    ({"seed": [1, 2]}, ["seed", "--trials"]),
+])
+def test_a_bad_grid_is_one_line_naming_the_field(museum: Scenario, grid: dict, words: list[str]) -> None:
+    with pytest.raises(ConfigError) as err:
+        make_grid(museum, grid)
+    message = str(err.value)
+    assert "\n" not in message
+    for word in words:
+        assert word in message
+
+
+def test_a_cell_with_more_robots_than_nodes_fails_before_any_run(museum: Scenario) -> None:
+    with pytest.raises(ConfigError, match=r"cell robots\.count=40.*cannot be shared by 40 robots"):
+        make_grid(museum, {"robots.count": [8, 40]})
+
+
+@pytest.mark.parametrize(("arg", "words"), [
+    ("trust.epsx=0.1", ["unknown field 'epsx'", "$.trust"]),
+    ("trust.eps=0.1,0.9", ["trust.eps=0.9", "$.trust.eps", "<= 0.5"]),
+    ("trust.eps", ["--grid", "FIELD=VALUE1,VALUE2"]),
+    ("trust.eps=0.1,", ["--grid", "empty value"]),
+])
+def test_the_command_exits_non_zero_before_any_run(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                   arg: str, words: list[str]) -> None:
+    out = tmp_path / "exp"
+    code = main(["experiment", "--driver", "inprocess", "--trials", "1", "--grid", arg, "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1
+    for word in words:
+        assert word in err
+    assert not out.exists()  # nothing started, nothing written
+
+
+def test_the_same_field_twice_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["experiment", "--grid", "trust.eps=0.1", "--grid", "trust.eps=0.2", "--out", str(tmp_path / "x")])
+    assert code == 2 and "trust.eps: given twice" in capsys.readouterr().err
+
+
+def test_a_small_real_sweep_in_process(tmp_path: Path) -> None:
+    out = tmp_path / "sweep"
+    grid = {"trust.eps": [0.05, 0.2], "robots.count": [8, 4]}
+    rows = tp.experiment(Scenario.museum(duration_s=300.0), strategies=["naive", "all-perform"], trials=2,
+                         out=out, grid=grid)
+    assert len(rows) == 4 * 2 * 2 and not any(r["error"] for r in rows)
+    cells = [(r["trust.eps"], r["robots.count"]) for r in rows]
+    assert sorted(set(cells)) == [(0.05, 4), (0.05, 8), (0.2, 4), (0.2, 8)]
+    assert all(cells.count(c) == 4 for c in set(cells))
+    # each run ran its own cell's scenario
+    for r in rows:
+        run = json.loads((out / r["folder"] / "provenance.json").read_text())["scenario"]
+        assert (run["trust"]["eps"], run["robots"]["count"], run["strategy"]) == (
+            r["trust.eps"], r["robots.count"], r["strategy"])
+        summary = json.loads((out / r["folder"] / "summary.json").read_text())
+        assert len(summary["robots"]) == r["robots.count"]
+    # results.csv: a column per grid field, first, read back exactly
+    header = (out / "results.csv").read_text().splitlines()[0].split(",")
+    assert header[:3] == ["trust.eps", "robots.count", "strategy"]
+    back = stats.read_rows(out / "results.csv")
+    assert [(b["trust.eps"], b["robots.count"], b["strategy"], b["seed"]) for b in back] == [
+        (r["trust.eps"], r["robots.count"], r["strategy"], r["seed"]) for r in rows]
+    # summary.md: every cell's statistics under its own heading, from that cell's runs only
+    md = (out / "summary.md").read_text()
+    headings = [line for line in md.splitlines() if line.startswith("## Cell")]
+    assert headings == ["## Cell 1: trust.eps=0.05, robots.count=8", "## Cell 2: trust.eps=0.05, robots.count=4",
+                        "## Cell 3: trust.eps=0.2, robots.count=8", "## Cell 4: trust.eps=0.2, robots.count=4"]
+    cell2 = md.split("## Cell 2")[1].split("## Cell 3")[0]
+    naive = [r["running_max_mean_s"] for r in rows if r["strategy"] == "naive" and r["robots.count"] == 4
+             and r["trust.eps"] == 0.05]
+    mean, std, _ = stats.mean_std(naive)
+    assert f"| naive | no | 2 | {mean:.1f} ± {std:.1f} |" in cell2
+    assert json.loads((out / "experiment.json").read_text())["cells"]["cell2"] == {"trust.eps": 0.05,
+                                                                                  "robots.count": 4}
