@@ -33,7 +33,9 @@ def _pm(values: Any) -> str:
 
 
 def _p(value: float) -> str:
-    return "-" if not math.isfinite(value) else f"{value:.3f}"
+    if not math.isfinite(value):
+        return "-"
+    return "< 0.001" if value < 0.001 else f"{value:.3f}"
 
 
 def gap_section(rows: Sequence[Mapping[str, Any]], h: str) -> list[str]:
