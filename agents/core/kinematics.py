@@ -19,11 +19,12 @@ import bisect
 import logging
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["DWELL_ANGLE", "KinematicsError", "Pose2D", "Phase", "Leg", "plan_leg", "spin_leg", "wrap_angle"]
+__all__ = ["DWELL_ANGLE", "KinematicsError", "Pose2D", "Phase", "Leg", "LegShape", "leg_shape", "plan_leg", "spin_leg",
+           "wrap_angle"]
 
 #: Below this straight-line distance (metres) a waypoint counts as "where the robot already is".
 SAME_PLACE = 1e-9
@@ -78,49 +79,100 @@ class Phase:
         )
 
 
-@dataclass(frozen=True)
-class Leg:
-    """The motion from ``start_pose`` at ``t0`` through a list of waypoints.
+@dataclass(frozen=True, slots=True)
+class LegShape:
+    """The time-free part of a leg: where it starts and ends and its pieces, without clock times.
+
+    A leg's motion depends on its start pose, waypoints, speed and turn rate only, so a robot that drives
+    the same route at the same speed can reuse the shape of each of its legs (``Leg(shape, t0)``).
 
     Attributes:
-        start_pose: pose at ``t0``.
-        t0: start time (sim seconds).
-        phases: the turn and drive phases in time order (zero-length ones are left out).
-        arrival: time the last waypoint is reached (``t0`` for an empty leg).
-        end_pose: pose at ``arrival``.
+        start_pose: pose at the start.
+        end_pose: pose at the arrival.
+        steps: ``(kind, duration, start, end, dtheta)`` per phase, in order (zero-length ones left out).
         turn_time: total time spent turning.
         drive_time: total time spent driving (or standing on a zero-distance waypoint).
     """
 
     start_pose: Pose2D
-    t0: float
-    phases: tuple[Phase, ...]
-    arrival: float
     end_pose: Pose2D
+    steps: tuple[tuple[str, float, Pose2D, Pose2D, float], ...]
     turn_time: float = 0.0
     drive_time: float = 0.0
-    _starts: list[float] = field(init=False, repr=False, compare=False)
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "_starts", [p.t_start for p in self.phases])
+
+class Leg:
+    """The motion from ``start_pose`` at ``t0`` through a list of waypoints: a :class:`LegShape` placed in time.
+
+    Only ``arrival`` is computed up front; the phases (with their clock times) are built when a pose is
+    first asked for.
+
+    Attributes:
+        shape: the time-free motion.
+        t0: start time (sim seconds).
+        arrival: time the last waypoint is reached (``t0`` for an empty leg).
+    """
+
+    __slots__ = ("shape", "t0", "arrival", "_phases", "_starts")
+
+    def __init__(self, shape: LegShape, t0: float) -> None:
+        self.shape = shape
+        self.t0 = t0
+        t = t0
+        for step in shape.steps:  # the same additions, in the same order, as the phases' clock times
+            t += step[1]
+        self.arrival = t
+        self._phases: tuple[Phase, ...] | None = None
+        self._starts: list[float] = []
+
+    @property
+    def start_pose(self) -> Pose2D:
+        return self.shape.start_pose
+
+    @property
+    def end_pose(self) -> Pose2D:
+        return self.shape.end_pose
+
+    @property
+    def turn_time(self) -> float:
+        return self.shape.turn_time
+
+    @property
+    def drive_time(self) -> float:
+        return self.shape.drive_time
 
     @property
     def duration(self) -> float:
         return self.arrival - self.t0
 
+    @property
+    def phases(self) -> tuple[Phase, ...]:
+        """The turn and drive phases in time order, with their clock times."""
+        if self._phases is None:
+            phases = []
+            t = self.t0
+            for kind, span, start, end, dtheta in self.shape.steps:
+                phases.append(Phase(kind, t, t + span, start, end, dtheta))
+                t += span
+            self._phases = tuple(phases)
+            self._starts = [p.t_start for p in phases]
+        return self._phases
+
     def pose_at(self, t: float) -> Pose2D:
         """The pose at time ``t``, clamped to ``[t0, arrival]``."""
-        if not self.phases or t <= self.t0:
+        phases = self.phases
+        if not phases or t <= self.t0:
             return self.start_pose
         if t >= self.arrival:
             return self.end_pose
         i = bisect.bisect_right(self._starts, t) - 1
-        return self.phases[max(i, 0)].pose_at(t)
+        return phases[max(i, 0)].pose_at(t)
 
     def sample(self, times: Sequence[float]) -> list[tuple[float, float, float, float]]:
         """``(t, x, y, theta)`` for each of the non-decreasing ``times``: exactly ``pose_at``, without objects."""
         out: list[tuple[float, float, float, float]] = []
-        phases, starts, n = self.phases, self._starts, len(self.phases)
+        phases = self.phases
+        starts, n = self._starts, len(phases)
         first, last = self.start_pose, self.end_pose
         i = 0
         for t in times:
@@ -165,32 +217,43 @@ def plan_leg(
     speed: float,
     turn_rate: float,
 ) -> Leg:
-    """Plan turn-then-drive motion through ``waypoints``.
+    """Plan turn-then-drive motion through ``waypoints``, starting at ``t0`` (:func:`leg_shape` placed in time).
+
+    Raises:
+        KinematicsError: bad input (see :func:`leg_shape`) or a non-finite ``t0``.
+    """
+    return Leg(leg_shape(start_pose, waypoints, speed, turn_rate), _check_finite("t0", t0))
+
+
+def leg_shape(
+    start_pose: Pose2D,
+    waypoints: Sequence[tuple[float, float, float]],
+    speed: float,
+    turn_rate: float,
+) -> LegShape:
+    """The turn-then-drive motion through ``waypoints``, without clock times.
 
     Args:
-        start_pose: where the robot is, and its heading, at ``t0``.
+        start_pose: where the robot is, and its heading, at the start.
         waypoints: ``(x, y, length)`` per waypoint, in order; ``length`` is the travel length from the
             previous waypoint (the start pose for the first), normally the graph edge length, >= 0.
             Typically the nodes of ``graph.path(u, v)`` after ``u``.
-        t0: start time (sim seconds).
         speed: maximum forward speed (m/s), > 0.
         turn_rate: maximum turn rate (rad/s), > 0.
 
     Returns:
-        The leg; ``arrival`` is when the last waypoint is reached, the robot then faces along the last
-        segment (no final turn).
+        The shape; at its end the robot faces along the last segment (no final turn).
 
     Raises:
-        KinematicsError: a non-positive or non-finite speed or turn rate, a negative or non-finite
-            length or coordinate, or a non-finite ``t0``.
+        KinematicsError: a non-positive or non-finite speed or turn rate, or a negative or non-finite
+            length or coordinate.
     """
     speed = _check_positive("speed", speed)
     turn_rate = _check_positive("turn_rate", turn_rate)
-    t = _check_finite("t0", t0)
     pose = Pose2D(_check_finite("start_pose.x", start_pose.x), _check_finite("start_pose.y", start_pose.y),
                   wrap_angle(_check_finite("start_pose.theta", start_pose.theta)))
     first = pose
-    phases: list[Phase] = []
+    steps: list[tuple[str, float, Pose2D, Pose2D, float]] = []
     turn_total = drive_total = 0.0
     for i, wp in enumerate(waypoints):
         x, y, length = (float(v) for v in wp)
@@ -204,18 +267,16 @@ def plan_leg(
             if dtheta != 0.0:
                 turn = abs(dtheta) / turn_rate
                 faced = Pose2D(pose.x, pose.y, wrap_angle(pose.theta + dtheta))
-                phases.append(Phase("turn", t, t + turn, pose, faced, dtheta))
-                t += turn
+                steps.append(("turn", turn, pose, faced, dtheta))
                 turn_total += turn
                 pose = faced
         drive = length / speed
         moved = Pose2D(x, y, pose.theta)
         if drive > 0.0:
-            phases.append(Phase("drive", t, t + drive, pose, moved))
-            t += drive
+            steps.append(("drive", drive, pose, moved, 0.0))
             drive_total += drive
         pose = moved
-    return Leg(first, float(t0), tuple(phases), t, pose, turn_total, drive_total)
+    return LegShape(first, pose, tuple(steps), turn_total, drive_total)
 
 
 def spin_leg(start_pose: Pose2D, t0: float, angle: float, turn_rate: float) -> Leg:
@@ -228,7 +289,7 @@ def spin_leg(start_pose: Pose2D, t0: float, angle: float, turn_rate: float) -> L
     t0 = _check_finite("t0", t0)
     angle = _check_finite("angle", angle)
     if angle == 0.0:
-        return Leg(start_pose, t0, (), t0, start_pose)
+        return Leg(LegShape(start_pose, start_pose, ()), t0)
     turn = abs(angle) / turn_rate
     end = Pose2D(start_pose.x, start_pose.y, wrap_angle(start_pose.theta + angle))
-    return Leg(start_pose, t0, (Phase("turn", t0, t0 + turn, start_pose, end, angle),), t0 + turn, end, turn, 0.0)
+    return Leg(LegShape(start_pose, end, (("turn", turn, start_pose, end, angle),), turn, 0.0), t0)

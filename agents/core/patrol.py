@@ -25,7 +25,7 @@ import logging
 import math
 from typing import Any, Literal
 
-from trustpatrol.agents.core.kinematics import DWELL_ANGLE, Leg, Pose2D, plan_leg, spin_leg
+from trustpatrol.agents.core.kinematics import DWELL_ANGLE, Leg, LegShape, Pose2D, leg_shape, spin_leg
 from trustpatrol.common.model.route import Route, add_node, plan_route, remove_node, route_length
 
 logger = logging.getLogger(__name__)
@@ -34,6 +34,8 @@ __all__ = ["Change", "Patrol"]
 
 #: A route edit: take a node into the route, or drop it.
 Change = Literal["add", "remove"]
+#: Leg shapes kept per robot; a poor performer draws a new speed per leg, so its shapes rarely repeat.
+SHAPE_CACHE_SIZE = 1024
 
 
 class Patrol:
@@ -61,6 +63,9 @@ class Patrol:
         self.visit_log: list[tuple[float, int]] = []
         #: (t, node, "add" | "remove") of every route change
         self.assignment_log: list[tuple[float, int, str]] = []
+        # a leg's motion depends on (from, to, start pose, speed) only: a robot looping its route reuses them
+        self._waypoints: dict[tuple[int, int], list[tuple[float, float, float]]] = {}
+        self._shapes: dict[tuple[int, int, float, float, float, float], LegShape] = {}
 
     def _initial_pose(self) -> Pose2D:
         x, y = self.graph.position(self.node)
@@ -90,12 +95,23 @@ class Patrol:
         if target == self.node:
             self.leg = spin_leg(self.pose, t, DWELL_ANGLE, self.turn_rate)
             return
-        path = self.graph.path(self.node, target)
-        waypoints = []
-        for a, b in zip(path, path[1:]):
-            x, y = self.graph.position(b)
-            waypoints.append((x, y, self.graph.edge_length(a, b)))
-        self.leg = plan_leg(self.pose, waypoints, t, speed, self.turn_rate)
+        pose = self.pose
+        key = (self.node, target, pose.x, pose.y, pose.theta, speed)
+        shape = self._shapes.get(key)
+        if shape is None:
+            if len(self._shapes) >= SHAPE_CACHE_SIZE:
+                self._shapes.clear()
+            shape = self._shapes[key] = leg_shape(pose, self._waypoints_to(target), speed, self.turn_rate)
+        self.leg = Leg(shape, t)
+
+    def _waypoints_to(self, target: int) -> list[tuple[float, float, float]]:
+        """``(x, y, edge length)`` of each node after the current one on the shortest path to ``target``."""
+        waypoints = self._waypoints.get((self.node, target))
+        if waypoints is None:
+            path = self.graph.path(self.node, target)
+            waypoints = self._waypoints[(self.node, target)] = [
+                (*self.graph.position(b), self.graph.edge_length(a, b)) for a, b in zip(path, path[1:])]
+        return waypoints
 
     def arrive(self, t: float) -> int:
         """Finish the leg under way at its arrival ``t``; logs and returns the visited node."""

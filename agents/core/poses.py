@@ -5,9 +5,10 @@ Normally each sample is a timer event of the robot and a ``Pose`` message on the
 
 ``record_only`` is a concession to a driver, kept here so the rest of the core does not know about it:
 a driver in which nobody hears poses (the in-process one) sets it, and the samples are then neither
-timer events nor messages. The same samples are written to the trajectory when the robot next runs
-(before a message, or in time order with its next other event), and still take their sequence numbers,
-so every later message is stamped as in a run with pose messages.
+timer events nor messages. When the robot next runs (before a message, or in time order with its next
+other event) the samples due meanwhile take their sequence numbers, so every later message is stamped as
+in a run with pose messages, and the leg they fall on is noted; their poses are computed from that leg
+only when the trajectory is read (the same floats as taking them one by one).
 """
 
 from __future__ import annotations
@@ -32,12 +33,28 @@ class PoseSampler:
         self.dt = 1.0 / rate_hz if rate_hz > 0 else None
         self.t_start = 0.0
         self.k = 0  # index of the next sample
-        #: (t, x, y, theta) of every pose sample
-        self.trajectory: list[tuple[float, float, float, float]] = []
+        self._trajectory: list[tuple[float, float, float, float]] = []
+        #: record-only samples not computed yet: (t_start, first k, end k, leg or None, rest pose)
+        self._pending: list[tuple[float, int, int, Leg | None, Pose2D]] = []
         #: set by a driver in which nobody hears poses: record the samples, send no message, ask no timer
         self.record_only = False
         #: samples recorded without a message
         self.recorded_only = 0
+
+    @property
+    def trajectory(self) -> list[tuple[float, float, float, float]]:
+        """(t, x, y, theta) of every pose sample so far."""
+        if self._pending:
+            out = self._trajectory
+            dt = self.dt
+            for t_start, k0, k1, leg, rest in self._pending:
+                times = [t_start + k * dt for k in range(k0, k1)]  # type: ignore[operator]
+                if leg is not None:
+                    out += leg.sample(times)
+                else:
+                    out += [(tk, rest.x, rest.y, rest.theta) for tk in times]
+            self._pending.clear()
+        return self._trajectory
 
     def start(self, t_start: float) -> None:
         """The run starts at ``t_start``: the first sample is due then."""
@@ -52,7 +69,7 @@ class PoseSampler:
 
     def emit(self, t: float, pose: Pose2D) -> Send:
         """Take the sample due at ``t`` (the robot is at ``pose``) and return its Pose message."""
-        self.trajectory.append((t, pose.x, pose.y, pose.theta))
+        self.trajectory.append((t, pose.x, pose.y, pose.theta))  # after any pending samples
         self.k += 1
         return Send("pose", self.stamper.make(Pose, t=t, x=pose.x, y=pose.y, theta=pose.theta))
 
@@ -80,19 +97,19 @@ class PoseSampler:
         if self.dt is None:
             return
         t_start, dt, k0 = self.t_start, self.dt, self.k
-        times = []
-        k = k0
-        t = t_start + k * dt
-        while t < until or (inclusive and t == until):
-            times.append(t)
-            k += 1
+
+        def due(k: int) -> bool:  # sample k is taken now (t_start + k dt is non-decreasing in k)
             t = t_start + k * dt
-        if not times:
+            return t < until or (inclusive and t == until)
+
+        if not due(k0):
             return
-        if leg is not None:
-            self.trajectory += leg.sample(times)
-        else:
-            self.trajectory += [(tk, rest.x, rest.y, rest.theta) for tk in times]
+        k = max(k0 + 1, int((until - t_start) / dt))  # a guess, then stepped to the first sample not due
+        while due(k):
+            k += 1
+        while k - 1 > k0 and not due(k - 1):
+            k -= 1
+        self._pending.append((t_start, k0, k, leg, rest))
         self.stamper.skip(k - k0)  # the sequence numbers the pose messages would take
         self.recorded_only += k - k0
         self.k = k
