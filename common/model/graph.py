@@ -32,6 +32,7 @@ import numpy
 from trustpatrol.common.model.graph_formats import (
     METRIC_TOLERANCE, GraphFileError, PatrollingSimReader, edge_problem, is_int, node_link_graph, node_problem,
 )
+from trustpatrol.common.model.shortest import ResumableDijkstra
 
 logger = logging.getLogger(__name__)
 
@@ -80,7 +81,9 @@ class PatrolGraph:
             g.add_edge(a, b, **attrs)
         self._g = networkx.freeze(g)
         self._nodes = sorted(g.nodes)
-        self._sssp: dict[int, tuple[dict[int, float], dict[int, list[int]]]] = {}
+        #: node -> [(neighbour, length), ...] in networkx's adjacency order (the searches read it)
+        self._adj = {u: [(v, data["length"]) for v, data in nbrs.items()] for u, nbrs in self._g.adjacency()}
+        self._sssp: dict[int, ResumableDijkstra] = {}
 
     # ----------------------------------------------------------------- queries
     @property
@@ -145,16 +148,17 @@ class PatrolGraph:
         self._check(node)
         return sorted(self._g.adj[node])
 
-    def _from(self, u: int) -> tuple[dict[int, float], dict[int, list[int]]]:
+    def _from(self, u: int) -> ResumableDijkstra:
         self._check(u)
-        if u not in self._sssp:
-            self._sssp[u] = networkx.single_source_dijkstra(self._g, u, weight="length")
-        return self._sssp[u]
+        search = self._sssp.get(u)
+        if search is None:
+            search = self._sssp[u] = ResumableDijkstra(self._adj, u)
+        return search
 
     def distance(self, u: int, v: int) -> float:
         """Shortest-path length (metres) from ``u`` to ``v``; ``math.inf`` if ``v`` is unreachable."""
         self._check(v)
-        return float(self._from(u)[0].get(v, math.inf))
+        return float(self._from(u).distance(v))
 
     def path(self, u: int, v: int) -> list[int]:
         """Shortest path from ``u`` to ``v`` as a node sequence, both ends included.
@@ -163,10 +167,10 @@ class PatrolGraph:
             ValueError: if ``v`` cannot be reached from ``u``.
         """
         self._check(v)
-        paths = self._from(u)[1]
-        if v not in paths:
+        path = self._from(u).path(v)
+        if path is None:
             raise ValueError(f"{self._source}: no path from node {u} to node {v}")
-        return list(paths[v])
+        return path
 
     def distance_matrix(self, nodes: Sequence[int]) -> numpy.ndarray:
         """Matrix ``M[i, j] = distance(nodes[i], nodes[j])`` (float, ``inf`` where unreachable)."""
