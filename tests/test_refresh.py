@@ -11,8 +11,8 @@ from trustpatrol.common.model.refresh import (
     RefreshError,
     RefreshTracker,
     UnknownNodeError,
-    leave_one_out_threshold,
 )
+from trustpatrol.common.model.leave_one_out import leave_one_out_threshold
 
 # Timeline used below (t0 = 0, k = 2; nodes 1, 2 owned by r1, node 3 by r2):
 #   t   robot node  sample   r1 window     r2 window

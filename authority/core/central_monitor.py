@@ -3,7 +3,7 @@
 Every patrol period P the monitor judges each robot r:
 
 * ``M = tracker.running_max(r, now)`` (M_k^r) and ``A = tracker.average_refresh(r, now, P)`` (A_k^r);
-* ``theta_M`` and ``theta_A`` by :func:`common.model.refresh.leave_one_out_threshold` over the *trusted* robots
+* ``theta_M`` and ``theta_A`` by :func:`common.model.leave_one_out.leave_one_out_threshold` over the *trusted* robots
   other than r (eq. 4, 5);
 * Fig. 2 lines 4-9: if ``M > theta_M`` and r is not an assistor, a negative observation; otherwise, if
   ``A < theta_A``, a positive one. An assistor whose M exceeds its threshold is *excused* (Fig. 2 falls
@@ -41,7 +41,8 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from trustpatrol.common.model.owners import neighbours
-from trustpatrol.common.model.refresh import RefreshTracker, leave_one_out_threshold
+from trustpatrol.common.model.leave_one_out import leave_one_out_thresholds
+from trustpatrol.common.model.refresh import RefreshTracker
 from trustpatrol.common.model.route import plan_route
 from trustpatrol.common.model.trust import Transition
 from trustpatrol.common.model.trust_ledger import TrustLedger
@@ -134,10 +135,7 @@ def thresholds(
     sigma_floor: float,
 ) -> dict[str, float | None]:
     """The leave-one-out threshold (eq. 4/5) of every robot in ``values`` against the ``reference`` robots."""
-    ref = frozenset(reference)
-    return {
-        r: leave_one_out_threshold(values, r, ref, rho=rho, ddof=ddof, sigma_floor=sigma_floor) for r in values
-    }
+    return leave_one_out_thresholds(values, reference, rho=rho, ddof=ddof, sigma_floor=sigma_floor)
 
 
 def judge(

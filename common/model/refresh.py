@@ -26,12 +26,7 @@ Definitions used here (times are sim seconds; ``now`` is always an argument):
 * ``A_k^r`` (``average_refresh``, eq. 5): the mean of ``A_k^v`` over the nodes currently assigned to r
   (each node counts once, however often it was visited). A robot with no nodes gives 0.0.
 
-``leave_one_out_threshold`` implements eq. 4/5: mean + rho * sigma over the reference robots (the
-caller passes the trusted set) other than the judged robot. Leaving the robot out matters: with it in
-its own statistics an outlier inflates both mean and sigma and hides itself. ``sigma_floor`` bounds
-sigma below by ``sigma_floor * |mean|``: a team of identical simulated robots has sigma = 0, and without a
-floor a robot 0.1 % slower than the others would exceed the threshold. 0.0 gives the paper's rule
-exactly; 0.05 (threshold at least 15 % above the mean with rho = 3) is the recommended config value.
+The thresholds of eq. 4/5 over these statistics are in :mod:`common.model.leave_one_out`.
 """
 
 from __future__ import annotations
@@ -40,7 +35,7 @@ import bisect
 import logging
 import math
 from collections import deque
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable
 
 import numpy as np
 
@@ -107,6 +102,7 @@ class RefreshTracker:
         self._refresh: dict[int, list[float]] = {v: [] for v in self._last}
         self._visitor: dict[int, list[tuple[str, bool]]] = {v: [] for v in self._last}  # (robot, owned)
         self._owner: dict[int, str | None] = {v: None for v in self._last}
+        self._owned: dict[str, set[int]] = {}  # robot -> its nodes (the inverse of _owner, no empty sets)
         self._windows: dict[str, deque[tuple[float, int, float]]] = {}
         self._robot_max: dict[str, float] = {}
         self._robot_sum: dict[str, float] = {}
@@ -214,7 +210,15 @@ class RefreshTracker:
     def assign(self, node: int, robot: str) -> None:
         """Make ``robot`` the owner of ``node`` (replacing any previous owner)."""
         node = self._node(node)
-        self._owner[node] = _robot_id(robot)
+        robot = _robot_id(robot)
+        previous = self._owner[node]
+        if previous is not None:
+            nodes = self._owned[previous]
+            nodes.discard(node)
+            if not nodes:
+                del self._owned[previous]
+        self._owner[node] = robot
+        self._owned.setdefault(robot, set()).add(node)
 
     # --- state -------------------------------------------------------------------------------
 
@@ -224,11 +228,11 @@ class RefreshTracker:
 
     def nodes_of(self, robot: str) -> list[int]:
         """The nodes currently assigned to ``robot``, sorted."""
-        return sorted(v for v, r in self._owner.items() if r == robot)
+        return sorted(self._owned.get(robot, ()))
 
     def robots(self) -> list[str]:
         """Robots that own a node or have an owned visit in their window, sorted."""
-        names = {r for r in self._owner.values() if r is not None} | set(self._windows)
+        names = set(self._owned) | set(self._windows)
         return sorted(names)
 
     def last_visit(self, node: int) -> float:
@@ -317,51 +321,3 @@ class RefreshTracker:
         gaps = [now - self._last[v] for v in self.nodes_of(robot)]
         return sum(gaps) / len(gaps) if gaps else math.nan
 
-
-def leave_one_out_threshold(
-    values: Mapping[str, float],
-    robot: str,
-    reference: Iterable[str],
-    rho: float = 3.0,
-    ddof: int = 0,
-    sigma_floor: float = 0.0,
-) -> float | None:
-    """Threshold of eq. 4/5: mean + rho * sigma of ``values`` over ``reference`` robots other than ``robot``.
-
-    Args:
-        values: Statistic per robot (M_k^r or A_k^r); must hold every reference robot.
-        robot: The robot being judged; left out of the statistics.
-        reference: The robots to compare against (the caller passes the trusted set).
-        rho: Number of standard deviations, >= 0 (paper: 3).
-        ddof: Delta degrees of freedom of the standard deviation (0: population, 1: sample).
-        sigma_floor: sigma is ``max(std, sigma_floor * |mean|)``, >= 0; keeps a team of identical
-            robots (std 0) from flagging a robot that is marginally slower. 0.0 is the paper's rule.
-
-    Returns:
-        The threshold, or None when fewer than 2 reference robots remain (no judgement possible).
-
-    Raises:
-        RefreshError: a reference robot has no value, a value is not finite, or a parameter is bad.
-    """
-    rho = _finite("rho", rho)
-    sigma_floor = _finite("sigma_floor", sigma_floor)
-    if rho < 0.0:
-        raise RefreshError(f"{_WHERE}: rho must be >= 0, got {rho!r}")
-    if sigma_floor < 0.0:
-        raise RefreshError(f"{_WHERE}: sigma_floor must be >= 0, got {sigma_floor!r}")
-    if isinstance(ddof, bool) or not isinstance(ddof, int) or ddof < 0:
-        raise RefreshError(f"{_WHERE}: ddof must be an int >= 0, got {ddof!r}")
-    others = sorted({r for r in reference if r != robot})
-    if len(others) < 2:
-        return None
-    if ddof >= len(others):
-        raise RefreshError(f"{_WHERE}: ddof={ddof} needs more than {len(others)} reference robots")
-    sample = []
-    for r in others:
-        if r not in values:
-            raise RefreshError(f"{_WHERE}: reference robot {r!r} has no value")
-        sample.append(_finite(f"value of {r}", values[r]))
-    arr = np.asarray(sample, dtype=float)
-    mean = float(arr.mean())
-    sigma = max(float(arr.std(ddof=ddof)), sigma_floor * abs(mean))
-    return mean + rho * sigma
