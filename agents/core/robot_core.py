@@ -232,6 +232,8 @@ class RobotCore:
                     self._counts["stale_acks"] += 1
             case ReassignTask() | ReturnAllTasks():
                 return self._on_task(msg, now)
+            case Assignment() if msg.version <= self.owner_table.version:
+                pass  # not newer than my table: not read (a table names every node, a robot hears one per period)
             case Assignment() | TrustAnswer() | AssistGrant() if not names_known(msg, self._team, self._node_set):
                 self._counts["rejected"] += 1  # names a robot or node that is not in this run
             case Assignment():
