@@ -66,7 +66,7 @@ class InProcessRun:
         self._policy = self.scenario.policy
         self._robot_ids = list(self.robots)
         self._routes: dict[tuple[str, str, str | None], list[str]] = {}  # (channel, sender, to) -> receivers
-        self._hearers: dict[tuple[str, str | None], list[str]] = {}  # (channel, to) -> who hears it, to aside
+        self._hearers: dict[str, list[str]] = {}  # channel -> who hears it (an addressee aside)
         self._rank = {core_id: i for i, core_id in enumerate(self.cores)}
         #: (t, phase, order, receiver, message): phase 0 messages, phase 1 asks (after the timers due at t)
         self._inflight: list[tuple[float, int, int, str, Any]] = []
@@ -94,18 +94,18 @@ class InProcessRun:
                 self._post(at, receiver, action.msg)
 
     def _route(self, channel: str, sender: str, to: str | None) -> list[str]:
-        """``channels.receivers`` of one (channel, sender, to); who hears (channel, to) is worked out once.
+        """``channels.receivers`` of one (channel, sender, to), from who hears the channel worked out once.
 
-        ``receivers`` asks the channel table about every participant: once per sender, that was quadratic in
-        the team size (the routes of a 1,000-robot team: 3,000 senders x 1,000 participants).
+        ``receivers`` asks the channel table about every participant; once per sender and receiver that was
+        quadratic in the team size. Apart from the addressee, who hears a channel does not depend on
+        sender or addressee (``channels.hears``).
         """
-        hearers = self._hearers.get((channel, to))
+        hearers = self._hearers.get(channel)
         if hearers is None:
-            hearers = self._hearers[(channel, to)] = [
-                p for p in (AUTHORITY_ID, *self._robot_ids)
-                if p != to and p in self.cores and channels.hears(p, channel, self._policy, to=to)]
+            hearers = self._hearers[channel] = [
+                p for p in (AUTHORITY_ID, *self._robot_ids) if channels.hears(p, channel, self._policy)]
         first = to is not None and to != sender and to in self.cores and channels.hears(to, channel, self._policy, to=to)
-        return ([to] if first else []) + [p for p in hearers if p != sender]
+        return ([to] if first else []) + [p for p in hearers if p != sender and p != to]
 
     def _post(self, at: float, receiver: str, msg: Any) -> None:
         heapq.heappush(self._inflight, (at, 0, next(self._order), receiver, msg))

@@ -147,7 +147,7 @@ class RobotCore:
         self.duration = float(scenario.duration_s)
         # ignored: tasks and acks not for me; rejected: messages naming a node or robot not in this run
         self._counts = dict.fromkeys(("ignored", "rejected", "stale_acks"), 0)
-        self._node_set = frozenset(int(v) for v in graph.nodes)
+        self._node_set = graph.node_set
         self._team = frozenset(partition.robots())
         self.monitor: LocalMonitor | None = None
         if self.policy.local_monitor:

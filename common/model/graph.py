@@ -81,6 +81,7 @@ class PatrolGraph:
             g.add_edge(a, b, **attrs)
         self._g = networkx.freeze(g)
         self._nodes = sorted(g.nodes)
+        self._node_set = frozenset(self._nodes)
         #: node -> [(neighbour, length), ...] in networkx's adjacency order (the searches read it)
         self._adj = {u: [(v, data["length"]) for v, data in nbrs.items()] for u, nbrs in self._g.adjacency()}
         self._sssp: dict[int, ResumableDijkstra] = {}
@@ -95,6 +96,11 @@ class PatrolGraph:
     def nodes(self) -> list[int]:
         """All node ids, sorted."""
         return list(self._nodes)
+
+    @property
+    def node_set(self) -> frozenset[int]:
+        """All node ids as a set (no copy: membership tests of every robot and route plan read it)."""
+        return self._node_set
 
     @property
     def source(self) -> str:

@@ -21,6 +21,20 @@ def neighbours(graph: Any, owners: Mapping[int, str], robot: str) -> list[str]:
     return sorted(found, key=robot_sort_key)
 
 
+def all_neighbours(graph: Any, owners: Mapping[int, str], robots: Iterable[str]) -> dict[str, list[str]]:
+    """:func:`neighbours` of each of ``robots`` in one pass over the table (not one pass per robot)."""
+    found: dict[str, set[str]] = {r: set() for r in robots}
+    for node, owner in owners.items():
+        mine = found.get(owner)
+        if mine is None:
+            continue
+        for other in graph.neighbors(node):
+            holder = owners.get(other)
+            if holder is not None and holder != owner:
+                mine.add(holder)
+    return {r: sorted(f, key=robot_sort_key) for r, f in found.items()}
+
+
 def owners_of_blocks(blocks: Mapping[str, Iterable[int]]) -> dict[int, str]:
     """node -> robot for disjoint blocks."""
     return {int(v): robot for robot, nodes in blocks.items() for v in nodes}
@@ -38,7 +52,14 @@ class OwnerTable:
         authority's first table, so that it adopts that table too)."""
         self.original: dict[str, tuple[int, ...]] = {r: tuple(sorted(int(v) for v in b)) for r, b in blocks.items()}
         self._owners: dict[int, str] = owners_of_blocks(self.original)
+        self._index()
         self.version = version
+
+    def _index(self) -> None:
+        """robot -> its nodes, the inverse of the table (nodes_of and neighbours read it)."""
+        self._by_robot: dict[str, set[int]] = {}
+        for node, robot in self._owners.items():
+            self._by_robot.setdefault(robot, set()).add(node)
 
     def owner(self, node: int) -> str | None:
         return self._owners.get(node)
@@ -53,7 +74,7 @@ class OwnerTable:
 
     def nodes_of(self, robot: str) -> list[int]:
         """The nodes ``robot`` owns now, sorted."""
-        return sorted(n for n, r in self._owners.items() if r == robot)
+        return sorted(self._by_robot.get(robot, ()))
 
     def move(self, node: int, robot: str) -> str | None:
         """Give ``node`` to ``robot``; returns the previous owner, or ``robot`` itself if nothing changed."""
@@ -61,6 +82,9 @@ class OwnerTable:
         if previous == robot:
             return robot
         self._owners[node] = robot
+        if previous is not None:
+            self._by_robot[previous].discard(node)
+        self._by_robot.setdefault(robot, set()).add(node)
         self.version += 1
         return previous
 
@@ -69,9 +93,16 @@ class OwnerTable:
         if version <= self.version:
             return False
         self._owners = {int(v): r for v, r in owners.items()}
+        self._index()
         self.version = version
         return True
 
     def neighbours(self, graph: Any, robot: str) -> list[str]:
-        """N_r under the current ownership."""
-        return neighbours(graph, self._owners, robot)
+        """N_r under the current ownership (the same set as :func:`neighbours`, from the robot's nodes only)."""
+        found: set[str] = set()
+        for node in self._by_robot.get(robot, ()):
+            for other in graph.neighbors(node):
+                holder = self._owners.get(other)
+                if holder is not None and holder != robot:
+                    found.add(holder)
+        return sorted(found, key=robot_sort_key)

@@ -181,7 +181,7 @@ def _checked_nodes(graph: PatrolGraph, nodes: Iterable[int], where: str) -> list
     if len(set(node_list)) != len(node_list):
         dup = sorted({n for n in node_list if node_list.count(n) > 1})
         raise RouteError(f"route.py: {where}: nodes {dup} are given more than once")
-    known = set(graph.nodes)
+    known = graph.node_set
     unknown = sorted(n for n in node_list if n not in known)
     if unknown:
         raise RouteError(f"route.py: {where}: nodes {unknown} are not in the patrol graph {graph.source}")

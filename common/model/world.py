@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from trustpatrol.common.model.config import Scenario
 from trustpatrol.common.model.graph import PatrolGraph
 from trustpatrol.common.model.museum import museum_graph
-from trustpatrol.common.model.owners import neighbours, owners_of_blocks
+from trustpatrol.common.model.owners import all_neighbours, owners_of_blocks
 from trustpatrol.common.model.partition import Partition, chain_partition, room_partition
 
 
@@ -39,7 +39,7 @@ class World:
         speeds = {r: float(scenario.robots.speed) for r in robots}
         period = float(partition.expected_max_refresh(graph, speeds)) * scenario.monitor.patrol_period_factor
         owners = owners_of_blocks(partition.blocks) if partition.strategy != "cyclic" else {}
-        return cls(graph, partition, period, {r: neighbours(graph, owners, r) for r in robots})
+        return cls(graph, partition, period, all_neighbours(graph, owners, robots))
 
 
 def robot_ids(count: int) -> list[str]:
