@@ -4,7 +4,7 @@ Every patrol period P the monitor judges each robot r:
 
 * ``M = tracker.running_max(r, now)`` (M_k^r) and ``A = tracker.average_refresh(r, now, P)`` (A_k^r);
 * ``theta_M`` and ``theta_A`` by :func:`common.model.leave_one_out.leave_one_out_threshold` over the *trusted* robots
-  other than r (eq. 4, 5);
+  other than r (eq. 4, 5; the paper's eq. 5 keeps r in, a departure explained in docs/architecture.md);
 * Fig. 2 lines 4-9: if ``M > theta_M`` and r is not an assistor, a negative observation; otherwise, if
   ``A < theta_A``, a positive one. An assistor whose M exceeds its threshold is *excused* (Fig. 2 falls
   through to the A test, so it can still earn a positive).
