@@ -4,7 +4,7 @@
 "robots.count": [8, 16]}``) gives 3 x 2 = 6 cells; every cell runs every strategy and trial. A field is a
 dotted scenario path as in the TOML and in ``Scenario.replace`` overrides; a value on the command line is
 a TOML value (``0.05``, ``16``, ``true``, ``["r3", "r6"]``, ``"text"``), and a word that is not TOML
-(``first``) is a string. Every value and every cell is validated like a TOML override before any run starts
+(``first``) is a string; a relative ``map.file`` is made absolute against the working folder. Every value and every cell is validated like a TOML override before any run starts
 (:func:`make_grid`): a bad field or value is a one-line :class:`ConfigError` naming the field and the problem.
 
 ``strategy`` and ``seed`` are not grid fields: ``--strategies`` and ``--seed`` / ``--trials`` sweep them,
@@ -16,6 +16,7 @@ from __future__ import annotations
 import itertools
 import json
 import logging
+import os
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -150,6 +151,8 @@ def make_grid(base: Scenario, grid: Mapping[str, Sequence[Any]] | None, *, sourc
         items = [raw] if isinstance(raw, (str, bytes)) or not isinstance(raw, Sequence) else list(raw)
         if not items:
             raise ConfigError(f"{source}: {field}: no values")
+        if field == "map.file":  # a graph file named on the command line is relative to the working folder
+            items = [os.path.abspath(v) if isinstance(v, str) and v else v for v in items]
         checked = []
         for value in items:
             scenario = override(base, {field: value}, source=f"{source} {field}={encode_value(value)}")
@@ -180,6 +183,8 @@ def _check_world(scenario: Scenario, source: str) -> None:
 
     try:
         build_world(scenario)
+    except FileNotFoundError:
+        raise ConfigError(f"{source}: $.map.file: no such graph file {scenario.map.file!r}") from None
     except (ValueError, OSError) as err:
         text = str(err).splitlines()[0] if str(err) else type(err).__name__
         raise ConfigError(f"{source}: {text}") from None

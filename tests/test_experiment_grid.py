@@ -61,6 +61,17 @@ def test_a_bad_grid_is_one_line_naming_the_field(museum: Scenario, grid: dict, w
         assert word in message
 
 
+def test_graph_files_of_a_grid_are_checked_and_made_absolute(museum: Scenario, tmp_path: Path,
+                                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    maps = Path(__file__).parent / "data" / "patrolling_sim"
+    monkeypatch.chdir(maps)
+    base = museum.replace(map={"kind": "file", "file": str(maps / "grid.graph")}, robots={"count": 4, "poor": ["r2"]})
+    grid = make_grid(base, {"map.file": ["grid.graph", "example.graph"]})
+    assert grid.values == ((str(maps / "grid.graph"), str(maps / "example.graph")),)
+    with pytest.raises(ConfigError, match=r"cell map\.file=.*missing\.graph"):
+        make_grid(base, {"map.file": ["grid.graph", "missing.graph"]})
+
+
 def test_a_cell_with_more_robots_than_nodes_fails_before_any_run(museum: Scenario) -> None:
     with pytest.raises(ConfigError, match=r"cell robots\.count=40.*cannot be shared by 40 robots"):
         make_grid(museum, {"robots.count": [8, 40]})
