@@ -1,16 +1,19 @@
 """Two sections of ``summary.md`` (``stats.render_summary`` places them): the gap closed with its paired-seed
-tests against naive (``experiments/gap.py``), and patrolling_sim's node idleness metrics per strategy."""
+tests against naive (``experiments/gap.py``) and, when clairvoyant ran, whether it is a bound (issue 10: no
+strategy facing the same poor robot may beat it on average), and patrolling_sim's node idleness metrics."""
 
 from __future__ import annotations
 
 import math
+import statistics
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from trustpatrol.common.model.strategy import policy_for
 from trustpatrol.experiments.grouping import groups, mean_std
-from trustpatrol.experiments.gap import METRICS, Gap, gap_closed, paired_vs_naive
+from trustpatrol.experiments.gap import METRICS, Gap, by_seed, gap_closed, paired_vs_naive
 
-__all__ = ["gap_section", "idleness_section"]
+__all__ = ["gap_section", "bound_line", "idleness_section"]
 
 #: The idleness columns of the table, in order, with their headings.
 _IDLENESS = {"worst_avg_idleness_s": "worst avg", "graph_avg_idleness_s": "graph avg",
@@ -78,9 +81,34 @@ def gap_section(rows: Sequence[Mapping[str, Any]], h: str) -> list[str]:
               "difference at 5 seeds, assumes normal differences).", ""]
     if "clairvoyant" not in strategies:
         lines += ["No clairvoyant runs: G* is not computed.", ""]
+    else:
+        lines += [bound_line(rows, noise) for noise in sorted({bool(r["noise"]) for r in rows})] + [""]
     if per_seed:
         lines += ["Per seed:", "", *per_seed, ""]
     return lines
+
+
+def bound_line(rows: Sequence[Mapping[str, Any]], noise: bool) -> str:
+    """Whether clairvoyant is a bound: no strategy that faces the poor robot has a lower mean M^R than
+    clairvoyant on the seeds both ran (all-perform, with no poor robot, is not compared)."""
+    clair = by_seed(rows, "clairvoyant", noise, "running_max_mean_s")
+    name = f"clairvoyant is a bound{' (noise)' if noise else ''}"
+    if not clair:
+        return f"- **{name}**: not checked — no clairvoyant run"
+    margins = {}
+    for (strategy, group_noise) in groups(rows):
+        if group_noise != noise or strategy == "clairvoyant" or not policy_for(strategy).poor_active:
+            continue
+        own = by_seed(rows, strategy, noise, "running_max_mean_s")
+        seeds = sorted(set(own) & set(clair))
+        if seeds:
+            margins[strategy] = statistics.fmean(own[s] - clair[s] for s in seeds)
+    if not margins:
+        return f"- **{name}**: not checked — no other strategy with the poor robot"
+    closest = min(margins, key=lambda s: margins[s])
+    verdict = "holds" if margins[closest] >= 0 else "fails (the bound is too weak)"
+    return (f"- **{name}**: {verdict} — closest {closest}, mean M^R {margins[closest]:+.1f} s from clairvoyant's "
+            "on the same seeds")
 
 
 def idleness_section(rows: Sequence[Mapping[str, Any]], h: str) -> list[str]:

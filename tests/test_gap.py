@@ -56,6 +56,11 @@ def test_summary_md_prints_the_hand_values(with_clairvoyant: None) -> None:
                            "-15.0 | 2/2 |")
     assert "- central, G / G* on M^R: seed 1 0.133 / 0.200; seed 2 0.067 / 0.100" in md
     assert "G* is not computed" not in md
+    # clairvoyant 100 / 110, central 180 / 200: central is 85 s above it on average, the bound holds
+    assert "- **clairvoyant is a bound**: holds — closest central, mean M^R +85.0 s" in md
+    beaten = ROWS + [row("local", 1, 95.0), row("local", 2, 108.0)]  # 3.5 s below clairvoyant on average
+    assert "- **clairvoyant is a bound**: fails (the bound is too weak) — closest local, mean M^R -3.5 s" in (
+        stats.render_summary(beaten))
 
 
 def test_a_seed_without_a_gap_has_no_value_and_a_missing_reference_no_gap() -> None:
