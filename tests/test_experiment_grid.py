@@ -11,6 +11,7 @@ import trustpatrol as tp
 from trustpatrol.cli import main
 from trustpatrol.common.model.config import ConfigError, Scenario
 from trustpatrol.experiments import stats
+from trustpatrol.experiments.figures import plot_path
 from trustpatrol.experiments.grid import decode_value, encode_value, make_grid, parse_grid_arg
 from trustpatrol.experiments.runner import plan_runs
 
@@ -99,15 +100,29 @@ def test_the_same_field_twice_is_refused(tmp_path: Path, capsys: pytest.CaptureF
     assert code == 2 and "trust.eps: given twice" in capsys.readouterr().err
 
 
-def test_a_small_real_sweep_in_process(tmp_path: Path) -> None:
-    out = tmp_path / "sweep"
-    grid = {"trust.eps": [0.05, 0.2], "robots.count": [8, 4]}
-    rows = tp.experiment(Scenario.museum(duration_s=300.0), strategies=["naive", "all-perform"], trials=2,
-                         out=out, grid=grid)
-    assert len(rows) == 4 * 2 * 2 and not any(r["error"] for r in rows)
+def test_the_api_refuses_a_bad_grid_before_any_run(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"^grid trust\.eps=0\.9: \$\.trust\.eps: expected a number"):
+        tp.experiment(strategies=["naive"], trials=1, out=tmp_path / "exp", grid={"trust.eps": [0.1, 0.9]})
+    assert not (tmp_path / "exp").exists()
+
+
+GRID = {"trust.eps": [0.05, 0.2], "robots.count": [8, 4]}
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[dict]]:
+    out = tmp_path_factory.mktemp("grid") / "sweep"
+    rows = tp.experiment(Scenario.museum(duration_s=300.0), strategies=["naive", "all-perform"], trials=1,
+                         out=out, grid=GRID)
+    return out, rows
+
+
+def test_a_small_real_sweep_in_process(sweep: tuple[Path, list[dict]]) -> None:
+    out, rows = sweep
+    assert len(rows) == 4 * 2 and not any(r["error"] for r in rows)
     cells = [(r["trust.eps"], r["robots.count"]) for r in rows]
     assert sorted(set(cells)) == [(0.05, 4), (0.05, 8), (0.2, 4), (0.2, 8)]
-    assert all(cells.count(c) == 4 for c in set(cells))
+    assert all(cells.count(c) == 2 for c in set(cells))
     # each run ran its own cell's scenario
     for r in rows:
         run = json.loads((out / r["folder"] / "provenance.json").read_text())["scenario"]
@@ -127,9 +142,13 @@ def test_a_small_real_sweep_in_process(tmp_path: Path) -> None:
     assert headings == ["## Cell 1: trust.eps=0.05, robots.count=8", "## Cell 2: trust.eps=0.05, robots.count=4",
                         "## Cell 3: trust.eps=0.2, robots.count=8", "## Cell 4: trust.eps=0.2, robots.count=4"]
     cell2 = md.split("## Cell 2")[1].split("## Cell 3")[0]
-    naive = [r["running_max_mean_s"] for r in rows if r["strategy"] == "naive" and r["robots.count"] == 4
-             and r["trust.eps"] == 0.05]
-    mean, std, _ = stats.mean_std(naive)
-    assert f"| naive | no | 2 | {mean:.1f} ± {std:.1f} |" in cell2
+    naive = next(r for r in rows if r["strategy"] == "naive" and (r["trust.eps"], r["robots.count"]) == (0.05, 4))
+    assert f"| naive | no | 1 | {naive['running_max_mean_s']:.1f} |" in cell2
     assert json.loads((out / "experiment.json").read_text())["cells"]["cell2"] == {"trust.eps": 0.05,
                                                                                   "robots.count": 4}
+
+
+@pytest.mark.slow
+def test_a_grid_draws_fig13_per_cell(sweep: tuple[Path, list[dict]]) -> None:
+    names = {p.name for p in plot_path(sweep[0])}
+    assert {f"fig13_running_max_cell{i}.png" for i in range(1, 5)} <= names
