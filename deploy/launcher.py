@@ -21,7 +21,6 @@ import shutil
 import signal
 import socket
 import sys
-import tempfile
 import time
 import uuid
 from collections import deque
@@ -145,8 +144,12 @@ class Launch:
     echo: bool = True
     run_id: str = field(default_factory=lambda: f"run-{uuid.uuid4().hex[:10]}")
     children: dict[str, Child] = field(default_factory=dict)
-    #: One Zenoh login per process and router access control (deploy/security.py); embedded router only.
+    #: Mutual TLS and router access control by certificate name (deploy/secure_init.py): a throw-away
+    #: ``secure init`` in the run folder (``out/secure/``, removed after the run) for the embedded router.
     secure: bool = False
+    #: An existing ``secure init`` folder instead (kept): its router's files, or an external router
+    #: (``router``, a ``tls/`` endpoint) that was started on its ``router/router.json5``.
+    secure_dir: Path | None = None
     #: Extra environment for every child (e.g. common.runtime.bus.LEASE_ENV).
     env: dict[str, str] = field(default_factory=dict)
     #: An argv prefix per child name, e.g. ``{"r3": ["ip", "netns", "exec", "ns1"]}``.
@@ -155,35 +158,28 @@ class Launch:
     warn: bool = True
     #: Port of a live dashboard attached to the run (deploy/dashboard; None: no dashboard).
     dashboard: int | None = None
-    _security: Any = field(default=None, init=False, repr=False)  # deploy.security.SecurityFiles of a secure run
+    _security: Any = field(default=None, init=False, repr=False)  # deploy.secure_init.Deployment of a secure run
 
     def _python(self, module: str, *args: str) -> list[str]:
         return [sys.executable, "-m", module, *args]
 
     def _spawn(self, name: str, module: str, *args: str) -> Any:
-        """Spawn child ``name`` (its wrap prefix, the extra env, its login in a secure run)."""
-        env = dict(self.env)
-        if self._security is not None and name in self._security.logins:
-            from trustpatrol.common.runtime.bus import CREDENTIALS_ENV
+        """Spawn child ``name`` (its wrap prefix, the extra env, its certificate in a secure run)."""
+        if self._security is not None and name in self._security.processes:
+            from trustpatrol.deploy.secure_init import ROUTER
 
-            env[CREDENTIALS_ENV] = str(self._security.logins[name])
+            own = ["--config", str(self._security.router_config)] if name == ROUTER else [
+                "--tls", str(self._security.processes[name])]
+            args = (*args, *own)
         argv = [*self.wrap.get(name, []), *self._python(module, *args)]
-        return spawn(name, argv, echo=self.echo, env=env)
+        return spawn(name, argv, echo=self.echo, env=dict(self.env))
 
     async def run(self) -> dict[str, Any]:
         self.out.mkdir(parents=True, exist_ok=True)
         scenario_path = self.out / "scenario.json"
         write_run_scenario(scenario_path, self.scenario)
         started = time.monotonic()
-        if self.secure:
-            if self.router:
-                raise LaunchError("--secure needs the embedded router (it loads the run's logins and access "
-                                  "control); an external router must be configured with deploy/security.py")
-            from trustpatrol.deploy.security import prepare
-
-            self._security = prepare(Path(tempfile.mkdtemp(prefix="trustpatrol-secure-")), self.run_id,
-                                     robot_ids(self.scenario.robots.count), policy=self.scenario.policy,
-                                     observers=[DASHBOARD_ID] if self.dashboard is not None else [])
+        self._security = self._secure_files()
         try:
             endpoint = self.router or await self._start_router()
             common = ["--router", endpoint, "--run-id", self.run_id, "--scenario", str(scenario_path),
@@ -206,12 +202,12 @@ class Launch:
             codes = await asyncio.gather(*(stop(c) for c in self.children.values()))
             for child, code in zip(self.children.values(), codes):
                 log.debug("%s exit code %s", child.name, code)
-            if self._security is not None:
-                shutil.rmtree(self._security.folder, ignore_errors=True)  # the passwords die with the run
+            if self._security is not None and self.secure_dir is None:
+                shutil.rmtree(self._security.folder, ignore_errors=True)  # the private keys die with the run
         wall = time.monotonic() - started
         meta = {"driver": "zenoh", "run_id": self.run_id, "wall_s": wall, "seed": self.scenario.seed,
                 "duration_s": self.scenario.duration_s, "time_scale": self.scenario.time_scale,
-                "router": self.router or "embedded", "secure": self.secure, "processes": {
+                "router": self.router or "embedded", "secure": self._security is not None, "processes": {
                     name: {"pid": c.pid, "exit_code": c.proc.returncode} for name, c in self.children.items()}}
         result = summary.merge_summary(self.out, meta)
         provenance.write(self.out, self.scenario, driver="zenoh")
@@ -220,11 +216,37 @@ class Launch:
             log.warning("%s: %s", self.out, warning)
         return result
 
+    def _secure_files(self) -> Any:
+        """The run's ``secure init`` files (a throw-away one, or ``secure_dir``'s); None if not secure.
+
+        Raises:
+            LaunchError: an external router without ``secure_dir``, or a ``secure_dir`` that lacks a
+                process of the run.
+        """
+        from trustpatrol.deploy import secure_init
+
+        if self.secure_dir is not None:
+            found = secure_init.existing(self.secure_dir)
+            needed = [secure_init.ROUTER, "authority", *robot_ids(self.scenario.robots.count),
+                      *([DASHBOARD_ID] if self.dashboard is not None else [])]
+            missing = [n for n in needed if n not in found.processes and (n != secure_init.ROUTER or not self.router)]
+            if missing:
+                raise LaunchError(f"{self.secure_dir}: no certificate folder for {', '.join(missing)} "
+                                  "(trustpatrol secure init --robots ...)")
+            return found
+        if not self.secure:
+            return None
+        if self.router:
+            raise LaunchError("--secure alone makes throw-away certificates for the embedded router; with an "
+                              "external router give the folder of its 'trustpatrol secure init' (--secure DIR)")
+        return secure_init.init(self.out / "secure", robot_ids(self.scenario.robots.count), run=self.run_id,
+                                router_hosts=["127.0.0.1"], policy=self.scenario.policy, days=1,
+                                observers=[DASHBOARD_ID] if self.dashboard is not None else [])
+
     async def _start_router(self) -> str:
         for _attempt in range(3):
-            endpoint = f"tcp/127.0.0.1:{free_port()}"
-            extra = self._security.router_args() if self._security is not None else []
-            child = await self._spawn("router", "trustpatrol.deploy.router", "--listen", endpoint, *extra)
+            endpoint = f"{'tls' if self._security is not None else 'tcp'}/127.0.0.1:{free_port()}"
+            child = await self._spawn("router", "trustpatrol.deploy.router", "--listen", endpoint)
             try:
                 await wait_ready([child], READY_TIMEOUT_S)
             except LaunchError as err:  # the port was taken between our probe and its bind
@@ -261,15 +283,17 @@ class Launch:
 
 
 def launch(scenario: Scenario, out: Path, *, router: str | None = None, echo: bool = True,
-           secure: bool = False, warn: bool = True, dashboard: int | None = None) -> dict[str, Any]:
-    """Run ``scenario`` as separate processes and return its summary (``secure``: see deploy/security.py;
-    ``warn``: log a warning line if the run was not faithful to its time scale)."""
-    return asyncio.run(Launch(scenario, out, router=router, echo=echo, secure=secure, warn=warn,
-                              dashboard=dashboard).run())
+           secure: bool | Path = False, warn: bool = True, dashboard: int | None = None) -> dict[str, Any]:
+    """Run ``scenario`` as separate processes and return its summary (``secure``: True for throw-away
+    certificates, or the folder of a ``secure init``: see :class:`Launch`; ``warn``: log a warning line if
+    the run was not faithful to its time scale)."""
+    secure_dir = secure if isinstance(secure, Path) else None
+    return asyncio.run(Launch(scenario, out, router=router, echo=echo, secure=secure is True, secure_dir=secure_dir,
+                              warn=warn, dashboard=dashboard).run())
 
 
 def execute_run(scenario: Scenario, out: Path, *, driver: Driver = "zenoh", router: str | None = None,
-                echo: bool = True, secure: bool = False, warn: bool = True,
+                echo: bool = True, secure: bool | Path = False, warn: bool = True,
                 dashboard: int | None = None) -> dict[str, Any]:
     """Run ``scenario`` with ``driver`` into the run folder ``out`` and return its summary.
 

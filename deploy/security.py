@@ -1,16 +1,9 @@
-"""Secure runs: one Zenoh login per process and router access control that lets each speak only for itself.
+"""Router access control keyed on certificate names: each process may speak only for itself.
 
-``trustpatrol run --secure`` (``Launch(secure=True)``) calls :func:`prepare`, which writes into a private
-folder (mode 0700, removed after the run):
-
-- ``usrpwd.txt``: the router's dictionary, one ``user:password`` line per process; the user is the
-  process id (``r1``..``rN``, ``authority``), the password 24 random URL-safe characters
-  (``secrets``), so a process without its file cannot log in at all;
-- ``<id>.login``: that process's own ``user:password`` (mode 0600). The launcher names it in the
-  child's ``$TRUSTPATROL_ZENOH_CREDENTIALS`` and :func:`common.runtime.bus.zenoh_config` logs in with it, so
-  no password appears on a command line;
-- ``router.json5``: the router's ``access_control`` (:func:`access_control`), loaded with
-  ``python -m deploy.router --config router.json5 --usrpwd usrpwd.txt``.
+The router (``trustpatrol router --config router.json5``, written by ``trustpatrol secure init``,
+``deploy/secure_init.py``) accepts only mutual-TLS links from certificates of the deployment's own CA
+and applies :func:`access_control`, whose subjects are the certificates' common names
+(``cert_common_names``): the process ids ``authority``, ``r1``..``rN`` and the read-only observers.
 
 The rules (default deny, enforced by the router on what it *receives* from each client) are derived from
 the channel table (``common/wire/channels.py``) through ``common/wire/keys.py``, per process:
@@ -23,46 +16,34 @@ the channel table (``common/wire/channels.py``) through ``common/wire/keys.py``,
   the authority alone declares and replies on them (:func:`~trustpatrol.common.wire.keys.served`);
 - declare only its own liveliness token ``alive/<id>``; follow ``alive/*`` only if its role follows
   liveliness (the authority);
-- what the router *sends* to a logged-in client inside the run (``egress``) is allowed: a client only
-  gets what it subscribed to, and the declarations the router forwards keep publisher matching working.
+- what the router *sends* to an authenticated client inside the run (``egress``) is allowed: a client
+  only gets what it subscribed to, and the declarations the router forwards keep publisher matching
+  working.
 
-An impostor holding r1's login is thus stopped at the router when it puts on r2's keys or the
-authority's; inside r1's own prefix the receivers' sender check (``common/runtime/message_bus.py``: key
-sender == message sender, else "sender mismatch") stops it from naming another sender.
+The rules name one run, or every run with ``run=keys.ANY_RUN`` (a deployment's files are written before
+its first run id exists). A client holding r1's certificate is thus stopped at the router when it puts
+on r2's keys or the authority's; inside r1's own prefix the receivers' sender check
+(``common/runtime/message_bus.py``: key sender == message sender, else "sender mismatch") stops it from
+naming another sender.
+
+Why no Zenoh login (``usrpwd``) any more: a per-process certificate already names the process, the
+router's access control keys on it, and TLS also encrypts the links; a password file on top would be a
+second secret per host that adds nothing.
 """
 
 from __future__ import annotations
 
-import json
-import os
-import secrets
 from collections.abc import Iterable
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from trustpatrol.common.model.strategy import POLICIES, StrategyPolicy
 from trustpatrol.common.wire import keys
 
-__all__ = ["SecurityFiles", "access_control", "prepare"]
+__all__ = ["access_control"]
 
 INGRESS_PUT = ["put", "delete"]
 ALL_MESSAGES = ["put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
                 "liveliness_token", "liveliness_query", "declare_liveliness_subscriber"]
-
-
-@dataclass(frozen=True)
-class SecurityFiles:
-    """Where :func:`prepare` wrote the run's security files."""
-
-    folder: Path
-    usrpwd: Path
-    router_config: Path
-    logins: dict[str, Path]
-
-    def router_args(self) -> list[str]:
-        """Arguments for ``python -m deploy.router``."""
-        return ["--config", str(self.router_config), "--usrpwd", str(self.usrpwd)]
 
 
 def _rule(rid: str, messages: list[str], flows: list[str], key_exprs: list[str]) -> dict[str, Any]:
@@ -86,16 +67,16 @@ def _grants(run: str, user: str, policy: StrategyPolicy | None) -> dict[str, tup
 
 def access_control(run: str, robots: Iterable[str], extra_robot_users: Iterable[str] = (),
                    policy: StrategyPolicy | None = None, observers: Iterable[str] = ()) -> dict[str, Any]:
-    """The router's ``access_control`` section for one run (see the module docstring).
+    """The router's ``access_control`` section (see the module docstring).
 
     Args:
-        run: the run id.
+        run: the run id, or :data:`~trustpatrol.common.wire.keys.ANY_RUN` for every run.
         robots: the robot ids of the run.
-        extra_robot_users: further robot-like logins (tests use them); each gets a robot's rights for its
+        extra_robot_users: further robot-like names (tests use them); each gets a robot's rights for its
             own id.
         policy: the run's strategy, which decides what robots subscribe to; None grants what any
             strategy would.
-        observers: read-only logins (the live dashboard): they may subscribe to every key of the run and
+        observers: read-only names (the live dashboard): they may subscribe to every key of the run and
             follow the liveliness tokens, and nothing else (no put, query, queryable or token).
     """
     rules = [_rule("egress_run", ALL_MESSAGES, ["egress"], [keys.run_all(run)])]
@@ -106,7 +87,7 @@ def access_control(run: str, robots: Iterable[str], extra_robot_users: Iterable[
         for name, (messages, key_exprs) in _grants(run, user, policy).items():
             own.append(f"{user}_{name}")
             rules.append(_rule(own[-1], messages, ["ingress"], key_exprs))
-        subjects.append({"id": f"s_{user}", "usernames": [user]})
+        subjects.append({"id": f"s_{user}", "cert_common_names": [user]})
         policies.append({"id": f"p_{user}", "subjects": [f"s_{user}"], "rules": ["egress_run", *own]})
     for user in observers:
         keys.validate_id(user, "observer")
@@ -114,39 +95,7 @@ def access_control(run: str, robots: Iterable[str], extra_robot_users: Iterable[
         rules.append(_rule(own[0], ["declare_subscriber"], ["ingress"], [keys.run_all(run)]))
         rules.append(_rule(own[1], ["declare_liveliness_subscriber", "liveliness_query"], ["ingress"],
                            [keys.alive_all(run)]))
-        subjects.append({"id": f"s_{user}", "usernames": [user]})
+        subjects.append({"id": f"s_{user}", "cert_common_names": [user]})
         policies.append({"id": f"p_{user}", "subjects": [f"s_{user}"], "rules": ["egress_run", *own]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
-
-
-def _write_private(path: Path, text: str) -> None:
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "w", encoding="utf-8") as f:
-        f.write(text)
-
-
-def prepare(folder: Path, run: str, robots: Iterable[str], extra_robot_users: Iterable[str] = (),
-            policy: StrategyPolicy | None = None, observers: Iterable[str] = ()) -> SecurityFiles:
-    """Write the logins, the router's dictionary and its access control for ``run`` into ``folder``.
-
-    ``policy`` is the run's strategy, ``observers`` the read-only logins (see :func:`access_control`).
-    """
-    robots = list(robots)
-    observers = list(observers)
-    extra = list(extra_robot_users)
-    folder.mkdir(parents=True, exist_ok=True)
-    folder.chmod(0o700)
-    logins: dict[str, Path] = {}
-    lines = []
-    for user in [keys.AUTHORITY_ID, *robots, *extra, *observers]:
-        password = secrets.token_urlsafe(18)  # [A-Za-z0-9_-]: never a ':' or a newline
-        lines.append(f"{user}:{password}")
-        logins[user] = folder / f"{user}.login"
-        _write_private(logins[user], f"{user}:{password}\n")
-    usrpwd = folder / "usrpwd.txt"
-    _write_private(usrpwd, "\n".join(lines) + "\n")
-    router_config = folder / "router.json5"
-    _write_private(router_config, json.dumps({"access_control": access_control(run, robots, extra, policy, observers)},
-                                               indent=1))
-    return SecurityFiles(folder, usrpwd, router_config, logins)

@@ -143,6 +143,9 @@ def build_parser() -> argparse.ArgumentParser:
     from trustpatrol.experiments.cli import add_commands  # experiment, plot
 
     add_commands(sub)
+    from trustpatrol.cli_secure import add_commands as add_secure_commands  # secure init, router
+
+    add_secure_commands(sub)
     return parser
 
 
@@ -166,8 +169,10 @@ def _add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--driver", choices=DRIVERS, default="zenoh",
                    help="zenoh: separate processes; inprocess: one process, virtual time")
     p.add_argument("--quiet", action="store_true", help="do not echo the processes' output")
-    p.add_argument("--secure", action="store_true", help="a Zenoh login per process and router access control: "
-                   "each robot may publish only as itself (deploy/security.py; embedded router only)")
+    p.add_argument("--secure", nargs="?", const=True, default=False, metavar="DIR",
+                   help="mutual TLS and router access control by certificate name: each robot may publish only "
+                        "as itself; alone: throw-away certificates for the embedded router; DIR: the folder of a "
+                        "'trustpatrol secure init' (also with --router tls/HOST:PORT)")
     p.add_argument("--dashboard", nargs="?", const=8765, type=int, metavar="PORT",
                    help="watch the run live in the browser (zenoh driver; default port 8765; prints the URL)")
 
@@ -206,13 +211,17 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise CliError(f"--out {out}: folder exists and is not empty")
     scenario = scenario_from_args(args)
     build_world(scenario)  # the map file and the partition too: a bad graph fails before anything is written
-    if args.secure and (args.router or args.driver != "zenoh"):
-        raise CliError("--secure needs the zenoh driver and the embedded router (no --router)")
+    if args.secure and args.driver != "zenoh":
+        raise CliError("--secure needs the zenoh driver")
+    if args.secure is True and args.router:
+        raise CliError("--secure alone is for the embedded router; with --router give the secure init folder "
+                       "(--secure DIR)")
     if args.dashboard is not None and args.driver != "zenoh":
         raise CliError("--dashboard watches real processes (zenoh driver); replay an in-process run with "
                        "'trustpatrol dashboard RUN_DIR'")
+    secure = args.secure if args.secure is True or args.secure is False else Path(args.secure)
     summary = execute_run(scenario, out, driver=args.driver, router=args.router, echo=not args.quiet,
-                          secure=args.secure, warn=False, dashboard=args.dashboard)
+                          secure=secure, warn=False, dashboard=args.dashboard)
     print("\n".join(human_summary(summary)))
     print(f"results in {out}/ (summary.json, visits.csv, trust.csv, robots/)")
     print(f"replay it in the browser: trustpatrol dashboard {out}")

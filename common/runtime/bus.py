@@ -71,9 +71,7 @@ def zenoh_config(
     mode: str = "client",
     *,
     connect_timeout_ms: int = -1,
-    credentials: tuple[str, str] | None = None,
     lease_ms: int | None = None,
-    usrpwd_file: str | None = None,
     config_file: str | None = None,
 ) -> zenoh.Config:
     """Build a session config with explicit endpoints and no discovery.
@@ -82,21 +80,15 @@ def zenoh_config(
     find each other), ``scouting/delay`` is 0 (else a router's open takes 500 ms). A client waits
     ``connect_timeout_ms`` for its router (-1: forever) and retries its connection quickly.
 
-    Security and lease (all optional; see ``deploy/security.py``):
+    Lease and config file (both optional; mutual TLS: ``common/runtime/tls.py``):
 
-    - ``credentials`` ``(user, password)`` log this session in (``transport/auth/usrpwd``). A client
-      without them reads the file named by ``$TRUSTPATROL_ZENOH_CREDENTIALS`` (one line
-      ``user:password``) if that is set: that is how the launcher hands each process its own login
-      without a password on any command line.
     - ``lease_ms`` is the link lease this session announces (``transport/link/tx/lease``; Zenoh's
       default is 10000 ms, keep-alive every lease/4); without it ``$TRUSTPATROL_ZENOH_LEASE_MS``.
-    - ``usrpwd_file`` is a router's dictionary of ``user:password`` lines (it then refuses any other
-      login); ``config_file`` a JSON5 Zenoh config (e.g. ``access_control``) the settings above are
-      applied on top of.
+    - ``config_file`` is a JSON5 Zenoh config (e.g. a router's TLS and ``access_control``, written by
+      ``trustpatrol secure init``) the settings above are applied on top of.
 
     Raises:
-        ValueError: unknown mode, a client without ``connect`` endpoints, or an unreadable
-            credentials file / bad lease.
+        ValueError: unknown mode, a client without ``connect`` endpoints, or a bad lease.
     """
     if mode not in ("client", "peer", "router"):
         raise ValueError(f"common/bus.py: mode must be client, peer or router, got {mode!r}")
@@ -114,14 +106,6 @@ def zenoh_config(
         conf.insert_json5(
             "connect/retry", json.dumps({"period_init_ms": 50, "period_max_ms": 1000, "period_increase_factor": 2})
         )
-    if credentials is None and mode == "client" and os.environ.get(CREDENTIALS_ENV):
-        credentials = read_credentials(os.environ[CREDENTIALS_ENV])
-    if credentials is not None:
-        user, password = credentials
-        conf.insert_json5("transport/auth/usrpwd/user", json.dumps(user))
-        conf.insert_json5("transport/auth/usrpwd/password", json.dumps(password))
-    if usrpwd_file is not None:
-        conf.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(usrpwd_file)))
     if lease_ms is None and os.environ.get(LEASE_ENV):
         try:
             lease_ms = int(os.environ[LEASE_ENV])
@@ -136,26 +120,8 @@ def zenoh_config(
     return conf
 
 
-#: Environment variable naming a file ``user:password`` a client session logs in with.
-CREDENTIALS_ENV = "TRUSTPATROL_ZENOH_CREDENTIALS"
 #: Environment variable with the link lease (ms) every session announces.
 LEASE_ENV = "TRUSTPATROL_ZENOH_LEASE_MS"
-
-
-def read_credentials(path: str) -> tuple[str, str]:
-    """``(user, password)`` from a file holding one line ``user:password``.
-
-    Raises:
-        ValueError: the file is missing or not of that form.
-    """
-    try:
-        line = open(path, encoding="utf-8").read().strip()
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot read credentials ({exc.strerror})") from None
-    user, sep, password = line.partition(":")
-    if not sep or not user or not password or "\n" in line:
-        raise ValueError(f"{path}: credentials must be one line user:password")
-    return user, password
 
 
 class Bus:

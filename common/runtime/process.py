@@ -3,8 +3,9 @@
 
 What every process does, in this order:
 
-1. parse ``--router``, ``--run-id``, ``--scenario``, ``--out``, ``-v`` (:func:`base_parser`; the process adds
-   its own options) and log to stderr, each line tagged with the process's id (:func:`main`);
+1. parse ``--router``, ``--run-id``, ``--scenario``, ``--out``, ``-v`` and the mutual-TLS options ``--tls``
+   / ``--cert --key --ca`` (:func:`base_parser`, ``common/runtime/tls.py``; the process adds its own options)
+   and log to stderr, each line tagged with the process's id (:func:`main`);
 2. load the run's ``scenario.json`` and build its world (:func:`load`);
 3. open the MessageBus with the process's loss model, subscribe to what the channel table says it hears
    (``keys.subscriptions``), serve its queryables (``keys.served``), follow the liveliness tokens it
@@ -36,6 +37,7 @@ from trustpatrol.common.runtime.core_shell import CoreShell, Watcher, install_st
 from trustpatrol.common.runtime.message_bus import MessageBus
 from trustpatrol.common.runtime.run_files import load_run_scenario
 from trustpatrol.common.runtime.timing import Bounds, Timing
+from trustpatrol.common.runtime.tls import add_tls_arguments, client_config, tls_from_args
 from trustpatrol.common.wire import keys
 from trustpatrol.common.wire.loss import LossModel
 
@@ -52,6 +54,7 @@ def base_parser(prog: str, description: str) -> argparse.ArgumentParser:
     parser.add_argument("--scenario", required=True, help="the run's scenario.json (written by the launcher)")
     parser.add_argument("--out", required=True, help="the run folder the process writes its files into")
     parser.add_argument("-v", "--verbose", action="store_true", help="log at debug level")
+    add_tls_arguments(parser)
     return parser
 
 
@@ -102,13 +105,14 @@ async def run_core(
         watcher: fed the liveliness tokens the process follows (the authority's).
 
     Raises:
-        ValueError: the process follows liveliness tokens but was given no watcher.
+        ValueError: the process follows liveliness tokens but was given no watcher, or bad TLS options.
     """
     run, me = setup.run, setup.me
     followed = keys.followed(run, me)
     if followed and watcher is None:
         raise ValueError(f"{me} follows liveliness tokens ({', '.join(followed)}) but has no watcher")
-    async with MessageBus.open(connect=[setup.args.router], name=me,
+    config = client_config(setup.args.router, tls_from_args(setup.args))
+    async with MessageBus.open(config=config, name=me,
                                loss=LossModel.for_process(setup.scenario, me)) as mbus:
         shell = CoreShell(core, mbus, run, timing=Timing(Bounds.for_scenario(setup.scenario)))
         try:

@@ -44,6 +44,10 @@ QUERY_KINDS = frozenset(channels.ASKS)
 #: The kind reported by :func:`parse` for a liveliness key.
 ALIVE_KIND = "alive"
 
+#: In place of a run id, builds the pattern of that key in every run (a run id never is ``*``): the access
+#: control of a deployment (``trustpatrol secure init``) is written before any run id exists.
+ANY_RUN = "*"
+
 _FORBIDDEN = frozenset("/*$#?")
 _PREFIX_PARTS = tuple(PREFIX.split("/"))
 
@@ -85,8 +89,8 @@ def _kind(kind: str, allowed: frozenset[str], what: str) -> str:
 
 
 def run_prefix(run: str) -> str:
-    """``trustpatrol/@v1/<run>``."""
-    return f"{PREFIX}/{validate_id(run, 'run id')}"
+    """``trustpatrol/@v1/<run>``; :data:`ANY_RUN` gives the pattern of every run (``trustpatrol/@v1/*``)."""
+    return f"{PREFIX}/{run if run == ANY_RUN else validate_id(run, 'run id')}"
 
 
 def run_all(run: str) -> str:

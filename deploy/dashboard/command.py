@@ -41,6 +41,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     parser.add_argument("--port", type=int, default=DEFAULT_PORT,
                         help=f"port to listen on (default {DEFAULT_PORT}; 0: any free port)")
+    from trustpatrol.common.runtime.tls import add_tls_arguments
+
+    add_tls_arguments(parser)  # live over a secured router: --tls DIR/dashboard, the read-only observer's files
 
 
 def build_source(args: argparse.Namespace) -> Any:
@@ -58,11 +61,16 @@ def build_source(args: argparse.Namespace) -> Any:
         raise CliError(str(err)) from err
     run_dir = Path(args.run_dir) if args.run_dir else None
     if args.router:
+        from trustpatrol.common.runtime.tls import client_config, tls_from_args
         from trustpatrol.deploy.dashboard.live import LiveSource
 
         scenario = Path(args.scenario) if args.scenario else None
+        try:
+            config = client_config(args.router, tls_from_args(args))
+        except ValueError as err:
+            raise CliError(f"dashboard: {err}") from err
         return LiveSource(args.router, run_id=args.run_id, run_dir=run_dir, scenario_path=scenario,
-                          reference=reference)
+                          reference=reference, config=config)
     if run_dir is None:
         raise CliError("dashboard: give a finished RUN_DIR to replay, or --router ENDPOINT to watch a run live")
     if args.run_id or args.scenario:

@@ -25,6 +25,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import zenoh
+
 from trustpatrol.common.model.config import Scenario, default_scenario_path, load_scenario, override
 from trustpatrol.common.model.world import build_world
 from trustpatrol.common.runtime.message_bus import MessageBus, MessageSubscription
@@ -50,8 +52,9 @@ class LiveSource:
 
     def __init__(self, endpoint: str, *, run_id: str | None = None, run_dir: Path | None = None,
                  scenario_path: Path | None = None, reference: dict[str, Any] | None = None,
-                 clock: Callable[[], float] = time.time) -> None:
+                 clock: Callable[[], float] = time.time, config: zenoh.Config | None = None) -> None:
         self.endpoint = endpoint
+        self.config = config  # e.g. mutual TLS (common/runtime/tls.py); None: a plain client of endpoint
         self.run_id = run_id
         self.run_dir = run_dir
         self.scenario_path = scenario_path
@@ -66,7 +69,7 @@ class LiveSource:
 
     async def run(self) -> None:
         """Connect, find the run and feed it until cancelled."""
-        async with MessageBus.open(connect=[self.endpoint], name="dashboard") as mbus:
+        async with MessageBus.open(connect=[self.endpoint], name="dashboard", config=self.config) as mbus:
             self._mbus = mbus
             try:
                 if self.run_id is not None:
