@@ -12,7 +12,7 @@ certificate until told to stop, for a run going on meanwhile.
     python -m tests.impostor matrix ENDPOINT CERTS_DIR FOREIGN_CERTS_DIR   # prints the matrix as JSON
     python -m tests.impostor forge ENDPOINT CERTS_DIR/r1 RUN_ID     # "ready forger", then JSON on SIGINT/SIGTERM
 
-tests/test_security.py calls them on loopback; tests/test_e2e_hosts.py runs the process in a namespace of
+tests/test_security.py calls them on loopback; tests/test_e2e_secure_hosts.py runs the process in a namespace of
 its own.
 """
 
