@@ -29,7 +29,10 @@ from trustpatrol.deploy import secure_init
 from trustpatrol.deploy.security import access_control
 
 ANY = keys.ANY_RUN
-NOW = datetime.datetime.now(datetime.timezone.utc)
+
+
+def now() -> datetime.datetime:
+    return datetime.datetime.now(datetime.timezone.utc)
 
 
 @pytest.fixture(scope="module")
@@ -72,17 +75,17 @@ def test_certificates_name_their_process_and_chain_to_the_deployments_ca(made: s
     for name in ("authority", "r1", "r2", "r3", "dashboard"):
         cert = _cert(made.processes[name] / "cert.pem")
         assert _cn(cert) == name
-        verified = PolicyBuilder().store(store).time(NOW).build_client_verifier().verify(cert, [])
+        verified = PolicyBuilder().store(store).time(now()).build_client_verifier().verify(cert, [])
         assert verified.chain[-1] == ca  # leaf -> the deployment's CA
         assert list(cert.extensions.get_extension_for_class(x509.ExtendedKeyUsage).value) == [
             ExtendedKeyUsageOID.CLIENT_AUTH]
         assert not cert.extensions.get_extension_for_class(x509.BasicConstraints).value.ca
-        assert datetime.timedelta(days=29, hours=23) < cert.not_valid_after_utc - NOW <= datetime.timedelta(days=30)
-        assert cert.not_valid_before_utc <= NOW
+        assert cert.not_valid_after_utc - cert.not_valid_before_utc == datetime.timedelta(days=30, minutes=5)
+        assert cert.not_valid_before_utc <= now() - datetime.timedelta(minutes=4)  # hosts' clocks may differ
         key = serialization.load_pem_private_key((made.processes[name] / "key.pem").read_bytes(), None)
         assert key.public_key().public_numbers() == cert.public_key().public_numbers()
         with pytest.raises(VerificationError):  # a client certificate cannot serve as the router
-            PolicyBuilder().store(store).time(NOW).build_server_verifier(DNSName("base.local")).verify(cert, [])
+            PolicyBuilder().store(store).time(now()).build_server_verifier(DNSName("base.local")).verify(cert, [])
 
 
 def test_the_routers_certificate_names_its_hosts(made: secure_init.Deployment) -> None:
@@ -92,13 +95,13 @@ def test_the_routers_certificate_names_its_hosts(made: secure_init.Deployment) -
     san = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
     assert san.get_values_for_type(x509.DNSName) == ["base.local"]
     assert san.get_values_for_type(x509.IPAddress) == [ipaddress.ip_address("10.77.0.1")]
-    builder = PolicyBuilder().store(Store([ca])).time(NOW)
+    builder = PolicyBuilder().store(Store([ca])).time(now())
     for subject in (DNSName("base.local"), IPAddress(ipaddress.ip_address("10.77.0.1"))):
         builder.build_server_verifier(subject).verify(cert, [])
     with pytest.raises(VerificationError):
         builder.build_server_verifier(DNSName("elsewhere.local")).verify(cert, [])
     with pytest.raises(VerificationError):  # expired at the end of its validity
-        PolicyBuilder().store(Store([ca])).time(NOW + datetime.timedelta(days=31)).build_server_verifier(
+        PolicyBuilder().store(Store([ca])).time(now() + datetime.timedelta(days=31)).build_server_verifier(
             DNSName("base.local")).verify(cert, [])
 
 
@@ -107,7 +110,7 @@ def test_another_init_is_another_ca(made: secure_init.Deployment, tmp_path: Path
     theirs = _cert(other.processes["r1"] / "cert.pem")
     assert _cn(theirs) == "r1"
     with pytest.raises(VerificationError):
-        PolicyBuilder().store(Store([_cert(made.folder / "ca.pem")])).time(NOW).build_client_verifier().verify(
+        PolicyBuilder().store(Store([_cert(made.folder / "ca.pem")])).time(now()).build_client_verifier().verify(
             theirs, [])
 
 
