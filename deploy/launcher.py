@@ -147,8 +147,9 @@ class Launch:
     #: Mutual TLS and router access control by certificate name (deploy/secure_init.py): a throw-away
     #: ``secure init`` in the run folder (``out/secure/``, removed after the run) for the embedded router.
     secure: bool = False
-    #: An existing ``secure init`` folder instead (kept): its router's files, or an external router
-    #: (``router``, a ``tls/`` endpoint) that was started on its ``router/router.json5``.
+    #: An existing ``secure init`` folder instead (kept): for an external router (``router``, a ``tls/``
+    #: endpoint naming one of its ``--router-host``s) started on its ``router/router.json5``, or for the
+    #: embedded router on ``tls/127.0.0.1`` (then made with the default ``--router-host``, 127.0.0.1).
     secure_dir: Path | None = None
     #: Extra environment for every child (e.g. common.runtime.bus.LEASE_ENV).
     env: dict[str, str] = field(default_factory=dict)
@@ -175,11 +176,11 @@ class Launch:
         return spawn(name, argv, echo=self.echo, env=dict(self.env))
 
     async def run(self) -> dict[str, Any]:
+        self._security = self._secure_files()  # before anything is written: a bad --secure DIR leaves no trace
         self.out.mkdir(parents=True, exist_ok=True)
         scenario_path = self.out / "scenario.json"
         write_run_scenario(scenario_path, self.scenario)
         started = time.monotonic()
-        self._security = self._secure_files()
         try:
             endpoint = self.router or await self._start_router()
             common = ["--router", endpoint, "--run-id", self.run_id, "--scenario", str(scenario_path),
@@ -225,6 +226,8 @@ class Launch:
         """
         from trustpatrol.deploy import secure_init
 
+        if (self.secure or self.secure_dir is not None) and self.router and not self.router.startswith("tls/"):
+            raise LaunchError(f"--router {self.router}: a secure run connects over mutual TLS (tls/HOST:PORT)")
         if self.secure_dir is not None:
             found = secure_init.existing(self.secure_dir)
             needed = [secure_init.ROUTER, "authority", *robot_ids(self.scenario.robots.count),

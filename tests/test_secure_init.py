@@ -275,3 +275,34 @@ def test_client_config_sets_mutual_tls_on_a_tls_endpoint(made: secure_init.Deplo
         client_config("tcp/base.local:7447", files)
     with pytest.raises(ValueError, match="needs this process's certificate"):
         client_config("tls/base.local:7447")
+
+
+def test_the_router_listens_where_its_file_says_unless_told_otherwise(made: secure_init.Deployment,
+                                                                      tmp_path: Path) -> None:
+    from trustpatrol.deploy.router import RouterConfigError, router_config
+
+    conf, listen = router_config(None, str(made.router_config))
+    assert listen == ["tls/10.77.0.1:7447"] and json.loads(conf.get_json("listen/endpoints")) == listen
+    assert json.loads(conf.get_json("access_control/default_permission")) == "deny"  # the file is the base
+    conf, listen = router_config(["tls/127.0.0.1:17447"], str(made.router_config))
+    assert json.loads(conf.get_json("listen/endpoints")) == ["tls/127.0.0.1:17447"]
+    with pytest.raises(RouterConfigError, match="no listen endpoint"):
+        router_config(None, None)
+    broken = tmp_path / "broken.json5"
+    broken.write_text('{"mode": "router", "listen": ')
+    with pytest.raises(RouterConfigError, match=f"{broken}: not a Zenoh configuration"):
+        router_config(None, str(broken))
+
+
+def test_a_secure_run_on_an_incomplete_folder_fails_before_writing(tmp_path: Path, capsys) -> None:
+    from trustpatrol.cli import main
+
+    certs = tmp_path / "certs"
+    secure_init.init(certs, ["r1", "r2"])  # the museum has eight robots
+    out = tmp_path / "run"
+    assert main(["run", "--secure", str(certs), "--router", "tls/127.0.0.1:9", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "no certificate folder for r3, r4, r5, r6, r7, r8" in err and err.count("\n") == 1
+    assert main(["run", "--secure", str(certs), "--router", "tcp/127.0.0.1:9", "--out", str(out)]) == 2
+    assert "a secure run connects over mutual TLS" in capsys.readouterr().err
+    assert not out.exists()
