@@ -76,7 +76,9 @@ async def run_authority(args: argparse.Namespace) -> int:
     scenario = setup.scenario
     core = AuthorityCore(setup.world.graph, setup.world.partition, scenario,
                          retry=RetryPolicy.for_time_scale(scenario.time_scale), world=setup.world)
-    joins = core.open_joins(setup.run_id)
+    core.open_joins(setup.run_id)
+    joins = core.joins
+    assert joins is not None
     if scenario.map.kind == "file":  # robots on other hosts get the graph file with their Welcome
         joins.map_name, joins.map_file = Path(scenario.map.file).name, Path(scenario.map.file).read_bytes()
     store = AuthorityStore(setup.out / DB_NAME, setup.run_id, resume=args.resume)

@@ -147,7 +147,7 @@ class RobotCore:
         self.duration = float(scenario.duration_s)
         # ignored: tasks and acks not for me; rejected: messages naming a node or robot not in this run
         self._counts = dict.fromkeys(("ignored", "rejected", "stale_acks"), 0)
-        self._node_set = frozenset(int(v) for v in graph.nodes)
+        self._node_set = graph.node_set
         self._team = frozenset(partition.robots())
         self.monitor: LocalMonitor | None = None
         if self.policy.local_monitor:
@@ -232,6 +232,8 @@ class RobotCore:
                     self._counts["stale_acks"] += 1
             case ReassignTask() | ReturnAllTasks():
                 return self._on_task(msg, now)
+            case Assignment() if msg.version <= self.owner_table.version:
+                pass  # not newer than my table: not read (a table names every node, a robot hears one per period)
             case Assignment() | TrustAnswer() | AssistGrant() if not names_known(msg, self._team, self._node_set):
                 self._counts["rejected"] += 1  # names a robot or node that is not in this run
             case Assignment():

@@ -20,7 +20,7 @@ The dispatcher's own choices: a sender that is not a team robot is refused (no A
 a message it may have sent under a wrong name; the authority's own echoes are counted apart). The period
 tick runs at k * P (k = 1, 2, ...) up to ``duration_s``: trust rows, the team's M_k^R and the Assignment
 broadcast every tick, the central monitor (where the policy observes) from tick
-``startup_grace_periods`` on; it acts on its decisions only where the policy acts. A late timer call
+``monitor.first_observed_period`` (``startup_grace_periods`` + 1) on; it acts on its decisions only where the policy acts. A late timer call
 runs one tick at ``now`` and counts the ticks it skipped. Statistics are evaluated at
 ``max(now, latest accepted visit)``.
 """
@@ -206,11 +206,9 @@ class AuthorityCore:
         """Robots that have not acknowledged RunStart yet."""
         return self.announcer.awaiting()
 
-    def open_joins(self, run_id: str) -> Joins:
-        """Answer the join ask of robot processes for run ``run_id`` from now on (``joins.py``)."""
-        self.joins = Joins(run_id, self.scenario, team=self._team, owners=self.tasks.table, records=self.records,
-                           announcer=self.announcer, stamper=self.stamper, counters=self.counters)
-        return self.joins
+    def open_joins(self, run_id: str) -> None:
+        """Answer the join ask of robot processes for run ``run_id`` from now on (``joins.py``; ``self.joins``)."""
+        self.joins = Joins.of(self, run_id)
 
     # ------------------------------------------------------------------------------ inputs
     def on_message(self, msg: Any, now: float) -> list[Action]:
@@ -240,8 +238,7 @@ class AuthorityCore:
         return []
 
     def on_ask(self, target: str, msg: Any, now: float) -> tuple[Any | None, list[Action]]:
-        """Answer a request: ``"trust"`` + TrustQuery -> TrustAnswer, ``"assist"`` + AssistClaim -> AssistGrant,
-        ``"join"`` + JoinRequest -> Welcome (after :meth:`open_joins`)."""
+        """Answer a request: trust -> TrustAnswer, assist -> AssistGrant, join -> Welcome (after ``open_joins``)."""
         match target, msg:
             case "join", JoinRequest() if self.joins is not None:
                 return self.joins.answer(msg, now), []
@@ -278,7 +275,7 @@ class AuthorityCore:
     def _period(self, now: float, tick: int) -> list[Action]:
         actions: list[Action] = []
         at = max(now, self.intake.latest)
-        if self.policy.central_observes and tick >= self.scenario.monitor.startup_grace_periods:
+        if self.policy.central_observes and tick >= self.scenario.monitor.first_observed_period:
             step = central_step(
                 self.tracker, self.ledger, self.tasks.table, self.policy, at, world=self.world,
                 monitor=self.scenario.monitor, speed=self.speed, live=self.active_robots(),
@@ -288,7 +285,10 @@ class AuthorityCore:
             if step.threshold is not None:
                 self.threshold_reports.append(step.threshold)
             for decision in step.decisions:
-                self.records.add_transition(decision.transition, now)
+                if decision.transition is not None:
+                    self.records.add_transition(decision.transition, now)
+                else:
+                    self.counters["replans"] += 1
                 actions.extend(self._carry_out(decision, now))
         team_max = self.tracker.team_running_max(at)
         self.records.team.append(TeamRow(now, team_max))
@@ -299,7 +299,7 @@ class AuthorityCore:
 
     def _carry_out(self, decision: Decision, now: float) -> list[Action]:
         """Fig. 2 lines 15 and 18: the messages and moves of one decision."""
-        if decision.return_all:
+        if decision.return_all and decision.transition is not None:
             return self.tasks.return_all(decision.transition.robot, now)
         plan = decision.reassign
         if plan is None:

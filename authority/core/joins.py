@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import logging
 from collections import Counter
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import msgspec
 
@@ -81,6 +81,12 @@ class Joins:
         self.incarnations: dict[str, int] = {}
         self.map_name = ""
         self.map_file = b""
+
+    @classmethod
+    def of(cls, core: Any, run_id: str) -> Joins:
+        """The joins of ``core`` (an ``AuthorityCore``) for run ``run_id``, over its owner table and records."""
+        return cls(run_id, core.scenario, team=frozenset(core.robots), owners=core.tasks.table, records=core.records,
+                   announcer=core.announcer, stamper=core.stamper, counters=core.counters)
 
     def answer(self, msg: JoinRequest, now: float) -> Welcome:
         """The Welcome for ``msg.sender``; one with ``error`` set for a robot that is not in the team."""

@@ -3,9 +3,10 @@
 
 What every process does, in this order:
 
-1. parse ``--router``, ``--deployment``, ``--tls``, ``-v`` (:func:`base_parser`; the process adds its own
-   options) and log to stderr, each line tagged with the process's id (:func:`main`);
-2. open its MessageBus to the router (:func:`open_bus`; ``--tls DIR`` goes through :data:`tls_config`);
+1. parse ``--router``, ``--deployment``, ``--partition``, ``-v`` and the mutual-TLS options ``--tls`` /
+   ``--cert --key --ca`` (:func:`base_parser`, ``common/runtime/tls.py``; the process adds its own options)
+   and log to stderr, each line tagged with the process's id (:func:`main`);
+2. open its MessageBus to the router (:func:`open_bus`, with mutual TLS when given);
 3. know its run: the authority reads its scenario file, a robot asks the authority to join (``join.py``);
    either way it ends with a :class:`Setup` (scenario, world, run id, run folder);
 4. give the bus the process's loss model, subscribe to what the channel table says it hears
@@ -33,29 +34,22 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import zenoh
-
 from trustpatrol.common.model.config import Scenario
 from trustpatrol.common.model.faults import parse_faults
 from trustpatrol.common.model.world import World
-from trustpatrol.common.runtime.bus import zenoh_config
 from trustpatrol.common.runtime.core_shell import CoreShell, Watcher, install_stop_signals
 from trustpatrol.common.runtime.message_bus import MessageBus
 from trustpatrol.common.runtime.timing import Bounds, Timing
+from trustpatrol.common.runtime.tls import add_tls_arguments, client_config, tls_from_args
 from trustpatrol.common.wire import keys
 from trustpatrol.common.wire.loss import LossModel
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DEFAULT_DEPLOYMENT", "Setup", "base_parser", "main", "open_bus", "run_core", "tls_config"]
+__all__ = ["DEFAULT_DEPLOYMENT", "Setup", "base_parser", "main", "open_bus", "run_core"]
 
 #: The deployment a robot joins and an authority serves when ``--deployment`` is not given.
 DEFAULT_DEPLOYMENT = "default"
-
-#: ``(tls_dir, router_endpoint, participant) -> zenoh.Config``: the client configuration of ``--tls DIR``
-#: (mutual TLS with the deployment's certificates). Set by the layer that knows the certificate files'
-#: layout; while it is None, ``--tls`` is refused with one line.
-tls_config: Callable[[str, str, str], zenoh.Config] | None = None
 
 
 def base_parser(prog: str, description: str, *, add_help: bool = True) -> argparse.ArgumentParser:
@@ -66,12 +60,11 @@ def base_parser(prog: str, description: str, *, add_help: bool = True) -> argpar
     parser.add_argument("--deployment", default=DEFAULT_DEPLOYMENT,
                         help=f"the deployment's name: robots join the authority serving the same one (default "
                              f"{DEFAULT_DEPLOYMENT!r}; one router may carry several)")
-    parser.add_argument("--tls", metavar="DIR", help="mutual TLS with the certificates in DIR "
-                        "(written by 'trustpatrol secure init')")
     parser.add_argument("--partition", action="append", default=[], metavar="T+D",
                         help="fault injection: drop everything this process sends and receives from sim time T "
                              "for D sim s, as if cut off the router (repeatable; trustpatrol run --fault)")
     parser.add_argument("-v", "--verbose", action="store_true", help="log at debug level")
+    add_tls_arguments(parser)
     return parser
 
 
@@ -92,19 +85,14 @@ class Setup:
 
 @asynccontextmanager
 async def open_bus(args: argparse.Namespace, me: str) -> AsyncIterator[MessageBus]:
-    """``async with open_bus(args, me) as mbus``: the process's MessageBus to ``--router`` (``--tls``: mutual TLS).
+    """``async with open_bus(args, me) as mbus``: the process's MessageBus to ``--router`` (mutual TLS with
+    ``--tls`` or ``--cert --key --ca``: ``common/runtime/tls.py``).
 
     Raises:
-        ValueError: a bad id, or ``--tls`` while no TLS configuration is available.
+        ValueError: a bad id, or bad TLS options.
     """
     keys.validate_id(me, "participant id")
-    if args.tls:
-        if tls_config is None:
-            raise ValueError("--tls: mutual TLS is not available in this installation (no certificate layout "
-                             "registered)")
-        config = tls_config(args.tls, args.router, me)
-    else:
-        config = zenoh_config(connect=[args.router])
+    config = client_config(args.router, tls_from_args(args))
     async with MessageBus.open(name=me, config=config) as mbus:
         yield mbus
 

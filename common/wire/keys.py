@@ -50,6 +50,10 @@ JOIN_CHUNK = "@join"
 #: The kind reported by :func:`parse` for a liveliness key.
 ALIVE_KIND = "alive"
 
+#: In place of a run id, builds the pattern of that key in every run (a run id never is ``*``): the access
+#: control of a deployment (``trustpatrol secure init``) is written before any run id exists.
+ANY_RUN = "*"
+
 _FORBIDDEN = frozenset("/*$#?")
 _PREFIX_PARTS = tuple(PREFIX.split("/"))
 
@@ -91,8 +95,8 @@ def _kind(kind: str, allowed: frozenset[str], what: str) -> str:
 
 
 def run_prefix(run: str) -> str:
-    """``trustpatrol/@v1/<run>``."""
-    return f"{PREFIX}/{validate_id(run, 'run id')}"
+    """``trustpatrol/@v1/<run>``; :data:`ANY_RUN` gives the pattern of every run (``trustpatrol/@v1/*``)."""
+    return f"{PREFIX}/{run if run == ANY_RUN else validate_id(run, 'run id')}"
 
 
 def run_all(run: str) -> str:
@@ -164,7 +168,8 @@ def join_all(deployment: str) -> str:
 
 
 def _join_prefix(deployment: str) -> str:
-    return f"{PREFIX}/{JOIN_CHUNK}/{validate_id(deployment, 'deployment')}"
+    """``.../@join/<deployment>``; :data:`ANY_RUN` stands for every deployment (access control's patterns)."""
+    return f"{PREFIX}/{JOIN_CHUNK}/{deployment if deployment == ANY_RUN else validate_id(deployment, 'deployment')}"
 
 
 def joiner(key: str) -> str:
