@@ -23,6 +23,7 @@ from trustpatrol.common.model.world import robot_ids
 from trustpatrol.common.runtime.bus import Bus
 from trustpatrol.common.wire import keys
 from trustpatrol.common.wire.messages import MessageDecodeError, TrustObservation, VisitReport, decode
+from trustpatrol.deploy.errors import LaunchError
 from trustpatrol.deploy.launcher import Launch
 
 READY_S = 60.0
@@ -169,3 +170,32 @@ def test_a_killed_and_resumed_authority_loses_no_visit_or_observation_and_trust_
           f"replayed {sum(authority['storage']['replayed'].values())} inputs in {authority['storage']['replay_s']:.3f} s; "
           f"{len(during)} visits made meanwhile, all recorded; r3 tau {before[-1]:.3f} -> {after[-1]:.3f}; "
           f"resumed process logged {authority['storage']['appended']} inputs in {authority['storage']['append_s']:.3f} s")
+
+
+# ------------------------------------------------------------------------------ the authority dies unplanned
+
+
+async def _authority_dies(router: str, out: Path) -> tuple[str, dict]:
+    launch = launch_with(router, out, {"strategy": "central", "duration_s": 900.0, "time_scale": 100.0},
+                         "fault-authority-dies", [])
+    run = asyncio.create_task(launch.run())
+    async with Bus.open(connect=[router], name="test-faults") as bus:
+        visits = bus.subscribe(keys.all_from(launch.run_id, "visit"))
+        while True:
+            sample = await asyncio.wait_for(visits.__anext__(), READY_S)
+            msg = decode(sample.payload)
+            if isinstance(msg, VisitReport) and msg.t >= 100.0:
+                break
+        os.kill(launch.children["authority"].pid, signal.SIGKILL)
+    try:
+        await run
+    except LaunchError as err:
+        return str(err), {name: c.proc.returncode for name, c in launch.children.items()}
+    raise AssertionError("the run went on without its authority")
+
+
+def test_the_authority_dying_unplanned_ends_the_run_and_stops_the_robots(router: str, tmp_path: Path) -> None:
+    message, codes = asyncio.run(_authority_dies(router, tmp_path))
+    assert message.startswith("authority (pid ") and "exited with code -9" in message
+    assert codes["authority"] == -signal.SIGKILL
+    assert all(code is not None for code in codes.values()), codes  # nobody left running

@@ -191,3 +191,29 @@ def test_a_robot_killed_and_started_again_rejoins_and_is_counted_once(router: st
     assert robot["failed"] is False and sorted(robot["nodes"]) == sorted(robot["original_nodes"])
     print(f"\nr6 killed after its visit at sim {t_kill:.1f} s, back (first new visit) at sim {t_back:.1f} s; "
           f"{len(lives[0])} + {len(lives[1])} visits recorded once each")
+
+
+# ------------------------------------------------------------------------------ refusals, one line each
+
+
+async def _refusals(router: str, out: Path) -> tuple[Child, Child]:
+    hosts = Hosts(router, out, "hosts-refuse", {"strategy": "central", "duration_s": 300.0})
+    lonely = await spawn("r1", cli("robot", "--id", "r1", "--router", router, "--deployment", "nobody-here",
+                                   "--join-timeout", "2"), echo=False)
+    await hosts.authority("--start-timeout", "30")
+    stranger = await hosts.robot("r9")
+    try:
+        await asyncio.wait_for(asyncio.gather(lonely.proc.wait(), stranger.proc.wait()), READY_S)
+        await asyncio.gather(lonely.reader, stranger.reader)
+    finally:
+        await asyncio.gather(stop(lonely), *(stop(c) for c in hosts.children.values()))
+    return lonely, stranger
+
+
+def test_a_robot_without_an_authority_or_outside_the_team_ends_with_one_line(router: str, tmp_path: Path) -> None:
+    lonely, stranger = asyncio.run(_refusals(router, tmp_path / "run"))
+    assert lonely.proc.returncode == 2 and stranger.proc.returncode == 2
+    assert lonely.tail[-1] == ("robot r1: error: no authority of deployment 'nobody-here' answered within 2 s "
+                               "(key trustpatrol/@v1/@join/nobody-here/r1)")
+    assert stranger.tail[-1].startswith("robot r9: error: the authority refused to let r9 join: 'r9' is not in "
+                                        "the team ['r1', ")

@@ -151,3 +151,13 @@ def test_ack_of_a_rejoined_robots_message_reaches_its_sender() -> None:
     msg = Stamper("r3", first_seq=SEQ_STRIDE).make(VisitReport, t=60.0, node=8)
     acks = [a.msg for a in core.on_message(msg, 60.0) if isinstance(a.msg, Ack)]
     assert [(a.of_sender, a.of_seq) for a in acks] == [("r3", SEQ_STRIDE)]
+
+
+def test_the_authority_command_names_a_bad_scenario_in_one_line_before_it_connects(tmp_path, capsys) -> None:
+    from trustpatrol.cli import main
+
+    code = main(["authority", "--router", "tcp/127.0.0.1:9", "--scenario", str(tmp_path / "nope.toml"),
+                 "--out", str(tmp_path / "run")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and err == [f"authority: error: {tmp_path / 'nope.toml'}: cannot read: No such file or directory"]
+    assert not (tmp_path / "run").exists()  # nothing written
