@@ -99,14 +99,15 @@ async def run_authority(args: argparse.Namespace) -> int:
             assert setup.out is not None
             run_files.write_authority(setup.out, durable, now, extra={
                 "pid": os.getpid(), "bus": shell.counters, "storage": storage, "run_id": setup.run_id,
-                "joins": dict(joins.incarnations), "wall_clock": {"epoch": shell.clock.epoch_wall if shell.clock else None}})
+                "joins": dict(joins.incarnations),
+                "wall_clock": {"epoch": shell.clock.epoch_wall if shell.clock else None}})
 
         async def body(shell: CoreShell) -> int:
             shell.serve(keys.join_all(args.deployment), target="join", asker=keys.joiner)
+            named = f" --deployment {args.deployment}" if args.deployment != process.DEFAULT_DEPLOYMENT else ""
             print(f"authority: run {setup.run_id} of deployment {args.deployment!r}, robots "
                   f"{', '.join(setup.world.robots)}; start each with: trustpatrol robot --id rN --router "
-                  f"{args.router}" + (f" --deployment {args.deployment}" if args.deployment != process.DEFAULT_DEPLOYMENT
-                                      else ""), flush=True)
+                  f"{args.router}{named}", flush=True)
             return await _run(args, durable, shell, liveliness)
 
         async with process.open_bus(args, keys.AUTHORITY_ID) as mbus:
@@ -166,7 +167,8 @@ def parser(prog: str = "trustpatrol authority", *, add_help: bool = True) -> arg
     p.add_argument("--out", required=True, help="the run folder the authority writes its files into")
     p.add_argument("--run-id", help="run id (namespaces every key; default: a new one, or the resumed log's)")
     p.add_argument("--strategy", choices=STRATEGY_NAMES, help="overrides the scenario's strategy")
-    p.add_argument("--start-timeout", type=float, default=60.0, help="wall s to wait for every robot")
+    p.add_argument("--start-timeout", type=float, default=600.0,
+                   help="wall s to wait for every robot to join and declare its token (default 600)")
     p.add_argument("--drain-timeout", type=float, default=10.0, help="wall s to wait for robots to leave")
     p.add_argument("--lead", type=float, default=0.3, help="wall s between RunStart and sim time 0")
     p.add_argument("--resume", action="store_true",

@@ -6,7 +6,9 @@ deadlines are the faults' instants. At a kill, the robot's core is replaced by a
 Zenoh driver's liveliness does it a few wall milliseconds later). During a partition the robot runs behind a
 :class:`_Cut` proxy: it keeps patrolling on its timers, but what it sends and what is sent to it is dropped;
 its reliable messages are resent after the partition heals, as in the Zenoh driver. A killed robot's files
-hold what it did until its death.
+hold what it did until its death. A restart is a kill and, at the same instant, a new core that joins the
+run as the Zenoh robot does (the authority's join ask, ``agents/core/rejoin.py``) and whose return the
+authority is told (``on_robot_back``); the robot's files are then its second life's.
 """
 
 from __future__ import annotations
@@ -14,7 +16,10 @@ from __future__ import annotations
 import logging
 from typing import Any, Protocol
 
+from trustpatrol.agents.core.rejoin import take_up
+from trustpatrol.agents.core.robot_core import RobotCore
 from trustpatrol.common.model.faults import Fault
+from trustpatrol.common.wire.messages import JoinRequest
 
 log = logging.getLogger(__name__)
 
@@ -27,8 +32,14 @@ class Driver(Protocol):
     cores: dict[str, Any]
     robots: dict[str, Any]
     authority: Any
+    scenario: Any
+    world: Any
+    run_id: str
+    batch_poses: bool
     _rank: dict[str, int]
     _deadline: dict[str, float | None]
+
+    def _reschedule(self, core_id: str) -> None: ...
 
 #: The fault core's id in the driver's core table (not a participant id: nothing is ever sent to it).
 FAULT_CORE = "@faults"
@@ -90,6 +101,9 @@ class FaultCore:
     def install(cls, run: Driver, faults: list[Fault]) -> FaultCore:
         """Add the fault core to ``run``'s cores (after every robot: at an instant, the robots move first)."""
         core = cls(run, faults)
+        if any(f.action == "restart" for f in faults):
+            run.authority.open_joins(run.run_id)
+            run.authority.joins.incarnations.update(dict.fromkeys(run.robots, 1))  # every first life joined
         run.cores[FAULT_CORE] = core
         run._rank[FAULT_CORE] = len(run._rank)  # noqa: SLF001 - the driver's own table, extended once
         return core
@@ -119,7 +133,23 @@ class FaultCore:
         run._deadline[rid] = None  # noqa: SLF001 - its timers in the driver's heap become stale
         entry["killed_at_s"] = now
         log.info("fault %s: %s killed at %.1f s", fault.spec, rid, now)
-        return run.authority.on_robot_lost(rid, now)
+        actions = run.authority.on_robot_lost(rid, now)
+        if fault.action == "restart":
+            actions += self._rejoin(rid, now)
+            entry["back_at_s"] = now
+        return actions
+
+    def _rejoin(self, rid: str, now: float) -> list[Any]:
+        """A new core for ``rid`` joins the run at ``now``, as a restarted robot process does."""
+        run = self._run
+        welcome, _ = run.authority.on_ask("join", JoinRequest(sender=rid, seq=0, t=0.0), now)
+        world = run.world
+        core = RobotCore(rid, world.graph, world.partition, run.scenario, world=world)
+        core.batch_poses = run.batch_poses
+        actions = take_up(core, welcome, now)
+        run.robots[rid] = run.cores[rid] = core
+        run._reschedule(rid)  # noqa: SLF001 - the new core's first deadline
+        return actions + run.authority.on_robot_back(rid, now)
 
     def _heal(self, fault: Fault, now: float) -> list[Any]:
         cut = self._cut.pop(fault.target)

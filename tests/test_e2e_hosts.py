@@ -61,7 +61,8 @@ class Hosts:
         return child
 
     def tails(self) -> str:
-        return "\n".join(f"{name} (exit {c.proc.returncode}): " + " | ".join(c.tail) for name, c in self.children.items())
+        return "\n".join(f"{name} (exit {c.proc.returncode}): " + " | ".join(c.tail)
+                         for name, c in self.children.items())
 
     async def finish(self) -> dict[str, int | None]:
         budget = self.scenario.duration_s / self.scenario.time_scale + 60.0

@@ -10,6 +10,7 @@ import pytest
 from trustpatrol.cli import main
 from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
 from trustpatrol.common.model.faults import Fault, FaultError, parse_fault, parse_faults
+from trustpatrol.common.wire.messages import SEQ_STRIDE
 from trustpatrol.deploy.inprocess import InProcessRun
 
 TEAM = [f"r{i}" for i in range(1, 9)]
@@ -54,10 +55,11 @@ def test_faults_of_one_target_must_not_overlap() -> None:
     assert len(parse_faults(["r8:partition@100+50", "r8:restart@150"], TEAM, 1800.0)) == 2
 
 
-def test_the_in_process_driver_injects_robot_kills_and_partitions_only() -> None:
-    for spec in ("authority:restart@900", "r6:restart@600", "authority:partition@100+10"):
-        with pytest.raises(FaultError, match="the in-process driver injects kill and partition of a robot only"):
+def test_the_in_process_driver_injects_faults_of_robots_only() -> None:
+    for spec in ("authority:restart@900", "authority:partition@100+10"):
+        with pytest.raises(FaultError, match="the in-process driver injects kill, partition, restart of a robot only"):
             parse_fault(spec, TEAM, 1800.0, driver="inprocess")
+    assert parse_fault("r6:restart@600", TEAM, 1800.0, driver="inprocess").action == "restart"
 
 
 def test_an_in_process_kill_fails_the_robot_at_its_instant_and_hands_its_nodes_over() -> None:
@@ -82,6 +84,20 @@ def test_an_in_process_partition_delays_a_robots_reports_and_loses_none() -> Non
     assert run.robots["r2"].counters["retransmissions"] > 0
     assert run.fault_core is not None and run.fault_core.log[0]["dropped"] > 0
     assert run.authority.failed == {}  # a partition is no death
+
+
+def test_an_in_process_restart_rejoins_counts_every_visit_once_and_gets_the_nodes_back() -> None:
+    faults = parse_faults(["r6:restart@300"], TEAM, SCENARIO.duration_s, driver="inprocess")
+    run = InProcessRun(SCENARIO, faults=faults).run()
+    r6 = run.robots["r6"]  # the second life
+    assert r6.stamper.next_seq > SEQ_STRIDE and r6.t_start == 300.0
+    assert run.authority.joins is not None and run.authority.joins.incarnations["r6"] == 2
+    assert run.authority.counters["robots_failed"] == 1 and run.authority.counters["robots_back"] == 1
+    assert run.authority.failed == {} and sorted(run.authority.nodes_of("r6")) == [20, 21, 22, 23]
+    recorded = [(v.t, v.node) for v in run.authority.records.visits if v.robot == "r6"]
+    assert len(recorded) == len(set(recorded))  # nobody counted twice
+    assert [x for x in recorded if x[0] > 300.0] == sorted(r6.visit_log)  # the second life's, all of them
+    assert run.authority.dedup.duplicates == 0
 
 
 def test_trustpatrol_run_refuses_a_bad_fault_before_writing_anything(tmp_path: Path, capsys) -> None:

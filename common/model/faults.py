@@ -10,8 +10,9 @@ A spec is ``TARGET:ACTION@T`` or, for a partition, ``TARGET:partition@T+D``; ``T
 * ``partition``: the process is cut off the router from ``T`` to ``T + D``: everything it would send or
   receive in between is dropped (its reliable messages are resent after), its liveliness token stays.
 
-Which driver runs which: the Zenoh driver all of them; the in-process driver ``kill`` and ``partition`` of
-a robot (:data:`INPROCESS_ACTIONS`), the rest has no meaning without processes.
+Which driver runs which: the Zenoh driver all of them; the in-process driver those of a robot
+(:data:`INPROCESS_ACTIONS`; a restart there is instantaneous); the authority's restart has no meaning
+without processes (the in-process authority never loses its state).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ __all__ = ["ACTIONS", "AUTHORITY", "INPROCESS_ACTIONS", "Fault", "FaultError", "
 Action = Literal["kill", "restart", "partition"]
 ACTIONS: tuple[Action, ...] = ("kill", "restart", "partition")
 #: What the in-process driver can inject (robots only).
-INPROCESS_ACTIONS: frozenset[str] = frozenset({"kill", "partition"})
+INPROCESS_ACTIONS: frozenset[str] = frozenset({"kill", "partition", "restart"})
 AUTHORITY = "authority"
 
 _SPEC = re.compile(r"^(?P<target>[A-Za-z0-9_.-]+):(?P<action>[a-z]+)@(?P<at>[^+]+)(?:\+(?P<span>.+))?$")
@@ -95,8 +96,8 @@ def parse_fault(spec: str, robots: Iterable[str], duration_s: float, *, driver: 
         raise FaultError(f"--fault {spec}: killing the authority ends the run; authority:restart@T kills it and "
                          "resumes it from its log")
     if driver == "inprocess" and (target == AUTHORITY or action not in INPROCESS_ACTIONS):
-        raise FaultError(f"--fault {spec}: the in-process driver injects {' and '.join(sorted(INPROCESS_ACTIONS))} "
-                         "of a robot only (there are no processes to restart)")
+        raise FaultError(f"--fault {spec}: the in-process driver injects {', '.join(sorted(INPROCESS_ACTIONS))} "
+                         "of a robot only (no authority process to restart or cut off)")
     return Fault(target, action, at, length, spec.strip())  # type: ignore[arg-type]
 
 

@@ -5,8 +5,8 @@ queryable (``keys.join``) is declared on the router (the querier's matching stat
 asks it, and takes the :class:`~trustpatrol.common.wire.messages.Welcome`. A query that finds the queryable
 but gets no answer (the authority is going down, or still replaying its log) is asked again after the next
 matching event or the query's own timeout, up to :data:`MAX_FAILED_ROUNDS` times in a row (then the
-authority is broken, not starting: the robot gives up with the last error). The Welcome's scenario becomes the run's :class:`Setup`; the
-graph file of a ``map.kind = "file"`` scenario is written into the robot's folder (or a temporary one).
+authority is broken, not starting: the robot gives up with the last error). The Welcome's scenario becomes
+the run's :class:`Setup`; the graph file of a ``map.kind = "file"`` scenario is written into the robot's folder (or a temporary one).
 The robot prints ``<id>: joining deployment '<name>' ...`` before it waits (tests wait for that line).
 """
 
