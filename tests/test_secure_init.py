@@ -144,7 +144,7 @@ def test_router_rules_are_the_channel_tables_grants_keyed_on_certificate_names(
         "authority", "dashboard", "r1", "r2", "r3"]
     rules = {r["id"]: r for r in acl["rules"]}
     any_run = f"{keys.PREFIX}/*"
-    assert rules["egress_run"]["key_exprs"] == [f"{any_run}/**"]
+    assert rules["egress_run"]["key_exprs"] == [f"{any_run}/**", keys.join_all(ANY)]  # the join keys are no run's
     for rid in ("r1", "r2", "r3"):
         put = rules[f"{rid}_put"]
         assert put["flows"] == ["ingress"] and put["messages"] == ["put", "delete"]
@@ -153,9 +153,11 @@ def test_router_rules_are_the_channel_tables_grants_keyed_on_certificate_names(
         assert f"{any_run}/from/{rid}/visit" in put["key_exprs"]
         assert f"{any_run}/from/{rid}/to/authority/resend" in put["key_exprs"]
         assert rules[f"{rid}_token"]["key_exprs"] == [f"{any_run}/alive/{rid}"]
-        assert rules[f"{rid}_query"]["key_exprs"] == [f"{any_run}/authority/trust", f"{any_run}/authority/assist"]
+        assert rules[f"{rid}_query"]["key_exprs"] == [f"{any_run}/authority/trust", f"{any_run}/authority/assist",
+                                                      f"trustpatrol/@v1/@join/*/{rid}"]  # only its own join key
         assert f"{rid}_serve" not in rules and f"{rid}_liveliness" not in rules
-    assert rules["authority_serve"]["key_exprs"] == [f"{any_run}/authority/trust", f"{any_run}/authority/assist"]
+    assert rules["authority_serve"]["key_exprs"] == [f"{any_run}/authority/trust", f"{any_run}/authority/assist",
+                                                     "trustpatrol/@v1/@join/*/*"]
     assert set(rules["authority_serve"]["messages"]) == {"declare_queryable", "reply"}
     assert rules["authority_liveliness"]["key_exprs"] == [f"{any_run}/alive/*"]
     assert f"{any_run}/from/authority/control" in rules["authority_put"]["key_exprs"]

@@ -1,8 +1,8 @@
 """A robot process joins its run: it asks the authority of its deployment, waiting for it if it is not up yet.
 
 The robot knows its id, the router and its deployment's name only. It waits until the authority's join
-queryable (``keys.join``) is declared on the router (the querier's matching status: an event, no polling),
-asks it, and takes the :class:`~trustpatrol.common.wire.messages.Welcome`. A query that finds the queryable
+queryable (``keys.join``) is declared on the router (the querier's matching status: an event), asks it
+(also every :data:`RETRY_S` without that event: a retried query, in case the event is missed), and takes the :class:`~trustpatrol.common.wire.messages.Welcome`. A query that finds the queryable
 but gets no answer (the authority is going down, or still replaying its log) is asked again after the next
 matching event or the query's own timeout, up to :data:`MAX_FAILED_ROUNDS` times in a row (then the
 authority is broken, not starting: the robot gives up with the last error). The Welcome's scenario becomes
@@ -29,12 +29,15 @@ from trustpatrol.common.wire.messages import JoinRequest, MessageDecodeError, We
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ASK_TIMEOUT_S", "MAX_FAILED_ROUNDS", "JoinTimeout", "join", "setup_of"]
+__all__ = ["ASK_TIMEOUT_S", "MAX_FAILED_ROUNDS", "RETRY_S", "JoinTimeout", "join", "setup_of"]
 
 #: Wall seconds one join query waits for its answer.
 ASK_TIMEOUT_S = 5.0
 #: Join queries in a row that found the queryable but got no Welcome before the robot gives up.
 MAX_FAILED_ROUNDS = 5
+#: Wall seconds a robot waits for the queryable's matching event before it asks anyway (a matching event
+#: was seen to be missed by a robot restarted mid-run: the retried query covers it).
+RETRY_S = 2.0
 
 
 class JoinTimeout(ValueError):
@@ -64,12 +67,15 @@ async def join(mbus: MessageBus, deployment: str, robot: str, *, timeout: float 
         if left is not None and left <= 0:
             raise JoinTimeout(f"no authority of deployment {deployment!r} answered within {timeout:g} s "
                               f"(key {key})")
-        if not await mbus.bus.wait_for_queryables(key, timeout=left):
-            continue
-        if not said:
+        wait = RETRY_S if left is None else min(RETRY_S, left)
+        matched = await mbus.bus.wait_for_queryables(key, timeout=wait)
+        if matched and not said:
             log.info("%s: the authority of %r is up, joining", robot, deployment)
             said = True
-        for reply in await mbus.bus.query(key, request, timeout=min(ASK_TIMEOUT_S, left or ASK_TIMEOUT_S)):
+        replies = await mbus.bus.query(key, request, timeout=min(ASK_TIMEOUT_S, left or ASK_TIMEOUT_S))
+        if not replies and not matched:
+            continue  # nobody there yet: wait for the queryable again
+        for reply in replies:
             if not reply.ok:
                 last = f"error reply {reply.payload[:200]!r}"
                 continue
