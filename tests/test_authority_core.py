@@ -21,6 +21,7 @@ from trustpatrol.common.model.config import LocalConfig, Scenario
 from trustpatrol.common.wire.messages import (
     Ack,
     Assignment,
+    Heartbeat,
     AssistClaim,
     AssistGrant,
     AssistingNeighbour,
@@ -112,12 +113,15 @@ class Sim:
                 self.t = end
                 return
             nodes = self.core.nodes_of(robot)
-            node = nodes[self.index[robot] % len(nodes)]
+            index = self.index[robot]
+            node = nodes[index % len(nodes)]
             self.index[robot] += 1
             self.visits.append((t_visit, robot, node))
-            msg = self.stampers[robot].make(VisitReport, t=t_visit, node=node)
-            self.handle(self.core.on_message(msg, t_visit), t_visit)
             self.next[robot] = t_visit + self.cycles[robot] / 4
+            # like a robot, the report promises its next visit's time (the watermark)
+            msg = self.stampers[robot].make(VisitReport, t=t_visit, node=node, index=index,
+                                            watermark=self.next[robot])
+            self.handle(self.core.on_message(msg, t_visit), t_visit)
 
     def task_sends(self, cls: type) -> list[tuple[float, Send]]:
         return [(t, a) for t, a in self.sends if a.channel == "task" and isinstance(a.msg, cls)]
@@ -346,10 +350,11 @@ def test_unknown_sender_node_and_robot_are_rejected() -> None:
 
 def test_visit_from_the_future_is_not_acked_and_accepted_later() -> None:
     c = core()
-    msg = Stamper("r1").make(VisitReport, t=100.0, node=0)
-    assert c.on_message(msg, 50.0) == []
+    msg = Stamper("r1").make(VisitReport, t=30.0, node=0)
+    assert c.period > 30.0
+    assert c.on_message(msg, 20.0) == []
     assert c.rejected["future_visit"] == 1
-    assert len(acks(c.on_message(msg, 100.0))) == 1 and len(c.records.visits) == 1
+    assert len(acks(c.on_message(msg, 30.0))) == 1 and len(c.records.visits) == 1
 
 
 def test_late_visit_is_logged_against_the_visit_before_it() -> None:
@@ -526,6 +531,8 @@ def test_cyclic_partition_and_unknown_strategy_are_refused() -> None:
 
 def test_assignment_message_lists_every_node() -> None:
     c = core()
+    for r in ROBOTS:  # every robot's watermark past the first period's end
+        c.on_message(Stamper(r).make(Heartbeat, t=1.0, visits=0, watermark=c.period + 1.0), 1.0)
     out = c.on_timer(c.period)
     (snap,) = [a.msg for a in out if a.channel == "assignment"]
     assert isinstance(snap, Assignment) and len(snap.owners) == 32 and snap.version == 0

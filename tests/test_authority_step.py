@@ -11,7 +11,7 @@ import networkx
 import pytest
 
 from trustpatrol.authority.core.central_monitor import plan_reassignment
-from trustpatrol.authority.core.central_step import PeriodTicks, central_step, judge_trusted
+from trustpatrol.authority.core.central_step import central_step, judge_trusted
 from trustpatrol.authority.core.threshold import ThresholdTrust
 from trustpatrol.common.model.config import MonitorConfig
 from trustpatrol.common.model.graph import PatrolGraph
@@ -143,13 +143,3 @@ def test_threshold_judge_needs_its_rule() -> None:
     with pytest.raises(ValueError, match="threshold"):
         central_step(tracker, ledger, owners, policy_for("threshold"), END, world=WORLD, monitor=MONITOR,
                      speed=1.0, live=ROBOTS)
-
-
-def test_period_ticks_every_p_up_to_the_duration_and_a_late_call_skips() -> None:
-    ticks = PeriodTicks(10.0, 45.0)
-    assert ticks.next == 10.0 and ticks.take(9.9) is None
-    assert ticks.take(10.0) == (1, 0) and ticks.next == 20.0
-    assert ticks.take(35.0) == (2, 1)  # 20 runs at 35; 30 is skipped
-    assert ticks.next == 40.0 and ticks.take(40.0) == (4, 0) and ticks.next is None
-    assert ticks.take(100.0) is None
-    assert PeriodTicks(50.0, 45.0).next is None

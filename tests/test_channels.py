@@ -102,7 +102,7 @@ def test_send_and_ask_validate_against_the_table() -> None:
     with pytest.raises(ValueError, match="never addressed"):
         Send("task", visit, to="authority")
     with pytest.raises(ValueError, match="unknown channel"):
-        Send("heartbeat", visit)
+        Send("ready", visit)
     with pytest.raises(ValueError):
         channels.channel("nonsense")
     Ask("trust", visit)

@@ -19,7 +19,7 @@ from trustpatrol.common.model.config import (
     with_overrides,
 )
 
-SECTIONS = ("map", "robots", "monitor", "trust", "local", "network")
+SECTIONS = ("map", "robots", "monitor", "trust", "local", "network", "timing")
 
 
 def error_of(text: str, source: str = "museum.toml") -> str:

@@ -33,7 +33,8 @@ def test_key_kinds_are_the_channel_tables_names() -> None:
     assert keys.BROADCAST_KINDS == {n for n, c in channels.CHANNELS.items() if not c.directed}
     assert keys.DIRECT_KINDS == {n for n, c in channels.CHANNELS.items() if c.directed}
     assert keys.QUERY_KINDS == set(channels.ASKS)
-    assert not {"heartbeat", "ready"} & (keys.BROADCAST_KINDS | keys.DIRECT_KINDS)  # retired: nothing sends them
+    assert not {"ready"} & (keys.BROADCAST_KINDS | keys.DIRECT_KINDS)  # retired: nothing sends it
+    assert "heartbeat" in keys.BROADCAST_KINDS  # revived: an idle robot's watermark
 
 
 def test_keys_parse() -> None:
@@ -53,7 +54,7 @@ def test_keys_parse() -> None:
         "trustpatrol/@v1/run1",
         "trustpatrol/@v1/run1/from/r1",
         "trustpatrol/@v1/run1/from/r1/teleport",
-        "trustpatrol/@v1/run1/from/r1/heartbeat",
+        "trustpatrol/@v1/run1/from/r1/ready",
         "trustpatrol/@v1/run1/from/*/visit",
         "trustpatrol/@v1/run1/from/r1/to/r2/visit",
         "trustpatrol/@v1/run1/from/r1/at/r2/task",
@@ -86,7 +87,7 @@ def test_keys_reject_unknown_kinds() -> None:
     with pytest.raises(ValueError):
         keys.all_from(RUN, "task")
     with pytest.raises(ValueError):
-        keys.broadcast(RUN, "r1", "heartbeat")
+        keys.broadcast(RUN, "r1", "ready")
 
 
 def test_keys_round_trip() -> None:
@@ -105,7 +106,8 @@ def test_robot_subscriptions_per_strategy() -> None:
         f"{P}/from/*/to/r1/task", f"{P}/from/*/to/r1/ack",
     ])
     local = keys.subscriptions(RUN, "r1", policy_for("local"))
-    assert sorted(local) == sorted([*central, f"{P}/from/*/visit"])  # a local monitor hears its neighbours
+    # a local monitor hears its neighbours' visits and watermarks
+    assert sorted(local) == sorted([*central, f"{P}/from/*/visit", f"{P}/from/*/heartbeat"])
 
 
 def test_no_robot_subscribes_to_what_only_the_authority_is_sent() -> None:
@@ -119,7 +121,7 @@ def test_no_robot_subscribes_to_what_only_the_authority_is_sent() -> None:
 def test_authority_subscriptions() -> None:
     for policy in POLICIES.values():
         assert sorted(keys.subscriptions(RUN, "authority", policy)) == sorted([
-            f"{P}/from/*/visit", f"{P}/from/*/observation", f"{P}/from/*/to/*/task",
+            f"{P}/from/*/visit", f"{P}/from/*/heartbeat", f"{P}/from/*/observation", f"{P}/from/*/to/*/task",
             f"{P}/from/*/to/authority/assist", f"{P}/from/*/to/authority/ack", f"{P}/from/*/to/authority/resend",
         ])
 

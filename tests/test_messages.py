@@ -15,6 +15,7 @@ from trustpatrol.common.wire import messages as m
 # The tags of the spec (the brief), not read back from the code: changing one breaks the wire.
 SPEC_TAGS = {
     "visit": m.VisitReport,
+    "heartbeat": m.Heartbeat,
     "ack": m.Ack,
     "observation": m.TrustObservation,
     "trust_query": m.TrustQuery,
@@ -34,6 +35,8 @@ H = {"sender": "r1", "seq": 7, "t": 12.5}  # a valid header
 
 SAMPLES: list[m.Message] = [
     m.VisitReport(**H, node=3),
+    m.VisitReport(**H, node=3, index=4, watermark=30.25),
+    m.Heartbeat(**H, visits=5, watermark=12.5),
     m.Ack(**H, of_sender="authority", of_seq=41),
     m.TrustObservation(**H, subject="r3", positive=False),
     m.TrustObservation(**H, subject="r3", positive=True, weight=0.5, dimension="refresh"),
@@ -88,7 +91,7 @@ def test_tags_are_the_spec_tags() -> None:
     assert len(set(SPEC_TAGS.values())) == len(SPEC_TAGS)
 
 
-@pytest.mark.parametrize("tag", ["run_stop", "heartbeat", "ready"])
+@pytest.mark.parametrize("tag", ["run_stop", "ready"])
 def test_retired_tags_decode_as_unknown_and_are_never_reused(tag: str) -> None:
     assert tag in m.RETIRED_TAGS and tag not in m.TAGS
     with pytest.raises(m.MessageDecodeError) as info:

@@ -4,13 +4,15 @@
 * :mod:`agents.core.performance`: the poor performer's speed draws, transient slowdowns, the robot's RNG;
 * :mod:`agents.core.tasks`: task messages to route changes, applied at decision time + the apply delay;
 * :mod:`agents.core.poses`: pose samples and Pose messages;
+* :mod:`agents.core.watermark`: the watermark each visit report promises, the heartbeat of an idle robot;
 * the owner mirror (:class:`~common.model.owners.OwnerTable`) of the authority's Assignments;
 * :mod:`agents.core.local_monitor`: Fig. 3, when the strategy policy runs local monitors.
 
 The robot does nothing until a ``RunStart``. At the run start (sim time 0, or when the RunStart is
 handled if that is later) it stands at its route's first node facing the second and drives the route.
-The only timer events are leg arrivals, due route changes, local-monitor periods, pose samples and
-retransmissions, all handled in time order by :meth:`RobotCore.on_timer` (ties in that order).
+The only timer events are leg arrivals, due route changes, local-monitor periods, pose samples,
+heartbeats and retransmissions, all handled in time order by :meth:`RobotCore.on_timer` (ties in that
+order).
 
 Choices where the brief and the paper are silent:
 
@@ -40,6 +42,7 @@ from trustpatrol.agents.core.patrol import Patrol
 from trustpatrol.agents.core.performance import PerformanceModel, robot_index
 from trustpatrol.agents.core.poses import PoseSampler
 from trustpatrol.agents.core.tasks import RouteChange, TaskSchedule, task_changes
+from trustpatrol.agents.core.watermark import WatermarkBeat, promise
 from trustpatrol.common.model.strategy import POLICIES, poor_performers, policy_for
 from trustpatrol.common.model.world import World
 from trustpatrol.common.wire.contract import Action, Send, Stamper
@@ -47,6 +50,7 @@ from trustpatrol.common.wire.messages import (
     Ack,
     AssistGrant,
     Assignment,
+    Heartbeat,
     ReassignTask,
     ReturnAllTasks,
     RunStart,
@@ -61,7 +65,7 @@ __all__ = ["RobotCore", "RobotCoreError", "names_known"]
 
 AUTHORITY = "authority"
 # kinds of timed events, in their tie order (the order of RobotCore._events)
-_ARRIVAL, _CHANGE, _MONITOR, _POSE = range(4)
+_ARRIVAL, _CHANGE, _MONITOR, _HEARTBEAT, _POSE = range(5)
 
 
 def _alias(*path: str, doc: str = "") -> property:
@@ -140,6 +144,7 @@ class RobotCore:
         self.dedup = Deduplicator()
         self.tasks = TaskSchedule(rc.task_apply_delay_s)
         self.poses = PoseSampler(rc.pose_rate_hz, self.stamper)
+        self.beat = WatermarkBeat(scenario.timing.heartbeat_interval_s, self.stamper)
         self.owner_table = owner_mirror(partition.blocks)
         self.started = False
         self.stopped = False
@@ -187,7 +192,7 @@ class RobotCore:
         sender = self.reliable
         out = {"duplicates_ignored": self.dedup.duplicates, "first_sends": sender.first_sends,
                "retransmissions": sender.retransmissions, "given_up": sender.given_up, **self._counts, "visits": len(self.patrol.visit_log),
-               "outstanding": sender.outstanding}
+               "outstanding": sender.outstanding, "late_moves": self.tasks.late, "heartbeats": self.beat.heartbeats}
         if self.monitor is not None:
             out.update({f"monitor_{k}": v for k, v in self.monitor.counters.items()})
         return out
@@ -204,7 +209,7 @@ class RobotCore:
             leg, monitor = self.patrol.leg, self.monitor
             for t in (self.duration, leg.arrival if leg is not None else None, self.tasks.next_time(),
                       monitor.next_deadline() if monitor is not None else None,
-                      None if self.poses.record_only else self.poses.next_time()):
+                      None if self.poses.record_only else self.poses.next_time(), self.beat.next_time()):
                 if t is not None and (best is None or t < best):
                     best = t
         return best
@@ -239,7 +244,7 @@ class RobotCore:
                     self.monitor.owners_changed()
             case VisitReport() if msg.sender == self.robot_id:
                 pass  # my own visits reach my monitor directly (see _arrive)
-            case VisitReport() | TrustAnswer() | AssistGrant() if self.monitor is not None:
+            case VisitReport() | Heartbeat() | TrustAnswer() | AssistGrant() if self.monitor is not None:
                 actions = self.monitor.on_message(msg, now)
                 self._apply(self.monitor.pop_route_changes(), now)
                 return actions
@@ -290,14 +295,14 @@ class RobotCore:
     # ------------------------------------------------------------------ event loop
 
     def _events(self) -> list[tuple[float, int]]:
-        """The next leg arrival, due route change, monitor period and pose sample, as (t, kind)."""
+        """The next leg arrival, due route change, monitor period, heartbeat and pose sample, as (t, kind)."""
         leg, monitor = self.patrol.leg, self.monitor
         times = (leg.arrival if leg is not None else None, self.tasks.next_time(),
-                 monitor.next_deadline() if monitor is not None else None, self.poses.next_time())
+                 monitor.next_deadline() if monitor is not None else None, self.beat.next_time(), self.poses.next_time())
         return [(t, kind) for kind, t in enumerate(times) if t is not None]
 
     def _run_until(self, until: float) -> list[Action]:
-        """Handle every event at or before ``until``, in time order (ties: arrival, change, monitor, pose)."""
+        """Handle every event at or before ``until``, in time order (ties: arrival, change, monitor, heartbeat, pose)."""
         actions: list[Action] = []
         while events := self._events():
             t, kind = min(events)
@@ -310,6 +315,8 @@ class RobotCore:
             elif kind == _MONITOR:
                 actions += self.monitor.on_timer(t)  # type: ignore[union-attr]
                 self._apply(self.monitor.pop_route_changes(), t)  # type: ignore[union-attr]
+            elif kind == _HEARTBEAT:
+                actions.append(self.beat.beat(t, len(self.patrol.visit_log), self.patrol.leg))
             else:
                 bound = min((e for e, k in events if k != _POSE), default=math.inf)
                 actions += self.poses.due(t, until, bound, self.patrol.leg, self.patrol.pose)
@@ -317,13 +324,14 @@ class RobotCore:
 
     def _arrive(self, t: float) -> Send:
         node = self.patrol.arrive(t)
-        report = self.stamper.make(VisitReport, t=t, node=node)
-        send = self.reliable.track(Send("visit", report), t, receiver=AUTHORITY)
         if self.monitor is not None:
             self.monitor.record_visit(self.robot_id, node, t)
         self.performance.after_visit(t)
         self.patrol.start_leg(t, self.performance.leg_speed(t))
-        return send
+        report = self.stamper.make(VisitReport, t=t, node=node, index=len(self.patrol.visit_log) - 1,
+                                   watermark=promise(self.patrol.leg, t))  # the arrival of the leg just started
+        self.beat.sent(t, report.watermark)
+        return self.reliable.track(Send("visit", report), t, receiver=AUTHORITY)
 
     # ------------------------------------------------------------------ route changes
 

@@ -3,7 +3,9 @@
 A change is decided at some sim time (the authority's or a local monitor's decision, stamped on the
 task message) and applied at that time + ``robots.task_apply_delay_s``, or at once if that is already
 past. Every party of a reassignment thus applies it at the same sim time, whatever the network delay,
-so the robots' paths (and the poor performer's speed draws) do not depend on message timing.
+so the robots' paths (and the poor performer's speed draws) do not depend on message timing. A change
+whose message came after its effective time is applied on arrival (the leg already driven cannot be
+undone) and counted in ``TaskSchedule.late``: that robot's path may differ from the reference's.
 """
 
 from __future__ import annotations
@@ -57,12 +59,19 @@ class TaskSchedule:
         self.apply_delay = float(apply_delay)
         self._pending: list[tuple[float, int, Change, int]] = []  # (effective t, order, change, node)
         self._order = itertools.count()
+        #: changes of the running robot applied after their effective time (their message came late)
+        self.late = 0
+        #: the largest such delay (sim s)
+        self.late_max_s = 0.0
 
     def due_now(self, change: RouteChange, now: float, started: bool) -> bool:
         """True if ``change`` applies at ``now`` (its effective time is past, or the run has not started);
         otherwise it is queued until its effective time."""
         effective = change.decided + self.apply_delay
         if effective <= now or not started:
+            if started and effective < now:
+                self.late += 1
+                self.late_max_s = max(self.late_max_s, now - effective)
             return True
         heapq.heappush(self._pending, (effective, next(self._order), change.change, int(change.node)))
         return False

@@ -11,18 +11,21 @@ The components, each with the protocol choices it implements in its docstring:
 * ``intake.TrustIntake``: reliable visits, trust observations and assisting notices (acks, de-duplication,
   refresh tracker, ledger);
 * ``tasks.TaskBoard``: the owner table, the task messages that change it, the released assistors;
-* ``central_step.central_step``: the central monitor's period (Fig. 2), on the ticks of ``PeriodTicks``;
+* ``central_step.central_step``: the central monitor's period (Fig. 2), on each window closed by
+  ``windows.PeriodWindows`` from the robots' watermarks (``common/model/watermarks.py``);
 * ``robot_loss.RobotFailures``: robots found dead and the fail-over of their nodes (``failover.py``);
 * ``asks``: trust queries and assist claims;
 * ``records``: the run's rows and its summary.
 
 The dispatcher's own choices: a sender that is not a team robot is refused (no Ack, so a robot retries
-a message it may have sent under a wrong name; the authority's own echoes are counted apart). The period
-tick runs at k * P (k = 1, 2, ...) up to ``duration_s``: trust rows, the team's M_k^R and the Assignment
-broadcast every tick, the central monitor (where the policy observes) from tick
-``startup_grace_periods`` on; it acts on its decisions only where the policy acts. A late timer call
-runs one tick at ``now`` and counts the ticks it skipped. Statistics are evaluated at
-``max(now, latest accepted visit)``.
+a message it may have sent under a wrong name; the authority's own echoes are counted apart). Period k
+(k = 1, 2, ... while k * P <= ``duration_s``) closes once every live robot's watermark has passed k * P,
+or at k * P + ``timing.allowed_lateness_s`` (``windows.py``): trust rows, the team's M_k^R and the
+Assignment broadcast every period, the central monitor (where the policy observes) from period
+``startup_grace_periods`` on; it acts on its decisions only where the policy acts. A period's statistics
+are evaluated at k * P and its messages are stamped k * P, whenever it closes. A message closes a
+window only after the timer has found it waiting at its end, so that, at one instant, the messages due
+then all arrive before a period closes (as the in-process driver orders them).
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ from typing import TYPE_CHECKING, Any
 from trustpatrol.authority.core.announcer import RunAnnouncer
 from trustpatrol.authority.core.asks import TrustReporter, assist_grant, trust_answer
 from trustpatrol.authority.core.central_monitor import ReassignPlan
-from trustpatrol.authority.core.central_step import Decision, PeriodTicks, central_step, judge_trusted
+from trustpatrol.authority.core.central_step import Decision, central_step, judge_trusted
 from trustpatrol.authority.core.events import AuthorityError, RobotBack, RobotLost
 from trustpatrol.authority.core.failover import FailoverPlan
 from trustpatrol.authority.core.intake import TrustIntake
@@ -43,14 +46,16 @@ from trustpatrol.authority.core.records import RunRecords, SummaryState, TeamRow
 from trustpatrol.authority.core.robot_loss import RobotFailures
 from trustpatrol.authority.core.tasks import TaskBoard
 from trustpatrol.authority.core.threshold import ThresholdReport, ThresholdTrust
+from trustpatrol.authority.core.windows import Closed, PeriodWindows
 from trustpatrol.common.model.refresh import RefreshTracker
 from trustpatrol.common.model.strategy import policy_for, poor_performers
 from trustpatrol.common.model.trust import TrustParams
 from trustpatrol.common.model.trust_ledger import TrustLedger
+from trustpatrol.common.model.watermarks import Watermarks
 from trustpatrol.common.model.world import World
 from trustpatrol.common.wire.contract import Action, Stamper
 from trustpatrol.common.wire.messages import (
-    Ack, AssistClaim, AssistingNeighbour, ReassignTask, ReturnAllTasks, RunStart, TrustObservation, TrustQuery,
+    Ack, AssistClaim, AssistingNeighbour, Heartbeat, ReassignTask, ReturnAllTasks, RunStart, TrustObservation, TrustQuery,
     VisitReport,
 )
 from trustpatrol.common.wire.reliable import Deduplicator, ReliableSender, RetryPolicy
@@ -131,7 +136,9 @@ class AuthorityCore:
         self.ignored: Counter[str] = Counter()
         self.plans: list[ReassignPlan] = []
         self.threshold_reports: list[ThresholdReport] = []
-        self.ticks = PeriodTicks(self.period, scenario.duration_s)
+        self.windows = PeriodWindows(self.period, scenario.duration_s, scenario.timing.allowed_lateness_s,
+                                     counters=self.counters)
+        self.marks = Watermarks(self.robots, ordered=True)
         self.announcer = RunAnnouncer(self.robots, self.stamper, self.counters,
                                       duration_s=scenario.duration_s, strategy=self.strategy)
         self.tasks = TaskBoard(
@@ -147,7 +154,7 @@ class AuthorityCore:
             team=self._team, nodes=self._nodes, tracker=self.tracker, ledger=self.ledger, records=self.records,
             policy=self.policy, reporter_weighting=scenario.local.reporter_weighting, failed=self.failures.failed,
             stamper=self.stamper, dedup=self.dedup, counters=self.counters, rejected=self.rejected,
-            future_tolerance_s=future_tolerance_s)
+            future_tolerance_s=future_tolerance_s, windows=self.windows, marks=self.marks)
         self.reporters = self.intake.reporters
         self.reporter = TrustReporter(self.robots, self.records, self.stamper)  # the dashboard's trust_report
         self.failed: dict[str, float] = self.failures.failed
@@ -180,7 +187,7 @@ class AuthorityCore:
         return self.failures.active()
 
     def next_deadline(self) -> float | None:
-        times = (self.ticks.next, self.sender.next_deadline(), self.announcer.next_deadline())
+        times = (self.windows.next_deadline(), self.sender.next_deadline(), self.announcer.next_deadline())
         return min((t for t in times if t is not None), default=None)
 
     # ------------------------------------------------------------------------------ run start
@@ -224,7 +231,9 @@ class AuthorityCore:
                     if not self.sender.acknowledge(sender, seq, now):  # RunStart's acks are the announcer's
                         self.counters["stale_acks"] += 1
                 return []
-            case VisitReport() | TrustObservation() | AssistingNeighbour():
+            case VisitReport() | Heartbeat():  # a watermark may close the window the timer found waiting
+                return self.intake.on_watermarked(msg, now) + (self._close_windows(now) if self.windows.waiting else [])
+            case TrustObservation() | AssistingNeighbour():
                 return self.intake.on_report(msg, now)
             case ReassignTask() | ReturnAllTasks():
                 return self.tasks.on_heard(msg, now)
@@ -254,20 +263,24 @@ class AuthorityCore:
 
     # ------------------------------------------------------------------------------ timer
     def on_timer(self, now: float) -> list[Action]:
-        actions: list[Action] = []
-        due = self.ticks.take(now)
-        if due is not None:
-            tick, skipped = due
-            actions.extend(self._period(now, tick))
-            self.counters["missed_periods"] += skipped
+        actions = self._close_windows(now)
         actions.extend(self.sender.due(now))
         actions.extend(self.announcer.due(now))
         return actions
 
-    def _period(self, now: float, tick: int) -> list[Action]:
+    def _close_windows(self, now: float) -> list[Action]:
+        """Close the period windows due at ``now``; held visits of the next window then count."""
+        live, actions = self.active_robots(), []
+        for closed in self.windows.due(now, lambda end: self.marks.passed(end, live)):
+            actions.extend(self._period(closed))
+            self.intake.release(self.windows.end_of(closed.k + 1))
+        return actions
+
+    def _period(self, closed: Closed) -> list[Action]:
+        """Period ``closed.k``: everything is evaluated, recorded and stamped at its end."""
         actions: list[Action] = []
-        at = max(now, self.intake.latest)
-        if self.policy.central_observes and tick >= self.scenario.monitor.startup_grace_periods:
+        now = at = closed.end
+        if self.policy.central_observes and closed.k >= self.scenario.monitor.startup_grace_periods:
             step = central_step(
                 self.tracker, self.ledger, self.tasks.table, self.policy, at, world=self.world,
                 monitor=self.scenario.monitor, speed=self.speed, live=self.active_robots(),

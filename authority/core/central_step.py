@@ -5,7 +5,7 @@ the observations to the trust ledger (``UpdateTrustModel``, lines 5 and 8), then
 robot whose membership changed, the reassignment (lines 13-15) or the return of all tasks (lines 17-18).
 It sends nothing and moves nothing: the core carries the decisions out (``tasks.TaskBoard``), in the
 order they are returned. Decisions within one period see the owner table as the earlier ones leave it.
-Line 2, "Do Every P Seconds", is :class:`PeriodTicks`.
+Line 2, "Do Every P Seconds", is ``windows.PeriodWindows`` (in event time).
 
 Choices where the paper is silent (the statistics' own are in ``central_monitor.py``):
 
@@ -39,7 +39,7 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["Decision", "PeriodStep", "PeriodTicks", "central_step", "judge_trusted"]
+__all__ = ["Decision", "PeriodStep", "central_step", "judge_trusted"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,31 +65,6 @@ class PeriodStep:
     report: PeriodReport
     threshold: ThresholdReport | None
     decisions: tuple[Decision, ...]
-
-
-class PeriodTicks:
-    """Fig. 2 line 2, "Do Every P Seconds": ticks at k P (k = 1, 2, ...) up to the run's duration.
-
-    A late call runs one tick at its ``now`` and skips the ticks that passed meanwhile.
-    """
-
-    def __init__(self, period: float, duration_s: float) -> None:
-        self.period = period
-        self.duration_s = duration_s
-        self.k = 1
-        self.next: float | None = period if period <= duration_s else None
-
-    def take(self, now: float) -> tuple[int, int] | None:
-        """``(k, skipped)`` when tick k is due at ``now`` (the schedule moves past ``now``); else None."""
-        if self.next is None or now < self.next:
-            return None
-        k = tick = self.k
-        tick += 1
-        while tick * self.period <= now:
-            tick += 1
-        self.k = tick
-        self.next = tick * self.period if tick * self.period <= self.duration_s else None
-        return k, tick - k - 1
 
 
 def judge_trusted(ledger: TrustLedger, threshold: ThresholdTrust | None) -> frozenset[str]:

@@ -8,7 +8,11 @@ per (sender, seq). Choices where the brief and the paper are silent:
   ``now`` (a clock out of step) is not acknowledged, so that the robot sends it again later. (A sender
   that is not a team robot gets no acknowledgement either; the dispatcher refuses it before this.)
 * Visits go to the refresh tracker (in time order, also a late one: ``common/model/refresh.py``) and to
-  the visit log (``records.py``, which logs a late visit against the visit before it in time).
+  the visit log (``records.py``, which logs a late visit against the visit before it in time). Every
+  first copy feeds the sender's watermark (``common/model/watermarks.py``). A visit stamped after the
+  open period window's end is held back until that window has closed (``windows.py``), so that it cannot
+  count in it; one stamped within a window that has already closed is applied and counted
+  (``visits_after_close``): it missed its window's decision.
 * Trust observations from robots are applied only where the policy has local monitors (counted and
   ignored otherwise); a robot cannot observe itself, a dead robot is not judged, and a negative about an
   assistor is ignored (the paper allows for an assistor's decreased performance). With
@@ -26,10 +30,12 @@ from typing import TYPE_CHECKING
 
 from trustpatrol.authority.core.records import RunRecords
 from trustpatrol.authority.core.reputation import ReporterCredibility
+from trustpatrol.authority.core.windows import PeriodWindows
 from trustpatrol.common.model.trust import TrustError
 from trustpatrol.common.model.trust_ledger import TrustLedger
+from trustpatrol.common.model.watermarks import HeldVisits, Watermarks
 from trustpatrol.common.wire.contract import Action, Send, Stamper
-from trustpatrol.common.wire.messages import Ack, AssistingNeighbour, TrustObservation, VisitReport
+from trustpatrol.common.wire.messages import Ack, AssistingNeighbour, Heartbeat, TrustObservation, VisitReport
 from trustpatrol.common.wire.reliable import Deduplicator
 
 if TYPE_CHECKING:
@@ -62,6 +68,8 @@ class TrustIntake:
         counters: Counter[str],
         rejected: Counter[str],
         future_tolerance_s: float,
+        windows: PeriodWindows,
+        marks: Watermarks,
     ) -> None:
         """Wire the intake to the core's shared state (held by reference, never copied)."""
         self._team = team
@@ -77,9 +85,19 @@ class TrustIntake:
         self._counters = counters
         self._rejected = rejected
         self.future_tolerance_s = future_tolerance_s
+        self._windows = windows
+        self._marks = marks
+        self.held = HeldVisits()
         self.reporters = ReporterCredibility()  # used iff local.reporter_weighting
         #: the latest accepted visit time (statistics are evaluated at ``max(now, latest)``)
         self.latest = 0.0
+
+    def on_watermarked(self, msg: VisitReport | Heartbeat, now: float) -> list[Action]:
+        """A visit report (:meth:`on_report`) or a heartbeat (it only moves its sender's watermark)."""
+        if isinstance(msg, VisitReport):
+            return self.on_report(msg, now)
+        self._marks.heartbeat(msg.sender, msg.visits, max(msg.t, msg.watermark))
+        return []
 
     def on_report(self, msg: ReliableReport, now: float) -> list[Action]:
         """One copy of a reliable report from a team robot: its Ack (or nothing), after processing it once."""
@@ -93,12 +111,23 @@ class TrustIntake:
         self._dedup.first_time(msg.sender, msg.seq)
         match msg:
             case VisitReport():
-                self._on_visit(msg)
+                self._marks.visit(msg.sender, msg.index, msg.t, msg.watermark)
+                if self._windows.holds(msg.t):
+                    self.held.hold(msg.t, msg)
+                else:
+                    if self._windows.is_late(msg.t):
+                        self._counters["visits_after_close"] += 1
+                    self._on_visit(msg)
             case TrustObservation():
                 self._on_observation(msg, now)
             case AssistingNeighbour():
                 self._on_assisting(msg)
         return [ack]
+
+    def release(self, until: float | None) -> None:
+        """Apply the held visits stamped at or before ``until`` (all for None): their window is open now."""
+        for msg in self.held.release(until):
+            self._on_visit(msg)
 
     def _on_visit(self, msg: VisitReport) -> None:
         if msg.node not in self._nodes:

@@ -32,6 +32,7 @@ __all__ = [
     "TrustConfig",
     "LocalConfig",
     "NetworkConfig",
+    "TimingConfig",
     "Scenario",
     "load_scenario",
     "parse_scenario",
@@ -129,6 +130,13 @@ class NetworkConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_
     loss_ack: LossProb = 0.0  # probability that a published acknowledgement is dropped
 
 
+class TimingConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """Event time in the distributed runs: when a window closes without every watermark, and heartbeats."""
+
+    allowed_lateness_s: NonNeg = 5.0  # a period window closes at the latest this long after its end (sim s)
+    heartbeat_interval_s: Pos = 2.0  # a robot with no visit to report sends its watermark this often (sim s)
+
+
 class Scenario(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
     """One run's complete configuration."""
 
@@ -143,6 +151,7 @@ class Scenario(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=
     trust: TrustConfig = msgspec.field(default_factory=TrustConfig)
     local: LocalConfig = msgspec.field(default_factory=LocalConfig)
     network: NetworkConfig = msgspec.field(default_factory=NetworkConfig)
+    timing: TimingConfig = msgspec.field(default_factory=TimingConfig)
 
     @property
     def policy(self) -> StrategyPolicy:

@@ -27,7 +27,7 @@ from typing import Literal
 
 from trustpatrol.common.model.strategy import StrategyPolicy
 from trustpatrol.common.wire.messages import (
-    Ack, AssistClaim, AssistGrant, Assignment, AssistingNeighbour, Message, Pose, ReassignTask, ReturnAllTasks,
+    Ack, AssistClaim, AssistGrant, Assignment, AssistingNeighbour, Heartbeat, Message, Pose, ReassignTask, ReturnAllTasks,
     RunStart, TrustAnswer, TrustObservation, TrustQuery, TrustReport, VisitReport,
 )
 
@@ -94,6 +94,9 @@ _ANY: frozenset[Role] = frozenset({"robot", "authority"})
 CHANNELS: dict[str, Channel] = {c.name: c for c in (
     Channel("visit", (VisitReport,), directed=False, reliable=True, acked_by="authority", publishers=_ROBOT,
             audience=("authority", "local_monitors"), summary="a robot reached a node", resend="resend"),
+    Channel("heartbeat", (Heartbeat,), directed=False, reliable=False, acked_by="", publishers=_ROBOT,
+            audience=("authority", "local_monitors"),
+            summary="an idle robot's watermark: no visit of it stamped earlier is still to come"),
     Channel("pose", (Pose,), directed=False, reliable=False, acked_by="", publishers=_ROBOT,
             audience=(), summary="a robot's pose samples (for observers; no core listens)"),
     Channel("observation", (TrustObservation,), directed=False, reliable=True, acked_by="authority",

@@ -30,6 +30,7 @@ __all__ = [
     "RETIRED_TAGS",
     "Message",
     "VisitReport",
+    "Heartbeat",
     "Ack",
     "TrustObservation",
     "TrustQuery",
@@ -55,9 +56,8 @@ __all__ = [
     "to_builtins",
 ]
 
-#: Tags of removed types, never to be reused for another meaning. ``heartbeat`` may come back (and leave
-#: this set) as the sender's liveness signal it was, with a watermark, keeping the old field ``state``.
-RETIRED_TAGS = frozenset({"run_stop", "heartbeat", "ready"})
+#: Tags of removed types, never to be reused for another meaning.
+RETIRED_TAGS = frozenset({"run_stop", "ready"})
 
 ID_PATTERN = r"^[A-Za-z0-9_.-]+$"
 """Pattern of every id on the wire (robots ``r1``..``rN``, ``authority``, run ids)."""
@@ -90,9 +90,34 @@ class Message(msgspec.Struct, frozen=True, tag_field="type", forbid_unknown_fiel
 
 
 class VisitReport(Message, tag="visit"):
-    """The sender visited ``node`` at time ``t``."""
+    """The sender visited ``node`` at time ``t``.
+
+    Attributes:
+        node: the visited node.
+        index: how many visits the sender reported before this one (0 for its first): a receiver that
+            holds visits ``0 .. index - 1`` knows it has every earlier one (``common/model/watermarks.py``).
+        watermark: the sender's promise that every visit it will report later is stamped at or after this
+            sim time (the arrival of the leg it started at ``t``); 0 = no promise beyond ``t``.
+    """
 
     node: NodeId
+    index: Count = 0
+    watermark: SimTime = 0.0
+
+
+class Heartbeat(Message, tag="heartbeat"):
+    """A watermark without a visit: the sender has reported ``visits`` visits, and every later one will be
+    stamped at or after ``watermark`` (sent by a robot that has had nothing to report for a while).
+
+    Attributes:
+        state: free text about the sender (kept from the retired liveness heartbeat of the same tag).
+        visits: how many visits the sender has reported so far.
+        watermark: as in :class:`VisitReport`.
+    """
+
+    state: Text = ""
+    visits: Count = 0
+    watermark: SimTime = 0.0
 
 
 class Ack(Message, tag="ack"):
@@ -244,6 +269,7 @@ class Pose(Message, tag="pose"):
 
 AnyMessage = Union[
     VisitReport,
+    Heartbeat,
     Ack,
     TrustObservation,
     TrustQuery,

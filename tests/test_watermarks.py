@@ -1,0 +1,184 @@
+"""Event time: the robots' watermarks, the authority's period windows, held and late visits, late moves."""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from typing import Any
+
+import pytest
+
+from trustpatrol.agents.core.robot_core import RobotCore
+from trustpatrol.authority.core.authority_core import AuthorityCore
+from trustpatrol.authority.core.windows import Closed, PeriodWindows
+from trustpatrol.common.model.config import Scenario
+from trustpatrol.common.model.museum import museum_graph, room_nodes
+from trustpatrol.common.model.partition import room_partition
+from trustpatrol.common.model.watermarks import HeldVisits, Watermarks
+from trustpatrol.common.wire.contract import Stamper
+from trustpatrol.common.wire.messages import Ack, Heartbeat, ReassignTask, ReturnAllTasks, RunStart, VisitReport
+
+GRAPH = museum_graph()
+PARTITION = room_partition(GRAPH)
+ROBOTS = PARTITION.robots()
+
+
+# --- the pure watermark bookkeeping ----------------------------------------------------------------------
+
+def test_in_order_watermark_waits_for_a_missing_visit() -> None:
+    marks = Watermarks(["r1"], ordered=True)
+    marks.visit("r1", 0, 10.0, 20.0)
+    assert marks.mark("r1") == 20.0
+    marks.visit("r1", 2, 30.0, 40.0)  # visit 1 (stamped 20) is still on its way
+    assert marks.mark("r1") == 20.0 and not marks.passed(25.0, ["r1"])
+    marks.heartbeat("r1", 3, 45.0)  # a heartbeat after 3 visits waits for visit 1 too
+    assert marks.mark("r1") == 20.0 and marks.laggards(25.0, ["r1"]) == ["r1"]
+    marks.visit("r1", 1, 20.0, 30.0)
+    assert marks.mark("r1") == 45.0 and marks.passed(44.9, ["r1"]) and not marks.passed(45.0, ["r1"])
+
+
+def test_unordered_watermark_takes_the_latest_promise() -> None:
+    marks = Watermarks(["r1", "r2"], ordered=False)
+    marks.visit("r1", 5, 30.0, 40.0)  # visits 0..4 were never heard: a local monitor cannot wait for them
+    assert marks.mark("r1") == 40.0 and marks.mark("r2") == 0.0
+    assert marks.laggards(35.0, ["r1", "r2"]) == ["r2"]
+    marks.heartbeat("r2", 0, 36.0)
+    assert marks.passed(35.0, ["r1", "r2"])
+
+
+def test_a_promise_is_never_below_the_stamp_and_unknown_sources_are_ignored() -> None:
+    marks = Watermarks(["r1"])
+    marks.visit("r1", 0, 12.0, 0.0)  # an older sender promises nothing: its stamp still counts
+    marks.visit("r9", 0, 50.0, 60.0)
+    assert marks.mark("r1") == 12.0 and marks.mark("r9") == 0.0
+
+
+def test_held_visits_come_back_in_stamp_order_up_to_a_time() -> None:
+    held = HeldVisits()
+    for t in (30.0, 10.0, 20.0):
+        held.hold(t, f"v{t:g}")
+    assert held.release(20.0) == ["v10", "v20"] and len(held) == 1
+    assert held.release(None) == ["v30"] and held.release(None) == []
+
+
+def test_windows_close_by_watermark_or_after_the_allowed_lateness_in_order() -> None:
+    counters: Counter[str] = Counter()
+    windows = PeriodWindows(10.0, 45.0, 3.0, counters=counters)
+    assert windows.next_deadline() == 10.0 and windows.due(9.9, lambda end: True) == []
+    assert windows.due(10.0, lambda end: False) == [] and windows.waiting
+    assert windows.next_deadline() == 13.0 and windows.holds(10.5) and not windows.holds(10.0)
+    assert windows.due(12.0, lambda end: True) == [Closed(1, 10.0, False)]
+    assert windows.is_late(10.0) and not windows.is_late(10.5) and not windows.waiting
+    # a late call closes every window that is due, each once: 20 by lateness, 30 by watermark, 40 waits
+    assert windows.due(41.0, lambda end: end < 40.0 and end != 20.0) == [Closed(2, 20.0, True), Closed(3, 30.0, False)]
+    assert windows.next_deadline() == 43.0
+    assert windows.due(43.0, lambda end: False) == [Closed(4, 40.0, True)]
+    assert windows.end is None and windows.next_deadline() is None and not windows.holds(1e9)
+    assert counters == {"windows_closed_by_watermark": 2, "windows_closed_by_lateness": 2}
+
+
+# --- the authority ---------------------------------------------------------------------------------------
+
+def authority(**timing: float) -> AuthorityCore:
+    return AuthorityCore(GRAPH, PARTITION, Scenario(duration_s=600.0).replace(timing=timing or {}))
+
+
+def beat_all(core: AuthorityCore, watermark: float, now: float, but: str | None = None) -> None:
+    for robot in ROBOTS:
+        if robot != but:
+            core.on_message(Stamper(robot, 1000).make(Heartbeat, t=now, watermark=watermark), now)
+
+
+def test_a_period_waits_for_the_last_watermark_and_is_stamped_at_its_end() -> None:
+    core = authority()
+    end = core.period
+    beat_all(core, end + 1.0, 1.0, but="r8")
+    assert core.on_timer(end) == [] and core.next_deadline() == pytest.approx(end + 5.0)
+    late_beat = Stamper("r8").make(Heartbeat, t=end + 2.0, watermark=end + 2.0)
+    actions = core.on_message(late_beat, end + 2.0)  # the last watermark passes: the period closes now
+    assignment = [a.msg for a in actions if a.channel == "assignment"]
+    assert len(assignment) == 1 and assignment[0].t == end  # stamped at the period's end, not at closing
+    assert core.records.team[0].t == end
+    assert core.counters["windows_closed_by_watermark"] == 1 and core.counters["windows_closed_by_lateness"] == 0
+
+
+def test_a_period_closes_after_the_allowed_lateness_without_a_watermark() -> None:
+    core = authority(allowed_lateness_s=2.0)
+    end = core.period
+    beat_all(core, end + 1.0, 1.0, but="r8")
+    assert core.on_timer(end) == []
+    assert core.on_timer(end + 1.9) == []
+    actions = core.on_timer(end + 2.0)
+    assert [a.msg.t for a in actions if a.channel == "assignment"] == [end]
+    assert core.counters["windows_closed_by_lateness"] == 1
+
+
+def test_a_visit_stamped_after_the_period_end_does_not_count_in_it_and_a_late_one_is_counted() -> None:
+    core = authority()
+    end = core.period
+    node = room_nodes(1)[1]
+    beat_all(core, end + 1.0, 1.0, but="r1")
+    early = Stamper("r1").make(VisitReport, t=end + 0.5, node=node, index=0, watermark=end + 10.0)
+    core.on_message(early, end + 0.5)  # arrives before the close: held back
+    assert core.tracker.last_visit(node) == 0.0 and len(core.intake.held) == 1
+    core.on_timer(end + 0.5)  # a late timer; r1's watermark is past the end (the visit promised end + 10)
+    # period 1 saw node's open gap since the run start, not the visit after its end
+    assert core.records.team[0].running_max_s == pytest.approx(end)
+    assert core.tracker.last_visit(node) == end + 0.5 and len(core.intake.held) == 0
+    late = Stamper("r2").make(VisitReport, t=end - 1.0, node=room_nodes(2)[1], index=0, watermark=end + 20.0)
+    core.on_message(late, end + 3.0)
+    assert core.counters["visits_after_close"] == 1 and core.tracker.last_visit(room_nodes(2)[1]) == end - 1.0
+
+
+# --- the robot -------------------------------------------------------------------------------------------
+
+def robot(robot_id: str = "r1", **robots: Any) -> RobotCore:
+    core = RobotCore(robot_id, GRAPH, PARTITION, Scenario(duration_s=400.0).replace(robots=robots or {}))
+    core.on_message(RunStart(sender="authority", seq=0, t=0.0, run_id="t", epoch_wall=0.0, time_scale=1.0,
+                             duration_s=400.0, strategy="central"), 0.0)
+    return core
+
+
+def drive(core: RobotCore, until: float) -> list[Any]:
+    out = []
+    while (t := core.next_deadline()) is not None and t <= until:
+        for action in core.on_timer(t):
+            out.append(action.msg)
+            if action.channel == "visit":
+                core.on_message(Ack(sender="authority", seq=0, t=t, of_sender=core.robot_id, of_seq=action.msg.seq), t)
+    return out
+
+
+def test_each_visit_report_promises_the_next_arrival() -> None:
+    core = robot()
+    sent = drive(core, 200.0)
+    reports = [m for m in sent if isinstance(m, VisitReport)]
+    assert len(reports) >= 5 and [r.index for r in reports] == list(range(len(reports)))
+    for report, following in zip(reports, reports[1:]):
+        assert report.watermark == following.t > report.t
+    # one heartbeat, just after the start (no visit had promised anything yet); none while moving
+    beats = [m for m in sent if isinstance(m, Heartbeat)]
+    assert [(b.t, b.visits, b.watermark) for b in beats] == [(2.0, 0, reports[0].t)]
+
+
+def test_an_idle_robot_sends_heartbeats_that_renew_its_watermark() -> None:
+    core = robot(task_apply_delay_s=0.0)
+    core.on_message(ReturnAllTasks(sender="authority", seq=1, t=0.0, robot="r3", nodes=list(room_nodes(1))), 0.0)
+    sent = drive(core, 60.0)
+    (last_visit,) = [m for m in sent if isinstance(m, VisitReport)]  # the leg under way is finished
+    beats = [m for m in sent if isinstance(m, Heartbeat) and m.t > last_visit.t]
+    assert len(beats) >= 20
+    for beat, following in zip(beats, beats[1:]):
+        assert following.t - beat.t == pytest.approx(2.0)
+    assert all(b.visits == 1 and b.watermark == math.nextafter(b.t, math.inf) for b in beats)
+
+
+def test_a_move_that_arrives_after_its_effective_time_is_counted_late() -> None:
+    core = robot()
+    drive(core, 50.0)
+    on_time = ReassignTask(sender="authority", seq=5, t=45.0, node=8, from_robot="r3", to_robot="r1")
+    core.on_message(on_time, 50.0)  # takes effect at 55
+    assert core.counters["late_moves"] == 0
+    late = ReassignTask(sender="authority", seq=6, t=30.0, node=9, from_robot="r3", to_robot="r1")
+    core.on_message(late, 50.0)  # should have taken effect at 40
+    assert core.counters["late_moves"] == 1 and core.tasks.late_max_s == pytest.approx(10.0)
