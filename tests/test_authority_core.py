@@ -276,9 +276,11 @@ def test_summary_fields(central_run) -> None:
     assert set(r3) >= {"nodes", "max_refresh_s", "avg_refresh_s", "tau", "gamma", "trusted", "poor_performer"}
     assert s["max_refresh_s"] >= r3["max_refresh_s"] >= 100.0 * 0.99
     assert [x["reason"] for x in s["reassignments"]] == ["untrusted", "returned"]
-    assert s["reassignments"][0] == {"t": pytest.approx(s["reassignments"][0]["t"]), "node": 10, "from": "r3",
-                                     "to": "r2", "reason": "untrusted"}
+    # the move at r3's transition, tick 12 (1 period of start-up grace, then 11 negatives)
+    assert s["reassignments"][0] == {"t": pytest.approx(12 * period), "node": 10, "from": "r3", "to": "r2",
+                                     "reason": "untrusted"}
     assert [(x["robot"], x["to_trusted"]) for x in s["transitions"]] == [("r3", False), ("r3", True)]
+    assert s["transitions"][0]["t"] == pytest.approx(12 * period)
     counters = s["counters"]
     assert counters["rejected"] == {} and counters["duplicates"] == 0 and counters["late_visits"] == 0
     assert counters["retransmissions"] == 0 and counters["given_up"] == 0

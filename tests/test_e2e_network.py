@@ -98,9 +98,13 @@ def test_router_killed_and_restarted_mid_run_loses_nothing(router_restart) -> No
     assert all(p["exit_code"] == 0 for p in summary["processes"].values()), summary["processes"]
     # every robot patrolled through the gap to the end (r3, the poor performer, loops in up to ~200 s)
     assert all(max(t for t, _, _ in rows) > 650.0 for rows in logs.values())
-    # the gap cost retransmissions, not visits
-    assert summary["messages"].get("given_up", 0) == 0
-    assert summary["messages"].get("retransmissions", 1) > 0
+    # the gap cost retransmissions, not visits: the robots' own counters (robots/<id>.json) and their sum
+    own = [json.loads((out / "robots" / f"{r}.json").read_text())["counters"] for r in sorted(summary["robots"])]
+    authority = json.loads((out / "authority.json").read_text())["counters"]
+    assert sum(c["retransmissions"] for c in own) > 0 and all(c["given_up"] == 0 for c in own)
+    total = sum(c["retransmissions"] for c in own) + authority["retransmissions"]
+    assert summary["messages"]["retransmissions"] == total
+    assert summary["messages"]["given_up"] == 0
 
 
 def test_router_restart_is_not_a_robot_failure(router_restart) -> None:

@@ -78,9 +78,11 @@ def test_summary_table_and_claims_match_the_rows(experiment) -> None:
     from_csv = [x for g in stats.group_stats(rows) for x in g.running_max]
     assert from_csv == pytest.approx([x for g in stats.group_stats(result["rows"]) for x in g.running_max], abs=1e-2)
     assert len(twins) == len(rows)
-    for g in stats.group_stats(rows):
-        m, s = g.running_max
-        assert f"| {g.strategy} | no | 2 | {m:.1f} ± {s:.1f} |" in md
+    for strategy in STRATEGIES:  # the table's M^R column by hand, from the two runs' own summary.json
+        a, b = (json.loads((out / strategy / f"trial{k}" / "summary.json").read_text())["running_max_mean_s"]
+                for k in (1, 2))
+        mean, sd = (a + b) / 2, abs(a - b) / 2 ** 0.5  # sample sd of two values: |a - b| / sqrt(2)
+        assert f"| {strategy} | no | 2 | {mean:.1f} ± {sd:.1f} |" in md
     for claim in stats.check_claims(rows):
         assert f"- **{claim.name}**: {claim.verdict}" in md
     assert "all-perform lowest**: not checked" in md  # all-perform was not run

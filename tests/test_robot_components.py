@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy import integrate, stats
 
 from trustpatrol.agents.core.kinematics import DWELL_ANGLE, Pose2D, plan_leg
 from trustpatrol.agents.core.patrol import Patrol
@@ -90,6 +91,40 @@ def test_performance_draws_slowdowns_first_then_the_start_speed() -> None:
     a, _ = model.slowdowns[0]
     assert model.leg_speed(a) == pytest.approx(first * rc.slowdown_factor)
     assert a > 0.0 and model.leg_speed(0.0) == first
+
+
+def test_poor_speed_is_the_papers_normal_clipped_to_the_museum_bounds() -> None:
+    """40000 draws of the shipped scenario's poor performer against N(0.15, 0.10) clipped to [0.03, 0.25].
+
+    The expected moments come from scipy: a draw is the lower bound with probability Phi((0.03 - 0.15) / 0.1),
+    the upper one with 1 - Phi((0.25 - 0.15) / 0.1), and otherwise the normal's value (integrated over the
+    interval). Tolerances are 5 standard errors of n draws.
+    """
+    mu, sd, lo, hi, n = 0.15, 0.10, 0.03, 0.25, 40_000
+    normal = stats.norm(mu, sd)
+    p_lo, p_hi = normal.cdf(lo), normal.sf(hi)
+    assert (p_lo, p_hi) == (pytest.approx(0.11507, abs=1e-5), pytest.approx(0.15866, abs=1e-5))
+    inner = [integrate.quad(lambda x, k=k: x**k * normal.pdf(x), lo, hi)[0] for k in (1, 2)]
+    mean = lo * p_lo + hi * p_hi + inner[0]
+    std = math.sqrt(lo**2 * p_lo + hi**2 * p_hi + inner[1] - mean**2)
+    # the closed form, alpha = -1.2, beta = 1: lo Phi(alpha) + hi (1 - Phi(beta)) + mu (Phi(beta) - Phi(alpha))
+    # + sd (phi(alpha) - phi(beta)) = 0.003452 + 0.039664 + 0.108941 - 0.004778 = 0.14728
+    assert (mean, std) == (pytest.approx(0.14728, abs=1e-5), pytest.approx(0.07582, abs=1e-5))
+    model = PerformanceModel(BASE.robots, np.random.default_rng(2024), poor=True)
+    model.start(0.0, 3600.0)
+    for k in range(n - 1):
+        model.after_visit(float(k))
+    draws = np.array([v for _, v in model.speed_log])
+    assert len(draws) == n
+    assert draws.mean() == pytest.approx(mean, abs=5 * std / math.sqrt(n))
+    assert draws.std() == pytest.approx(std, abs=5 * std / math.sqrt(2 * n))
+    for p, at in ((p_lo, lo), (p_hi, hi)):  # the clip mass sits exactly on the bounds
+        assert np.mean(draws == at) == pytest.approx(p, abs=5 * math.sqrt(p * (1 - p) / n))
+    inside = draws[(draws > lo) & (draws < hi)]
+    assert len(inside) + np.sum(draws == lo) + np.sum(draws == hi) == n  # nothing outside the bounds
+    # inside the bounds the draws follow the normal: its quartiles of the interval, by the conditional cdf
+    cond = (normal.cdf(inside) - normal.cdf(lo)) / (normal.cdf(hi) - normal.cdf(lo))
+    assert stats.kstest(cond, "uniform").pvalue > 1e-3
 
 
 def test_performance_good_robot_and_onset() -> None:

@@ -274,10 +274,12 @@ def test_poor_performer_samples_in_bounds_and_is_slower() -> None:
     drive(poor, 6000.0)
     drive(good, 6000.0)
     speeds = [s for _, s in poor.speed_log]
-    rc = BASE.robots
     assert len(speeds) == len(poor.visit_log) + 1  # once at the start, once after each visit
-    assert all(rc.poor_speed_min <= s <= rc.poor_speed_max for s in speeds)
-    assert len(set(speeds)) > 10
+    # the draws are r3's own stream (seed, robot index 3) of the paper's N(0.15, 0.10), clipped to [0.03, 0.25]
+    # (the distribution itself: tests/test_robot_components.py)
+    ref = np.random.default_rng([BASE.seed, 3])
+    assert speeds == [float(np.clip(ref.normal(0.15, 0.10), 0.03, 0.25)) for _ in speeds]
+    assert [t for t, _ in poor.speed_log] == [0.0, *(t for t, _ in poor.visit_log)]
     assert [s for _, s in good.speed_log] == [SPEED]
     assert np.mean(loop_times(poor.visit_log)) > 1.2 * np.mean(loop_times(good.visit_log))
 
