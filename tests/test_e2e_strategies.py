@@ -18,7 +18,7 @@ from trustpatrol.common.model.config import default_scenario_path, load_scenario
 from trustpatrol.deploy.launcher import launch
 
 STRATEGIES = ("naive", "central", "local", "all-perform")
-DURATION_S = 1500.0  # the poor performer needs ~11 monitor periods (about 11 min) to become untrusted
+DURATION_S = 1500.0  # the poor performer needs 12 monitor periods (about 12 min: 1 of grace, 11 negatives)
 TIME_SCALE = 150.0
 SEED = 3
 GOOD = [f"r{i}" for i in range(1, 9) if i != 3]
