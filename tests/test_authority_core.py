@@ -165,7 +165,9 @@ def test_r3_gets_negatives_and_turns_untrusted_when_the_beta_rule_first_holds(ce
     assert not change.to_trusted and change.t < t_fast
     rows = [row for row in monitor_rows(c, "r3") if row.t <= change.t]
     assert all(row.observation == "negative" for row in rows)
+    assert rows[0].t == pytest.approx(2 * c.period)  # the museum's grace of 1: the first P is not judged
     assert change.t == pytest.approx(rows[first_untrusted - 1].t)
+    assert change.t == pytest.approx(12 * c.period)
     assert [row.trusted for row in rows[:first_untrusted]] == [True] * (first_untrusted - 1) + [False]
     for robot in ROBOTS:  # nobody else is ever judged badly or condemned
         if robot != "r3":
