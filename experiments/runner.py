@@ -150,7 +150,8 @@ def execute_spec(job: dict[str, Any]) -> dict[str, Any]:
             result["warning"] = faithful_warning(summary)
             _keep_scenario(folder, scenario)
             result["row"] = {**stats.row_from_summary(summary, noise=spec.noise, trial=spec.trial,
-                                                      folder=str(folder.relative_to(out))), **job["cell"]}
+                                                      folder=str(folder.relative_to(out)),
+                                                      onset_s=scenario.robots.poor_onset_s), **job["cell"]}
             break
         except Exception as err:  # noqa: BLE001 - recorded in the row, the sweep goes on
             error = f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
@@ -165,7 +166,8 @@ def execute_spec(job: dict[str, Any]) -> dict[str, Any]:
         summary = execute_run(scenario, folder, driver="inprocess")
         _keep_scenario(folder, scenario)
         result["twin"] = {**stats.row_from_summary(summary, noise=spec.noise, trial=spec.trial,
-                                                   folder=str(folder.relative_to(out))), **job["cell"]}
+                                                   folder=str(folder.relative_to(out)),
+                                                   onset_s=scenario.robots.poor_onset_s), **job["cell"]}
     return result
 
 

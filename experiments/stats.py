@@ -52,7 +52,7 @@ __all__ = [
 
 COLUMNS = (
     "strategy", "noise", "trial", "seed", "driver", "running_max_mean_s", "running_max_std_s", "max_refresh_s",
-    "poor_untrusted_s", "reassignments", "returns", "false_untrusted",
+    "poor_untrusted_s", "detection_periods", "reassignments", "returns", "false_untrusted",
     "worst_avg_idleness_s", "graph_avg_idleness_s", "graph_median_idleness_s", "graph_std_idleness_s",
     "global_min_idleness_s", "global_avg_idleness_s", "global_std_idleness_s", "global_max_idleness_s",
     "complete_patrol_cycles", "wall_s", "faithful", "folder", "error",
@@ -60,7 +60,8 @@ COLUMNS = (
 #: results.csv idleness column -> its key in ``summary.json`` ``idleness``.
 IDLENESS_COLUMNS = {f"{key}_idleness_s": key for key in (
     "worst_avg", "graph_avg", "graph_median", "graph_std", "global_min", "global_avg", "global_std", "global_max")}
-_FLOATS = {"running_max_mean_s", "running_max_std_s", "max_refresh_s", "poor_untrusted_s", "wall_s", *IDLENESS_COLUMNS}
+_FLOATS = {"running_max_mean_s", "running_max_std_s", "max_refresh_s", "poor_untrusted_s", "detection_periods",
+           "wall_s", *IDLENESS_COLUMNS}
 _INTS = {"trial", "seed", "reassignments", "returns", "false_untrusted", "complete_patrol_cycles"}
 #: Strategies whose trust decisions come from the beta model (threshold is the reference [10] baseline).
 BETA_STRATEGIES = tuple(name for name, p in POLICIES.items() if p.judge == "beta")
@@ -71,14 +72,21 @@ _RETURN_REASONS = frozenset({"returned", "return"})
 
 # ------------------------------------------------------------------------------------------- rows
 
-def row_from_summary(summary: Mapping[str, Any], *, noise: bool, trial: int, folder: str = "") -> dict[str, Any]:
-    """One results row from a run's summary (see the module docstring for the definitions)."""
+def row_from_summary(summary: Mapping[str, Any], *, noise: bool, trial: int, folder: str = "",
+                     onset_s: float = 0.0) -> dict[str, Any]:
+    """One results row from a run's summary (see the module docstring for the definitions).
+
+    ``onset_s``: when the poor performers start performing poorly (``robots.poor_onset_s``): the detection
+    delay ``detection_periods`` is (``poor_untrusted_s`` - onset) / P.
+    """
     robots = summary.get("robots", {})
     poor = {r for r, info in robots.items() if info.get("poor_performer")}
     transitions = summary.get("transitions", [])
     poor_times = [t["t"] for t in transitions if not t["to_trusted"] and t["robot"] in poor]
     moves = summary.get("reassignments", [])
     idleness = summary.get("idleness") or {}
+    period = summary.get("patrol_period_s")
+    detected = min(poor_times) if poor_times else None
     return {
         "strategy": summary["strategy"],
         "noise": bool(noise),
@@ -88,7 +96,8 @@ def row_from_summary(summary: Mapping[str, Any], *, noise: bool, trial: int, fol
         "running_max_mean_s": summary.get("running_max_mean_s"),
         "running_max_std_s": summary.get("running_max_std_s"),
         "max_refresh_s": summary.get("max_refresh_s"),
-        "poor_untrusted_s": min(poor_times) if poor_times else None,
+        "poor_untrusted_s": detected,
+        "detection_periods": (detected - onset_s) / period if detected is not None and period else None,
         "reassignments": sum(1 for m in moves if m.get("reason") not in _RETURN_REASONS),
         "returns": sum(1 for m in moves if m.get("reason") in _RETURN_REASONS),
         "false_untrusted": sum(1 for t in transitions if not t["to_trusted"] and t["robot"] not in poor),
@@ -165,6 +174,7 @@ class GroupStats:
     detected: int
     with_poor: int
     detection: tuple[float, float]
+    detection_periods: tuple[float, float]
     reassignments: float
     false_untrusted: int
     wall: float
@@ -185,6 +195,7 @@ def group_stats(rows: Iterable[Mapping[str, Any]]) -> list[GroupStats]:
         out.append(GroupStats(
             strategy=strategy, noise=noise, runs=len(rs), running_max=(rm, rs_std), max_refresh=(mx, mx_std),
             detected=n_det, with_poor=with_poor, detection=(det, det_std),
+            detection_periods=mean_std(r.get("detection_periods") for r in rs)[:2],
             reassignments=statistics.fmean(r["reassignments"] or 0 for r in rs),
             false_untrusted=sum(r["false_untrusted"] or 0 for r in rs),
             wall=mean_std(r["wall_s"] for r in rs)[0],
@@ -212,6 +223,13 @@ def _pm(pair: tuple[float, float]) -> str:
     if not math.isfinite(m):
         return "-"
     return f"{m:.1f} ± {s:.1f}" if math.isfinite(s) else f"{m:.1f}"
+
+
+def _pm2(pair: tuple[float, float]) -> str:
+    m, s = pair
+    if not math.isfinite(m):
+        return "-"
+    return f"{m:.2f} ± {s:.2f}" if math.isfinite(s) else f"{m:.2f}"
 
 
 def _paired_lower(rows: Sequence[Mapping[str, Any]], a: str, b: str) -> tuple[int, int]:
@@ -405,17 +423,19 @@ def _render_cell(rows: Sequence[Mapping[str, Any]], twins: Sequence[Mapping[str,
     extra = (" not faithful |", "---|") if unfaithful else ("", "")  # the column only when a run needs it
     lines += [
         "| strategy | noise | runs | running max M^R (s) | max refresh (s) | poor untrusted at (s) | "
-        f"reassignments | false untrusted | wall (s) |{extra[0]}",
-        f"|---|---|---|---|---|---|---|---|---|{extra[1]}",
+        f"periods after onset | reassignments | false untrusted | wall (s) |{extra[0]}",
+        f"|---|---|---|---|---|---|---|---|---|---|{extra[1]}",
     ]
     for g in group_stats(ok):
         det = f"{_pm(g.detection)} ({g.detected}/{g.with_poor})" if g.with_poor else "-"
         marked = sum(1 for r in unfaithful if (r["strategy"], bool(r["noise"])) == (g.strategy, g.noise))
+        periods = _pm2(g.detection_periods) if g.with_poor else "-"
         lines.append(f"| {g.strategy} | {'yes' if g.noise else 'no'} | {g.runs} | {_pm(g.running_max)} | "
-                     f"{_pm(g.max_refresh)} | {det} | {g.reassignments:.1f} | {g.false_untrusted} | "
+                     f"{_pm(g.max_refresh)} | {det} | {periods} | {g.reassignments:.1f} | {g.false_untrusted} | "
                      f"{_fmt(g.wall, '')} |" + (f" {marked} |" if unfaithful else ""))
     lines += ["", "mean ± sample std over the trials; running max M^R = the team's running max refresh averaged "
-              "over the patrol periods (the paper's Fig. 13); reassignments = tasks moved away per run "
+              "over the patrol periods (the paper's Fig. 13); periods after onset = (poor untrusted at - "
+              "robots.poor_onset_s) / P; reassignments = tasks moved away per run "
               "(returns not counted); false untrusted = transitions to untrusted of good robots, total.", ""]
     if unfaithful:
         lines += [f"Not faithful to the time scale ({len(unfaithful)} run(s), kept in the numbers above): "

@@ -161,6 +161,12 @@ def test_row_from_summary() -> None:
     r = stats.row_from_summary(summary, noise=False, trial=3, folder="central/trial3")
     assert (r["poor_untrusted_s"], r["false_untrusted"], r["reassignments"], r["returns"]) == (664.0, 1, 2, 1)
     assert r["worst_avg_idleness_s"] is None and r["complete_patrol_cycles"] is None  # no idleness section
+    assert r["detection_periods"] is None  # no patrol period in this summary
+    timed = stats.row_from_summary({**summary, "patrol_period_s": 80.0}, noise=False, trial=3, onset_s=600.0)
+    assert timed["detection_periods"] == pytest.approx(0.8)  # (664 - 600) / 80
+    rows = [{**timed, "trial": 1}, {**timed, "trial": 2, "detection_periods": 1.6}]
+    table = stats.render_summary(rows).split("## Gap closed")[0]
+    assert "| 664.0 ± 0.0 (2/2) | 1.20 ± 0.57 |" in table  # mean 1.2, sd sqrt(2 * 0.4^2) = 0.566
     idleness = {"worst_avg": 120.0, "graph_avg": 60.0, "graph_median": 55.0, "graph_std": 9.0, "global_min": 40.0,
                 "global_avg": 58.0, "global_std": 12.0, "global_max": 230.0, "complete_patrol_cycles": 14}
     r = stats.row_from_summary({**summary, "idleness": idleness}, noise=False, trial=3)
