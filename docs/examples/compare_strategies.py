@@ -4,6 +4,8 @@
 
 Every strategy's trial k runs with seed k, so the strategies face the same poor-performer draws; the bar
 is the mean of the team's running max refresh M_k^R over the trials, the error bar one standard deviation.
+G is the gap closed, (naive - s) / (naive - all-perform) per seed, averaged (``summary.md`` of
+``trustpatrol experiment`` has it with paired tests).
 """
 
 from __future__ import annotations
@@ -32,8 +34,11 @@ def main(argv: list[str] | None = None) -> int:
     scenario = tp.Scenario.museum(duration_s=args.duration)
     rows = tp.experiment(scenario, strategies=STRATEGIES, trials=args.trials, seed=1, driver="inprocess")
     values = {s: np.array([r["running_max_mean_s"] for r in rows if r["strategy"] == s]) for s in STRATEGIES}
+    # gap closed per seed (the rows come trial by trial, so index k is seed k + 1 for every strategy)
+    gap = {s: (values["naive"] - v) / (values["naive"] - values["all-perform"]) for s, v in values.items()}
     for strategy, v in values.items():
-        print(f"{strategy:12s} M^R {v.mean():7.1f} ± {v.std(ddof=1) if len(v) > 1 else 0.0:5.1f} s  ({len(v)} seeds)")
+        print(f"{strategy:12s} M^R {v.mean():7.1f} ± {v.std(ddof=1) if len(v) > 1 else 0.0:5.1f} s  "
+              f"G {gap[strategy].mean():.3f}  ({len(v)} seeds)")
 
     args.out.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(6, 3.5))
