@@ -6,6 +6,7 @@ and that the table and the claims are computed from the runs' own summary.json f
 
 from __future__ import annotations
 
+import csv
 import io
 import json
 from pathlib import Path
@@ -66,6 +67,16 @@ def test_rows_come_from_the_run_summaries(experiment) -> None:
         assert r["reassignments"] == len(moved)
         if r["strategy"] == "naive":
             assert r["reassignments"] == 0
+        # the merged multi-process summary has the idleness of the run's visits.csv: recomputed here
+        times: dict[str, list[float]] = {}
+        with (out / r["folder"] / "visits.csv").open(newline="") as handle:
+            for visit in csv.DictReader(handle):
+                times.setdefault(visit["node"], []).append(float(visit["t"]))
+        gaps = {n: [b - a for a, b in zip(sorted(ts), sorted(ts)[1:])] for n, ts in times.items()}
+        worst = max(sum(g) / len(g) for g in gaps.values() if g)
+        assert summary["idleness"]["worst_avg"] == pytest.approx(worst)
+        assert r["worst_avg_idleness_s"] == pytest.approx(worst, abs=1e-3)
+        assert r["global_max_idleness_s"] == pytest.approx(max(max(g) for g in gaps.values() if g), abs=1e-3)
 
 
 def test_summary_table_and_claims_match_the_rows(experiment) -> None:
