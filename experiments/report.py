@@ -11,9 +11,10 @@ from typing import Any
 
 from trustpatrol.common.model.strategy import policy_for
 from trustpatrol.experiments.grouping import groups, mean_std
+from trustpatrol.experiments.grid import encode_value
 from trustpatrol.experiments.gap import METRICS, Gap, by_seed, gap_closed, paired_vs_naive
 
-__all__ = ["gap_section", "bound_line", "idleness_section"]
+__all__ = ["gap_section", "bound_line", "grid_overview", "idleness_section"]
 
 #: The idleness columns of the table, in order, with their headings.
 _IDLENESS = {"worst_avg_idleness_s": "worst avg", "graph_avg_idleness_s": "graph avg",
@@ -109,6 +110,23 @@ def bound_line(rows: Sequence[Mapping[str, Any]], noise: bool) -> str:
     verdict = "holds" if margins[closest] >= 0 else "fails (the bound is too weak)"
     return (f"- **{name}**: {verdict} — closest {closest}, mean M^R {margins[closest]:+.1f} s from clairvoyant's "
             "on the same seeds")
+
+
+def grid_overview(fields: Sequence[str], cells: Sequence[Sequence[Mapping[str, Any]]]) -> list[str]:
+    """One line per cell, strategy and noise: the headline numbers of a sweep at a glance."""
+    lines = ["## Grid overview", "", "| cell | " + " | ".join(fields) + " | strategy | noise | runs | M^R (s) | "
+             "G on M^R | worst avg idleness (s) | periods after onset | false untrusted |",
+             "|---|" + "---|" * (len(fields) + 8)]
+    for number, rows in enumerate(cells, 1):
+        values = " | ".join(encode_value(rows[0][f]) for f in fields)
+        for (strategy, noise), rs in groups(rows).items():
+            gap = gap_closed(rows, strategy, "all-perform", noise=noise) if strategy != "naive" else None
+            periods = _pm(r.get("detection_periods") for r in rs) if policy_for(strategy).poor_active else "-"
+            lines.append(f"| {number} | {values} | {strategy} | {'yes' if noise else 'no'} | {len(rs)} | "
+                         f"{_pm(r.get('running_max_mean_s') for r in rs)} | {_gap(gap)} | "
+                         f"{_pm(r.get('worst_avg_idleness_s') for r in rs)} | {periods} | "
+                         f"{sum(r.get('false_untrusted') or 0 for r in rs)} |")
+    return lines + ["", "Per cell below: every table of an experiment, from that cell's runs only.", ""]
 
 
 def idleness_section(rows: Sequence[Mapping[str, Any]], h: str) -> list[str]:

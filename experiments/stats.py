@@ -387,7 +387,8 @@ def render_summary(
     grid_fields: Sequence[str] = (),
 ) -> str:
     """``summary.md``: the table, the gap closed, the node idleness, the claims, the noise comparison and the
-    timing noise; with ``grid_fields`` all of it once per grid cell (cells in the order of the rows)."""
+    timing noise; with ``grid_fields`` an overview of the cells, then all of it once per grid cell (cells in
+    the order of the rows)."""
     meta = dict(meta or {})
     lines = ["# Experiment summary", ""]
     if meta:
@@ -408,6 +409,7 @@ def render_summary(
     cells: dict[tuple[str, ...], list[Mapping[str, Any]]] = {}
     for row in rows:
         cells.setdefault(key(row), []).append(row)
+    lines += report.grid_overview(grid_fields, list(cells.values()))
     for number, (cell, cell_rows) in enumerate(cells.items(), 1):
         label = grid.label(dict(zip(grid_fields, (decode_value(v) for v in cell))))
         lines += [f"## Cell {number}: {label}", ""]

@@ -144,6 +144,10 @@ def test_a_small_real_sweep_in_process(sweep: tuple[Path, list[dict]]) -> None:
     cell2 = md.split("## Cell 2")[1].split("## Cell 3")[0]
     naive = next(r for r in rows if r["strategy"] == "naive" and (r["trust.eps"], r["robots.count"]) == (0.05, 4))
     assert f"| naive | no | 1 | {naive['running_max_mean_s']:.1f} |" in cell2
+    overview = md.split("## Grid overview")[1].split("## Cell 1")[0]
+    assert f"| 2 | 0.05 | 4 | naive | no | 1 | {naive['running_max_mean_s']:.1f} | - |" in overview
+    ap = next(r for r in rows if r["strategy"] == "all-perform" and (r["trust.eps"], r["robots.count"]) == (0.2, 8))
+    assert f"| 3 | 0.2 | 8 | all-perform | no | 1 | {ap['running_max_mean_s']:.1f} | 1.000 |" in overview
     assert json.loads((out / "experiment.json").read_text())["cells"]["cell2"] == {"trust.eps": 0.05,
                                                                                   "robots.count": 4}
 
