@@ -10,9 +10,9 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from trustpatrol.common.model.strategy import policy_for
-from trustpatrol.experiments.grouping import groups, mean_std
-from trustpatrol.experiments.grid import encode_value
 from trustpatrol.experiments.gap import METRICS, Gap, by_seed, gap_closed, paired_vs_naive
+from trustpatrol.experiments.grid import encode_value
+from trustpatrol.experiments.grouping import groups, mean_std
 
 __all__ = ["gap_section", "bound_line", "grid_overview", "idleness_section"]
 
