@@ -47,6 +47,18 @@ def test_run_returns_the_logs_and_the_folder_reads_back_the_same(tmp_path: Path)
     assert np.array_equal(again.visits["t"], visits["t"])
 
 
+def test_per_node_idleness_as_columns(tmp_path: Path) -> None:
+    result = tp.run(tp.Scenario.museum(duration_s=400.0), strategy="naive", seed=1, out=tmp_path / "run")
+    idl = result.idleness
+    times = {n: np.sort(result.visits["t"][result.visits["node"] == n]) for n in np.unique(result.visits["node"])}
+    assert list(idl["node"]) == sorted(times)
+    for node, avg, visits in zip(idl["node"], idl["avg_s"], idl["visits"]):
+        ts = times[node]
+        assert visits == len(ts)
+        assert (np.isnan(avg) if len(ts) < 2 else avg == pytest.approx(np.diff(ts).mean()))
+    assert np.nanmax(idl["avg_s"]) == pytest.approx(result.summary["idleness"]["worst_avg"])
+
+
 def test_a_run_without_out_leaves_no_folder() -> None:
     result = tp.run(strategy="naive", duration_s=300.0)
     assert result.path is None and result.summary["duration_s"] == 300.0

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -75,6 +76,8 @@ class RunResult:
         reassignments: columns ``t, node, from, to, reason``: every node move.
         transitions: columns ``t, robot, to_trusted, tau, gamma``.
         team: columns ``t, running_max_s``: M_k^R each patrol period.
+
+    The graph-level idleness metrics are in ``summary["idleness"]``; :attr:`idleness` has the per-node ones.
     """
 
     path: Path | None
@@ -101,6 +104,20 @@ class RunResult:
             raise ResultsSchemaError(f"{folder / 'summary.json'}: unreadable: {err}") from None
         tables = {name: _read_table(folder / f"{name}.csv", kinds) for name, kinds in _TABLES.items()}
         return cls(path=folder, summary=summary, provenance=record, **tables)
+
+    @property
+    def idleness(self) -> dict[str, np.ndarray]:
+        """patrolling_sim's per-node idleness (``summary["idleness"]["per_vertex"]``) as columns ``node, avg_s,
+        std_s, visits`` (NaN for a node visited less than twice; empty for a folder without the section)."""
+        per_vertex = (self.summary.get("idleness") or {}).get("per_vertex", {})
+        nodes = sorted(per_vertex, key=int)
+
+        def column(key: str) -> np.ndarray:
+            return np.array([math.nan if per_vertex[n][key] is None else per_vertex[n][key] for n in nodes],
+                            dtype=float)
+
+        return {"node": np.array([int(n) for n in nodes], dtype=int), "avg_s": column("avg"),
+                "std_s": column("std"), "visits": np.array([per_vertex[n]["visits"] for n in nodes], dtype=int)}
 
     @property
     def scenario(self) -> Scenario:
