@@ -125,9 +125,11 @@ def make_grid(base: Scenario, grid: Mapping[str, Sequence[Any]] | None, *, sourc
               check_world: bool = True) -> Grid:
     """Validate a grid against the base scenario and return it.
 
-    Every value is applied alone to ``base`` (so the error names its field), then every cell as a whole
-    (cross-field rules: ``robots.poor`` within ``robots.count``, ...), and, with ``check_world``, each
-    cell's map is built (a missing graph file, more robots than nodes).
+    Every value is applied alone to ``base`` (so the error names its field; a value that is only valid with
+    another grid field, ``robots.poor = ["r12"]`` beside ``robots.count = 16``, is tried with the first value
+    of every other field), then every cell as a whole (cross-field rules: ``robots.poor`` within
+    ``robots.count``, ...), and, with ``check_world``, each cell's map is built (a missing graph file, more
+    robots than nodes).
 
     Args:
         base: the experiment's scenario.
@@ -141,8 +143,7 @@ def make_grid(base: Scenario, grid: Mapping[str, Sequence[Any]] | None, *, sourc
     """
     if not grid:
         return Grid()
-    fields: list[str] = []
-    values: list[tuple[Any, ...]] = []
+    raw_items: dict[str, list[Any]] = {}
     for field, raw in grid.items():
         if field in RESERVED:
             raise ConfigError(f"{source}: {field}: not a grid field, use {RESERVED[field]}")
@@ -153,9 +154,21 @@ def make_grid(base: Scenario, grid: Mapping[str, Sequence[Any]] | None, *, sourc
             raise ConfigError(f"{source}: {field}: no values")
         if field == "map.file":  # a graph file named on the command line is relative to the working folder
             items = [os.path.abspath(v) if isinstance(v, str) and v else v for v in items]
+        raw_items[field] = items
+    fields: list[str] = []
+    values: list[tuple[Any, ...]] = []
+    for field, items in raw_items.items():
+        others = {f: v[0] for f, v in raw_items.items() if f != field}
         checked = []
         for value in items:
-            scenario = override(base, {field: value}, source=f"{source} {field}={encode_value(value)}")
+            label = f"{source} {field}={encode_value(value)}"
+            try:
+                scenario = override(base, {field: value}, source=label)
+            except ConfigError as alone:  # it may need another grid field (robots.poor = r12 with robots.count = 16)
+                try:
+                    scenario = override(base, {**others, field: value}, source=label)
+                except ConfigError:
+                    raise alone from None
             checked.append(_at(msgspec.to_builtins(scenario), field))
         if len({encode_value(v) for v in checked}) < len(checked):
             raise ConfigError(f"{source}: {field}: a value is repeated in {[encode_value(v) for v in checked]}")

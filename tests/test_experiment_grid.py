@@ -73,6 +73,13 @@ def test_graph_files_of_a_grid_are_checked_and_made_absolute(museum: Scenario, t
         make_grid(base, {"map.file": ["grid.graph", "missing.graph"]})
 
 
+def test_a_value_valid_only_with_another_grid_field_is_accepted(museum: Scenario) -> None:
+    grid = make_grid(museum, {"robots.poor": [["r12"]], "robots.count": [16]})
+    assert grid.cells() == [{"robots.poor": ["r12"], "robots.count": 16}]
+    with pytest.raises(ConfigError, match=r"cell robots\.poor=\[\"r12\"\], robots\.count=8: .*'r12'"):
+        make_grid(museum, {"robots.poor": [["r12"]], "robots.count": [16, 8]})
+
+
 def test_a_cell_with_more_robots_than_nodes_fails_before_any_run(museum: Scenario) -> None:
     with pytest.raises(ConfigError, match=r"cell robots\.count=40.*cannot be shared by 40 robots"):
         make_grid(museum, {"robots.count": [8, 40]})
