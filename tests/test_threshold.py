@@ -126,7 +126,7 @@ def test_authority_acts_on_threshold_transitions_like_central() -> None:
     assert core.records.transitions[0].robot == "r3" and core.records.transitions[0].t == first_t
     assert not core.records.transitions[0].to_trusted
     tasks = [(t, a.msg) for t, a in sends if isinstance(a.msg, ReassignTask)]
-    assert tasks and tasks[0][0] == first_t
+    assert tasks and tasks[0][1].t == first_t  # stamped at the period's end (sent when its window closed)
     helper = tasks[0][1].to_robot
     assert tasks[0][1].from_robot == "r3" and helper != "r3"
     assert core.owners()[tasks[0][1].node] == helper
@@ -156,7 +156,7 @@ def test_threshold_replans_every_period_until_a_move_helps() -> None:
     assert first.best is not None and first.best.expected_helper_s >= p
     # tick 2: its slowest interval so far is the 4th node's first visit, 0 -> 100 s; the re-plan helps
     tasks = [(t, a.msg) for t, a in sends if isinstance(a.msg, ReassignTask)]
-    assert [t for t, _ in tasks] == [pytest.approx(2 * p)] * 2  # to r3 and to the helper, and never again
+    assert [m.t for _, m in tasks] == [pytest.approx(2 * p)] * 2  # to r3 and to the helper, and never again
     assert len(core.plans) == 2 and core.plans[1].max_refresh_s == pytest.approx(100.0)
     assert core.plans[1].reason == "ok" and core.counters["replans"] == 1
     (msg,) = {m for _, m in tasks}
