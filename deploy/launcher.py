@@ -221,8 +221,9 @@ class Launch:
         """The run's ``secure init`` files (a throw-away one, or ``secure_dir``'s); None if not secure.
 
         Raises:
-            LaunchError: an external router without ``secure_dir``, or a ``secure_dir`` that lacks a
-                process of the run.
+            LaunchError: a router endpoint that is not ``tls/``, ``secure`` with an external router, or a
+                ``secure_dir`` that lacks a process of the run.
+            SecureInitError: ``secure_dir`` holds no ``secure init`` files.
         """
         from trustpatrol.deploy import secure_init
 
