@@ -1,24 +1,38 @@
 # docker-compose run of the same processes the launcher starts: a Zenoh router (the official
-# eclipse/zenoh image), the trust authority and eight robots, all meeting on the router.
+# eclipse/zenoh image), the trust authority and eight robots, all meeting on the router over mutual TLS
+# with the security files of `trustpatrol secure init` (README, "Run on several machines").
 #
 #   docker build -f deploy/Dockerfile -t trustpatrol .
 #   docker compose -f deploy/compose.yaml up --abort-on-container-exit
 #   trustpatrol merge results/          # joins the per-process files into summary.json
 #
-# Every process writes its part of the results into the shared ./results volume. The run id
-# ("compose") namespaces every key, so another run on the same router does not interfere.
+# The `certs` service makes ./certs (the CA, one certificate per process, the router's router.json5) on
+# the first `up`, with the router's certificate naming the host `router`, and keeps it afterwards: files
+# already there (say, from `trustpatrol secure init certs --robots r1..r8 --router-host router`) are used
+# as they are. Each container mounts only its own certificate folder, read-only. Every process writes its
+# part of the results into the shared ./results volume. The run id ("compose") namespaces every key, so
+# another run on the same router does not interfere.
 version: "3.8"  # ignored by Compose v2; lets Compose v1 (docker-compose) validate it too
 
 x-robot: &robot
   image: trustpatrol
   depends_on: [authority]
-  volumes: ["../results:/results"]
 
 services:
+  certs:
+    image: trustpatrol
+    entrypoint: ["sh", "-c"]
+    command: ["test -f /certs/ca.pem || trustpatrol secure init /certs --robots r1..r8 --router-host router"]
+    volumes: ["../certs:/certs"]
+
   router:
     image: eclipse/zenoh:1.10.2
-    command: ["--cfg", "scouting/multicast/enabled:false", "--listen", "tcp/0.0.0.0:7447"]
+    depends_on:
+      certs:
+        condition: service_completed_successfully
+    command: ["-c", "/certs/router/router.json5"]  # listens on tls/0.0.0.0:7447, TLS links only
     ports: ["7447:7447"]
+    volumes: ["../certs/router:/certs/router:ro"]
 
   authority:
     image: trustpatrol
@@ -26,47 +40,55 @@ services:
       context: ..
       dockerfile: deploy/Dockerfile
     depends_on: [router]
-    command: ["trustpatrol.authority", "--router", "tcp/router:7447", "--run-id", "compose",
-              "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results",
+    command: ["trustpatrol.authority", "--router", "tls/router:7447", "--tls", "/certs/authority",
+              "--run-id", "compose", "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results",
               "--start-timeout", "120"]
-    volumes: ["../results:/results"]
+    volumes: ["../results:/results", "../certs/authority:/certs/authority:ro"]
 
   r1:
     <<: *robot
-    command: ["trustpatrol.agents", "--id", "r1", "--router", "tcp/router:7447", "--run-id", "compose",
-              "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results"]
+    command: ["trustpatrol.agents", "--id", "r1", "--router", "tls/router:7447", "--tls", "/certs/r1",
+              "--run-id", "compose", "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results"]
+    volumes: ["../results:/results", "../certs/r1:/certs/r1:ro"]
 
   r2:
     <<: *robot
-    command: ["trustpatrol.agents", "--id", "r2", "--router", "tcp/router:7447", "--run-id", "compose",
-              "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results"]
+    command: ["trustpatrol.agents", "--id", "r2", "--router", "tls/router:7447", "--tls", "/certs/r2",
+              "--run-id", "compose", "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results"]
+    volumes: ["../results:/results", "../certs/r2:/certs/r2:ro"]
 
   r3:
     <<: *robot
-    command: ["trustpatrol.agents", "--id", "r3", "--router", "tcp/router:7447", "--run-id", "compose",
-              "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results"]
+    command: ["trustpatrol.agents", "--id", "r3", "--router", "tls/router:7447", "--tls", "/certs/r3",
+              "--run-id", "compose", "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results"]
+    volumes: ["../results:/results", "../certs/r3:/certs/r3:ro"]
 
   r4:
     <<: *robot
-    command: ["trustpatrol.agents", "--id", "r4", "--router", "tcp/router:7447", "--run-id", "compose",
-              "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results"]
+    command: ["trustpatrol.agents", "--id", "r4", "--router", "tls/router:7447", "--tls", "/certs/r4",
+              "--run-id", "compose", "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results"]
+    volumes: ["../results:/results", "../certs/r4:/certs/r4:ro"]
 
   r5:
     <<: *robot
-    command: ["trustpatrol.agents", "--id", "r5", "--router", "tcp/router:7447", "--run-id", "compose",
-              "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results"]
+    command: ["trustpatrol.agents", "--id", "r5", "--router", "tls/router:7447", "--tls", "/certs/r5",
+              "--run-id", "compose", "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results"]
+    volumes: ["../results:/results", "../certs/r5:/certs/r5:ro"]
 
   r6:
     <<: *robot
-    command: ["trustpatrol.agents", "--id", "r6", "--router", "tcp/router:7447", "--run-id", "compose",
-              "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results"]
+    command: ["trustpatrol.agents", "--id", "r6", "--router", "tls/router:7447", "--tls", "/certs/r6",
+              "--run-id", "compose", "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results"]
+    volumes: ["../results:/results", "../certs/r6:/certs/r6:ro"]
 
   r7:
     <<: *robot
-    command: ["trustpatrol.agents", "--id", "r7", "--router", "tcp/router:7447", "--run-id", "compose",
-              "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results"]
+    command: ["trustpatrol.agents", "--id", "r7", "--router", "tls/router:7447", "--tls", "/certs/r7",
+              "--run-id", "compose", "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results"]
+    volumes: ["../results:/results", "../certs/r7:/certs/r7:ro"]
 
   r8:
     <<: *robot
-    command: ["trustpatrol.agents", "--id", "r8", "--router", "tcp/router:7447", "--run-id", "compose",
-              "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results"]
+    command: ["trustpatrol.agents", "--id", "r8", "--router", "tls/router:7447", "--tls", "/certs/r8",
+              "--run-id", "compose", "--scenario", "/app/common/model/scenarios/museum.toml", "--out", "/results"]
+    volumes: ["../results:/results", "../certs/r8:/certs/r8:ro"]

@@ -20,16 +20,16 @@ def _services() -> dict:
     return yaml.safe_load(COMPOSE.read_text())["services"]
 
 
-def test_compose_has_router_authority_and_eight_robots() -> None:
+def test_compose_has_certs_router_authority_and_eight_robots() -> None:
     services = _services()
     assert services["router"]["image"].startswith("eclipse/zenoh")
-    assert set(services) == {"router", "authority", *(f"r{i}" for i in range(1, 9))}
+    assert set(services) == {"certs", "router", "authority", *(f"r{i}" for i in range(1, 9))}
 
 
 def test_every_command_is_accepted_by_its_process() -> None:
     services = _services()
     args = authority_args(services["authority"]["command"][1:])
-    assert args.router == "tcp/router:7447"
+    assert args.router == "tls/router:7447"
     for i in range(1, 9):
         command = services[f"r{i}"]["command"]
         assert command[0] == "trustpatrol.agents"
@@ -54,3 +54,52 @@ def test_docker_compose_config_accepts_the_file() -> None:
     result = subprocess.run([*_compose_command(), "-f", str(COMPOSE), "config", "-q"],
                             capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
+
+
+def _mounts(service: dict) -> dict[str, str]:
+    """Container path -> host path (relative to deploy/) of a service's volumes."""
+    return {v.split(":")[1]: v.split(":")[0] for v in service.get("volumes", [])}
+
+
+def test_every_process_mounts_only_its_own_certificate_folder_and_connects_over_tls() -> None:
+    services = _services()
+    for name in ["authority", *(f"r{i}" for i in range(1, 9))]:
+        parse = authority_args if name == "authority" else robot_args
+        args = parse(services[name]["command"][1:])
+        assert (args.router, args.tls) == ("tls/router:7447", f"/certs/{name}")
+        certs = {c: h for c, h in _mounts(services[name]).items() if c.startswith("/certs")}
+        assert certs == {f"/certs/{name}": f"../certs/{name}"}
+        assert all(v.endswith(":ro") for v in services[name]["volumes"] if "/certs" in v)
+    router = services["router"]
+    assert router["command"] == ["-c", "/certs/router/router.json5"]
+    assert _mounts(router) == {"/certs/router": "../certs/router"}
+    assert router["depends_on"] == {"certs": {"condition": "service_completed_successfully"}}
+
+
+def test_the_certs_service_makes_what_the_others_mount(tmp_path: Path) -> None:
+    """Its secure init, run here: the folders the services mount, a router listening on the published port."""
+    import json
+    import shlex
+
+    import zenoh  # the JSON5 loader only
+    from cryptography import x509
+
+    from trustpatrol.cli import main
+
+    services = _services()
+    script = services["certs"]["command"][0]
+    guard, _, init = script.partition(" || ")
+    assert guard == "test -f /certs/ca.pem"  # files already there are kept
+    argv = shlex.split(init)
+    assert argv[:3] == ["trustpatrol", "secure", "init"] and argv[3] == "/certs"
+    assert _mounts(services["certs"]) == {"/certs": "../certs"}
+    folder = tmp_path / "certs"
+    assert main(["secure", "init", str(folder), *argv[4:]]) == 0
+    for name in ["router", "authority", *(f"r{i}" for i in range(1, 9))]:
+        assert (folder / name / "cert.pem").is_file(), name
+    cert = x509.load_pem_x509_certificate((folder / "router" / "cert.pem").read_bytes())
+    names = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert names.get_values_for_type(x509.DNSName) == ["router"]  # the host the clients dial: tls/router:7447
+    conf = zenoh.Config.from_file(str(folder / "router" / "router.json5"))
+    port = services["router"]["ports"][0].split(":")[1]
+    assert json.loads(conf.get_json("listen/endpoints")) == [f"tls/0.0.0.0:{port}"]
