@@ -75,11 +75,14 @@ def router_config(listen: list[str] | None, config_file: str | None = None) -> t
             from_file = json.loads(zenoh.Config.from_file(config_file).get_json("listen/endpoints"))
         except (zenoh.ZError, ValueError) as exc:
             raise RouterConfigError(f"{config_file}: not a Zenoh configuration: {exc}") from None
-        if isinstance(from_file, dict):  # per-mode endpoints: {"router": [...], ...}
+        if from_file == json.loads(zenoh.Config().get_json("listen/endpoints")):
+            from_file = []  # the file names none: Zenoh's default (every interface) is never taken silently
+        elif isinstance(from_file, dict):  # per-mode endpoints: {"router": [...], ...}
             from_file = from_file.get("router", [])
         listen = listen or list(from_file or [])
     if not listen:
-        raise RouterConfigError(f"{config_file or 'router'}: no listen endpoint (give --listen ENDPOINT)")
+        where = f"{config_file}: " if config_file else ""
+        raise RouterConfigError(f"{where}no listen endpoint (give --listen ENDPOINT)")
     return zenoh_config(listen=listen, mode="router", config_file=config_file), listen
 
 

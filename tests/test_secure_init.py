@@ -288,6 +288,10 @@ def test_the_router_listens_where_its_file_says_unless_told_otherwise(made: secu
     assert json.loads(conf.get_json("listen/endpoints")) == ["tls/127.0.0.1:17447"]
     with pytest.raises(RouterConfigError, match="no listen endpoint"):
         router_config(None, None)
+    bare = tmp_path / "bare.json5"
+    bare.write_text('{"mode": "router"}')  # Zenoh's default would listen on every interface: not taken
+    with pytest.raises(RouterConfigError, match=f"{bare}: no listen endpoint"):
+        router_config(None, str(bare))
     broken = tmp_path / "broken.json5"
     broken.write_text('{"mode": "router", "listen": ')
     with pytest.raises(RouterConfigError, match=f"{broken}: not a Zenoh configuration"):
