@@ -60,7 +60,7 @@ logger = logging.getLogger(__name__)
 __all__ = ["RobotCore", "RobotCoreError", "names_known"]
 
 AUTHORITY = "authority"
-# kinds of timed events, in their tie order (the order of RobotCore._events)
+# kinds of timed events, in their tie order (RobotCore._run_until)
 _ARRIVAL, _CHANGE, _MONITOR, _POSE = range(4)
 
 
@@ -291,30 +291,39 @@ class RobotCore:
 
     # ------------------------------------------------------------------ event loop
 
-    def _events(self) -> list[tuple[float, int]]:
-        """The next leg arrival, due route change, monitor period and pose sample, as (t, kind)."""
-        leg, monitor = self.patrol.leg, self.monitor
-        times = (leg.arrival if leg is not None else None, self.tasks.next_time(),
-                 monitor.next_deadline() if monitor is not None else None, self.poses.next_time())
-        return [(t, kind) for kind, t in enumerate(times) if t is not None]
-
     def _run_until(self, until: float) -> list[Action]:
-        """Handle every event at or before ``until``, in time order (ties: arrival, change, monitor, pose)."""
+        """Handle every event at or before ``until``, in time order (ties: arrival, change, monitor, pose).
+
+        The events are the leg arrival, the earliest due route change, the monitor's next period and the
+        next pose sample; the earliest is found without building a list (the robot's hottest loop).
+        """
         actions: list[Action] = []
-        while events := self._events():
-            t, kind = min(events)
-            if t > until:
+        patrol, tasks, monitor, poses = self.patrol, self.tasks, self.monitor, self.poses
+        while True:
+            leg = patrol.leg
+            t, kind = (leg.arrival if leg is not None else None), _ARRIVAL
+            due = tasks.next_time()
+            if due is not None and (t is None or due < t):
+                t, kind = due, _CHANGE
+            if monitor is not None:
+                due = monitor.next_deadline()
+                if due is not None and (t is None or due < t):
+                    t, kind = due, _MONITOR
+            bound = math.inf if t is None else t  # the next event that is not a pose sample
+            due = poses.next_time()
+            if due is not None and due < bound:
+                t, kind = due, _POSE
+            if t is None or t > until:
                 break
             if kind == _ARRIVAL:
                 actions.append(self._arrive(t))
             elif kind == _CHANGE:
-                self._apply_now(self.tasks.pop_due(t), t)
+                self._apply_now(tasks.pop_due(t), t)
             elif kind == _MONITOR:
-                actions += self.monitor.on_timer(t)  # type: ignore[union-attr]
-                self._apply(self.monitor.pop_route_changes(), t)  # type: ignore[union-attr]
+                actions += monitor.on_timer(t)  # type: ignore[union-attr]
+                self._apply(monitor.pop_route_changes(), t)  # type: ignore[union-attr]
             else:
-                bound = min((e for e, k in events if k != _POSE), default=math.inf)
-                actions += self.poses.due(t, until, bound, self.patrol.leg, self.patrol.pose)
+                actions += poses.due(t, until, bound, patrol.leg, patrol.pose)
         return actions
 
     def _arrive(self, t: float) -> Send:

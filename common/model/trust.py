@@ -47,6 +47,7 @@ trust-weighted reputation; they do not change alpha and beta.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from collections.abc import Iterable, Mapping
@@ -95,9 +96,12 @@ def confidence(alpha: float, beta: float, eps: float) -> float:
     Raises:
         TrustError: alpha, beta or eps is not finite or not > 0.
     """
-    a = _positive_finite("alpha", alpha)
-    b = _positive_finite("beta", beta)
-    e = _positive_finite("eps", eps)
+    return _confidence(_positive_finite("alpha", alpha), _positive_finite("beta", beta), _positive_finite("eps", eps))
+
+
+@functools.lru_cache(maxsize=1 << 16)
+def _confidence(a: float, b: float, e: float) -> float:
+    """:func:`confidence` of checked values; kept: a run asks for the same few counts over and over."""
     tau = a / (a + b)
     lo = max(0.0, tau - e)
     hi = min(1.0, tau + e)
@@ -217,6 +221,7 @@ class TrustRecord:
         self._counts: dict[tuple[str, str], list[float]] = {}
         self._n = 0
         self._trusted = True
+        self._ab: tuple[float, float] | None = None  # (alpha, beta) until the next observation
 
     def observe(
         self,
@@ -250,6 +255,7 @@ class TrustRecord:
         cell = self._counts.setdefault((observer, dimension), [0.0, 0.0])
         cell[0 if positive else 1] += w
         self._n += 1
+        self._ab = None
         self._update_membership()
 
     def _update_membership(self) -> None:
@@ -282,25 +288,30 @@ class TrustRecord:
     def _pooled(self, index: int) -> float:
         return sum(self._weights[dim] * cell[index] for (_, dim), cell in self._counts.items())
 
+    def _alpha_beta(self) -> tuple[float, float]:
+        if self._ab is None:  # read far more often than observed: the sums are kept until the next observation
+            self._ab = (self.params.prior_alpha + self._pooled(0), self.params.prior_beta + self._pooled(1))
+        return self._ab
+
     @property
     def alpha(self) -> float:
         """prior_alpha + sum over dimensions of normalised weight x positive count."""
-        return self.params.prior_alpha + self._pooled(0)
+        return self._alpha_beta()[0]
 
     @property
     def beta(self) -> float:
         """prior_beta + sum over dimensions of normalised weight x negative count."""
-        return self.params.prior_beta + self._pooled(1)
+        return self._alpha_beta()[1]
 
     @property
     def tau(self) -> float:
         """Trust value (eq. 1)."""
-        return expected_trust(self.alpha, self.beta)
+        return expected_trust(*self._alpha_beta())
 
     @property
     def gamma(self) -> float:
         """Confidence in tau (eq. 3) with ``params.eps``."""
-        return confidence(self.alpha, self.beta, self.params.eps)
+        return confidence(*self._alpha_beta(), self.params.eps)
 
     @property
     def trusted(self) -> bool:
@@ -313,6 +324,6 @@ class TrustRecord:
 
     def snapshot(self) -> TrustSnapshot:
         """The current state as an immutable value."""
-        a, b = self.alpha, self.beta
+        a, b = self._alpha_beta()
         tau, gamma = expected_trust(a, b), confidence(a, b, self.params.eps)
         return TrustSnapshot(self.robot, a, b, tau, gamma, self._trusted)
