@@ -19,6 +19,7 @@ Pure module: no I/O except the explicit load/save functions, no clock.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import math
@@ -82,6 +83,7 @@ class PatrolGraph:
         self._g = networkx.freeze(g)
         self._nodes = sorted(g.nodes)
         self._node_set = frozenset(self._nodes)
+        self._fingerprint: str | None = None
         #: node -> [(neighbour, length), ...] in networkx's adjacency order (the searches read it)
         self._adj = {u: [(v, data["length"]) for v, data in nbrs.items()] for u, nbrs in self._g.adjacency()}
         self._sssp: dict[int, ResumableDijkstra] = {}
@@ -96,6 +98,19 @@ class PatrolGraph:
     def nodes(self) -> list[int]:
         """All node ids, sorted."""
         return list(self._nodes)
+
+    @property
+    def fingerprint(self) -> str:
+        """A digest of the nodes (id, position, room) and edges (ends, length): equal graphs, equal digests.
+
+        Caches that outlive one graph object key on it (``route.plan_route``).
+        """
+        if self._fingerprint is None:
+            nodes = [(n, self._g.nodes[n]["x"], self._g.nodes[n]["y"], self._g.nodes[n].get("room"))
+                     for n in self._nodes]
+            edges = sorted((min(u, v), max(u, v), d["length"]) for u, v, d in self._g.edges(data=True))
+            self._fingerprint = hashlib.sha256(repr((nodes, edges)).encode()).hexdigest()
+        return self._fingerprint
 
     @property
     def node_set(self) -> frozenset[int]:

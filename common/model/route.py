@@ -34,6 +34,12 @@ EXACT_LIMIT = 12
 CHRISTOFIDES_LIMIT = 300
 #: Safety bound on 2-opt / Or-opt rounds (each improving round shortens the tour by more than the tolerance).
 _MAX_ROUNDS = 10_000
+#: Routes planned so far, per (graph fingerprint, sorted nodes, start). Planning is deterministic, and a run
+#: (a sweep of runs on one map even more) plans the same node sets again and again: every robot's block at
+#: set-up by the world, the robot and the authority, every candidate of a reassignment, every route edit.
+_PLANNED: dict[tuple[str, tuple[int, ...], int | None], Route] = {}
+#: The cache is emptied when it holds this many routes (a bound on memory, not a tuning knob).
+PLANNED_LIMIT = 8192
 
 
 class RouteError(ValueError):
@@ -114,11 +120,16 @@ def plan_route(graph: PatrolGraph, nodes: Iterable[int], start: int | None = Non
     if not node_list:
         return Route((), 0.0)
     node_list.sort()
-    dist = _matrix(graph, node_list, "plan_route")
-    tour = _solve(dist)
-    first = node_list.index(start) if start is not None else 0
-    tour = _canonical(tour, first)
-    return _make_route(node_list, tour, dist)
+    key = (graph.fingerprint, tuple(node_list), start)
+    route = _PLANNED.get(key)
+    if route is None:
+        dist = _matrix(graph, node_list, "plan_route")
+        tour = _canonical(_solve(dist), node_list.index(start) if start is not None else 0)
+        route = _make_route(node_list, tour, dist)
+        if len(_PLANNED) >= PLANNED_LIMIT:
+            _PLANNED.clear()
+        _PLANNED[key] = route
+    return route
 
 
 def add_node(graph: PatrolGraph, route: Route, node: int) -> Route:

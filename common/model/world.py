@@ -6,6 +6,7 @@ Every core of a run derives the same world from the same scenario; nothing in it
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -47,6 +48,13 @@ def robot_ids(count: int) -> list[str]:
     return [f"r{i}" for i in range(1, count + 1)]
 
 
+@functools.lru_cache(maxsize=16)
+def _museum(**params: float) -> PatrolGraph:
+    """One museum graph per parameter set, shared by the runs of a process (a graph is read-only; its
+    shortest paths are worked out once for all of them)."""
+    return museum_graph(**params)
+
+
 def build_world(scenario: Scenario) -> World:
     """Load or generate the map and partition it among ``scenario.robots.count`` robots.
 
@@ -56,7 +64,7 @@ def build_world(scenario: Scenario) -> World:
     cfg = scenario.map
     if cfg.kind == "museum":
         params = {k: v for k, v in (("d", cfg.d), ("h", cfg.h), ("l", cfg.l)) if v is not None}
-        graph = museum_graph(**params)
+        graph = _museum(**params)
     else:
         graph = PatrolGraph.load(cfg.file)
     robots = robot_ids(scenario.robots.count)
