@@ -48,7 +48,10 @@ class LocalClock:
 
     def next_deadline(self) -> float | None:
         """The next check or query (None before :meth:`start`)."""
-        return min((t for t in (self.next_check, self.next_query) if t is not None), default=None)
+        check, query = self.next_check, self.next_query
+        if check is None or (query is not None and query < check):
+            return query
+        return check
 
     def check_due(self, now: float) -> bool:
         """True if a check is due at ``now``; the timer then moves on to the next period."""

@@ -200,13 +200,24 @@ class RobotCore:
 
     def next_deadline(self) -> float | None:
         best = self.reliable.next_deadline()
-        if self._running:  # a hot path of the in-process driver: no lists, one pass
-            leg, monitor = self.patrol.leg, self.monitor
-            for t in (self.duration, leg.arrival if leg is not None else None, self.tasks.next_time(),
-                      monitor.next_deadline() if monitor is not None else None,
-                      None if self.poses.record_only else self.poses.next_time()):
-                if t is not None and (best is None or t < best):
-                    best = t
+        if self.started and not self.stopped:  # a hot path of the in-process driver: no lists, no loop
+            t = self.duration
+            leg = self.patrol.leg
+            if leg is not None and leg.arrival < t:
+                t = leg.arrival
+            due = self.tasks.next_time()
+            if due is not None and due < t:
+                t = due
+            if self.monitor is not None:
+                due = self.monitor.next_deadline()
+                if due is not None and due < t:
+                    t = due
+            if not self.poses.record_only:
+                due = self.poses.next_time()
+                if due is not None and due < t:
+                    t = due
+            if best is None or t < best:
+                best = t
         return best
 
     def on_timer(self, now: float) -> list[Action]:

@@ -154,20 +154,26 @@ class RefreshTracker:
         if t < last:
             return self._insert_late(node, robot, t)
         sample = t - last
+        owned = self._owner[node] == robot
         self._last[node] = t
         self._times[node].append(t)
         self._refresh[node].append(sample)
-        self._visitor[node].append((robot, self._owner[node] == robot))
-        self._max_sample = max(self._max_sample, sample)
-        self._latest = max(self._latest, t)
-        if self._owner[node] == robot:
+        self._visitor[node].append((robot, owned))
+        if sample > self._max_sample:
+            self._max_sample = sample
+        if t > self._latest:
+            self._latest = t
+        if owned:
             window = self._windows.get(robot)
             if window is None:
                 window = self._windows[robot] = deque(maxlen=self.window_visits)
+                self._robot_max[robot] = self._robot_sum[robot] = 0.0
+                self._robot_n[robot] = 0
             window.append((t, node, sample))
-            self._robot_max[robot] = max(self._robot_max.get(robot, 0.0), sample)
-            self._robot_sum[robot] = self._robot_sum.get(robot, 0.0) + sample
-            self._robot_n[robot] = self._robot_n.get(robot, 0) + 1
+            if sample > self._robot_max[robot]:
+                self._robot_max[robot] = sample
+            self._robot_sum[robot] += sample
+            self._robot_n[robot] += 1
         return sample
 
     def _insert_late(self, node: int, robot: str, t: float) -> float:

@@ -154,7 +154,9 @@ class ReliableSender:
         return est
 
     def next_deadline(self) -> float | None:
-        return min((p.due for p in self._pending.values()), default=None)
+        if not self._pending:  # the common case: a driver asks after every event
+            return None
+        return min(p.due for p in self._pending.values())
 
     def due(self, now: float) -> list[Send]:
         """The messages to send again at ``now``; drops (and counts) those out of attempts."""
