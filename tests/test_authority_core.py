@@ -22,6 +22,7 @@ from trustpatrol.common.model.config import LocalConfig, MonitorConfig, Scenario
 from trustpatrol.common.wire.messages import (
     Ack,
     Assignment,
+    Heartbeat,
     AssistClaim,
     AssistGrant,
     AssistingNeighbour,
@@ -113,12 +114,15 @@ class Sim:
                 self.t = end
                 return
             nodes = self.core.nodes_of(robot)
-            node = nodes[self.index[robot] % len(nodes)]
+            index = self.index[robot]
+            node = nodes[index % len(nodes)]
             self.index[robot] += 1
             self.visits.append((t_visit, robot, node))
-            msg = self.stampers[robot].make(VisitReport, t=t_visit, node=node)
-            self.handle(self.core.on_message(msg, t_visit), t_visit)
             self.next[robot] = t_visit + self.cycles[robot] / 4
+            # like a robot, the report promises its next visit's time (the watermark)
+            msg = self.stampers[robot].make(VisitReport, t=t_visit, node=node, index=index,
+                                            watermark=self.next[robot])
+            self.handle(self.core.on_message(msg, t_visit), t_visit)
 
     def task_sends(self, cls: type) -> list[tuple[float, Send]]:
         return [(t, a) for t, a in self.sends if a.channel == "task" and isinstance(a.msg, cls)]
@@ -165,7 +169,9 @@ def test_r3_gets_negatives_and_turns_untrusted_when_the_beta_rule_first_holds(ce
     assert not change.to_trusted and change.t < t_fast
     rows = [row for row in monitor_rows(c, "r3") if row.t <= change.t]
     assert all(row.observation == "negative" for row in rows)
+    assert rows[0].t == pytest.approx(2 * c.period)  # the museum's grace of 1: the first P is not judged
     assert change.t == pytest.approx(rows[first_untrusted - 1].t)
+    assert change.t == pytest.approx(12 * c.period)
     assert [row.trusted for row in rows[:first_untrusted]] == [True] * (first_untrusted - 1) + [False]
     for robot in ROBOTS:  # nobody else is ever judged badly or condemned
         if robot != "r3":
@@ -276,9 +282,11 @@ def test_summary_fields(central_run) -> None:
     assert set(r3) >= {"nodes", "max_refresh_s", "avg_refresh_s", "tau", "gamma", "trusted", "poor_performer"}
     assert s["max_refresh_s"] >= r3["max_refresh_s"] >= 100.0 * 0.99
     assert [x["reason"] for x in s["reassignments"]] == ["untrusted", "returned"]
-    assert s["reassignments"][0] == {"t": pytest.approx(s["reassignments"][0]["t"]), "node": 10, "from": "r3",
-                                     "to": "r2", "reason": "untrusted"}
+    # the move at r3's transition, tick 12 (1 period of start-up grace, then 11 negatives)
+    assert s["reassignments"][0] == {"t": pytest.approx(12 * period), "node": 10, "from": "r3", "to": "r2",
+                                     "reason": "untrusted"}
     assert [(x["robot"], x["to_trusted"]) for x in s["transitions"]] == [("r3", False), ("r3", True)]
+    assert s["transitions"][0]["t"] == pytest.approx(12 * period)
     counters = s["counters"]
     assert counters["rejected"] == {} and counters["duplicates"] == 0 and counters["late_visits"] == 0
     assert counters["retransmissions"] == 0 and counters["given_up"] == 0
@@ -363,10 +371,11 @@ def test_unknown_sender_node_and_robot_are_rejected() -> None:
 
 def test_visit_from_the_future_is_not_acked_and_accepted_later() -> None:
     c = core()
-    msg = Stamper("r1").make(VisitReport, t=100.0, node=0)
-    assert c.on_message(msg, 50.0) == []
+    msg = Stamper("r1").make(VisitReport, t=30.0, node=0)
+    assert c.period > 30.0
+    assert c.on_message(msg, 20.0) == []
     assert c.rejected["future_visit"] == 1
-    assert len(acks(c.on_message(msg, 100.0))) == 1 and len(c.records.visits) == 1
+    assert len(acks(c.on_message(msg, 30.0))) == 1 and len(c.records.visits) == 1
 
 
 def test_late_visit_is_logged_against_the_visit_before_it() -> None:
@@ -544,6 +553,8 @@ def test_cyclic_partition_and_unknown_strategy_are_refused() -> None:
 
 def test_assignment_message_lists_every_node() -> None:
     c = core()
+    for r in ROBOTS:  # every robot's watermark past the first period's end
+        c.on_message(Stamper(r).make(Heartbeat, t=1.0, visits=0, watermark=c.period + 1.0), 1.0)
     out = c.on_timer(c.period)
     (snap,) = [a.msg for a in out if a.channel == "assignment"]
     assert isinstance(snap, Assignment) and len(snap.owners) == 32 and snap.version == 0

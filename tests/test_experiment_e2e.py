@@ -6,6 +6,7 @@ and that the table and the claims are computed from the runs' own summary.json f
 
 from __future__ import annotations
 
+import csv
 import io
 import json
 from pathlib import Path
@@ -66,6 +67,16 @@ def test_rows_come_from_the_run_summaries(experiment) -> None:
         assert r["reassignments"] == len(moved)
         if r["strategy"] == "naive":
             assert r["reassignments"] == 0
+        # the merged multi-process summary has the idleness of the run's visits.csv: recomputed here
+        times: dict[str, list[float]] = {}
+        with (out / r["folder"] / "visits.csv").open(newline="") as handle:
+            for visit in csv.DictReader(handle):
+                times.setdefault(visit["node"], []).append(float(visit["t"]))
+        gaps = {n: [b - a for a, b in zip(sorted(ts), sorted(ts)[1:])] for n, ts in times.items()}
+        worst = max(sum(g) / len(g) for g in gaps.values() if g)
+        assert summary["idleness"]["worst_avg"] == pytest.approx(worst)
+        assert r["worst_avg_idleness_s"] == pytest.approx(worst, abs=1e-3)
+        assert r["global_max_idleness_s"] == pytest.approx(max(max(g) for g in gaps.values() if g), abs=1e-3)
 
 
 def test_summary_table_and_claims_match_the_rows(experiment) -> None:
@@ -78,9 +89,11 @@ def test_summary_table_and_claims_match_the_rows(experiment) -> None:
     from_csv = [x for g in stats.group_stats(rows) for x in g.running_max]
     assert from_csv == pytest.approx([x for g in stats.group_stats(result["rows"]) for x in g.running_max], abs=1e-2)
     assert len(twins) == len(rows)
-    for g in stats.group_stats(rows):
-        m, s = g.running_max
-        assert f"| {g.strategy} | no | 2 | {m:.1f} ± {s:.1f} |" in md
+    for strategy in STRATEGIES:  # the table's M^R column by hand, from the two runs' own summary.json
+        a, b = (json.loads((out / strategy / f"trial{k}" / "summary.json").read_text())["running_max_mean_s"]
+                for k in (1, 2))
+        mean, sd = (a + b) / 2, abs(a - b) / 2 ** 0.5  # sample sd of two values: |a - b| / sqrt(2)
+        assert f"| {strategy} | no | 2 | {mean:.1f} ± {sd:.1f} |" in md
     for claim in stats.check_claims(rows):
         assert f"- **{claim.name}**: {claim.verdict}" in md
     assert "all-perform lowest**: not checked" in md  # all-perform was not run
