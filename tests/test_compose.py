@@ -66,8 +66,7 @@ def _mounts(service: dict) -> dict[str, str]:
 def test_every_process_mounts_only_its_own_certificate_folder_and_connects_over_tls() -> None:
     services = _services()
     for name in ["authority", *(f"r{i}" for i in range(1, 9))]:
-        parse = authority_args if name == "authority" else robot_args
-        args = parse(services[name]["command"][1:])
+        args = build_parser().parse_args(services[name]["command"])
         assert (args.router, args.tls) == ("tls/router:7447", f"/certs/{name}")
         certs = {c: h for c, h in _mounts(services[name]).items() if c.startswith("/certs")}
         assert certs == {f"/certs/{name}": f"../certs/{name}"}

@@ -59,7 +59,9 @@ def read_csv(path: Path) -> list[dict[str, str]]:
 
 
 async def _robot_faults(router: str, out: Path) -> dict:
-    launch = launch_with(router, out, {"strategy": "central", "duration_s": 700.0, "time_scale": 100.0},
+    # at 50x: on a loaded machine a task message's delivery lag at 100x (0.25 wall s = 25 sim s seen) made a
+    # helper pass the node where it would have turned, one loop (40 s) later than the 2P bound allows
+    launch = launch_with(router, out, {"strategy": "central", "duration_s": 700.0, "time_scale": 50.0},
                          "fault-robot", ["r6:kill@235"])
     run = asyncio.create_task(launch.run())
     await _kill_when(router, launch, "r5", 560.0)  # r5 dies unplanned (after r6's nodes are covered): the run goes on
@@ -78,7 +80,7 @@ def test_a_killed_robot_is_marked_failed_and_its_nodes_are_covered_within_two_pe
     [kill] = summary["faults"]
     assert kill["spec"] == "r6:kill@235"
     t_kill = kill["killed_at_s"]
-    assert 235.0 <= t_kill <= 235.0 + 10.0, t_kill  # on the run's sim clock (10 sim s = 0.1 wall s of slack)
+    assert 235.0 <= t_kill <= 235.0 + 10.0, t_kill  # on the run's sim clock (10 sim s = 0.2 wall s of slack)
     authority = json.loads((tmp_path / "authority.json").read_text())
     period = authority["patrol_period_s"]
     r6 = summary["robots"]["r6"]
