@@ -7,7 +7,8 @@ authority's announcement line (``authority/process.py``: ``ANNOUNCED``; a resume
 waits for each fault's sim time on that clock and sends SIGKILL; a restart then starts the process again
 with the same command (a robot rejoins, the authority resumes from its log with ``--resume``). Each fault
 played is logged (``summary.json`` ``faults``: the sim time of the kill and, for a restart, of the
-process's ready line again).
+process's ready line again; None if the run ended first: a robot that restarts slower than the run has left
+is stopped again, not waited for).
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ class Processes(Protocol):
 
     async def kill(self, name: str) -> int | None: ...
 
-    async def respawn(self, name: str) -> Any: ...
+    async def respawn(self, name: str) -> bool: ...
 
 
 def partitions_of(faults: list[Fault], name: str) -> list[str]:
@@ -71,8 +72,11 @@ async def play(launch: Processes, faults: list[Fault]) -> None:
         entry.update(killed_at_s=sim_now(), exit_code=code)
         log.warning("fault %s: %s killed at sim %.1f s", fault.spec, fault.target, entry["killed_at_s"])
         if fault.action == "restart":
-            await launch.respawn(fault.target)
-            entry["back_at_s"] = sim_now()
-            log.warning("fault %s: %s started again, ready at sim %.1f s", fault.spec, fault.target,
-                        entry["back_at_s"])
+            if await launch.respawn(fault.target):
+                entry["back_at_s"] = sim_now()
+                log.warning("fault %s: %s started again, ready at sim %.1f s", fault.spec, fault.target,
+                            entry["back_at_s"])
+            else:
+                entry["back_at_s"] = None
+                log.warning("fault %s: the run ended before %s was back", fault.spec, fault.target)
         launch.fault_log.append(entry)

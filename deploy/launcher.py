@@ -212,16 +212,33 @@ class Launch:
             pass
         return await child.proc.wait()
 
-    async def respawn(self, name: str) -> Child:
-        """Start child ``name`` again with its command (the authority with ``--resume``) and wait for it."""
+    async def respawn(self, name: str) -> bool:
+        """Start child ``name`` again with its command (the authority with ``--resume``) and wait for it.
+
+        Returns False (and stops the robot again) if the run ended first: a robot that comes back after its
+        authority finished would wait for it in vain.
+        """
         if name == "authority":
             child = await self._spawn(name, "trustpatrol.authority", *self.authority_args(self._endpoint, "--resume"))
-        else:
-            child = await self._spawn(name, "trustpatrol.agents", *self.robot_args(name, self._endpoint))
+            self.children[name] = child
+            self._changed.set()
+            await wait_ready([child], READY_TIMEOUT_S)
+            return True
+        authority = self.children["authority"]
+        child = await self._spawn(name, "trustpatrol.agents", *self.robot_args(name, self._endpoint))
         self.children[name] = child
         self._changed.set()
-        await wait_ready([child], READY_TIMEOUT_S)
-        return child
+        ready = asyncio.create_task(wait_ready([child], READY_TIMEOUT_S))
+        over = asyncio.create_task(authority.proc.wait())
+        await asyncio.wait({ready, over}, return_when=asyncio.FIRST_COMPLETED)
+        over.cancel()
+        if ready.done():
+            ready.result()  # a robot that died or hung before its ready line ends the run
+            return True
+        ready.cancel()
+        self._planned.add(child.pid)
+        await stop(child)
+        return False
 
     def _python(self, module: str, *args: str) -> list[str]:
         return [sys.executable, "-m", module, *args]

@@ -35,8 +35,8 @@ __all__ = ["ASK_TIMEOUT_S", "MAX_FAILED_ROUNDS", "RETRY_S", "JoinTimeout", "join
 ASK_TIMEOUT_S = 5.0
 #: Join queries in a row that found the queryable but got no Welcome before the robot gives up.
 MAX_FAILED_ROUNDS = 5
-#: Wall seconds a robot waits for the queryable's matching event before it asks anyway (a matching event
-#: was seen to be missed by a robot restarted mid-run: the retried query covers it).
+#: Wall seconds a robot waits for the queryable's matching event before it asks anyway (a retried query:
+#: the join does not hang on the event alone).
 RETRY_S = 2.0
 
 
