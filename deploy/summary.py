@@ -37,7 +37,8 @@ from trustpatrol.common.runtime.timing import Bounds, breaches
 #: ``faithful_reason`` of an in-process run.
 VIRTUAL_TIME = "virtual time"
 _WORST = ("lateness_p50_s", "lateness_p99_s", "lateness_max_s", "lag_p50_s", "lag_p99_s", "lag_max_s")
-_SUMMED = ("lateness_samples", "lag_samples", "late_messages", "duplicate_arrivals")
+_SUMMED = ("lateness_samples", "lag_samples", "late_messages", "duplicate_arrivals", "windows_by_watermark",
+           "windows_by_lateness", "late_data", "late_moves")
 
 
 def _clean(value: Any) -> Any:
@@ -96,9 +97,10 @@ def build_summary(authority: Mapping[str, Any], robots: Mapping[str, Mapping[str
     messages["inbox_max_depth"] = max((int(bus.get("inbox_max_depth", 0)) for bus in buses), default=0)
     if meta.get("messages"):
         messages = {**messages, **meta["messages"]}
-    timing = judge_timing({"authority": (authority.get("bus") or {}).get("timing"),
-                           **{rid: (own.get("bus") or {}).get("timing") for rid, own in robots.items()}},
-                          time_scale=meta.get("time_scale"), virtual=meta.get("driver") == "inprocess")
+    reports = {"authority": _event_time((authority.get("bus") or {}).get("timing"), auth_counters),
+               **{rid: _event_time((own.get("bus") or {}).get("timing"), own.get("counters") or {})
+                  for rid, own in robots.items()}}
+    timing = judge_timing(reports, time_scale=meta.get("time_scale"), virtual=meta.get("driver") == "inprocess")
     summary = {
         "strategy": authority["strategy"],
         "seed": meta.get("seed"),
@@ -123,6 +125,28 @@ def build_summary(authority: Mapping[str, Any], robots: Mapping[str, Mapping[str
     }
     summary.update({k: v for k, v in meta.items() if k not in summary and k != "messages"})
     return _clean(summary)
+
+
+def _event_time(report: Mapping[str, Any] | None, counters: Mapping[str, Any]) -> dict[str, Any] | None:
+    """A process's timing report with its core's event-time counts (``timing.EVENT_COUNTS``) added.
+
+    The authority's: periods closed by watermark and by lateness, visits after their window (``late_data``);
+    a robot's: node moves after their effective time (``late_moves``), and its local monitor's checks
+    closed by lateness and visits heard after their check (``late_data``).
+    """
+    if not report:
+        return None
+    out = dict(report)
+    if "windows_closed_by_watermark" in counters or "visits_after_close" in counters:
+        out["windows_by_watermark"] = int(counters.get("windows_closed_by_watermark", 0))
+        out["windows_by_lateness"] = int(counters.get("windows_closed_by_lateness", 0))
+        out["late_data"] = int(counters.get("visits_after_close", 0))
+    if "late_moves" in counters:
+        out["late_moves"] = int(counters["late_moves"])
+        if "monitor_checks_by_lateness" in counters:
+            out["windows_by_lateness"] = int(counters["monitor_checks_by_lateness"])
+            out["late_data"] = int(counters.get("monitor_visits_after_check", 0))
+    return out
 
 
 def judge_timing(reports: Mapping[str, Mapping[str, Any] | None], *, time_scale: float | None,

@@ -140,7 +140,9 @@ def test_copies_of_recent_messages_are_counted_not_measured_and_memory_stays_bou
 
 
 def test_bounds_follow_the_scenarios_node_move_delay() -> None:
-    assert Bounds.for_scenario(Scenario.museum()) == Bounds(p99_s=1.0, max_s=5.0)  # task_apply_delay_s 10
+    # task_apply_delay_s 10, timing.allowed_lateness_s 5
+    assert Bounds.for_scenario(Scenario.museum()) == Bounds(p99_s=1.0, max_s=5.0, lag_p99_s=5.0)
+    assert Bounds.for_scenario(Scenario.museum(timing__allowed_lateness_s=0.5)).lag_p99_s == 1.0
     assert Bounds.for_scenario(Scenario.museum(robots__task_apply_delay_s=30.0)).max_s == 15.0
     assert Bounds.for_scenario(Scenario.museum(robots__task_apply_delay_s=0.0)).max_s == 1.0  # never below p99
 
@@ -293,6 +295,33 @@ def test_a_max_breach_is_judged_against_the_processes_own_bound() -> None:
                            time_scale=450.0)
     assert verdict["faithful"] is False and verdict["faithful_reason"].startswith("r1: delivery lag max 6 sim s")
     assert verdict["fitting_time_scale"] == 370.0  # 450 x 5 / 6 = 375, two significant digits: 370
+
+
+def test_event_time_counts_judge_a_run_and_replace_the_lag_maximum() -> None:
+    # with event-time counts, a retransmitted message's lag (its maximum) is no breach, its p99 is judged
+    # against the allowed lateness, and late data or a late move is a breach of its own
+    ok = _report(lag_p99=3.0, lag_max=25.0, allowed_lag_p99_s=5.0, late_data=0, late_moves=0)
+    assert breaches(ok) == []
+    assert [(b.what, b.statistic) for b in breaches({**ok, "lag_p99_s": 6.0})] == [("delivery lag", "p99")]
+    (late,) = breaches({**ok, "late_moves": 2})
+    assert late.describe() == "late moves (node moves after their effective time): 2"
+    verdict = judge_timing({"authority": {**ok, "late_data": 3}, "r1": ok}, time_scale=100.0)
+    assert verdict["faithful"] is False and verdict["faithful_reason"].startswith("authority: late data")
+    assert verdict["timing"]["run"]["late_data"] == 3 and verdict["fitting_time_scale"] == 50.0
+
+
+def test_the_summary_adds_the_cores_event_time_counts_to_their_reports() -> None:
+    authority, robots = _parts(_report(lag_max=25.0), r1=_report(lag_max=25.0))
+    authority["counters"] = {"windows_closed_by_watermark": 28, "windows_closed_by_lateness": 1,
+                             "visits_after_close": 0}
+    robots["r1"]["counters"] = {"late_moves": 0}
+    summary = build_summary(authority, robots, {"driver": "zenoh", "time_scale": 100.0})
+    assert summary["faithful"] is True, summary["faithful_reason"]
+    run = summary["timing"]["run"]
+    assert (run["windows_by_watermark"], run["windows_by_lateness"], run["late_data"], run["late_moves"]) == (
+        28, 1, 0, 0)
+    robots["r1"]["counters"] = {"late_moves": 1}
+    assert build_summary(authority, robots, {"driver": "zenoh", "time_scale": 100.0})["faithful"] is False
 
 
 def test_in_process_runs_are_faithful_by_construction() -> None:

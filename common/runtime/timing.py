@@ -31,6 +31,20 @@ robot's refresh is about 52 s and its checks use mean + 3 sigma with sigma at le
   node move reaches its robot before the time it is to take effect, with half the delay to spare.
 
 A message whose lag exceeds :data:`ALLOWED_P99_S` is counted as *late* (``late_messages``).
+
+**Event time** (``common/model/watermarks.py``, ``authority/core/windows.py``): a period closes on the
+robots' watermarks, so a message that is late but arrives before its window closes changes nothing, and
+what does change a result is counted where it happens: visits that arrived after their window had closed
+(``late_data``), node moves that reached their robot after the time they were to take effect
+(``late_moves``), and periods closed by the allowed lateness rather than by watermark
+(``windows_by_lateness``, telemetry; harmful only through the late data it leaves out). The summary adds
+these counts to each process's report (``deploy/summary.py``), and then
+
+* any late data or late move is a breach of its own (the run's decisions or paths differ from the
+  in-process reference's);
+* the delivery lag's p99 is judged against the scenario's ``timing.allowed_lateness_s`` instead of
+  1 sim s (the windows wait that long), and its maximum not at all: a message that came too late for its
+  window or its move is counted as such (a retransmission after an injected loss is normal).
 """
 
 from __future__ import annotations
@@ -43,8 +57,8 @@ from typing import Any
 
 from trustpatrol.common.model.config import Scenario
 
-__all__ = ["ALLOWED_P99_S", "FLOOR_S", "RECENT_KEYS", "Bounds", "Breach", "LogHistogram", "RecentKeys", "Timing",
-           "breaches"]
+__all__ = ["ALLOWED_P99_S", "EVENT_COUNTS", "FLOOR_S", "RECENT_KEYS", "Bounds", "Breach", "LogHistogram",
+           "RecentKeys", "Timing", "breaches"]
 
 #: The p99 bound of timer lateness and delivery lag (sim s), and the lag above which a message is late.
 ALLOWED_P99_S = 1.0
@@ -140,17 +154,22 @@ class Bounds:
     """What a faithful process keeps (see the module docstring).
 
     Attributes:
-        p99_s: the bound of p99 timer lateness and p99 delivery lag (sim s); also the lag of a late message.
+        p99_s: the bound of p99 timer lateness (sim s), and of p99 delivery lag without event-time counts;
+            also the lag of a late message.
         max_s: the bound of their maxima (sim s).
+        lag_p99_s: the bound of p99 delivery lag in a run with event-time counts (sim s).
     """
 
     p99_s: float = ALLOWED_P99_S
     max_s: float = 5.0
+    lag_p99_s: float = ALLOWED_P99_S
 
     @classmethod
     def for_scenario(cls, scenario: Scenario) -> Bounds:
-        """The bounds of ``scenario``: max = half its ``robots.task_apply_delay_s``, at least the p99 bound."""
-        return cls(max_s=max(ALLOWED_P99_S, scenario.robots.task_apply_delay_s / 2.0))
+        """The bounds of ``scenario``: max = half its ``robots.task_apply_delay_s``, at least the p99 bound;
+        the lag's p99 bound is its ``timing.allowed_lateness_s`` (at least the p99 bound)."""
+        return cls(max_s=max(ALLOWED_P99_S, scenario.robots.task_apply_delay_s / 2.0),
+                   lag_p99_s=max(ALLOWED_P99_S, scenario.timing.allowed_lateness_s))
 
 
 class RecentKeys:
@@ -220,6 +239,7 @@ class Timing:
         out["duplicate_arrivals"] = self.duplicate_arrivals
         out["allowed_p99_s"] = self.bounds.p99_s
         out["allowed_max_s"] = self.bounds.max_s
+        out["allowed_lag_p99_s"] = self.bounds.lag_p99_s
         return out
 
 
@@ -227,18 +247,22 @@ class Timing:
 class Breach:
     """One bound a process's report exceeds."""
 
-    what: str  # "timer lateness" or "delivery lag"
-    statistic: str  # "p99" or "max"
+    what: str  # "timer lateness", "delivery lag", or an event-time count ("late data", "late moves")
+    statistic: str  # "p99", "max" or "count"
     observed: float
     allowed: float
 
     @property
     def ratio(self) -> float:
-        """How many times over the bound (> 1)."""
+        """How many times over the bound (> 1; 2 for a count, which has no bound to scale by)."""
+        if self.statistic == "count":
+            return 2.0
         return self.observed / self.allowed if self.allowed > 0 else math.inf
 
     def describe(self) -> str:
-        """E.g. ``timer lateness p99 4.2 sim s > 1 sim s allowed``."""
+        """E.g. ``timer lateness p99 4.2 sim s > 1 sim s allowed`` or ``late data: 3``."""
+        if self.statistic == "count":
+            return f"{self.what}: {self.observed:g}"
         return f"{self.what} {self.statistic} {_s(self.observed)} sim s > {_s(self.allowed)} sim s allowed"
 
 
@@ -246,14 +270,27 @@ def _s(seconds: float) -> str:
     return f"{seconds:.3g}" if seconds < 1000 else f"{seconds:.0f}"
 
 
+#: The event-time counts a report may hold (added by the summary), each a breach when > 0.
+EVENT_COUNTS = {"late_data": "late data (visits after their window closed)",
+                "late_moves": "late moves (node moves after their effective time)"}
+
+
 def breaches(report: Mapping[str, Any]) -> list[Breach]:
-    """The bounds a :meth:`Timing.report` exceeds (its own ``allowed_*``, or the defaults), worst first."""
+    """The bounds a :meth:`Timing.report` exceeds (its own ``allowed_*``, or the defaults), worst first.
+
+    A report with event-time counts (:data:`EVENT_COUNTS`) is judged as the module docstring says.
+    """
     p99 = float(report.get("allowed_p99_s") or ALLOWED_P99_S)
     top = float(report.get("allowed_max_s") or Bounds().max_s)
+    event_time = any(key in report for key in EVENT_COUNTS)
+    lag = (("p99", float(report.get("allowed_lag_p99_s") or p99)),) if event_time else (("p99", p99), ("max", top))
     found = []
-    for name, what in (("lateness", "timer lateness"), ("lag", "delivery lag")):
-        for statistic, allowed in (("p99", p99), ("max", top)):
+    for name, what, limits in (("lateness", "timer lateness", (("p99", p99), ("max", top))),
+                               ("lag", "delivery lag", lag)):
+        for statistic, allowed in limits:
             observed = report.get(f"{name}_{statistic}_s")
             if observed is not None and observed > allowed:
                 found.append(Breach(what, statistic, float(observed), allowed))
+    found += [Breach(what, "count", float(report[key]), 0.0) for key, what in EVENT_COUNTS.items()
+              if report.get(key)]
     return sorted(found, key=lambda b: b.ratio, reverse=True)
