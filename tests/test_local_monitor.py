@@ -15,6 +15,7 @@ from trustpatrol.common.wire.messages import (
     AssistGrant,
     Assignment,
     AssistingNeighbour,
+    Heartbeat,
     ReassignTask,
     RunStart,
     TrustAnswer,
@@ -87,7 +88,22 @@ def synthetic_visits(until: float) -> list[VisitReport]:
                 out.append((t, robot, node))
                 t += cycle
     out.sort()
-    return [VisitReport(sender=r, seq=int(t * 10), t=t, node=n) for t, r, n in out]
+    # like a robot, each report carries its index and promises the robot's next visit (its watermark)
+    later = {r: [t for t, who, _ in out if who == r] + [math.inf] for r in ("r8", "r3")}
+    index = {r: 0 for r in later}
+    reports = []
+    for t, r, n in out:
+        i = index[r]
+        index[r] += 1
+        reports.append(VisitReport(sender=r, seq=int(t * 10), t=t, node=n, index=i,
+                                   watermark=min(later[r][i + 1], 1e9)))
+    return reports
+
+
+def heard_until(monitor: LocalMonitor, t: float) -> None:
+    """Every neighbour's heartbeat: no visit of theirs stamped before ``t`` is still to come."""
+    for robot in monitor.neighbours:
+        monitor.on_message(Heartbeat(sender=robot, seq=10_000, t=1.0, visits=0, watermark=t), 1.0)
 
 
 def brute_average(visits: list[VisitReport], node: int, now: float, period: float) -> float:
@@ -172,6 +188,7 @@ def test_observed_nodes_follow_the_assignment_table() -> None:
     groups = monitor.observed_nodes()
     assert groups["r3"] == room_nodes(3)[1:] and groups["r8"] == sorted(room_nodes(8) + room_nodes(3)[:1])
     monitor.start()
+    heard_until(monitor, 3 * P)
     actions = monitor.on_timer(2 * P)
     weights = sorted({(a.msg.subject, round(a.msg.weight, 12)) for a in actions if isinstance(a, Send)})
     assert weights == [("r3", round(1 / 3, 12)), ("r8", round(1 / 5, 12))]
@@ -180,6 +197,7 @@ def test_observed_nodes_follow_the_assignment_table() -> None:
 def test_query_every_period_names_the_neighbours() -> None:
     monitor = make()
     monitor.start()
+    heard_until(monitor, 10 * P)
     assert not [a for a in monitor.on_timer(2 * P) if isinstance(a, Ask)]  # the check comes first
     query_at = 2 * P + 0.25 * P  # r1 is rank 0: only the offset, no stagger
     assert monitor.next_deadline() == pytest.approx(query_at)
@@ -194,6 +212,7 @@ def test_queries_are_staggered_by_robot_rank() -> None:
     for rank, robot in enumerate(f"r{i}" for i in range(1, 9)):
         monitor = make(robot)
         monitor.start()
+        heard_until(monitor, 10 * P)
         monitor.on_timer(2 * P)  # the check
         firsts[robot] = monitor.next_deadline()
         assert firsts[robot] == pytest.approx(2 * P + P * (0.25 + 0.5 * rank / 8))

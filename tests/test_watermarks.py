@@ -8,6 +8,7 @@ from typing import Any
 
 import pytest
 
+from trustpatrol.agents.core.local_monitor import LocalMonitor
 from trustpatrol.agents.core.robot_core import RobotCore
 from trustpatrol.authority.core.authority_core import AuthorityCore
 from trustpatrol.authority.core.windows import Closed, PeriodWindows
@@ -17,6 +18,7 @@ from trustpatrol.common.model.partition import room_partition
 from trustpatrol.common.model.watermarks import HeldVisits, Watermarks
 from trustpatrol.common.wire.contract import Stamper
 from trustpatrol.common.wire.messages import Ack, Heartbeat, ReassignTask, ReturnAllTasks, RunStart, VisitReport
+from trustpatrol.common.wire.reliable import ReliableSender
 
 GRAPH = museum_graph()
 PARTITION = room_partition(GRAPH)
@@ -182,3 +184,41 @@ def test_a_move_that_arrives_after_its_effective_time_is_counted_late() -> None:
     late = ReassignTask(sender="authority", seq=6, t=30.0, node=9, from_robot="r3", to_robot="r1")
     core.on_message(late, 50.0)  # should have taken effect at 40
     assert core.counters["late_moves"] == 1 and core.tasks.late_max_s == pytest.approx(10.0)
+
+
+# --- a local monitor's check -----------------------------------------------------------------------------
+
+def monitor() -> LocalMonitor:
+    return LocalMonitor("r1", GRAPH, PARTITION, Scenario(strategy="local"), Stamper("r1"), ReliableSender())
+
+
+def test_a_local_check_waits_for_its_neighbours_and_ignores_visits_after_its_time() -> None:
+    mon = monitor()
+    mon.start()
+    t_check = mon.clock.next_check
+    assert mon.neighbours == ["r3", "r8"]
+    node3, node8 = room_nodes(3)[1], room_nodes(8)[1]
+    mon.on_message(VisitReport(sender="r3", seq=1, t=t_check - 10.0, node=node3, index=0, watermark=t_check + 30.0),
+                   t_check - 10.0)
+    assert mon.on_timer(t_check) == [] and mon.gate.waiting == t_check  # r8 has promised nothing yet
+    assert mon.next_deadline() == pytest.approx(t_check + 5.0)
+    after = VisitReport(sender="r8", seq=1, t=t_check + 1.0, node=node8, index=0, watermark=t_check + 20.0)
+    actions = mon.on_message(after, t_check + 1.5)  # r8's watermark passes: the check runs, at its own time
+    assert mon.last_check == t_check and len(actions) == 8
+    # the check saw r8's node unvisited since the start (its visit came after the check's time) ...
+    r8 = [d for d in mon.last_details if d[0] == node8]
+    assert r8[0][2] == pytest.approx(t_check)
+    # ... and the visit counts from then on
+    assert mon.tracker.last_visit(node8) == t_check + 1.0
+    late = VisitReport(sender="r3", seq=2, t=t_check - 1.0, node=room_nodes(3)[2], index=1, watermark=t_check + 40.0)
+    mon.on_message(late, t_check + 2.0)
+    assert mon.counters["visits_after_check"] == 1 and mon.counters["checks_by_lateness"] == 0
+
+
+def test_a_local_check_runs_after_the_allowed_lateness_without_watermarks() -> None:
+    mon = monitor()
+    mon.start()
+    t_check = mon.clock.next_check
+    assert mon.on_timer(t_check) == [] and mon.on_timer(t_check + 4.9) == []
+    assert len(mon.on_timer(t_check + 5.0)) == 8 and mon.last_check == t_check
+    assert mon.counters["checks_by_lateness"] == 1

@@ -20,6 +20,10 @@ the start-up window (the timers: :mod:`agents.core.local_clock`):
    only; with ``"none"`` I act at once. Acting takes ``v`` (by ``local.node_choice``) into my route,
    sends ``ReassignTask(v, u -> me, "local")`` to u and ``AssistingNeighbour(u, v)`` to the authority.
 
+Checks are taken in event time (:mod:`agents.core.check_gate`): a check due at ``t`` runs once every
+neighbour's watermark is past ``t`` or ``timing.allowed_lateness_s`` after it, on the visits stamped up
+to ``t``.
+
 The monitor does not touch the robot's route itself: it queues ``("add" | "remove", node, decision
 time)`` changes that the robot core drains with :meth:`LocalMonitor.pop_route_changes`.
 ``local.reporter_weighting`` is the authority's business (it knows the reporters' trust); observations
@@ -33,6 +37,7 @@ import math
 from collections.abc import Callable, Iterable
 from typing import Any
 
+from trustpatrol.agents.core.check_gate import CheckGate
 from trustpatrol.agents.core.local_clock import LocalClock
 from trustpatrol.agents.core.local_step import StepInput, local_step
 from trustpatrol.agents.core.local_view import LocalOwnership, OwnerView
@@ -47,6 +52,7 @@ from trustpatrol.common.wire.messages import (
     AssistGrant,
     Assignment,
     AssistingNeighbour,
+    Heartbeat,
     ReassignTask,
     TrustAnswer,
     TrustEntry,
@@ -138,6 +144,7 @@ class LocalMonitor:
         self.counters: dict[str, int] = dict.fromkeys((
             "no_improving_node", "checks", "queries", "visits_heard", "visit_duplicates", "visits_rejected",
             "claims", "refused", "observations_sent"), 0)
+        self.gate = CheckGate(self.neighbours, self.clock, scenario.timing.allowed_lateness_s, self.counters)
 
     # ------------------------------------------------------------------ timers (Fig. 3 line 2)
 
@@ -146,14 +153,12 @@ class LocalMonitor:
         self.clock.start()
 
     def next_deadline(self) -> float | None:
-        """The next check or query (None before :meth:`start`)."""
-        return self.clock.next_deadline()
+        """The next check or query, or the lateness bound of a waiting check (None before :meth:`start`)."""
+        return min((t for t in (self.clock.next_deadline(), self.gate.deadline()) if t is not None), default=None)
 
     def on_timer(self, now: float) -> list[Action]:
-        """Run the check and the query that are due at ``now`` (each at most once per call)."""
-        actions: list[Action] = []
-        if self.clock.check_due(now):
-            actions += self.check(max(now, self._latest_visit))
+        """Run the check (once its watermarks allow) and the query that are due at ``now`` (each at most once)."""
+        actions = self._run_check(now)
         if self.clock.query_due(now):
             actions += self.query(now)
         return actions
@@ -183,8 +188,19 @@ class LocalMonitor:
 
     # ------------------------------------------------------------------ inputs
 
+    def _run_check(self, now: float) -> list[Action]:
+        """The waiting check, if its watermarks passed or its lateness is over; then the visits it held."""
+        if (t := self.gate.ready(now)) is None:
+            return []
+        actions = self.check(t)  # evaluated at the check's own time, whenever it runs
+        for visit in self.gate.release():
+            self.record_visit(*visit)
+        return actions
+
     def record_visit(self, robot: str, node: int, t: float) -> bool:
-        """Feed one visit (the robot's own, or a heard one) to the refresh tracker; False if rejected."""
+        """Feed one visit (mine, or a heard one) to the tracker, or hold it for after the next check; False if rejected."""
+        if self.gate.held_back((robot, node, t), t):
+            return True
         try:
             self.tracker.record_visit(int(node), robot, float(t))
         except RefreshError as err:  # out of order (late retransmission) or unknown node
@@ -195,10 +211,11 @@ class LocalMonitor:
         return True
 
     def on_message(self, msg: Any, now: float) -> list[Action]:
-        """Handle a heard VisitReport, a TrustAnswer, an AssistGrant or an Assignment."""
+        """Handle a heard VisitReport or Heartbeat, a TrustAnswer, an AssistGrant or an Assignment."""
         match msg:
-            case VisitReport():
-                self.on_visit(msg, now)
+            case VisitReport() | Heartbeat():  # a watermark may let the waiting check run
+                self.on_visit(msg, now) if isinstance(msg, VisitReport) else self.gate.heartbeat(msg)
+                return self._run_check(now)
             case TrustAnswer():
                 return self.on_trust_answer(msg, now)
             case AssistGrant():
@@ -214,7 +231,7 @@ class LocalMonitor:
         if not self._dedup.first_time(msg.sender, msg.seq):
             self.counters["visit_duplicates"] += 1
             return
-        self.counters["visits_heard"] += 1
+        self.gate.heard(msg)  # counts it in visits_heard
         self.record_visit(msg.sender, msg.node, min(float(msg.t), float(now)))
 
     def owners_changed(self) -> None:

@@ -1,0 +1,85 @@
+"""Event time for a local monitor's check: it decides on the visits stamped up to its time (pure).
+
+A check due at sim time ``t`` (``local_clock.py``) runs once every neighbour's watermark is past ``t``
+(``common/model/watermarks.py``, unordered: a local monitor only hears the broadcast, a visit lost there
+never comes), or at ``t + timing.allowed_lateness_s`` with what has arrived; it is evaluated at ``t``.
+Until then, a visit stamped after ``t`` (the robot's own or a neighbour's) is held back, so that it
+cannot count in the check; a neighbour's visit stamped at or before a check that has already run is
+late: it is recorded (for later checks) and counted.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import Any
+
+from trustpatrol.agents.core.local_clock import LocalClock
+from trustpatrol.common.model.watermarks import HeldVisits, Watermarks
+from trustpatrol.common.wire.messages import Heartbeat, VisitReport
+
+__all__ = ["CheckGate"]
+
+
+class CheckGate:
+    """The watermarks of one monitor's neighbours, the check waiting for them and the visits held back."""
+
+    def __init__(self, neighbours: Iterable[str], clock: LocalClock, allowed_lateness_s: float,
+                 counts: dict[str, int]) -> None:
+        """Gate the checks ``clock`` makes due, of a monitor of ``neighbours``; ``counts`` (the monitor's) gets
+        two counters."""
+        self.neighbours = tuple(neighbours)
+        self.clock = clock
+        self.marks = Watermarks(self.neighbours, ordered=False)
+        self.allowed_lateness_s = float(allowed_lateness_s)
+        self.held = HeldVisits()
+        #: the time of the check that is due and waiting for watermarks (None: none)
+        self.waiting: float | None = None
+        #: the time of the latest check that ran
+        self.last = 0.0
+        self.counts = counts
+        counts.update(checks_by_lateness=0, visits_after_check=0)
+
+    def held_back(self, visit: Any, t: float) -> bool:
+        """Hold ``visit`` (stamped ``t``) if it comes after the check that is waiting or due next; True if held."""
+        horizon = self.waiting if self.waiting is not None else self.clock.next_check
+        if horizon is None or t <= horizon:
+            return False
+        self.held.hold(t, visit)
+        return True
+
+    def heard(self, msg: VisitReport) -> None:
+        """A neighbour's visit report (first copy): counted (``visits_heard``, and ``visits_after_check`` if its
+        check has already run) and its watermark taken."""
+        self.counts["visits_heard"] += 1
+        self.marks.visit(msg.sender, msg.index, msg.t, msg.watermark)
+        if 0.0 < self.last and msg.t <= self.last:
+            self.counts["visits_after_check"] += 1
+
+    def heartbeat(self, msg: Heartbeat) -> None:
+        """A neighbour's heartbeat: its watermark."""
+        self.marks.heartbeat(msg.sender, msg.visits, max(msg.t, msg.watermark))
+
+    def deadline(self) -> float | None:
+        """When the waiting check runs whatever the watermarks (None: no check waiting)."""
+        return self.waiting + self.allowed_lateness_s if self.waiting is not None else None
+
+    def ready(self, now: float) -> float | None:
+        """The time of the check that may run at ``now`` (due and its watermarks passed, or its lateness over;
+        it then stops waiting); else None. A check that comes due starts waiting."""
+        if self.waiting is None:
+            due = self.clock.next_check
+            if self.clock.check_due(now):
+                self.waiting = due
+        t = self.waiting
+        if t is None:
+            return None
+        if not self.marks.passed(t, self.neighbours):
+            if now < t + self.allowed_lateness_s:
+                return None
+            self.counts["checks_by_lateness"] += 1
+        self.waiting, self.last = None, t
+        return t
+
+    def release(self) -> list[Any]:
+        """The held visits stamped up to the next check (all if there is none), in stamp order."""
+        return self.held.release(self.clock.next_check)
