@@ -143,3 +143,19 @@ def test_threshold_judge_needs_its_rule() -> None:
     with pytest.raises(ValueError, match="threshold"):
         central_step(tracker, ledger, owners, policy_for("threshold"), END, world=WORLD, monitor=MONITOR,
                      speed=1.0, live=ROBOTS)
+
+
+def test_a_robot_that_stays_untrusted_without_help_is_planned_for_again() -> None:
+    for strategy, replans in (("central", True), ("naive", False)):
+        tracker, ledger, owners = setup()
+        for robot in ("r2", "r3"):  # the 11th negative before this period: untrusted already, nobody helps yet
+            ledger.observe(robot, False)
+        ledger.add_assistor("r4", "r3")  # except r3, which r4 already assists
+        result = central_step(tracker, ledger, owners, policy_for(strategy), END, world=WORLD, monitor=MONITOR,
+                              speed=1.0, live=ROBOTS)
+        if not replans:
+            assert result.decisions == ()
+            continue
+        (again,) = result.decisions
+        assert again.transition is None and not again.return_all
+        assert (again.reassign.robot, again.reassign.choice.helper, again.reassign.choice.node) == ("r2", "r1", 2)

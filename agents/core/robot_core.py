@@ -42,7 +42,7 @@ from trustpatrol.agents.core.patrol import Patrol
 from trustpatrol.agents.core.performance import PerformanceModel, robot_index
 from trustpatrol.agents.core.poses import PoseSampler
 from trustpatrol.agents.core.tasks import RouteChange, TaskSchedule, task_changes
-from trustpatrol.agents.core.watermark import WatermarkBeat, promise
+from trustpatrol.agents.core.watermark import WatermarkBeat
 from trustpatrol.common.model.strategy import POLICIES, poor_performers, policy_for
 from trustpatrol.common.model.world import World
 from trustpatrol.common.wire.contract import Action, Send, Stamper
@@ -152,7 +152,7 @@ class RobotCore:
         self.duration = float(scenario.duration_s)
         # ignored: tasks and acks not for me; rejected: messages naming a node or robot not in this run
         self._counts = dict.fromkeys(("ignored", "rejected", "stale_acks"), 0)
-        self._node_set = frozenset(int(v) for v in graph.nodes)
+        self._node_set = graph.node_set
         self._team = frozenset(partition.robots())
         self.monitor: LocalMonitor | None = None
         if self.policy.local_monitor:
@@ -237,6 +237,8 @@ class RobotCore:
                     self._counts["stale_acks"] += 1
             case ReassignTask() | ReturnAllTasks():
                 return self._on_task(msg, now)
+            case Assignment() if msg.version <= self.owner_table.version:
+                pass  # not newer than my table: not read (a table names every node, a robot hears one per period)
             case Assignment() | TrustAnswer() | AssistGrant() if not names_known(msg, self._team, self._node_set):
                 self._counts["rejected"] += 1  # names a robot or node that is not in this run
             case Assignment():
@@ -328,9 +330,7 @@ class RobotCore:
             self.monitor.record_visit(self.robot_id, node, t)
         self.performance.after_visit(t)
         self.patrol.start_leg(t, self.performance.leg_speed(t))
-        report = self.stamper.make(VisitReport, t=t, node=node, index=len(self.patrol.visit_log) - 1,
-                                   watermark=promise(self.patrol.leg, t))  # the arrival of the leg just started
-        self.beat.sent(t, report.watermark)
+        report = self.beat.report(t, node, len(self.patrol.visit_log) - 1, self.patrol.leg)
         return self.reliable.track(Send("visit", report), t, receiver=AUTHORITY)
 
     # ------------------------------------------------------------------ route changes

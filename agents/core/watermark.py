@@ -15,7 +15,7 @@ import math
 
 from trustpatrol.agents.core.kinematics import Leg
 from trustpatrol.common.wire.contract import Send, Stamper
-from trustpatrol.common.wire.messages import Heartbeat
+from trustpatrol.common.wire.messages import Heartbeat, VisitReport
 
 __all__ = ["WatermarkBeat", "promise"]
 
@@ -36,8 +36,14 @@ class WatermarkBeat:
         self.heartbeats = 0
 
     def sent(self, t: float, watermark: float) -> None:
-        """A visit report with ``watermark`` went out at ``t``."""
+        """A message with ``watermark`` went out at ``t``."""
         self.advertised, self.sent_at = watermark, t
+
+    def report(self, t: float, node: int, index: int, leg: Leg | None) -> VisitReport:
+        """The report of visit number ``index`` (0-based), of ``node`` at ``t``, once the next leg has started."""
+        msg = self._stamper.make(VisitReport, t=t, node=node, index=index, watermark=promise(leg, t))
+        self.sent(t, msg.watermark)
+        return msg
 
     def next_time(self) -> float | None:
         """When a heartbeat is due: one interval after the latest promise, if that promise is stale by then."""

@@ -22,10 +22,10 @@ a message it may have sent under a wrong name; the authority's own echoes are co
 (k = 1, 2, ... while k * P <= ``duration_s``) closes once every live robot's watermark has passed k * P,
 or at k * P + ``timing.allowed_lateness_s`` (``windows.py``): trust rows, the team's M_k^R and the
 Assignment broadcast every period, the central monitor (where the policy observes) from period
-``startup_grace_periods`` on; it acts on its decisions only where the policy acts. A period's statistics
-are evaluated at k * P and its messages are stamped k * P, whenever it closes. A message closes a
-window only after the timer has found it waiting at its end, so that, at one instant, the messages due
-then all arrive before a period closes (as the in-process driver orders them).
+``monitor.first_observed_period`` (``startup_grace_periods`` + 1) on; it acts on its decisions only where
+the policy acts. A period's statistics are evaluated at k * P and its messages are stamped k * P, whenever
+it closes. A message closes a window only after the timer has found it waiting at its end, so that, at
+one instant, the messages due then all arrive before a period closes (as the in-process driver orders them).
 """
 
 from __future__ import annotations
@@ -268,8 +268,7 @@ class AuthorityCore:
         actions.extend(self.announcer.due(now))
         return actions
 
-    def _close_windows(self, now: float) -> list[Action]:
-        """Close the period windows due at ``now``; held visits of the next window then count."""
+    def _close_windows(self, now: float) -> list[Action]:  # each closed period, then the next one's held visits
         live, actions = self.active_robots(), []
         for closed in self.windows.due(now, lambda end: self.marks.passed(end, live)):
             actions.extend(self._period(closed))
@@ -280,7 +279,7 @@ class AuthorityCore:
         """Period ``closed.k``: everything is evaluated, recorded and stamped at its end."""
         actions: list[Action] = []
         now = at = closed.end
-        if self.policy.central_observes and closed.k >= self.scenario.monitor.startup_grace_periods:
+        if self.policy.central_observes and closed.k >= self.scenario.monitor.first_observed_period:
             step = central_step(
                 self.tracker, self.ledger, self.tasks.table, self.policy, at, world=self.world,
                 monitor=self.scenario.monitor, speed=self.speed, live=self.active_robots(),
@@ -290,7 +289,10 @@ class AuthorityCore:
             if step.threshold is not None:
                 self.threshold_reports.append(step.threshold)
             for decision in step.decisions:
-                self.records.add_transition(decision.transition, now)
+                if decision.transition is not None:
+                    self.records.add_transition(decision.transition, now)
+                else:
+                    self.counters["replans"] += 1
                 actions.extend(self._carry_out(decision, now))
         team_max = self.tracker.team_running_max(at)
         self.records.team.append(TeamRow(now, team_max))
@@ -301,7 +303,7 @@ class AuthorityCore:
 
     def _carry_out(self, decision: Decision, now: float) -> list[Action]:
         """Fig. 2 lines 15 and 18: the messages and moves of one decision."""
-        if decision.return_all:
+        if decision.return_all and decision.transition is not None:
             return self.tasks.return_all(decision.transition.robot, now)
         plan = decision.reassign
         if plan is None:
