@@ -53,6 +53,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     exp.add_argument("--grid", action="append", default=[], metavar="FIELD=V1,V2,...",
                      help="sweep a scenario field (TOML path and values, e.g. trust.eps=0.05,0.1,0.2); repeat "
                           "it for more fields: every cell of their product runs every strategy and trial")
+    exp.add_argument("--retry-unfaithful", type=int, nargs="?", const=2, default=0, metavar="N",
+                     help="re-run a real-process run that was not faithful to its time scale, up to N times "
+                          "(default N 2); results.csv's reruns column counts them")
     exp.add_argument("--no-twins", action="store_true",
                      help="do not repeat real-process runs in-process (the timing-noise estimate)")
     exp.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
@@ -75,6 +78,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         raise CliError(f"--out {out}: folder exists and is not empty (--force to write into it)")
     if args.trials < 1 or args.jobs < 1:
         raise CliError("--trials and --jobs must be at least 1")
+    if args.retry_unfaithful < 0:
+        raise CliError(f"--retry-unfaithful: expected a count >= 0, got {args.retry_unfaithful}")
     base = load_scenario(args.config or default_scenario_path())
     updates: dict[str, object] = {}
     if args.duration is not None:
@@ -98,6 +103,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     result = run_experiment(
         base, out, strategies=args.strategies, trials=args.trials, seed=args.seed, noise_modes=modes,
         driver=args.driver, jobs=args.jobs, twins=not args.no_twins, figures=not args.no_figures, grid=grid,
+        retry_unfaithful=args.retry_unfaithful,
     )
     print(result["summary_md"])
     print(f"results in {out}/ (results.csv, summary.md, figures/); {result['wall_s']:.0f} wall s")

@@ -16,7 +16,9 @@ strategy and trial; results.csv has a column per grid field and summary.md the s
 
 A real-process run that did not keep its time scale (``faithful: false`` in its summary) is marked: its
 ``faithful`` cell in results.csv, a note in summary.md, and the progress line after it (the launcher's
-own warning is switched off here, it would tear the progress bar).
+own warning is switched off here, it would tear the progress bar). With ``retry_unfaithful`` = n such a
+run is run again, up to n times, into ``<folder>-rerun<k>``, until one is faithful; the row is the last
+run's and its ``reruns`` cell says how many re-runs it took.
 
 Seeds: trial k (1-based) of every strategy uses ``seed + k - 1`` (``common/model/scenarios/museum.toml``: run i of
 a sweep uses seed + i), so the strategies of one trial share their random draws (paired comparisons), and
@@ -128,7 +130,7 @@ def execute_spec(job: dict[str, Any]) -> dict[str, Any]:
 
     ``job`` is plain data (picklable): ``spec`` (RunSpec fields), ``scenario`` (JSON bytes of the run's
     scenario), ``out`` (experiment folder), ``driver``, ``twin`` (also run the in-process twin), ``cell``
-    (grid field -> value, copied into the rows).
+    (grid field -> value, copied into the rows), ``retry_unfaithful`` (re-runs of an unfaithful run).
     """
     from trustpatrol.deploy.launcher import execute_run
     from trustpatrol.deploy.summary import faithful_warning
@@ -147,10 +149,17 @@ def execute_spec(job: dict[str, Any]) -> dict[str, Any]:
             folder = out / f"{spec.folder}-retry"
         try:
             summary = execute_run(scenario, folder, driver=job["driver"], router=None, echo=False, warn=False)
+            reruns = 0
+            while summary.get("faithful") is False and reruns < job.get("retry_unfaithful", 0):
+                reruns += 1
+                log.info("run %s not faithful (%s): re-run %d", spec.folder, summary.get("faithful_reason"), reruns)
+                folder = out / f"{spec.folder}-rerun{reruns}"
+                summary = execute_run(scenario, folder, driver=job["driver"], router=None, echo=False, warn=False)
             result["warning"] = faithful_warning(summary)
             _keep_scenario(folder, scenario)
             result["row"] = {**stats.row_from_summary(summary, noise=spec.noise, trial=spec.trial,
-                                                      folder=str(folder.relative_to(out))), **job["cell"]}
+                                                      folder=str(folder.relative_to(out))), **job["cell"],
+                             "reruns": reruns}
             break
         except Exception as err:  # noqa: BLE001 - recorded in the row, the sweep goes on
             error = f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
@@ -225,11 +234,13 @@ def run_experiment(
     figures: bool = True,
     progress: TextIO | None = None,
     grid: Grid | None = None,
+    retry_unfaithful: int = 0,
 ) -> dict[str, Any]:
     """Run the sweep into ``out`` and write results.csv, twins.csv, summary.md and the figures.
 
     Args:
         grid: the validated grid (``experiments.grid.make_grid``); None: the base scenario only.
+        retry_unfaithful: re-run a real-process run that reports ``faithful: false`` up to this many times.
 
     Returns:
         ``{"rows": [...], "twins": [...], "wall_s": float, "summary_md": str}``; with a grid every row also
@@ -243,6 +254,7 @@ def run_experiment(
     specs = plan_runs(strategies, trials, seed, noise_modes, len(cells))
     # every run's scenario, validated before anything is written or run
     jobs_data = [{"spec": asdict(s), "out": str(out), "driver": driver, "twin": twins,
+                  "retry_unfaithful": retry_unfaithful,
                   "cell": cells[s.cell - 1] if s.cell else {},
                   "scenario": msgspec.json.encode(scenario_for(base, s, noise, cells[s.cell - 1] if s.cell else None))}
                  for s in specs]

@@ -21,7 +21,8 @@ Conventions (stated in ``summary.md`` as well):
 * ``faithful`` is the run's verdict on its timing (``summary.json``, ``deploy/summary.py``): false for a
   real-process run that did not keep its time scale, empty when unknown. Such runs stay in the statistics
   and are marked in ``summary.md`` (a "not faithful" column, shown when a run needs it, and a note
-  naming them).
+  naming them). ``reruns``: how many times ``--retry-unfaithful`` ran the row's run again because it was
+  not faithful (the row is the last one's; 0 when it was not needed).
 """
 
 from __future__ import annotations
@@ -55,13 +56,13 @@ COLUMNS = (
     "poor_untrusted_s", "reassignments", "returns", "false_untrusted",
     "worst_avg_idleness_s", "graph_avg_idleness_s", "graph_median_idleness_s", "graph_std_idleness_s",
     "global_min_idleness_s", "global_avg_idleness_s", "global_std_idleness_s", "global_max_idleness_s",
-    "complete_patrol_cycles", "wall_s", "faithful", "folder", "error",
+    "complete_patrol_cycles", "wall_s", "faithful", "reruns", "folder", "error",
 )
 #: results.csv idleness column -> its key in ``summary.json`` ``idleness``.
 IDLENESS_COLUMNS = {f"{key}_idleness_s": key for key in (
     "worst_avg", "graph_avg", "graph_median", "graph_std", "global_min", "global_avg", "global_std", "global_max")}
 _FLOATS = {"running_max_mean_s", "running_max_std_s", "max_refresh_s", "poor_untrusted_s", "wall_s", *IDLENESS_COLUMNS}
-_INTS = {"trial", "seed", "reassignments", "returns", "false_untrusted", "complete_patrol_cycles"}
+_INTS = {"trial", "seed", "reassignments", "returns", "false_untrusted", "complete_patrol_cycles", "reruns"}
 #: Strategies whose trust decisions come from the beta model (threshold is the reference [10] baseline).
 BETA_STRATEGIES = tuple(name for name, p in POLICIES.items() if p.judge == "beta")
 #: Beta strategies that act on their trust decisions (the central monitor moves tasks, or local monitors assist).

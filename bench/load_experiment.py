@@ -1,0 +1,145 @@
+"""The load experiment of issue 11: are multi-process runs right under load, or do they say they are not?
+
+    python -m bench.load_experiment [--repeats N] [--time-scale X] [--duration S] [--busy 2]
+                                    [--sweep 100,200,300,450,600,800] [--out DIR]
+
+Part 1, per repetition: three 8-robot museum runs at the same time (central seed 21, local seed 22,
+central seed 23 with ``--loss 0.3``), each a real multi-process run (``trustpatrol run``: router,
+authority, one process per robot), beside ``--busy`` busy-loop processes. Each is compared with the
+in-process reference of its scenario (no loss: the reference is what the run should have been): it
+*matches* when its trust transitions and reassignments are the same, in the same patrol periods
+(``floor(t / P)``), and its ``running_max_mean_s`` is within 1 % of the reference's. The table gives
+per run: time scale, ``faithful``, the run's worst delivery-lag p99 (sim s), periods closed by lateness,
+late data and late moves, and the match; then how many matched and how many mismatched silently
+(``faithful: true`` but no match, the failure this experiment looks for).
+
+Part 2 (``--sweep``): one central museum run per scale, alone (no busy loops), and the highest scale at
+which the run was faithful and matched its reference.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from trustpatrol.common.model.config import Scenario
+from trustpatrol.deploy.inprocess import InProcessRun
+
+RUNS = (("central", 21, 0.0), ("local", 22, 0.0), ("central", 23, 0.3))
+TOLERANCE = 0.01
+_BUSY = "while True: pass"
+
+
+def reference(strategy: str, seed: int, duration: float) -> dict[str, Any]:
+    """The in-process run of the scenario, as its summary."""
+    scenario = Scenario.museum(strategy=strategy, seed=seed, duration_s=duration)
+    with tempfile.TemporaryDirectory() as tmp:
+        return InProcessRun(scenario).run().write(Path(tmp))
+
+
+def _events(summary: dict[str, Any], key: str, fields: tuple[str, ...]) -> list[tuple[Any, ...]]:
+    period = summary["patrol_period_s"]
+    return [(*(e[f] for f in fields), math.floor(e["t"] / period + 1e-9)) for e in summary[key]]
+
+
+def mismatch(ref: dict[str, Any], run: dict[str, Any]) -> list[str]:
+    """Why ``run`` does not match ``ref`` (empty: it matches), one short line each."""
+    out = []
+    for key, fields in (("transitions", ("robot", "to_trusted")), ("reassignments", ("node", "from", "to"))):
+        if _events(ref, key, fields) != _events(run, key, fields):
+            out.append(f"{key} {_events(run, key, fields)} != {_events(ref, key, fields)}")
+    a, b = ref["running_max_mean_s"], run["running_max_mean_s"]
+    if a is None or b is None or abs(a - b) > TOLERANCE * a:
+        out.append(f"running_max_mean_s {b} vs {a}")
+    return out
+
+
+def launch(strategy: str, seed: int, loss: float, scale: float, duration: float, out: Path) -> subprocess.Popen:
+    """Start one ``trustpatrol run`` (the zenoh driver) writing into ``out``."""
+    cmd = [sys.executable, "-m", "trustpatrol.cli", "run", "--strategy", strategy, "--seed", str(seed),
+           "--time-scale", str(scale), "--duration", str(duration), "--loss", str(loss), "--out", str(out), "--quiet"]
+    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def row(name: str, scale: float, summary: dict[str, Any] | None, ref: dict[str, Any], error: str = "") -> dict:
+    """One line of the table."""
+    if summary is None:
+        return {"run": name, "scale": scale, "faithful": None, "lag_p99_s": None, "by_lateness": None,
+                "late_data": None, "late_moves": None, "match": False, "why": error}
+    timing = (summary.get("timing") or {}).get("run") or {}
+    why = mismatch(ref, summary)
+    return {"run": name, "scale": scale, "faithful": summary.get("faithful"), "lag_p99_s": timing.get("lag_p99_s"),
+            "by_lateness": timing.get("windows_by_lateness"), "late_data": timing.get("late_data"),
+            "late_moves": timing.get("late_moves"), "match": not why,
+            "why": "; ".join(why) or (summary.get("faithful_reason") if summary.get("faithful") is False else "")}
+
+
+def together(runs: tuple, scale: float, duration: float, busy: int, root: Path,
+             refs: dict[tuple[str, int], dict[str, Any]]) -> list[dict]:
+    """The runs at the same time beside ``busy`` busy loops; their rows."""
+    loops = [subprocess.Popen([sys.executable, "-c", _BUSY]) for _ in range(busy)]
+    try:
+        procs = [(r, root / f"{r[0]}-s{r[1]}-loss{r[2]:g}", None) for r in runs]
+        procs = [(r, out, launch(*r, scale, duration, out)) for r, out, _ in procs]
+        rows = []
+        for (strategy, seed, loss), out, proc in procs:
+            _, err = proc.communicate(timeout=duration / scale * 10 + 120)
+            name = f"{strategy} s{seed}" + (f" loss {loss:g}" if loss else "")
+            path = out / "summary.json"
+            summary = json.loads(path.read_text()) if path.exists() else None
+            rows.append(row(name, scale, summary, refs[(strategy, seed)], (err or "").strip()[-200:]))
+        return rows
+    finally:
+        for loop in loops:
+            loop.kill()
+            loop.wait()
+
+
+def print_table(rows: list[dict]) -> None:
+    print(f"{'run':<22} {'scale':>6} {'faithful':>8} {'lag p99':>8} {'by late':>7} {'late d':>6} {'late mv':>7} match")
+    for r in rows:
+        lag = f"{r['lag_p99_s']:.2f}" if r["lag_p99_s"] is not None else "-"
+        print(f"{r['run']:<22} {r['scale']:>6g} {str(r['faithful']):>8} {lag:>8} {str(r['by_lateness']):>7} "
+              f"{str(r['late_data']):>6} {str(r['late_moves']):>7} {'yes' if r['match'] else 'NO'}"
+              + (f"  ({r['why']})" if r["why"] else ""))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m bench.load_experiment", description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=1, help="repetitions of the three runs at once")
+    parser.add_argument("--time-scale", type=float, default=100.0)
+    parser.add_argument("--duration", type=float, default=1800.0, help="sim seconds per run")
+    parser.add_argument("--busy", type=int, default=2, help="busy-loop processes beside the runs")
+    parser.add_argument("--sweep", default="", help="comma-separated scales for part 2 ('' to skip)")
+    parser.add_argument("--out", type=Path, default=None, help="keep the run folders here")
+    args = parser.parse_args(argv)
+    root = args.out or Path(tempfile.mkdtemp(prefix="load_experiment_"))
+    refs = {(s, seed): reference(s, seed, args.duration) for s, seed, _ in RUNS}
+    rows: list[dict] = []
+    for rep in range(args.repeats):
+        started = time.monotonic()
+        rows += together(RUNS, args.time_scale, args.duration, args.busy, root / f"rep{rep}", refs)
+        print(f"repetition {rep + 1}/{args.repeats}: {time.monotonic() - started:.0f} wall s", file=sys.stderr)
+    print_table(rows)
+    silent = sum(1 for r in rows if r["faithful"] is True and not r["match"])
+    print(f"matched {sum(r['match'] for r in rows)} of {len(rows)}; silent mismatches (faithful but no match): "
+          f"{silent}")
+    if args.sweep:
+        scales = [float(x) for x in args.sweep.split(",")]
+        sweep = [together((("central", 21, 0.0),), scale, args.duration, 0, root / f"scale{scale:g}", refs)[0]
+                 for scale in scales]
+        print_table(sweep)
+        good = [r["scale"] for r in sweep if r["faithful"] and r["match"]]
+        print(f"highest faithful and matching scale: {max(good):g}x" if good else "no scale was faithful and matched")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
