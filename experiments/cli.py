@@ -40,7 +40,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     exp.add_argument("--strategies", type=_strategies, default=list(DEFAULT_STRATEGIES),
                      help=f"comma-separated (default {','.join(DEFAULT_STRATEGIES)})")
     exp.add_argument("--duration", type=float, help="sim seconds per run (default: the scenario's, 1800)")
-    exp.add_argument("--time-scale", type=float, help="sim seconds per wall second of real-process runs")
+    from trustpatrol.deploy.autoscale import time_scale_arg
+
+    exp.add_argument("--time-scale", type=time_scale_arg,
+                     help="sim seconds per wall second of real-process runs, or 'auto' (probe runs pick the "
+                          "highest this machine keeps, deploy/autoscale.py)")
     exp.add_argument("--seed", type=int, default=1, help="experiment seed; trial k uses seed + k - 1")
     exp.add_argument("--out", default="runs/experiment", help="experiment folder (default runs/experiment)")
     exp.add_argument("--jobs", type=int, default=1, help="runs at the same time (default 1)")
@@ -84,9 +88,18 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     updates: dict[str, object] = {}
     if args.duration is not None:
         updates["duration_s"] = args.duration
-    if args.time_scale is not None:
+    if args.time_scale is not None and args.time_scale != "auto":
         updates["time_scale"] = args.time_scale
     if updates:
+        base = override(base, updates, source="command line")
+    if args.time_scale == "auto" and args.driver == "zenoh":
+        from trustpatrol.deploy.autoscale import calibrate
+
+        calibration = calibrate(base)  # with --jobs > 1 the runs share the machine: each gets a share of it
+        scale = calibration.time_scale / args.jobs
+        print(f"experiment: --time-scale auto: {calibration.describe()}; {scale:g}x for {args.jobs} at a time",
+              file=sys.stderr)
+        updates["time_scale"] = scale
         base = override(base, updates, source="command line")
     pairs = [parse_grid_arg(text) for text in args.grid]
     fields = [field for field, _ in pairs]

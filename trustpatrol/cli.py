@@ -158,7 +158,11 @@ def _add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robots", type=int, help="team size (robots.count)")
     p.add_argument("--poor", help="comma-separated poor performers, e.g. r3 ('' for none)")
     p.add_argument("--duration", type=float, help="sim seconds (duration_s)")
-    p.add_argument("--time-scale", type=float, help="sim seconds per wall second")
+    from trustpatrol.deploy.autoscale import time_scale_arg
+
+    p.add_argument("--time-scale", type=time_scale_arg,
+                   help="sim seconds per wall second, or 'auto': the highest this machine keeps, by short probe "
+                        "runs (deploy/autoscale.py)")
     p.add_argument("--seed", type=int, help="random seed")
     p.add_argument("--loss", type=float, metavar="P",
                    help="injected loss: drop probability in [0, 1) of published data messages and acks")
@@ -189,7 +193,7 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     updates: dict[str, object] = {}
     for field, value in (("strategy", args.strategy), ("robots.count", args.robots),
                          ("duration_s", args.duration), ("time_scale", args.time_scale), ("seed", args.seed)):
-        if value is not None:
+        if value is not None and value != "auto":
             updates[field] = value
     for field, value in (("network.loss_data", args.loss), ("network.loss_ack", args.loss),
                          ("network.loss_data", args.loss_data), ("network.loss_ack", args.loss_ack)):
@@ -220,6 +224,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise CliError("--dashboard watches real processes (zenoh driver); replay an in-process run with "
                        "'trustpatrol dashboard RUN_DIR'")
     secure = args.secure if args.secure is True or args.secure is False else Path(args.secure)
+    if args.time_scale == "auto" and args.driver == "zenoh":
+        from trustpatrol.common.model.config import override
+        from trustpatrol.deploy.autoscale import calibrate
+
+        calibration = calibrate(scenario)
+        print(f"trustpatrol: --time-scale auto: {calibration.describe()}", file=sys.stderr, flush=True)
+        scenario = override(scenario, {"time_scale": calibration.time_scale}, source="--time-scale auto")
     summary = execute_run(scenario, out, driver=args.driver, router=args.router, echo=not args.quiet,
                           secure=secure, warn=False, dashboard=args.dashboard)
     print("\n".join(human_summary(summary)))

@@ -1,0 +1,111 @@
+"""``--time-scale auto``: find the highest time scale this machine keeps for a scenario, by short probe runs.
+
+A probe is the scenario itself (same map, team, strategy and seed) for :data:`PROBE_PERIODS` patrol periods,
+run as real processes at a candidate scale; its ``summary.json`` judges it (``faithful``, ``deploy/summary.py``).
+The first candidate is :data:`START`; while every probe is faithful the next one is twice as fast. Until
+a probe is faithful, an unfaithful one proposes the next, lower
+candidate: the scale its summary says would have fitted (``fitting_time_scale``, half the candidate without
+one), at most 90 % of the candidate and never below :data:`FLOOR`. That estimate is conservative (a loaded
+loop's delays are not all proportional to the scale), so once one probe kept its scale and another did
+not, the search bisects between them (geometric mean) until they are within :data:`RESOLUTION` (10 %) or
+:data:`MAX_PROBES` probes were made; the result is the highest scale a probe kept (the floor if none did). The
+run's own telemetry still judges whether it stayed faithful for its whole length (the load may change).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from trustpatrol.common.model.config import Scenario, override
+from trustpatrol.common.model.world import build_world
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["AUTO", "FLOOR", "MAX_PROBES", "PROBE_PERIODS", "START", "Calibration", "calibrate", "time_scale_arg"]
+
+AUTO = "auto"
+#: The first candidate scale (sim s per wall s).
+START = 800.0
+#: The lowest scale the search proposes.
+FLOOR = 10.0
+#: Probes at most.
+MAX_PROBES = 6
+#: The search ends when the lowest failed scale is within this factor of the highest kept one.
+RESOLUTION = 1.1
+#: A probe's length in patrol periods: the first period is the start-up, the others are closed by the
+#: authority on the robots' watermarks, so a probe exercises the whole event-time path.
+PROBE_PERIODS = 3
+
+Runner = Callable[..., dict[str, Any]]
+
+
+@dataclass
+class Calibration:
+    """The chosen scale and the probes that chose it, as ``(scale, faithful, reason)``."""
+
+    time_scale: float
+    probes: list[tuple[float, bool | None, str]] = field(default_factory=list)
+
+    def describe(self) -> str:
+        """One line: the chosen scale and each probe's verdict."""
+        tried = ", ".join(f"{s:g}x {'ok' if ok else 'not faithful'}" for s, ok, _ in self.probes)
+        return f"time scale {self.time_scale:g}x (probes: {tried})"
+
+
+def time_scale_arg(text: str) -> float | str:
+    """An argparse type: ``auto`` or a number (its range is the scenario's to check: ``$.time_scale``)."""
+    if text.strip().lower() == AUTO:
+        return AUTO
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or 'auto', got {text!r}") from None
+
+
+def calibrate(scenario: Scenario, *, runner: Runner | None = None, work: Path | None = None,
+              start: float = START) -> Calibration:
+    """The highest scale a probe of ``scenario`` kept (see the module docstring).
+
+    Args:
+        scenario: the run to be made (its ``time_scale`` is ignored).
+        runner: ``deploy.launcher.execute_run`` or a stand-in with its signature.
+        work: folder for the probes' run folders (default: a temporary one, removed afterwards).
+        start: the first candidate.
+    """
+    if runner is None:
+        from trustpatrol.deploy.launcher import execute_run as runner
+    probe_s = min(scenario.duration_s, PROBE_PERIODS * build_world(scenario).period)
+    result = Calibration(FLOOR)
+    kept, failed = 0.0, math.inf  # the highest scale a probe kept, the lowest one a probe did not
+    with tempfile.TemporaryDirectory(prefix="trustpatrol-calibrate-") as tmp:
+        root = work or Path(tmp)
+        candidate = start
+        for i in range(MAX_PROBES):
+            probe = override(scenario, {"time_scale": candidate, "duration_s": probe_s}, source="calibration")
+            summary = runner(probe, root / f"probe{i + 1}-{candidate:g}x", driver="zenoh", echo=False, warn=False)
+            faithful = summary.get("faithful")
+            result.probes.append((candidate, faithful, str(summary.get("faithful_reason", ""))))
+            logger.info("calibration probe at %gx: faithful %s (%s)", candidate, faithful,
+                        summary.get("faithful_reason"))
+            if faithful:
+                kept = candidate
+            else:
+                failed = candidate
+            if failed / max(kept, 1e-9) <= RESOLUTION or (not faithful and candidate <= FLOOR):
+                break
+            if kept and failed == math.inf:  # every probe kept its scale so far: try twice as fast
+                candidate = 2.0 * kept
+            elif kept:  # between a kept and a failed scale: halfway, on a log scale
+                candidate = math.sqrt(kept * failed)
+            else:
+                fitting = float(summary.get("fitting_time_scale") or 0.0)
+                candidate = max(FLOOR, min(0.9 * candidate, fitting or candidate / 2.0))
+    result.time_scale = kept or FLOOR
+    return result

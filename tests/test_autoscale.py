@@ -1,0 +1,70 @@
+"""``--time-scale auto``: the probe runs and the scale they choose (a stand-in runner; no processes)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from trustpatrol.common.model.config import Scenario
+from trustpatrol.common.model.world import build_world
+from trustpatrol.deploy.autoscale import FLOOR, MAX_PROBES, calibrate, time_scale_arg
+
+
+class Machine:
+    """Keeps any scale up to ``limit``; an unfaithful probe's summary proposes ``limit * 0.95`` as fitting."""
+
+    def __init__(self, limit: float) -> None:
+        self.limit = limit
+        self.probes: list[Scenario] = []
+
+    def __call__(self, scenario: Scenario, out: Path, **kwargs: Any) -> dict[str, Any]:
+        assert kwargs["driver"] == "zenoh"
+        self.probes.append(scenario)
+        ok = scenario.time_scale <= self.limit
+        return {"faithful": ok, "faithful_reason": "fine" if ok else "too fast",
+                "fitting_time_scale": None if ok else self.limit * 0.95}
+
+
+def check_search(machine: Machine, result: Any) -> None:
+    """The chosen scale was kept by a probe, no probe above it was, and the search stayed within its bounds."""
+    kept = [p.time_scale for p in machine.probes if p.time_scale <= machine.limit]
+    assert result.time_scale == max(kept) <= machine.limit
+    assert len(machine.probes) <= MAX_PROBES
+    assert [ok for _, ok, _ in result.probes] == [p.time_scale <= machine.limit for p in machine.probes]
+
+
+@pytest.mark.parametrize("limit", [1000.0, 333.0, 470.0, 90.0])
+def test_the_search_ends_within_ten_percent_of_the_highest_scale_the_machine_keeps(limit: float) -> None:
+    machine = Machine(limit)
+    result = calibrate(Scenario.museum(strategy="local"), runner=machine)
+    check_search(machine, result)
+    assert result.time_scale >= limit / 1.1
+    probe = machine.probes[0]
+    assert probe.time_scale == 800.0  # START
+    assert probe.duration_s == pytest.approx(3 * build_world(Scenario.museum()).period)
+    assert probe.strategy == "local" and probe.robots.count == 8  # the run itself, shorter
+
+
+def test_a_conservative_fitting_estimate_is_bisected_upwards() -> None:
+    machine = Machine(333.0)
+    result = calibrate(Scenario.museum(), runner=machine)
+    scales = [p.time_scale for p in machine.probes]
+    assert scales[:3] == [800.0, pytest.approx(333.0 * 0.95), pytest.approx((800.0 * 333.0 * 0.95) ** 0.5)]
+    assert result.describe().startswith(f"time scale {result.time_scale:g}x (probes: 800x not faithful, 316.35x ok")
+
+
+def test_a_machine_that_keeps_nothing_gets_the_floor() -> None:
+    machine = Machine(1.0)
+    result = calibrate(Scenario.museum(), runner=machine)
+    assert result.time_scale == FLOOR and len(machine.probes) <= MAX_PROBES
+    assert all(b.time_scale < a.time_scale for a, b in zip(machine.probes, machine.probes[1:]))
+
+
+def test_the_time_scale_option_takes_a_number_or_auto() -> None:
+    assert time_scale_arg("auto") == "auto" and time_scale_arg("AUTO") == "auto" and time_scale_arg("250") == 250.0
+    assert time_scale_arg("-3") == -3.0  # the scenario's validation names the field: $.time_scale
+    with pytest.raises(argparse.ArgumentTypeError, match="a number or 'auto', got 'fast'"):
+        time_scale_arg("fast")
