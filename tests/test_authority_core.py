@@ -169,7 +169,9 @@ def test_r3_gets_negatives_and_turns_untrusted_when_the_beta_rule_first_holds(ce
     assert not change.to_trusted and change.t < t_fast
     rows = [row for row in monitor_rows(c, "r3") if row.t <= change.t]
     assert all(row.observation == "negative" for row in rows)
+    assert rows[0].t == pytest.approx(2 * c.period)  # the museum's grace of 1: the first P is not judged
     assert change.t == pytest.approx(rows[first_untrusted - 1].t)
+    assert change.t == pytest.approx(12 * c.period)
     assert [row.trusted for row in rows[:first_untrusted]] == [True] * (first_untrusted - 1) + [False]
     for robot in ROBOTS:  # nobody else is ever judged badly or condemned
         if robot != "r3":
@@ -280,9 +282,11 @@ def test_summary_fields(central_run) -> None:
     assert set(r3) >= {"nodes", "max_refresh_s", "avg_refresh_s", "tau", "gamma", "trusted", "poor_performer"}
     assert s["max_refresh_s"] >= r3["max_refresh_s"] >= 100.0 * 0.99
     assert [x["reason"] for x in s["reassignments"]] == ["untrusted", "returned"]
-    assert s["reassignments"][0] == {"t": pytest.approx(s["reassignments"][0]["t"]), "node": 10, "from": "r3",
-                                     "to": "r2", "reason": "untrusted"}
+    # the move at r3's transition, tick 12 (1 period of start-up grace, then 11 negatives)
+    assert s["reassignments"][0] == {"t": pytest.approx(12 * period), "node": 10, "from": "r3", "to": "r2",
+                                     "reason": "untrusted"}
     assert [(x["robot"], x["to_trusted"]) for x in s["transitions"]] == [("r3", False), ("r3", True)]
+    assert s["transitions"][0]["t"] == pytest.approx(12 * period)
     counters = s["counters"]
     assert counters["rejected"] == {} and counters["duplicates"] == 0 and counters["late_visits"] == 0
     assert counters["retransmissions"] == 0 and counters["given_up"] == 0

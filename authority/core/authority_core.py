@@ -76,17 +76,8 @@ _WHERE = "authority/core/authority_core.py"
 class AuthorityCore:
     """The trust authority (see the module docstring)."""
 
-    def __init__(
-        self,
-        graph: PatrolGraph,
-        partition: Partition,
-        scenario: Scenario,
-        *,
-        strategy: str | None = None,
-        retry: RetryPolicy | None = None,
-        future_tolerance_s: float = 5.0,
-        world: World | None = None,
-    ) -> None:
+    def __init__(self, graph: PatrolGraph, partition: Partition, scenario: Scenario, *, strategy: str | None = None,
+                 retry: RetryPolicy | None = None, future_tolerance_s: float = 5.0, world: World | None = None) -> None:
         """Set up the ledger, the tracker and the owner table from the initial partition.
 
         Args:
@@ -271,12 +262,12 @@ class AuthorityCore:
     def _close_windows(self, now: float) -> list[Action]:  # each closed period, then the next one's held visits
         live, actions = self.active_robots(), []
         for closed in self.windows.due(now, lambda end: self.marks.passed(end, live)):
-            actions.extend(self._period(closed))
+            actions.extend(self._period(closed, now))
             self.intake.release(self.windows.end_of(closed.k + 1))
         return actions
 
-    def _period(self, closed: Closed) -> list[Action]:
-        """Period ``closed.k``: everything is evaluated, recorded and stamped at its end."""
+    def _period(self, closed: Closed, sent: float) -> list[Action]:
+        """Period ``closed.k``: evaluated, recorded and stamped at its end; sent (and resent from) ``sent``."""
         actions: list[Action] = []
         now = at = closed.end
         if self.policy.central_observes and closed.k >= self.scenario.monitor.first_observed_period:
@@ -293,7 +284,7 @@ class AuthorityCore:
                     self.records.add_transition(decision.transition, now)
                 else:
                     self.counters["replans"] += 1
-                actions.extend(self._carry_out(decision, now))
+                actions.extend(self._carry_out(decision, now, sent))
         team_max = self.tracker.team_running_max(at)
         self.records.team.append(TeamRow(now, team_max))
         self.records.add_trust(self.ledger.snapshots(), now)
@@ -301,10 +292,10 @@ class AuthorityCore:
         actions.append(self.reporter.report(now, self.ledger, self.tasks.table, team_max))
         return actions
 
-    def _carry_out(self, decision: Decision, now: float) -> list[Action]:
+    def _carry_out(self, decision: Decision, now: float, sent: float) -> list[Action]:
         """Fig. 2 lines 15 and 18: the messages and moves of one decision."""
         if decision.return_all and decision.transition is not None:
-            return self.tasks.return_all(decision.transition.robot, now)
+            return self.tasks.return_all(decision.transition.robot, now, sent)
         plan = decision.reassign
         if plan is None:
             return []
@@ -312,7 +303,7 @@ class AuthorityCore:
         self.counters[f"reassign_{plan.reason.replace(' ', '_')}"] += 1
         if plan.choice is None:
             logger.info("%s untrusted, no reassignment (%s)", plan.robot, plan.reason)
-        return self.tasks.reassign(plan, now)
+        return self.tasks.reassign(plan, now, sent)
 
     # ------------------------------------------------------------------------------ summary
     def summary(self, now: float) -> dict[str, Any]:

@@ -123,9 +123,8 @@ class RefreshTracker:
     def _check_now(self, now: float) -> float:
         now = _finite("now", now)
         if now < self._latest:
-            raise OutOfOrderVisitError(
-                f"{_WHERE}: query time now={now!r} is earlier than the latest recorded visit {self._latest!r}"
-            )
+            raise OutOfOrderVisitError(f"{_WHERE}: query time now={now!r} is earlier than the latest recorded "
+                                       f"visit {self._latest!r}")
         return now
 
     def record_visit(self, node: int, robot: str, t: float) -> float:
@@ -148,26 +147,30 @@ class RefreshTracker:
         t = _finite("visit time t", t)
         last = self._last[node]
         if t < self.t0:
-            raise OutOfOrderVisitError(
-                f"{_WHERE}: visit of node {node} by {robot} at t={t!r} is earlier than the run start {self.t0!r}"
-            )
+            raise OutOfOrderVisitError(f"{_WHERE}: visit of node {node} by {robot} at t={t!r} is earlier than the "
+                                       f"run start {self.t0!r}")
         if t < last:
             return self._insert_late(node, robot, t)
         sample = t - last
+        owned = self._owner[node] == robot
         self._last[node] = t
         self._times[node].append(t)
         self._refresh[node].append(sample)
-        self._visitor[node].append((robot, self._owner[node] == robot))
-        self._max_sample = max(self._max_sample, sample)
-        self._latest = max(self._latest, t)
-        if self._owner[node] == robot:
+        self._visitor[node].append((robot, owned))
+        if sample > self._max_sample:
+            self._max_sample = sample
+        if t > self._latest:
+            self._latest = t
+        if owned:
             window = self._windows.get(robot)
             if window is None:
                 window = self._windows[robot] = deque(maxlen=self.window_visits)
+                self._robot_max[robot], self._robot_sum[robot], self._robot_n[robot] = 0.0, 0.0, 0
             window.append((t, node, sample))
-            self._robot_max[robot] = max(self._robot_max.get(robot, 0.0), sample)
-            self._robot_sum[robot] = self._robot_sum.get(robot, 0.0) + sample
-            self._robot_n[robot] = self._robot_n.get(robot, 0) + 1
+            if sample > self._robot_max[robot]:
+                self._robot_max[robot] = sample
+            self._robot_sum[robot] += sample
+            self._robot_n[robot] += 1
         return sample
 
     def _insert_late(self, node: int, robot: str, t: float) -> float:
@@ -176,9 +179,7 @@ class RefreshTracker:
         i = bisect.bisect_right(times, t)  # times[i] > t exists: t < last visit
         previous = times[i - 1] if i > 0 else self.t0
         sample = t - previous
-        next_robot, next_owned = visitor[i]
-        old_next = refresh[i]
-        new_next = times[i] - t
+        (next_robot, next_owned), old_next, new_next = visitor[i], refresh[i], times[i] - t
         refresh[i] = new_next
         times.insert(i, t)
         refresh.insert(i, sample)
