@@ -206,9 +206,12 @@ def judge_timing(reports: Mapping[str, Mapping[str, Any] | None], *, time_scale:
     found = [(name, breach) for name, report in processes.items() for breach in breaches(report)]
     if not found:
         bounds = next(iter(processes.values()))
-        return {"timing": section, "faithful": True, "fitting_time_scale": time_scale, "faithful_reason": (
-            f"every process within p99 {bounds.get('allowed_p99_s', Bounds().p99_s):g} sim s and max "
-            f"{bounds.get('allowed_max_s', Bounds().max_s):g} sim s of timer lateness and delivery lag")}
+        p99, top = bounds.get("allowed_p99_s", Bounds().p99_s), bounds.get("allowed_max_s", Bounds().max_s)
+        reason = f"every process within p99 {p99:g} sim s and max {top:g} sim s of timer lateness and delivery lag"
+        if any("late_data" in r or "late_moves" in r for r in processes.values()):
+            reason = (f"every process within p99 {p99:g} sim s and max {top:g} sim s of timer lateness and p99 "
+                      f"{bounds.get('allowed_lag_p99_s', p99):g} sim s of delivery lag; no late data, no late move")
+        return {"timing": section, "faithful": True, "fitting_time_scale": time_scale, "faithful_reason": reason}
     name, worst = max(found, key=lambda item: item[1].ratio)
     out_of_bounds = len({n for n, _ in found})
     reason = f"{name}: {worst.describe()} ({out_of_bounds} of {len(processes)} processes out of bounds)"

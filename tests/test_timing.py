@@ -317,6 +317,7 @@ def test_the_summary_adds_the_cores_event_time_counts_to_their_reports() -> None
     robots["r1"]["counters"] = {"late_moves": 0}
     summary = build_summary(authority, robots, {"driver": "zenoh", "time_scale": 100.0})
     assert summary["faithful"] is True, summary["faithful_reason"]
+    assert summary["faithful_reason"].endswith("no late data, no late move")
     run = summary["timing"]["run"]
     assert (run["windows_by_watermark"], run["windows_by_lateness"], run["late_data"], run["late_moves"]) == (
         28, 1, 0, 0)
