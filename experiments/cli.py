@@ -40,7 +40,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     exp.add_argument("--strategies", type=_strategies, default=list(DEFAULT_STRATEGIES),
                      help=f"comma-separated (default {','.join(DEFAULT_STRATEGIES)})")
     exp.add_argument("--duration", type=float, help="sim seconds per run (default: the scenario's, 1800)")
-    exp.add_argument("--time-scale", type=float, help="sim seconds per wall second of real-process runs")
+    from trustpatrol.deploy.autoscale import time_scale_arg
+
+    exp.add_argument("--time-scale", type=time_scale_arg,
+                     help="sim seconds per wall second of real-process runs, or 'auto' (probe runs pick the "
+                          "highest this machine keeps, deploy/autoscale.py)")
     exp.add_argument("--seed", type=int, default=1, help="experiment seed; trial k uses seed + k - 1")
     exp.add_argument("--out", default="runs/experiment", help="experiment folder (default runs/experiment)")
     exp.add_argument("--jobs", type=int, default=1, help="runs at the same time (default 1)")
@@ -53,6 +57,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     exp.add_argument("--grid", action="append", default=[], metavar="FIELD=V1,V2,...",
                      help="sweep a scenario field (TOML path and values, e.g. trust.eps=0.05,0.1,0.2); repeat "
                           "it for more fields: every cell of their product runs every strategy and trial")
+    exp.add_argument("--retry-unfaithful", type=int, nargs="?", const=2, default=0, metavar="N",
+                     help="re-run a real-process run that was not faithful to its time scale, up to N times "
+                          "(default N 2); results.csv's reruns column counts them")
     exp.add_argument("--no-twins", action="store_true",
                      help="do not repeat real-process runs in-process (the timing-noise estimate)")
     exp.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
@@ -75,13 +82,24 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         raise CliError(f"--out {out}: folder exists and is not empty (--force to write into it)")
     if args.trials < 1 or args.jobs < 1:
         raise CliError("--trials and --jobs must be at least 1")
+    if args.retry_unfaithful < 0:
+        raise CliError(f"--retry-unfaithful: expected a count >= 0, got {args.retry_unfaithful}")
     base = load_scenario(args.config or default_scenario_path())
     updates: dict[str, object] = {}
     if args.duration is not None:
         updates["duration_s"] = args.duration
-    if args.time_scale is not None:
+    if args.time_scale is not None and args.time_scale != "auto":
         updates["time_scale"] = args.time_scale
     if updates:
+        base = override(base, updates, source="command line")
+    if args.time_scale == "auto" and args.driver == "zenoh":
+        from trustpatrol.deploy.autoscale import calibrate
+
+        calibration = calibrate(base)  # with --jobs > 1 the runs share the machine: each gets a share of it
+        scale = calibration.time_scale / args.jobs
+        print(f"experiment: --time-scale auto: {calibration.describe()}; {scale:g}x for {args.jobs} at a time",
+              file=sys.stderr)
+        updates["time_scale"] = scale
         base = override(base, updates, source="command line")
     pairs = [parse_grid_arg(text) for text in args.grid]
     fields = [field for field, _ in pairs]
@@ -98,6 +116,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     result = run_experiment(
         base, out, strategies=args.strategies, trials=args.trials, seed=args.seed, noise_modes=modes,
         driver=args.driver, jobs=args.jobs, twins=not args.no_twins, figures=not args.no_figures, grid=grid,
+        retry_unfaithful=args.retry_unfaithful,
     )
     print(result["summary_md"])
     print(f"results in {out}/ (results.csv, summary.md, figures/); {result['wall_s']:.0f} wall s")

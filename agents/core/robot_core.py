@@ -42,7 +42,7 @@ from trustpatrol.agents.core.performance import PerformanceModel, robot_index
 from trustpatrol.agents.core.poses import PoseSampler
 from trustpatrol.agents.core.tasks import RouteChange, TaskSchedule, task_changes
 from trustpatrol.agents.core.timeline import ARRIVAL, CHANGE, HEARTBEAT, MONITOR, next_event
-from trustpatrol.agents.core.watermark import WatermarkBeat, promise
+from trustpatrol.agents.core.watermark import WatermarkBeat
 from trustpatrol.common.model.strategy import POLICIES, poor_performers, policy_for
 from trustpatrol.common.model.world import World
 from trustpatrol.common.wire.contract import Action, Send, Stamper
@@ -314,9 +314,7 @@ class RobotCore:
             self.monitor.record_visit(self.robot_id, node, t)
         self.performance.after_visit(t)
         self.patrol.start_leg(t, self.performance.leg_speed(t))
-        report = self.stamper.make(VisitReport, t=t, node=node, index=len(self.patrol.visit_log) - 1,
-                                   watermark=promise(self.patrol.leg, t))  # the arrival of the leg just started
-        self.beat.sent(t, report.watermark)
+        report = self.beat.report(t, node, len(self.patrol.visit_log) - 1, self.patrol.leg)
         return self.reliable.track(Send("visit", report), t, receiver=AUTHORITY)
 
     # ------------------------------------------------------------------ route changes
