@@ -231,6 +231,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise CliError("--dashboard watches real processes (zenoh driver); replay an in-process run with "
                        "'trustpatrol dashboard RUN_DIR'")
     secure = args.secure if args.secure is True or args.secure is False else Path(args.secure)
+    from trustpatrol.common.model.faults import parse_faults
+    from trustpatrol.common.model.world import robot_ids
+
+    parse_faults(args.fault, robot_ids(scenario.robots.count), scenario.duration_s, driver=args.driver)  # early
     if args.time_scale == "auto" and args.driver == "zenoh":
         from trustpatrol.common.model.config import override
         from trustpatrol.deploy.autoscale import calibrate
