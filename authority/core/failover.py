@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import TYPE_CHECKING
@@ -76,6 +76,7 @@ def plan_failover(
     speeds: Mapping[str, float],
     *,
     exact_limit: int = EXACT_LIMIT,
+    route_length: Callable[[list[int]], float] | None = None,
 ) -> FailoverPlan:
     """Assign every node of ``robot`` to one of ``helpers`` minimising the helpers' max expected refresh.
 
@@ -86,6 +87,8 @@ def plan_failover(
         helpers: the robots that may receive nodes (``failover_helpers``).
         speeds: each helper's speed (m/s), finite and > 0.
         exact_limit: the largest orphaned-node count searched exactly.
+        route_length: the closed route length over a node list (default ``plan_route``'s); a caller that
+            plans many fail-overs on one map passes a remembering one.
     """
     orphaned = tuple(sorted(n for n, r in owners.items() if r == robot))
     helpers = sorted(dict.fromkeys(h for h in helpers if h != robot), key=robot_sort_key)
@@ -97,7 +100,8 @@ def plan_failover(
     @lru_cache(maxsize=None)
     def cost(h: str, mask: int) -> float:
         nodes = [*own[h], *(orphaned[i] for i in range(len(orphaned)) if mask >> i & 1)]
-        return plan_route(graph, nodes).length / speeds[h]
+        length = route_length(nodes) if route_length is not None else plan_route(graph, nodes).length
+        return length / speeds[h]
 
     if not orphaned or not helpers:
         expected = {h: cost(h, 0) for h in helpers}

@@ -66,6 +66,9 @@ class MapConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only
     d: Pos | None = None  # museum: horizontal/vertical edge length in a room (m); None = generator default
     h: Pos | None = None  # museum: diagonal edge length in a room (m); None = generator default
     l: Pos | None = None  # museum: corridor edge between adjacent rooms (m); None = generator default  # noqa: E741
+    # the initial assignment, robot -> nodes, instead of the room / chain partition (every node once; P stays
+    # that of the default partition). Empty: the default. The clairvoyant baseline's search fills it in.
+    blocks: dict[str, list[int]] = msgspec.field(default_factory=dict)
 
 
 class RobotsConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
@@ -221,6 +224,14 @@ def _check(s: Scenario, source: str) -> None:
             f"got {r.poor_speed_min} <= {r.poor_speed_mean} <= {r.poor_speed_max}",
         )
     mp = s.map
+    placed: set[int] = set()
+    for rid, nodes in mp.blocks.items():
+        if not (rid[:1] == "r" and rid[1:].isdigit() and 1 <= int(rid[1:]) <= r.count):
+            fail(f"$.map.blocks.{rid}", f"{rid!r} is not a robot of this scenario (r1..r{r.count})")
+        twice = sorted(placed.intersection(nodes) | {v for v in nodes if nodes.count(v) > 1})
+        if twice:
+            fail(f"$.map.blocks.{rid}", f"nodes {twice} are given to more than one robot")
+        placed.update(nodes)
     if mp.kind == "file" and not mp.file:
         fail("$.map.file", "required when map.kind = 'file'")
     if mp.kind != "file" and mp.file:

@@ -67,4 +67,24 @@ def build_world(scenario: Scenario) -> World:
             raise ValueError(f"{graph.source}: {len(graph.nodes)} nodes cannot be shared by "
                              f"{len(robots)} robots (robots.count)")
         partition = chain_partition(graph, robots, {r: scenario.robots.speed for r in robots})
-    return World.of(graph, partition, scenario)
+    world = World.of(graph, partition, scenario)
+    return world if not cfg.blocks else _given_blocks(world, cfg.blocks)
+
+
+def _given_blocks(world: World, blocks: dict[str, list[int]]) -> World:
+    """``world`` started from the scenario's ``map.blocks`` instead (P stays the default partition's).
+
+    Raises:
+        ValueError: the blocks leave a node out, name one the graph lacks, or leave a robot out.
+    """
+    graph = world.graph
+    missing = sorted(set(graph.nodes) - {v for nodes in blocks.values() for v in nodes})
+    unknown = sorted({v for nodes in blocks.values() for v in nodes} - set(graph.nodes))
+    robots = sorted(set(world.robots) - set(blocks))
+    for problem, items in (("nodes not in any block", missing), ("nodes not in the graph", unknown),
+                           ("robots without a block", robots)):
+        if items:
+            raise ValueError(f"{graph.source}: map.blocks: {problem}: {items}")
+    partition = Partition(world.partition.strategy, {r: tuple(sorted(v)) for r, v in blocks.items()})
+    owners = owners_of_blocks(partition.blocks)
+    return World(graph, partition, world.period, {r: neighbours(graph, owners, r) for r in partition.robots()})

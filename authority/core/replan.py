@@ -1,0 +1,118 @@
+"""Candidate re-partitions around slow robots, scored by their expected max refresh (pure; beyond the paper).
+
+Used by the ``adaptive`` strategy's re-planner (``adaptive_step.py``) and by the ``clairvoyant`` baseline's
+search (``deploy/clairvoyant.py``). Given the owner table, the team, the slow robots with their believed
+speeds and each slow robot's *anchor* (the node it stands at or drives to), the candidates are:
+
+* ``current``: nothing moves;
+* ``relieve`` (room-preserving): every slow robot keeps a share of its own nodes, the ``k`` nodes nearest
+  its anchor (anchor first, ``k`` = 0 .. all; a share of one node may also be any other of its nodes,
+  where the helpers' detours are shortest), and its other nodes go to the fast robots by the fail-over's
+  exact min-max search (``failover.plan_failover``: neighbours first, each helper's own loop kept); the
+  other robots' nodes do not move. With several slow robots each keeps the same share size, in turn;
+* ``chain``: the chain partition of the whole map over every robot at its believed speed.
+
+A single cyclic tour over the fast robots is not a candidate: the authority's owner table and the trust
+statistics need owners (``authority_core.py`` refuses a cyclic partition), and on maps where rooms are
+joined by corridors longer than a room's diagonal (the museum's l > h) the partition wins anyway.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
+
+from trustpatrol.authority.core.failover import failover_helpers, plan_failover
+from trustpatrol.common.model.partition import robot_sort_key
+from trustpatrol.common.model.plans import Plan, RouteCache, blocks_of, chain_plan, make_plan
+
+if TYPE_CHECKING:
+    from trustpatrol.common.model.graph import PatrolGraph
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["KEEP", "best_plan", "candidate_plans", "relieve_plan"]
+
+#: Placeholder owner of the nodes a slow robot keeps while the fail-over search hands out the others.
+KEEP = "\x00keep"
+
+
+def _share(graph: PatrolGraph, nodes: Sequence[int], anchor: int | None, k: int) -> list[int]:
+    """The ``k`` nodes of ``nodes`` nearest ``anchor`` (anchor first; ties by node id)."""
+    if anchor is None or anchor not in nodes:
+        anchor = min(nodes)
+    return sorted(nodes, key=lambda v: (graph.distance(anchor, v), v))[:k]
+
+
+def relieve_plan(
+    graph: PatrolGraph,
+    owners: Mapping[int, str],
+    robots: Sequence[str],
+    speeds: Mapping[str, float],
+    anchors: Mapping[str, int | None],
+    share: int,
+    turn_rate: float,
+    routes: RouteCache | None = None,
+) -> Plan:
+    """Every slow robot (a key of ``anchors``) keeps ``share`` nodes; its others go to the fast robots.
+
+    Args:
+        graph: the patrol graph.
+        owners: the owner table now.
+        robots: the team (robots found dead left out).
+        speeds: every robot's believed speed (m/s).
+        anchors: slow robot -> the node it is at or heading to (None: unknown).
+        share: how many of its nodes each slow robot keeps.
+        turn_rate: the robots' turn rate (rad/s).
+        routes: remembered routes of the map (a fresh cache if None).
+    """
+    routes = routes if routes is not None else RouteCache(graph)
+    fast = [r for r in sorted(robots, key=robot_sort_key) if r not in anchors]
+    working = {v: r for v, r in owners.items() if r in robots}
+    for slow in sorted(anchors, key=robot_sort_key):
+        mine = sorted(v for v, r in working.items() if r == slow)
+        if not mine or not fast:
+            continue
+        kept = set(_share(graph, mine, anchors[slow], share))
+        trial = {v: (KEEP if v in kept else r) for v, r in working.items()}
+        helpers = failover_helpers(graph, trial, slow, fast, fast)
+        plan = plan_failover(graph, trial, slow, helpers, {h: speeds[h] for h in helpers}, route_length=routes.length)
+        working.update(dict(plan.moves))
+    return make_plan(graph, "relieve", blocks_of(working, robots), speeds, turn_rate, note=f"share {share}",
+                     routes=routes)
+
+
+def candidate_plans(
+    graph: PatrolGraph,
+    owners: Mapping[int, str],
+    robots: Sequence[str],
+    speeds: Mapping[str, float],
+    anchors: Mapping[str, int | None],
+    turn_rate: float,
+    routes: RouteCache | None = None,
+) -> list[Plan]:
+    """Every candidate of the module docstring, ``current`` first (ties in :func:`best_plan` keep it).
+
+    ``routes``: remembered routes of the map, best kept by the caller for the whole run.
+    """
+    routes = routes if routes is not None else RouteCache(graph)
+    robots = sorted(robots, key=robot_sort_key)
+    plans = [make_plan(graph, "current", blocks_of(owners, robots), speeds, turn_rate, routes=routes)]
+    if not anchors:
+        return plans
+    largest = max(sum(1 for r in owners.values() if r == slow) for slow in anchors)
+    for share in range(largest):  # keeping all its nodes is ``current`` for that robot
+        plans.append(relieve_plan(graph, owners, robots, speeds, anchors, share, turn_rate, routes))
+    for slow in sorted(anchors, key=robot_sort_key):  # a share of one node: any of its nodes, not only the anchor
+        for node in sorted(v for v, r in owners.items() if r == slow and v != anchors[slow]):
+            plan = relieve_plan(graph, owners, robots, speeds, {**anchors, slow: node}, 1, turn_rate, routes)
+            plans.append(Plan(plan.family, plan.blocks, plan.expected_s, f"share 1 at node {node}"))
+    if len(robots) <= len(graph.nodes):
+        plans.append(chain_plan(graph, robots, speeds, turn_rate, routes))
+    return plans
+
+
+def best_plan(plans: Sequence[Plan]) -> Plan:
+    """The plan of the smallest expected max refresh (the first of equal ones)."""
+    return min(plans, key=lambda p: p.score)
