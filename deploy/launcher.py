@@ -285,6 +285,9 @@ def execute_run(scenario: Scenario, out: Path, *, driver: Driver = "zenoh", rout
         LaunchError: a multi-process run could not start or did not end well.
         ValueError: ``driver`` is not one of :data:`DRIVERS`.
     """
+    from trustpatrol.deploy.clairvoyant import with_searched_plan
+
+    scenario = with_searched_plan(scenario)  # the clairvoyant bound starts from its searched plan, in both drivers
     if driver == "inprocess":
         from trustpatrol.deploy.inprocess import InProcessRun
 

@@ -11,7 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-Judge = Literal["beta", "threshold"]
+Judge = Literal["beta", "threshold", "legs"]
+Planner = Literal["paper", "repartition"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -26,9 +27,17 @@ class StrategyPolicy:
         local_monitor: every robot runs a local monitor (Fig. 3): it hears its neighbours' visits, reports
             trust observations to the authority (which applies them) and assists untrusted neighbours.
         judge: who decides trusted / untrusted on the central monitor's statistics: the beta model with
-            its confidence test, or the running-max threshold of the paper's reference [10].
+            its confidence test, or the running-max threshold of the paper's reference [10]; ``legs``: the
+            beta model fed by a sequential test on each robot's leg times against its own kinematic bound
+            (``authority/core/leg_evidence.py``, beyond the paper).
         failover: a robot found dead has its nodes re-partitioned among the live robots.
         poor_active: the scenario's poor performers perform poorly (False: every robot is nominal).
+        planner: what the central monitor does when it acts: ``paper`` moves one node to a neighbour
+            (Fig. 2 line 14); ``repartition`` re-plans the whole assignment over the trusted robots and the
+            slow ones' shares (``authority/core/adaptive_step.py``, beyond the paper).
+        searched_plan: the run starts from the best static assignment a search finds by simulating
+            candidate plans with the poor performers known at t = 0 (``deploy/clairvoyant.py``): a bound,
+            not a strategy to deploy.
     """
 
     name: str
@@ -39,6 +48,8 @@ class StrategyPolicy:
     judge: Judge
     failover: bool
     poor_active: bool
+    planner: Planner = "paper"
+    searched_plan: bool = False
 
     @property
     def applies_observations(self) -> bool:
@@ -67,6 +78,12 @@ POLICIES: dict[str, StrategyPolicy] = {p.name: p for p in (
     StrategyPolicy("threshold", "the baseline of the paper's ref. [10]: untrusted above mean + 1 sd, acts as central",
                    central_observes=True, central_acts=True, local_monitor=False, judge="threshold",
                    failover=True, poor_active=True),
+    StrategyPolicy("adaptive", "beyond the paper: leg-time evidence per robot, whole re-partition around the untrusted",
+                   central_observes=True, central_acts=True, local_monitor=False, judge="legs",
+                   failover=True, poor_active=True, planner="repartition"),
+    StrategyPolicy("clairvoyant", "a bound, not for deployment: the best static plan for the poor robots known at t=0",
+                   central_observes=True, central_acts=False, local_monitor=False, judge="beta",
+                   failover=False, poor_active=True, searched_plan=True),
 )}
 
 #: Every strategy name, in the paper's order then the baselines.

@@ -1,0 +1,102 @@
+"""The ``clairvoyant`` baseline's search: the best static assignment for poor robots known at t = 0.
+
+Beyond the paper; a bound to compare strategies with (G* = (naive - s) / (naive - clairvoyant)), not a
+strategy to deploy. Told who is poor (``robots.poor``) and the poor speed distribution (``robots.poor_*``),
+it builds the candidate plans of ``authority/core/replan.py`` (the assignment as partitioned, every
+room-preserving share of the poor robots' nodes from 0 nodes up, a share of one node at each of their
+nodes, the chain partition with speeds) for several believed poor speeds (the distribution's clip
+minimum, its mean minus one sd, its mean: the slow tail decides M_k^r, but which tail is for the
+simulation to say), and scores each distinct candidate by *simulating* it: the in-process driver runs
+the scenario from that assignment (``map.blocks``) for the seeds :data:`SEARCH_SEEDS` (fixed, not the
+run's: the bound is one plan per scenario, as a static deployment would be), and the candidate with the
+lowest mean ``running_max_mean_s`` wins (ties: the first).
+
+The search runs in the run layer before the run (``launcher.execute_run``), so both drivers start from
+the plan it found; results are cached per scenario for the life of the process, and the key leaves the
+seed out, so a sweep's trials pay once.
+"""
+
+from __future__ import annotations
+
+import logging
+from functools import lru_cache
+from typing import TYPE_CHECKING
+
+import msgspec
+import msgspec.structs
+
+from trustpatrol.authority.core.replan import candidate_plans
+from trustpatrol.common.model.plans import RouteCache
+from trustpatrol.common.model.route import plan_route
+from trustpatrol.common.model.world import build_world
+
+if TYPE_CHECKING:
+    from trustpatrol.common.model.config import Scenario
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["SEARCH_SEEDS", "searched_blocks", "with_searched_plan"]
+
+#: The seeds each candidate is simulated over (a sweep's first trials use the same).
+SEARCH_SEEDS = (1, 2, 3)
+
+
+def _with_blocks(scenario: Scenario, blocks: dict[str, list[int]], **fields: object) -> Scenario:
+    """``scenario`` with ``map.blocks`` set to ``blocks`` (and other top-level fields replaced)."""
+    return msgspec.structs.replace(scenario, map=msgspec.structs.replace(scenario.map, blocks=blocks), **fields)
+
+
+def _candidates(scenario: Scenario) -> list[dict[str, list[int]]]:
+    """Every distinct candidate assignment (see the module docstring), the partition as built first."""
+    world = build_world(scenario)
+    rc = scenario.robots
+    owners = {v: r for r, nodes in world.partition.blocks.items() for v in nodes}
+    anchors = {r: plan_route(world.graph, world.partition.blocks[r]).order[0] for r in rc.poor}
+    believed = sorted({rc.poor_speed_min, max(rc.poor_speed_min, rc.poor_speed_mean - rc.poor_speed_std),
+                       rc.poor_speed_mean})
+    seen: list[dict[str, list[int]]] = []
+    routes = RouteCache(world.graph)
+    for poor_speed in believed:
+        speeds = {r: (poor_speed if r in rc.poor else rc.speed) for r in world.robots}
+        for plan in candidate_plans(world.graph, owners, world.robots, speeds, anchors, rc.turn_rate, routes):
+            blocks = {r: list(nodes) for r, nodes in plan.blocks.items()}
+            if blocks not in seen:
+                seen.append(blocks)
+    return seen
+
+
+def _score(scenario: Scenario, blocks: dict[str, list[int]]) -> float:
+    """Mean ``running_max_mean_s`` of ``blocks`` over the search seeds (in-process runs)."""
+    from trustpatrol.deploy.inprocess import InProcessRun
+
+    values = []
+    for seed in SEARCH_SEEDS:
+        run = InProcessRun(_with_blocks(scenario, blocks, seed=seed)).run()
+        team = [row.running_max_s for row in run.authority.records.team]
+        values.append(sum(team) / len(team) if team else float("inf"))
+    return sum(values) / len(values)
+
+
+@lru_cache(maxsize=32)
+def _search(encoded: bytes) -> str:
+    from trustpatrol.common.model.config import Scenario
+
+    scenario = msgspec.json.decode(encoded, type=Scenario)
+    scored = [(_score(scenario, blocks), i, blocks) for i, blocks in enumerate(_candidates(scenario))]
+    best = min(scored, key=lambda s: (s[0], s[1]))
+    logger.info("clairvoyant: %d candidates, best %.1f s (partition as built: %.1f s)", len(scored), best[0],
+                scored[0][0])
+    return msgspec.json.encode(best[2]).decode()
+
+
+def searched_blocks(scenario: Scenario) -> dict[str, list[int]]:
+    """The best static assignment for ``scenario``'s poor robots (see the module docstring)."""
+    key = msgspec.json.encode(_with_blocks(scenario, {}, seed=0))  # one search for every seed
+    return msgspec.json.decode(_search(key).encode(), type=dict[str, list[int]])
+
+
+def with_searched_plan(scenario: Scenario) -> Scenario:
+    """``scenario`` started from :func:`searched_blocks` when its policy asks for it and it has no blocks yet."""
+    if not scenario.policy.searched_plan or scenario.map.blocks or not scenario.robots.poor:
+        return scenario
+    return _with_blocks(scenario, searched_blocks(scenario))
