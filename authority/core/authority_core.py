@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING, Any
 from trustpatrol.authority.core.announcer import RunAnnouncer
 from trustpatrol.authority.core.asks import TrustReporter, assist_grant, trust_answer
 from trustpatrol.authority.core.central_monitor import ReassignPlan
+from trustpatrol.authority.core.adaptive_step import AdaptiveMonitor
 from trustpatrol.authority.core.central_step import Decision, PeriodTicks, central_step, judge_trusted
 from trustpatrol.authority.core.events import AuthorityError, RobotBack, RobotLost
 from trustpatrol.authority.core.failover import FailoverPlan
@@ -149,6 +150,9 @@ class AuthorityCore:
             stamper=self.stamper, dedup=self.dedup, counters=self.counters, rejected=self.rejected,
             future_tolerance_s=future_tolerance_s)
         self.reporters = self.intake.reporters
+        self.adaptive = AdaptiveMonitor(self.world, scenario, self.ledger, self.tasks, self.tracker, self.records,
+                                        self.counters) if self.policy.judge == "legs" else None
+        self.intake.legs = self.adaptive.legs if self.adaptive is not None else None
         self.reporter = TrustReporter(self.robots, self.records, self.stamper)  # the dashboard's trust_report
         self.failed: dict[str, float] = self.failures.failed
         self.failovers: list[FailoverPlan] = self.failures.failovers
@@ -267,7 +271,9 @@ class AuthorityCore:
     def _period(self, now: float, tick: int) -> list[Action]:
         actions: list[Action] = []
         at = max(now, self.intake.latest)
-        if self.policy.central_observes and tick >= self.scenario.monitor.startup_grace_periods:
+        if self.adaptive is not None and tick >= self.scenario.monitor.startup_grace_periods:
+            actions.extend(self.adaptive.period(at, now, self.active_robots()))
+        elif self.policy.central_observes and tick >= self.scenario.monitor.startup_grace_periods:
             step = central_step(
                 self.tracker, self.ledger, self.tasks.table, self.policy, at, world=self.world,
                 monitor=self.scenario.monitor, speed=self.speed, live=self.active_robots(),

@@ -33,6 +33,7 @@ from trustpatrol.common.wire.messages import Ack, AssistingNeighbour, TrustObser
 from trustpatrol.common.wire.reliable import Deduplicator
 
 if TYPE_CHECKING:
+    from trustpatrol.authority.core.leg_evidence import LegEvidence
     from trustpatrol.common.model.refresh import RefreshTracker
     from trustpatrol.common.model.strategy import StrategyPolicy
 
@@ -78,6 +79,8 @@ class TrustIntake:
         self._rejected = rejected
         self.future_tolerance_s = future_tolerance_s
         self.reporters = ReporterCredibility()  # used iff local.reporter_weighting
+        #: the ``adaptive`` strategy's leg test (``leg_evidence.LegEvidence``), told of every accepted visit
+        self.legs: LegEvidence | None = None
         #: the latest accepted visit time (statistics are evaluated at ``max(now, latest)``)
         self.latest = 0.0
 
@@ -112,6 +115,8 @@ class TrustIntake:
         self._tracker.record_visit(msg.node, msg.sender, msg.t)
         self._records.add_visit(msg.t, msg.sender, msg.node)
         self.latest = max(self.latest, msg.t)
+        if self.legs is not None:
+            self.legs.on_visit(msg.sender, msg.node, msg.t)
 
     def _on_observation(self, msg: TrustObservation, now: float) -> None:
         self._counters["observations_received"] += 1  # once per (sender, seq): duplicates never get here

@@ -37,6 +37,7 @@ from trustpatrol.common.wire.reliable import Deduplicator, ReliableSender
 
 if TYPE_CHECKING:
     from trustpatrol.authority.core.failover import FailoverPlan
+    from trustpatrol.common.model.plans import Plan
     from trustpatrol.common.model.refresh import RefreshTracker
     from trustpatrol.common.model.trust_ledger import TrustLedger
 
@@ -127,6 +128,32 @@ class TaskBoard:
             self._released[helper] = now
         logger.info("%s trusted again, original nodes returned (from %s)", robot, holders)
         return sends
+
+    def apply_plan(self, plan: Plan, now: float) -> list[Action]:
+        """A whole new assignment (the ``adaptive`` re-planner): one ReassignTask per node that changes owner.
+
+        Each goes to the node's old and new owner. A robot holding another's original node becomes its
+        assistor; a robot back to holding none of them is released.
+        """
+        actions: list[Action] = []
+        for node, robot in sorted(plan.owners().items()):
+            giver = self.table.owner(node)
+            if giver == robot:
+                continue
+            msg = self._stamper.make(ReassignTask, t=now, node=node, from_robot=giver or robot, to_robot=robot,
+                                     reason="replan")
+            actions.extend(self._sender.track(Send("task", msg, to=r), now) for r in dict.fromkeys((giver, robot)) if r)
+            self.move(node, robot, now, "replan")
+        original = {v: r for r, nodes in self.table.original.items() for v in nodes}
+        for helper in sorted(self._team, key=robot_sort_key):
+            for assisted in sorted(self._ledger.assisting(helper), key=robot_sort_key):
+                if not any(self.table.owner(v) == helper for v in self.table.original[assisted]):
+                    self._ledger.remove_assistor(helper, assisted)
+                    self._released[helper] = now
+        for node, robot in self.table.view().items():
+            if original[node] != robot:
+                self._ledger.add_assistor(robot, original[node])
+        return actions
 
     def hand_over(self, plan: FailoverPlan, now: float) -> list[Action]:
         """The fail-over: each node of the dead robot to its helper, which becomes an assistor of it."""

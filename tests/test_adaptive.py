@@ -1,0 +1,149 @@
+"""The ``adaptive`` strategy's parts: leg bounds, the leg CUSUM, candidate plans, and one in-process run."""
+
+from __future__ import annotations
+
+import math
+
+import networkx as nx
+import pytest
+from scipy.special import betainc
+
+from trustpatrol.authority.core.leg_evidence import LegEvidence, alarm_level, alarm_weight
+from trustpatrol.authority.core.replan import best_plan, candidate_plans
+from trustpatrol.common.model.config import ConfigError, Scenario
+from trustpatrol.common.model.graph import PatrolGraph
+from trustpatrol.common.model.plans import RouteCache, expected_cycle, leg_bound
+from trustpatrol.common.model.strategy import policy_for
+from trustpatrol.common.model.trust import TrustParams
+from trustpatrol.common.model.world import build_world
+
+
+def _line(n: int, step: float = 2.5) -> PatrolGraph:
+    """Nodes 0..n-1 on a line, ``step`` m apart."""
+    g = nx.Graph()
+    for i in range(n):
+        g.add_node(i, x=i * step, y=0.0)
+    for i in range(n - 1):
+        g.add_edge(i, i + 1, length=step)
+    return PatrolGraph(g)
+
+
+def test_leg_bound_is_drive_plus_a_half_turn_per_segment() -> None:
+    g = _line(3)
+    assert leg_bound(g, 0, 1, 0.25, 1.5) == pytest.approx(10.0 + math.pi / 1.5)
+    assert leg_bound(g, 0, 2, 0.25, 1.5) == pytest.approx(20.0 + 2 * math.pi / 1.5)  # two segments
+    assert leg_bound(g, 1, 1, 0.25, 1.5) == pytest.approx(2 * math.pi / 1.5)  # the dwell
+    # a route over 0, 1, 2 is 0-1-2-1(-0): four one-segment legs... planned as the closed tour 0 1 2 (back 2 segments)
+    assert expected_cycle(g, [0, 1, 2], 0.25, 1.5) == pytest.approx(40.0 + 4 * math.pi / 1.5)
+    assert expected_cycle(g, [], 0.25, 1.5) == 0.0
+
+
+def test_alarm_weight_is_the_fewest_negatives_that_untrust_after_one_positive() -> None:
+    params = TrustParams(eps=0.1, theta_tau=0.5, theta_gamma=0.9)
+
+    def untrusted(a: float, b: float) -> bool:
+        tau = a / (a + b)
+        gamma = betainc(a, b, min(1.0, tau + 0.1)) - betainc(a, b, max(0.0, tau - 0.1))
+        return tau < 0.5 and gamma > 0.9
+
+    n = alarm_weight(params)
+    assert untrusted(2.0, 1.0 + n) and not untrusted(2.0, n)
+    assert n == 16.0
+
+
+def test_alarm_level_covers_one_known_slowdown() -> None:
+    assert alarm_level(60.0, 16.0, 120.0, 0.3, 0.0) == pytest.approx(7.5)  # no noise: the margin P/8
+    # 0.7 x 120 s of lost driving + the leg started at its end, 16 s x (1/0.3 - 1), + P/8
+    assert alarm_level(60.0, 16.0, 120.0, 0.3, 4.0) == pytest.approx(84.0 + 16.0 * (1 / 0.3 - 1) + 7.5)
+
+
+def _evidence(alarm_s: float = 10.0) -> LegEvidence:
+    return LegEvidence(_line(4), {"r1": 0}, speed=0.25, turn_rate=1.5, period=60.0, alarm_s=alarm_s,
+                       alarm_weight=16.0, window=3)
+
+
+def test_on_time_legs_are_positive_and_never_alarm() -> None:
+    ev = _evidence()
+    bound = 10.0 + math.pi / 1.5
+    t = 0.0
+    for node in (1, 2, 3, 2, 1, 0):
+        t += bound  # exactly at the bound: no excess
+        ev.on_visit("r1", node, t)
+    positive, negative = ev.take("r1")
+    assert negative == 0.0
+    assert positive == pytest.approx(6 * bound / 60.0)
+    assert ev.take("r1") == (0.0, 0.0)  # taken once
+    assert ev.tail_speed("r1") >= 0.25 - 1e-9  # capped at nominal
+
+
+def test_slow_legs_alarm_once_the_excess_passes_the_level() -> None:
+    ev = _evidence(alarm_s=10.0)
+    bound = 10.0 + math.pi / 1.5
+    ev.on_visit("r1", 1, bound + 6.0)  # 6 s late: below the level
+    assert ev.take("r1") == (0.0, 0.0)
+    ev.on_visit("r1", 2, 2 * bound + 12.0)  # 6 s more: 12 > 10
+    assert ev.take("r1") == (0.0, 16.0)
+    assert ev.robots["r1"].cusum == 0.0
+
+
+def test_a_stalled_leg_alarms_before_it_ends_and_is_not_charged_twice() -> None:
+    ev = _evidence(alarm_s=10.0)
+    longest = 20.0 + 2 * math.pi / 1.5  # from node 0 the farthest owned node is 2
+    ev.check_open("r1", longest + 5.0, [1, 2])
+    assert ev.take("r1") == (0.0, 0.0)
+    ev.check_open("r1", longest + 11.0, [1, 2])
+    assert ev.take("r1") == (0.0, 16.0)
+    # the leg ends at node 2 at that time: its 11 s of excess were charged already
+    ev.on_visit("r1", 2, longest + 11.0)
+    assert ev.take("r1") == (0.0, 0.0)
+    assert ev.robots["r1"].cusum == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_dwell_is_no_evidence_and_unknown_tail_counts_as_a_stall() -> None:
+    ev = _evidence()
+    for k in range(1, 20):
+        ev.on_visit("r1", 0, k * 100.0)  # one-node route: very "slow" turns, but no driving
+    assert ev.take("r1") == (0.0, 0.0)
+    assert ev.tail_speed("r1") < 0.25 * 0.01  # no driving leg seen: a stall
+
+
+def test_replan_relieves_a_slow_robot_to_one_node() -> None:
+    world = build_world(Scenario.museum())
+    owners = {v: r for r, block in world.partition.blocks.items() for v in block}
+    speeds = dict.fromkeys(world.robots, 0.25) | {"r3": 0.03}
+    plans = candidate_plans(world.graph, owners, world.robots, speeds, {"r3": world.partition.blocks["r3"][0]},
+                            1.5, RouteCache(world.graph))
+    current, best = plans[0], best_plan(plans)
+    assert current.family == "current"
+    # r3's room loop (2d + 2h = 12.07 m) at 0.03 m/s is over 400 s; relieved, the worst is a good robot
+    assert current.expected_s["r3"] > 400.0
+    assert len(best.blocks["r3"]) == 1
+    assert best.score < 120.0
+    assert sorted(v for nodes in best.blocks.values() for v in nodes) == sorted(world.graph.nodes)
+
+
+def test_policy_rows() -> None:
+    adaptive, clairvoyant = policy_for("adaptive"), policy_for("clairvoyant")
+    assert (adaptive.judge, adaptive.planner, adaptive.central_acts) == ("legs", "repartition", True)
+    assert clairvoyant.searched_plan and not clairvoyant.central_acts and clairvoyant.poor_active
+
+
+def test_map_blocks_are_validated() -> None:
+    with pytest.raises(ConfigError, match=r"map\.blocks\.r2.*more than one robot"):
+        Scenario.museum(map__blocks={"r1": [0, 1], "r2": [1]})
+    with pytest.raises(ConfigError, match=r"map\.blocks\.r9"):
+        Scenario.museum(map__blocks={"r9": [0]})
+    with pytest.raises(ValueError, match=r"map\.blocks: nodes not in any block"):
+        build_world(Scenario.museum(map__blocks={f"r{i}": [i] for i in range(1, 9)}))
+
+
+def test_adaptive_detects_and_relieves_the_poor_robot_in_process() -> None:
+    from trustpatrol.deploy.inprocess import InProcessRun
+
+    run = InProcessRun(Scenario.museum(strategy="adaptive", seed=1, duration_s=900.0)).run()
+    authority = run.authority
+    untrusted = [(row.t, row.robot) for row in authority.records.transitions if not row.to_trusted]
+    assert [robot for _, robot in untrusted] == ["r3"]  # nobody else
+    assert untrusted[0][0] <= 4 * authority.period
+    assert len(authority.nodes_of("r3")) == 1
+    assert max(len(authority.nodes_of(r)) for r in authority.robots) == 5
