@@ -8,7 +8,7 @@ import networkx as nx
 import pytest
 from scipy.special import betainc
 
-from trustpatrol.authority.core.leg_evidence import LegEvidence, alarm_level, alarm_weight
+from trustpatrol.authority.core.leg_evidence import LegEvidence, alarm_level, alarm_weight, drift_for
 from trustpatrol.authority.core.replan import best_plan, candidate_plans
 from trustpatrol.common.model.config import ConfigError, Scenario
 from trustpatrol.common.model.graph import PatrolGraph
@@ -52,17 +52,39 @@ def test_alarm_weight_is_the_fewest_negatives_that_untrust_after_one_positive() 
 
 
 def test_alarm_level_covers_one_known_slowdown() -> None:
-    assert alarm_level(60.0, 16.0, 120.0, 0.3, 0.0) == pytest.approx(7.5)  # no noise: the margin P/8
-    # 0.7 x 120 s of lost driving + the leg started at its end, 16 s x (1/0.3 - 1), + P/8
-    assert alarm_level(60.0, 16.0, 120.0, 0.3, 4.0) == pytest.approx(84.0 + 16.0 * (1 / 0.3 - 1) + 7.5)
+    dwell = 2 * math.pi / 1.5
+    assert alarm_level(1.5, 16.0, 120.0, 0.3, 0.0) == pytest.approx(dwell)  # no noise: the margin, one dwell
+    # 0.7 x 120 s of lost driving + the leg started at its end, 16 s x (1/0.3 - 1), + the dwell
+    assert alarm_level(1.5, 16.0, 120.0, 0.3, 4.0) == pytest.approx(84.0 + 16.0 * (1 / 0.3 - 1) + dwell)
 
 
-def _evidence(alarm_s: float = 10.0) -> LegEvidence:
-    return LegEvidence(_line(4), {"r1": 0}, speed=0.25, turn_rate=1.5, period=60.0, alarm_s=alarm_s,
-                       alarm_weight=16.0, window=3)
+def _evidence(alarm_s: float = 10.0, drift: float = 0.5) -> LegEvidence:
+    """r1 under test on a line of 4 nodes; r2 only gives the event-time horizon of the open-leg check.
+
+    Both acknowledged the RunStart at t = 0 (their first legs start then).
+    """
+    ev = LegEvidence(_line(4), {"r1": 0, "r2": 3}, speed=0.25, turn_rate=1.5, period=60.0, alarm_s=alarm_s,
+                     alarm_weight=16.0, window=3, drift=drift)
+    ev.started("r1", 0.0)
+    ev.started("r2", 0.0)
+    return ev
+
+
+def test_the_first_leg_starts_at_the_run_start_acknowledgement() -> None:
+    ev = LegEvidence(_line(4), {"r1": 0, "r2": 0}, speed=0.25, turn_rate=1.5, period=60.0, alarm_s=10.0,
+                     alarm_weight=16.0, window=3)
+    ev.on_visit("r1", 1, 500.0)  # no acknowledgement seen: the robot may have started late, not judged
+    assert ev.take("r1") == (0.0, 0.0)
+    ev.on_visit("r1", 2, 600.0)  # the second leg is: 100 s for a 12 s leg
+    assert ev.take("r1") == (0.0, 16.0)
+    ev.started("r2", 480.0)
+    ev.started("r2", 499.0)  # a later copy's acknowledgement does not move the start
+    ev.on_visit("r2", 1, 480.0 + 12.1)
+    assert ev.take("r2")[1] == 0.0
 
 
 def test_on_time_legs_are_positive_and_never_alarm() -> None:
+    """A robot exactly at its bound earns E/P per leg; a CUSUM drifting down never alarms."""
     ev = _evidence()
     bound = 10.0 + math.pi / 1.5
     t = 0.0
@@ -79,19 +101,33 @@ def test_on_time_legs_are_positive_and_never_alarm() -> None:
 def test_slow_legs_alarm_once_the_excess_passes_the_level() -> None:
     ev = _evidence(alarm_s=10.0)
     bound = 10.0 + math.pi / 1.5
-    ev.on_visit("r1", 1, bound + 6.0)  # 6 s late: below the level
+    ev.on_visit("r1", 1, 1.5 * bound + 6.0)  # 6 s later than the bound plus the drift E/2: below the level
     assert ev.take("r1") == (0.0, 0.0)
-    ev.on_visit("r1", 2, 2 * bound + 12.0)  # 6 s more: 12 > 10
+    assert ev.robots["r1"].cusum == pytest.approx(6.0)
+    ev.on_visit("r1", 2, 3.0 * bound + 12.0)  # 6 s more: 12 > 10
     assert ev.take("r1") == (0.0, 16.0)
     assert ev.robots["r1"].cusum == 0.0
 
 
+def test_without_known_noise_every_second_late_counts() -> None:
+    ev = _evidence(alarm_s=10.0, drift=drift_for(0.0, 120.0))
+    bound = 10.0 + math.pi / 1.5
+    ev.on_visit("r1", 1, bound + 6.0)
+    ev.on_visit("r1", 2, 2 * bound + 12.0)  # 6 + 6 > 10: no drift to pull it down
+    assert ev.take("r1") == (0.0, 16.0)
+    assert drift_for(4.0, 120.0) == 0.5
+
+
 def test_a_stalled_leg_alarms_before_it_ends_and_is_not_charged_twice() -> None:
     ev = _evidence(alarm_s=10.0)
-    longest = 20.0 + 2 * math.pi / 1.5  # from node 0 the farthest owned node is 2
-    ev.check_open("r1", longest + 5.0, [1, 2])
+    longest = 1.5 * (20.0 + 2 * math.pi / 1.5)  # from node 0 the farthest owned node is 2; with the drift E/2
+    ev.on_visit("r2", 3, longest + 5.0)  # r2 dwells: the others' stamps say how late it is
+    ev.check_open("r1", [1, 2])
     assert ev.take("r1") == (0.0, 0.0)
-    ev.check_open("r1", longest + 11.0, [1, 2])
+    ev.check_open("r1", [1, 2])  # no later stamp yet: nothing more, whatever the authority's clock says
+    assert ev.take("r1") == (0.0, 0.0)
+    ev.on_visit("r2", 3, longest + 11.0)
+    ev.check_open("r1", [1, 2])
     assert ev.take("r1") == (0.0, 16.0)
     # the leg ends at node 2 at that time: its 11 s of excess were charged already
     ev.on_visit("r1", 2, longest + 11.0)

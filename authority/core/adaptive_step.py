@@ -9,10 +9,16 @@ Beyond the paper. Every period P (the ticks of Fig. 2's line 2):
 2. Plan: while some live robot is untrusted, the candidate assignments of ``replan.py`` are scored at
    the believed speeds (trusted robots nominal, an untrusted one at its slow tail, the slowest of its
    recent driving legs, since the slowest lap sets M_k^r, not the mean) and the best is carried out when
-   its expected max refresh beats the current assignment's by more than :data:`REPLAN_GAIN`. This runs
+   its expected max refresh beats the current assignment's by more than :data:`REPLAN_GAIN`. A slow
+   robot's share is counted from the node it is driving to (its anchor), so it ends its leg there. This runs
    every period, so a better plan found later (a second slow robot, a tail that turned out slower) is
    taken, and the gain it needs stops plans from flapping between near-equals. When every robot is
    trusted again and the table differs from the initial partition, the initial partition comes back.
+
+An alarm of the leg test is not held back until the next tick: the visit that raised it applies its
+negative at once and, if that untrusts the robot, the re-plan runs then (on maps with long loops P is
+several minutes, and waiting for the tick cost most of the gap). Positives, the open-leg check and the
+re-planning retries stay on the ticks. The leg test needs no start-up grace (no robot's first leg is judged).
 
 The statistics of Fig. 2 (M_k^r, A_k^r) are still computed for monitor.csv, without thresholds.
 """
@@ -27,7 +33,9 @@ from typing import TYPE_CHECKING, Any
 from trustpatrol.authority.core.central_monitor import (
     CENTRAL_OBSERVER, NEGATIVE, NONE, POSITIVE, PeriodReport, RobotJudgement, period_statistics,
 )
-from trustpatrol.authority.core.leg_evidence import LegEvidence, alarm_level, alarm_weight, longest_leg
+from trustpatrol.authority.core.leg_evidence import (
+    LegEvidence, alarm_level, alarm_weight, drift_for, longest_leg,
+)
 from trustpatrol.authority.core.replan import best_plan, candidate_plans
 from trustpatrol.common.model.plans import Plan, RouteCache, blocks_of, make_plan
 from trustpatrol.common.model.route import plan_route
@@ -88,7 +96,7 @@ def adaptive_step(
     judgements: list[RobotJudgement] = []
     transitions: list[Transition] = []
     for r in live:
-        evidence.check_open(r, now, owners.nodes_of(r))
+        evidence.check_open(r, owners.nodes_of(r))
         positive, negative = evidence.take(r)
         relieved = _relieved(owners, r)
         observation = NONE
@@ -110,6 +118,21 @@ def _relieved(owners: OwnerTable, robot: str) -> bool:
     return any(owners.owner(v) != robot for v in owners.original[robot])
 
 
+def _heading(world: World, routes: RouteCache, nodes: Sequence[int], last: int) -> int | None:
+    """Where a robot that last reported ``last`` is driving: its successor on the route over ``nodes``.
+
+    The route is ``plan_route``'s over the robot's nodes, as the robot plans it (exact until its route was
+    edited); a robot off its route heads for its closest node, as ``agents/core/patrol.py`` does. Keeping
+    that node as a slow robot's share saves it the slow drive back to where it was.
+    """
+    if not nodes:
+        return None
+    order = routes.order(nodes)
+    if last in order:
+        return order[(order.index(last) + 1) % len(order)]
+    return min(order, key=lambda v: (world.graph.distance(last, v), order.index(v)))
+
+
 def _plan(ledger: TrustLedger, owners: OwnerTable, evidence: LegEvidence, world: World, speed: float,
           turn_rate: float, live: Sequence[str], memo: dict[Any, Plan | None], routes: RouteCache) -> Plan | None:
     table = owners.as_dict()
@@ -121,7 +144,7 @@ def _plan(ledger: TrustLedger, owners: OwnerTable, evidence: LegEvidence, world:
         return make_plan(world.graph, "return", blocks_of(original, live), dict.fromkeys(live, speed), turn_rate,
                          routes=routes)
     speeds = {r: (evidence.tail_speed(r) if r in slow else speed) for r in live}
-    anchors = {r: evidence.anchor(r) for r in slow}
+    anchors = {r: _heading(world, routes, owners.nodes_of(r), evidence.anchor(r)) for r in slow}
     key = (tuple(sorted(table.items())), tuple(sorted(speeds.items())), tuple(sorted(anchors.items())))
     if key in memo:
         return memo[key]
@@ -145,14 +168,32 @@ class AdaptiveMonitor:
         rc = scenario.robots
         self.speed, self.turn_rate, self.world = float(rc.speed), float(rc.turn_rate), world
         routes = {r: plan_route(world.graph, block).order for r, block in world.partition.blocks.items()}
-        level = alarm_level(world.period, longest_leg(world.graph, routes, self.speed, self.turn_rate),
+        level = alarm_level(self.turn_rate, longest_leg(world.graph, routes, self.speed, self.turn_rate),
                             rc.slowdown_duration_s, rc.slowdown_factor, rc.slowdown_rate_per_h)
         self.legs = LegEvidence(world.graph, {r: order[0] for r, order in routes.items() if order}, speed=self.speed,
                                 turn_rate=self.turn_rate, period=world.period, alarm_s=level,
-                                alarm_weight=alarm_weight(ledger.params), window=scenario.monitor.window_visits)
+                                alarm_weight=alarm_weight(ledger.params), window=scenario.monitor.window_visits,
+                                drift=drift_for(rc.slowdown_rate_per_h, rc.slowdown_duration_s))
         self._ledger, self._tasks, self._tracker, self._records, self._counters = ledger, tasks, tracker, records, counters
         self._memo: dict[Any, Plan | None] = {}
         self._routes = RouteCache(world.graph)
+
+    def on_alarm(self, now: float, live: Sequence[str]) -> list[Action]:
+        """After a visit: an alarm is applied at once, and re-planned on if it untrusted its robot."""
+        alarmed = [r for r in self.legs.alarmed() if r in live]
+        if not alarmed:
+            return []
+        changes = []
+        for r in alarmed:
+            change = self._ledger.observe(r, False, weight=self.legs.take_negative(r), observer=CENTRAL_OBSERVER)
+            if change is not None:
+                changes.append(change)
+                self._records.add_transition(change, now)
+        if not changes:
+            return []
+        plan = _plan(self._ledger, self._tasks.table, self.legs, self.world, self.speed, self.turn_rate, live,
+                     self._memo, self._routes)
+        return self._carry_out(plan, now)
 
     def period(self, at: float, now: float, live: Sequence[str]) -> list[Action]:
         """One period at statistics time ``at`` (tick time ``now``): record it, carry out its plan."""
@@ -162,7 +203,10 @@ class AdaptiveMonitor:
         self._records.add_monitor(step.report.judgements, now)
         for change in step.transitions:
             self._records.add_transition(change, now)
-        if step.plan is None:
+        return self._carry_out(step.plan, now)
+
+    def _carry_out(self, plan: Plan | None, now: float) -> list[Action]:
+        if plan is None:
             return []
-        self._counters[f"replan_{step.plan.family}"] += 1
-        return self._tasks.apply_plan(step.plan, now)
+        self._counters[f"replan_{plan.family}"] += 1
+        return self._tasks.apply_plan(plan, now)

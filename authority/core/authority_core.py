@@ -223,11 +223,17 @@ class AuthorityCore:
             self.rejected["unknown_sender"] += 1
             return []
         match msg:
-            case Ack(of_sender=of_sender, of_seq=seq):
-                if of_sender == AUTHORITY_ID and not self.announcer.acknowledged(sender, seq):
-                    if not self.sender.acknowledge(sender, seq, now):  # RunStart's acks are the announcer's
-                        self.counters["stale_acks"] += 1
+            case Ack(of_sender=of_sender, of_seq=seq, t=t):
+                if of_sender != AUTHORITY_ID:
+                    return []
+                if self.announcer.acknowledged(sender, seq):  # RunStart's acks are the announcer's
+                    if self.adaptive is not None:  # stamped when the robot started: its first leg's start
+                        self.adaptive.legs.started(sender, t)
+                elif not self.sender.acknowledge(sender, seq, now):
+                    self.counters["stale_acks"] += 1
                 return []
+            case VisitReport() if self.adaptive is not None:  # an alarm is acted on at once (adaptive_step.py)
+                return [*self.intake.on_report(msg, now), *self.adaptive.on_alarm(now, self.active_robots())]
             case VisitReport() | TrustObservation() | AssistingNeighbour():
                 return self.intake.on_report(msg, now)
             case ReassignTask() | ReturnAllTasks():
@@ -271,7 +277,7 @@ class AuthorityCore:
     def _period(self, now: float, tick: int) -> list[Action]:
         actions: list[Action] = []
         at = max(now, self.intake.latest)
-        if self.adaptive is not None and tick >= self.scenario.monitor.startup_grace_periods:
+        if self.adaptive is not None:  # the leg test needs no grace: no robot's first leg is judged
             actions.extend(self.adaptive.period(at, now, self.active_robots()))
         elif self.policy.central_observes and tick >= self.scenario.monitor.startup_grace_periods:
             step = central_step(

@@ -8,23 +8,40 @@ looks slow. Here every robot is judged against its *own* expectation, leg by leg
   ``E = plans.leg_bound(a, b)`` (shortest path at nominal speed plus a turn of at most pi before each path
   segment) is never exceeded by a good robot at nominal speed, whatever its route or partition, so the
   excess ``T - E`` is zero for a healthy robot on any map and needs no statistics of the others.
-* The excess enters a one-sided CUSUM, ``D <- max(0, D + T - E)``: on-time legs pull it down, slow legs
-  push it up, and it alarms when D exceeds ``alarm_s`` (then D restarts at 0). The alarm level is what one
+* The excess enters a one-sided CUSUM, ``D <- max(0, D + T - (1 + DRIFT) E)``: on-time legs pull it
+  down, slow legs push it up, and it alarms when D exceeds ``alarm_s`` (then D restarts at 0). The
+  reference value :data:`DRIFT` is half the shift the test is designed for, a robot at half nominal speed
+  (T = 2E): a slower robot drifts up (the paper's poor robot takes 2.7 E per leg on average, its clipped
+  slow tail included), a good one drifts down by E/2 per leg and so forgets a slowdown within minutes.
+  Without known transient slowdowns a good robot has no excess to forget and the drift is 0
+  (:func:`drift_for`): every second past the bound is evidence. The alarm level is what one
   known transient slowdown can cost (``robots.slowdown_*``: a slowdown of duration S at factor f costs
-  ``(1 - f) S`` plus the leg started at its very end, ``(1/f - 1) E_max``), plus P/4 of margin for
-  clock and delivery jitter. Persistence is what tells a poor robot from a transient slowdown: a slowdown
-  alone can never reach the alarm; a robot that stays slow reaches it after about
-  ``alarm_s / (1 - v/v_nominal)`` seconds (museum, noise on: about 3.7 P for the paper's poor robot,
-  whose mean time per metre is 2.7 times nominal; noise off: the margin alone, well within one P).
+  ``(1 - f) S`` plus the leg started at its very end, ``(1/f - 1) E_max``), plus a margin of one dwell
+  (a full turn in place, ``2 pi / turn_rate``: the largest manoeuvre of the kinematic model, for a
+  robot that turns around at a node). Visit stamps are leg arrival times computed by the robot's core,
+  so a real process's scheduling delays do not enter leg durations; the margin needs no more.
+  Persistence is what tells a poor robot from a transient slowdown: a slowdown alone can never reach
+  the alarm; a robot that stays slow reaches it after about ``alarm_s / (T/E - 1 - DRIFT)`` legs' worth
+  of bound (museum, noise on: the alarm is about 130 s, reached by the paper's poor robot, at 2.7 E per
+  leg on average, in about 4 P; noise off: the margin alone, within one or two slow legs).
 * Evidence for the beta model (whose confidence test stays the decision rule): an alarm is one negative
   observation of weight ``alarm_weight`` (:func:`alarm_weight`: the fewest unit negatives that take a
   robot with one unit positive from the prior to untrusted, so an alarm against a fresh robot condemns it
   and one against a robot with a history of on-time driving does not); an on-time leg is a positive of
-  weight ``E / P`` (one period of on-time driving weighs one positive, the paper's unit).
+  weight ``E / P`` (one period of on-time driving weighs one positive, the paper's unit), but only while
+  the CUSUM is at 0: a robot under suspicion earns no credit, so the poor robot's occasional fast leg
+  (its speed clipped at nominal, 16 % of its draws) does not buy it out of the first alarm, while a good
+  robot's credit resumes as soon as it has driven off a slowdown.
 * A robot that stalls on a leg reports nothing, so each period also counts the *open* leg: the time since
   its last visit beyond the longest bound of a leg to any node it owns is excess it has certainly
-  incurred already (the open gap of a node, counted as Fig. 2's M_k^r counts it). What an alarm charged
-  of an open leg is not charged again when the leg ends.
+  incurred already (the open gap of a node, counted as Fig. 2's M_k^r counts it). The open leg is
+  measured up to the latest visit stamp of the *other* robots, not to the authority's clock: in event
+  time, so a run whose reports arrive late (a loaded machine) does not make every robot look stalled.
+  What an alarm charged of an open leg is not charged again when the leg ends.
+* A robot's first leg starts when the robot heard the RunStart (a real process may start seconds late):
+  its acknowledgement of the RunStart carries that stamp (:meth:`LegEvidence.started`; the first one
+  counts, a later copy only makes the leg look shorter). Without it the first leg is not judged. So the
+  test needs no start-up grace.
 * A dwell (a one-node route: the robot turns in place) says nothing about driving speed: no evidence.
   That is also the hysteresis of the re-planner: a slow robot left with one node cannot be re-trusted
   by it. A visit stamped before the robot's previous one (a late retransmission) is counted and skipped.
@@ -48,7 +65,7 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["LegEvidence", "RobotLegs", "alarm_level", "alarm_weight", "longest_leg"]
+__all__ = ["DRIFT", "LegEvidence", "RobotLegs", "alarm_level", "alarm_weight", "drift_for", "longest_leg"]
 
 
 def alarm_weight(params: TrustParams, limit: int = 10_000) -> float:
@@ -60,13 +77,18 @@ def alarm_weight(params: TrustParams, limit: int = 10_000) -> float:
     raise ValueError(f"leg_evidence.py: no negative count up to {limit} untrusts a robot under {params}")
 
 
-def alarm_level(period: float, longest_leg_s: float, slowdown_s: float, slowdown_factor: float,
+def alarm_level(turn_rate: float, longest_leg_s: float, slowdown_s: float, slowdown_factor: float,
                 slowdown_rate_per_h: float) -> float:
-    """The CUSUM's alarm level (s of excess): one known slowdown's worst cost plus P/4 of margin."""
-    margin = period / 8.0
+    """The CUSUM's alarm level (s of excess): one known slowdown's worst cost plus one dwell of margin."""
+    margin = 2.0 * math.pi / turn_rate
     if slowdown_rate_per_h <= 0.0 or slowdown_s <= 0.0 or not 0.0 < slowdown_factor < 1.0:
         return margin
     return (1.0 - slowdown_factor) * slowdown_s + (1.0 / slowdown_factor - 1.0) * longest_leg_s + margin
+
+
+def drift_for(slowdown_rate_per_h: float, slowdown_s: float) -> float:
+    """The CUSUM's reference value: :data:`DRIFT` where transient slowdowns are known, else 0."""
+    return DRIFT if slowdown_rate_per_h > 0.0 and slowdown_s > 0.0 else 0.0
 
 
 def longest_leg(graph: PatrolGraph, routes: Mapping[str, tuple[int, ...]], speed: float, turn_rate: float) -> float:
@@ -76,6 +98,8 @@ def longest_leg(graph: PatrolGraph, routes: Mapping[str, tuple[int, ...]], speed
     return max(legs, default=2.0 * math.pi / turn_rate)
 
 
+#: The CUSUM's reference value, in units of a leg's bound (see the module docstring).
+DRIFT = 0.5
 #: The speed, as a share of nominal, assumed for a leg not seen yet when a robot's slow tail is estimated.
 STALL = 1e-3
 
@@ -98,7 +122,7 @@ class LegEvidence:
     """Leg-time evidence of every robot (see the module docstring)."""
 
     def __init__(self, graph: PatrolGraph, starts: Mapping[str, int], *, speed: float, turn_rate: float,
-                 period: float, alarm_s: float, alarm_weight: float, window: int) -> None:
+                 period: float, alarm_s: float, alarm_weight: float, window: int, drift: float = 0.0) -> None:
         """Every robot starts at its start node at t = 0.
 
         Args:
@@ -110,12 +134,19 @@ class LegEvidence:
             alarm_s: the CUSUM's alarm level (:func:`alarm_level`).
             alarm_weight: an alarm's negative weight (:func:`alarm_weight`).
             window: how many recent driving legs a robot's slow tail is taken over (k of M_k^r).
+            drift: the CUSUM's reference value in units of a leg's bound (:func:`drift_for`).
         """
         self.graph, self.speed, self.turn_rate = graph, float(speed), float(turn_rate)
         self.period, self.alarm_s, self.weight = float(period), float(alarm_s), float(alarm_weight)
-        self.window = window
-        self.robots = {r: RobotLegs(v, 0.0, speeds=deque(maxlen=window)) for r, v in starts.items()}
+        self.window, self.drift = window, float(drift)
+        self.robots = {r: RobotLegs(v, math.nan, speeds=deque(maxlen=window)) for r, v in starts.items()}
         self.counters: Counter[str] = Counter()
+
+    def started(self, robot: str, t: float) -> None:
+        """``robot`` acknowledged the RunStart at its time ``t``: its first leg starts then."""
+        legs = self.robots.get(robot)
+        if legs is not None and math.isnan(legs.t) and math.isfinite(t):
+            legs.t = max(0.0, float(t))
 
     def on_visit(self, robot: str, node: int, t: float) -> None:
         """An accepted visit report: close the robot's leg and test it."""
@@ -127,26 +158,28 @@ class LegEvidence:
             return
         a, duration = legs.node, t - legs.t
         legs.node, legs.t = node, t
-        if a == node:
-            return  # a dwell: no evidence about driving
+        if a == node or math.isnan(duration):
+            return  # a dwell: no evidence about driving; the first leg: its start time is the robot's own
         bound = leg_bound(self.graph, a, node, self.speed, self.turn_rate)
         turns = bound - self.graph.distance(a, node) / self.speed
         legs.speeds.append(self.graph.distance(a, node) / max(duration - turns, 1e-9))  # type: ignore[union-attr]
         excess = duration - bound
-        if excess <= 1e-9 * bound:  # on time (up to rounding of the stamps)
-            legs.positive += bound / self.period
-        legs.cusum = max(0.0, legs.cusum + excess - legs.charged)
+        legs.cusum = max(0.0, legs.cusum + excess - self.drift * bound - legs.charged)
         legs.charged = 0.0
+        if excess <= 1e-9 * bound and legs.cusum == 0.0:  # on time (up to rounding), and not under suspicion
+            legs.positive += bound / self.period
         if legs.cusum > self.alarm_s:
             self._alarm(robot, legs, t)
 
-    def check_open(self, robot: str, now: float, nodes: Iterable[int]) -> None:
-        """Count the open leg at ``now`` of ``robot``, which owns ``nodes`` (see the module docstring)."""
+    def check_open(self, robot: str, nodes: Iterable[int]) -> None:
+        """Count the open leg of ``robot``, which owns ``nodes`` (see the module docstring)."""
         legs = self.robots.get(robot)
         nodes = list(nodes)
-        if legs is None or not nodes:
+        if legs is None or not nodes or math.isnan(legs.t):
             return
-        longest = max(leg_bound(self.graph, legs.node, v, self.speed, self.turn_rate) for v in nodes)
+        now = max((other.t for r, other in self.robots.items() if r != robot and not math.isnan(other.t)),
+                  default=legs.t)
+        longest = (1.0 + self.drift) * max(leg_bound(self.graph, legs.node, v, self.speed, self.turn_rate) for v in nodes)
         pending = now - legs.t - longest - legs.charged
         if pending > 0.0 and legs.cusum + pending > self.alarm_s:
             legs.charged += pending
@@ -158,6 +191,16 @@ class LegEvidence:
         legs.cusum = 0.0
         self.counters["alarms"] += 1
         logger.info("%s: leg CUSUM alarm at t=%.1f (alarm %d)", robot, t, legs.alarms)
+
+    def alarmed(self) -> list[str]:
+        """The robots with an alarm not taken yet."""
+        return [r for r, legs in self.robots.items() if legs.negative > 0.0]
+
+    def take_negative(self, robot: str) -> float:
+        """The robot's pending negative weight (its alarms), cleared; its positives stay for the tick."""
+        legs = self.robots[robot]
+        negative, legs.negative = legs.negative, 0.0
+        return negative
 
     def take(self, robot: str) -> tuple[float, float]:
         """The robot's pending (positive, negative) evidence weight, cleared."""

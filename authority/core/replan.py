@@ -12,6 +12,10 @@ speeds and each slow robot's *anchor* (the node it stands at or drives to), the 
   other robots' nodes do not move. With several slow robots each keeps the same share size, in turn;
 * ``chain``: the chain partition of the whole map over every robot at its believed speed.
 
+The scores are steady-state: a slow robot's drive to the share it keeps is a transient and is not
+counted (counting it at the believed slow tail forced the share onto the node it happened to drive to:
+museum, r3 poor, seeds 1-3, 114.9 / 114.7 / 114.9 s against 98.4 / 95.8 / 95.9 s without).
+
 A single cyclic tour over the fast robots is not a candidate: the authority's owner table and the trust
 statistics need owners (``authority_core.py`` refuses a cyclic partition), and on maps where rooms are
 joined by corridors longer than a room's diagonal (the museum's l > h) the partition wins anyway.
