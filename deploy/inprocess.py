@@ -66,6 +66,7 @@ class InProcessRun:
         self._policy = self.scenario.policy
         self._robot_ids = list(self.robots)
         self._routes: dict[tuple[str, str, str | None], list[str]] = {}  # (channel, sender, to) -> receivers
+        self._hearers: dict[str, list[str]] = {}  # channel -> who hears it (an addressee aside)
         self._rank = {core_id: i for i, core_id in enumerate(self.cores)}
         #: (t, phase, order, receiver, message): phase 0 messages, phase 1 asks (after the timers due at t)
         self._inflight: list[tuple[float, int, int, str, Any]] = []
@@ -87,11 +88,24 @@ class InProcessRun:
             key = (action.channel, action.msg.sender, action.to)
             route = self._routes.get(key)
             if route is None:  # who hears it depends on channel, sender and receiver only (the channel table)
-                route = self._routes[key] = [
-                    r for r in channels.receivers(*key, self._robot_ids, self._policy) if r in self.cores]
+                route = self._routes[key] = self._route(*key)
             at = now + self.latency
             for receiver in route:
                 self._post(at, receiver, action.msg)
+
+    def _route(self, channel: str, sender: str, to: str | None) -> list[str]:
+        """``channels.receivers`` of one (channel, sender, to), from who hears the channel worked out once.
+
+        ``receivers`` asks the channel table about every participant; once per sender and receiver that was
+        quadratic in the team size. Apart from the addressee, who hears a channel does not depend on
+        sender or addressee (``channels.hears``).
+        """
+        hearers = self._hearers.get(channel)
+        if hearers is None:
+            hearers = self._hearers[channel] = [
+                p for p in (AUTHORITY_ID, *self._robot_ids) if channels.hears(p, channel, self._policy)]
+        first = to is not None and to != sender and to in self.cores and channels.hears(to, channel, self._policy, to=to)
+        return ([to] if first else []) + [p for p in hearers if p != sender and p != to]
 
     def _post(self, at: float, receiver: str, msg: Any) -> None:
         heapq.heappush(self._inflight, (at, 0, next(self._order), receiver, msg))
@@ -187,7 +201,8 @@ class InProcessRun:
                 "time_scale": None, "seed": self.scenario.seed, "duration_s": self.scenario.duration_s,
                 "messages": {"published": self.published,
                              "received": self.counters["delivered"], "malformed": 0}}
-        result = summary.build_summary(authority, robots, meta)
+        visits = [(v.t, v.node) for v in self.authority.records.visits]
+        result = summary.build_summary(authority, robots, meta, visits)
         run_files.write_json(out / "summary.json", result)
         provenance.write(out, self.scenario, driver="inprocess")
         return result

@@ -15,12 +15,14 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from trustpatrol.agents.core.local_clock import LocalClock
 from trustpatrol.authority.core import AuthorityCore, AuthorityError
 from trustpatrol.authority.core.records import TRUST_COLUMNS, VISIT_COLUMNS, to_csv_rows
-from trustpatrol.common.model.config import LocalConfig, Scenario
+from trustpatrol.common.model.config import LocalConfig, MonitorConfig, Scenario
 from trustpatrol.common.wire.messages import (
     Ack,
     Assignment,
+    Heartbeat,
     AssistClaim,
     AssistGrant,
     AssistingNeighbour,
@@ -45,7 +47,7 @@ ROBOTS = [f"r{i}" for i in range(1, 9)]
 CYCLES = {"r1": 48.0, "r2": 49.0, "r3": 100.0, "r4": 50.0, "r5": 51.0, "r6": 52.0, "r7": 47.0, "r8": 50.0}
 
 
-END_SLOW = 800.0  # r3 is slow until then (it turns untrusted after 11 periods, about 664 s)
+END_SLOW = 800.0  # r3 is slow until then (untrusted at tick 12, about 724 s: one period of grace, 11 negatives)
 END = 2400.0
 
 
@@ -112,12 +114,15 @@ class Sim:
                 self.t = end
                 return
             nodes = self.core.nodes_of(robot)
-            node = nodes[self.index[robot] % len(nodes)]
+            index = self.index[robot]
+            node = nodes[index % len(nodes)]
             self.index[robot] += 1
             self.visits.append((t_visit, robot, node))
-            msg = self.stampers[robot].make(VisitReport, t=t_visit, node=node)
-            self.handle(self.core.on_message(msg, t_visit), t_visit)
             self.next[robot] = t_visit + self.cycles[robot] / 4
+            # like a robot, the report promises its next visit's time (the watermark)
+            msg = self.stampers[robot].make(VisitReport, t=t_visit, node=node, index=index,
+                                            watermark=self.next[robot])
+            self.handle(self.core.on_message(msg, t_visit), t_visit)
 
     def task_sends(self, cls: type) -> list[tuple[float, Send]]:
         return [(t, a) for t, a in self.sends if a.channel == "task" and isinstance(a.msg, cls)]
@@ -164,7 +169,9 @@ def test_r3_gets_negatives_and_turns_untrusted_when_the_beta_rule_first_holds(ce
     assert not change.to_trusted and change.t < t_fast
     rows = [row for row in monitor_rows(c, "r3") if row.t <= change.t]
     assert all(row.observation == "negative" for row in rows)
+    assert rows[0].t == pytest.approx(2 * c.period)  # the museum's grace of 1: the first P is not judged
     assert change.t == pytest.approx(rows[first_untrusted - 1].t)
+    assert change.t == pytest.approx(12 * c.period)
     assert [row.trusted for row in rows[:first_untrusted]] == [True] * (first_untrusted - 1) + [False]
     for robot in ROBOTS:  # nobody else is ever judged badly or condemned
         if robot != "r3":
@@ -275,9 +282,11 @@ def test_summary_fields(central_run) -> None:
     assert set(r3) >= {"nodes", "max_refresh_s", "avg_refresh_s", "tau", "gamma", "trusted", "poor_performer"}
     assert s["max_refresh_s"] >= r3["max_refresh_s"] >= 100.0 * 0.99
     assert [x["reason"] for x in s["reassignments"]] == ["untrusted", "returned"]
-    assert s["reassignments"][0] == {"t": pytest.approx(s["reassignments"][0]["t"]), "node": 10, "from": "r3",
-                                     "to": "r2", "reason": "untrusted"}
+    # the move at r3's transition, tick 12 (1 period of start-up grace, then 11 negatives)
+    assert s["reassignments"][0] == {"t": pytest.approx(12 * period), "node": 10, "from": "r3", "to": "r2",
+                                     "reason": "untrusted"}
     assert [(x["robot"], x["to_trusted"]) for x in s["transitions"]] == [("r3", False), ("r3", True)]
+    assert s["transitions"][0]["t"] == pytest.approx(12 * period)
     counters = s["counters"]
     assert counters["rejected"] == {} and counters["duplicates"] == 0 and counters["late_visits"] == 0
     assert counters["retransmissions"] == 0 and counters["given_up"] == 0
@@ -305,6 +314,22 @@ def test_naive_observes_but_never_reassigns() -> None:
     assert sim.task_sends(ReassignTask) == [] and c.records.reassignments == []
     assert c.owners() == {v: r for r, block in PARTITION.blocks.items() for v in block}
     assert c.version == 0
+
+
+@pytest.mark.parametrize("grace", [0, 1, 2])
+def test_no_observation_from_the_first_grace_periods_central_and_local_alike(grace: int) -> None:
+    s = Scenario(strategy="central", duration_s=3600.0, monitor=MonitorConfig(startup_grace_periods=grace))
+    c = AuthorityCore(GRAPH, PARTITION, s)
+    sim = Sim(c, dict(CYCLES))
+    sim.run_until(3.5 * c.period)
+    judged = [k * c.period for k in range(grace + 1, 4)]  # grace n: ticks 1..n judge nobody
+    assert sorted({row.t for row in c.records.monitor}) == pytest.approx(judged)
+    assert sorted({row.t for row in c.records.trust}) == pytest.approx([c.period, 2 * c.period, 3 * c.period])
+    r3 = [row.observation for row in monitor_rows(c, "r3")]
+    assert r3 == ["negative"] * len(judged) and c.ledger.record("r3").n_observations == len(judged)
+    clock = LocalClock(c.period, s, rank=0, team_size=8)  # a local monitor's first check: the same period
+    clock.start()
+    assert clock.next_check == pytest.approx((grace + 1) * c.period)
 
 
 def test_local_strategy_runs_no_central_monitor() -> None:
@@ -346,10 +371,11 @@ def test_unknown_sender_node_and_robot_are_rejected() -> None:
 
 def test_visit_from_the_future_is_not_acked_and_accepted_later() -> None:
     c = core()
-    msg = Stamper("r1").make(VisitReport, t=100.0, node=0)
-    assert c.on_message(msg, 50.0) == []
+    msg = Stamper("r1").make(VisitReport, t=30.0, node=0)
+    assert c.period > 30.0
+    assert c.on_message(msg, 20.0) == []
     assert c.rejected["future_visit"] == 1
-    assert len(acks(c.on_message(msg, 100.0))) == 1 and len(c.records.visits) == 1
+    assert len(acks(c.on_message(msg, 30.0))) == 1 and len(c.records.visits) == 1
 
 
 def test_late_visit_is_logged_against_the_visit_before_it() -> None:
@@ -496,17 +522,18 @@ def test_run_start_needs_a_positive_time_scale() -> None:
 def test_unacknowledged_tasks_are_retransmitted() -> None:
     c = core()
     sim = Sim(c, dict(CYCLES), ack_tasks=False)
-    sim.run_until(700.0)
+    end = 12 * c.period + 31.0  # tick 1 is the start-up grace, ticks 2..12 the 11 negatives; 4 copies by +30 s
+    sim.run_until(end)
     (t0, first), (_, second) = sim.task_sends(ReassignTask)[:2]
-    assert 664.0 - 1.0 < t0 < 700.0 - 30.0
+    assert t0 == pytest.approx(12 * c.period)
     again = [(t, a.to) for t, a in sim.task_sends(ReassignTask)[2:]]
     # RetryPolicy defaults: waits of 2, 4, 8, 16 s before the next copy, to each receiver
     want = sorted((t0 + dt, to) for dt in (2.0, 6.0, 14.0, 30.0) for to in ("r3", "r2"))
     assert sorted(again) == [(pytest.approx(t), to) for t, to in want]
     assert c.sender.retransmissions == 8
-    c.on_message(Stamper("r3").make(Ack, t=701.0, of_sender="authority", of_seq=first.msg.seq), 701.0)
+    c.on_message(Stamper("r3").make(Ack, t=end, of_sender="authority", of_seq=first.msg.seq), end)
     assert c.sender.outstanding_to("r3") == 0 and c.sender.outstanding_to("r2") == 1
-    assert c.summary(701.0)["counters"]["retransmissions"] == 8
+    assert c.summary(end)["counters"]["retransmissions"] == 8
 
 
 def test_own_echoes_and_unreliable_traffic_are_ignored() -> None:
@@ -526,6 +553,8 @@ def test_cyclic_partition_and_unknown_strategy_are_refused() -> None:
 
 def test_assignment_message_lists_every_node() -> None:
     c = core()
+    for r in ROBOTS:  # every robot's watermark past the first period's end
+        c.on_message(Stamper(r).make(Heartbeat, t=1.0, visits=0, watermark=c.period + 1.0), 1.0)
     out = c.on_timer(c.period)
     (snap,) = [a.msg for a in out if a.channel == "assignment"]
     assert isinstance(snap, Assignment) and len(snap.owners) == 32 and snap.version == 0

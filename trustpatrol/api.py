@@ -5,6 +5,7 @@
     result = tp.run(scenario, strategy="central", seed=2)            # in-process, virtual time
     result.summary["running_max_mean_s"], result.visits["t"]
     rows = tp.experiment(scenario, strategies=["naive", "central"], trials=5)
+    rows = tp.experiment(scenario, strategies=["naive", "central"], grid={"trust.eps": [0.05, 0.1]})
     again = tp.RunResult.load("runs/central")                         # any finished run folder
 
 Everything else in the package is private by convention. Errors are the typed errors the CLI turns into
@@ -16,8 +17,9 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -74,6 +76,8 @@ class RunResult:
         reassignments: columns ``t, node, from, to, reason``: every node move.
         transitions: columns ``t, robot, to_trusted, tau, gamma``.
         team: columns ``t, running_max_s``: M_k^R each patrol period.
+
+    The graph-level idleness metrics are in ``summary["idleness"]``; :attr:`idleness` has the per-node ones.
     """
 
     path: Path | None
@@ -100,6 +104,20 @@ class RunResult:
             raise ResultsSchemaError(f"{folder / 'summary.json'}: unreadable: {err}") from None
         tables = {name: _read_table(folder / f"{name}.csv", kinds) for name, kinds in _TABLES.items()}
         return cls(path=folder, summary=summary, provenance=record, **tables)
+
+    @property
+    def idleness(self) -> dict[str, np.ndarray]:
+        """patrolling_sim's per-node idleness (``summary["idleness"]["per_vertex"]``) as columns ``node, avg_s,
+        std_s, visits`` (NaN for a node visited less than twice; empty for a folder without the section)."""
+        per_vertex = (self.summary.get("idleness") or {}).get("per_vertex", {})
+        nodes = sorted(per_vertex, key=int)
+
+        def column(key: str) -> np.ndarray:
+            return np.array([math.nan if per_vertex[n][key] is None else per_vertex[n][key] for n in nodes],
+                            dtype=float)
+
+        return {"node": np.array([int(n) for n in nodes], dtype=int), "avg_s": column("avg"),
+                "std_s": column("std"), "visits": np.array([per_vertex[n]["visits"] for n in nodes], dtype=int)}
 
     @property
     def scenario(self) -> Scenario:
@@ -170,16 +188,23 @@ def run(scenario: Scenario | None = None, *, strategy: str | None = None, seed: 
 def experiment(scenario: Scenario | None = None, *, strategies: Sequence[str] | None = None, trials: int = 5,
                seed: int = 1, noise: Literal["off", "on", "both"] = "off", driver: Driver = "inprocess",
                jobs: int = 1, out: str | Path | None = None, twins: bool = False, figures: bool = False,
-               ) -> list[dict[str, Any]]:
+               grid: Mapping[str, Sequence[Any]] | None = None) -> list[dict[str, Any]]:
     """Run every strategy ``trials`` times (trial k uses seed + k - 1) and return one row per run.
 
     The same sweep as ``trustpatrol experiment`` (``results.csv``'s columns); ``out`` keeps its folder
     (results.csv, summary.md, one run folder per run, figures when ``figures``), None a temporary one.
 
+    Args:
+        grid: scenario fields to sweep, dotted as in the TOML -> their values, e.g. ``{"trust.eps": [0.05,
+            0.1], "robots.count": [8, 16]}``: every cell of the product runs every strategy and trial; each
+            row then has a key per field (summary.md: the statistics per cell).
+
     Raises:
-        ConfigError: an unknown strategy, or ``trials`` / ``jobs`` below 1.
+        ConfigError: an unknown strategy, ``trials`` / ``jobs`` below 1, or a bad grid field or value
+            (checked before any run starts).
     """
     from trustpatrol.common.model.strategy import policy_for
+    from trustpatrol.experiments.grid import make_grid
     from trustpatrol.experiments.runner import DEFAULT_STRATEGIES, run_experiment
 
     names = list(strategies) if strategies is not None else list(DEFAULT_STRATEGIES)
@@ -192,10 +217,12 @@ def experiment(scenario: Scenario | None = None, *, strategies: Sequence[str] | 
         raise ConfigError("trials and jobs must be at least 1")
     modes = {"off": (False,), "on": (True,), "both": (False, True)}[noise]
     base = scenario if scenario is not None else Scenario.museum()
+    cells = make_grid(base, grid, source="grid")
 
     def sweep(folder: Path) -> list[dict[str, Any]]:
         result = run_experiment(base, folder, strategies=names, trials=trials, seed=seed, noise_modes=modes,
-                                driver=driver, jobs=jobs, twins=twins and driver != "inprocess", figures=figures)
+                                driver=driver, jobs=jobs, twins=twins and driver != "inprocess", figures=figures,
+                                grid=cells)
         return result["rows"]
 
     if out is None:

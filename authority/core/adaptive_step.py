@@ -195,18 +195,18 @@ class AdaptiveMonitor:
                      self._memo, self._routes)
         return self._carry_out(plan, now)
 
-    def period(self, at: float, now: float, live: Sequence[str]) -> list[Action]:
-        """One period at statistics time ``at`` (tick time ``now``): record it, carry out its plan."""
+    def period(self, at: float, now: float, live: Sequence[str], sent: float | None = None) -> list[Action]:
+        """One period at statistics time ``at`` (stamped ``now``, sent at ``sent``): record it, carry out its plan."""
         step = adaptive_step(self._tracker, self._ledger, self._tasks.table, self.legs, at, world=self.world,
                              speed=self.speed, turn_rate=self.turn_rate, live=live, memo=self._memo,
                              routes=self._routes)
         self._records.add_monitor(step.report.judgements, now)
         for change in step.transitions:
             self._records.add_transition(change, now)
-        return self._carry_out(step.plan, now)
+        return self._carry_out(step.plan, now, sent)
 
-    def _carry_out(self, plan: Plan | None, now: float) -> list[Action]:
+    def _carry_out(self, plan: Plan | None, now: float, sent: float | None = None) -> list[Action]:
         if plan is None:
             return []
         self._counters[f"replan_{plan.family}"] += 1
-        return self._tasks.apply_plan(plan, now)
+        return self._tasks.apply_plan(plan, now, sent)

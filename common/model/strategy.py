@@ -38,6 +38,9 @@ class StrategyPolicy:
         searched_plan: the run starts from the best static assignment a search finds by simulating
             candidate plans with the poor performers known at t = 0 (``deploy/clairvoyant.py``): a bound,
             not a strategy to deploy.
+        replan_untrusted: where the central monitor acts, a robot that stays untrusted and has no helper yet
+            (its transition's plan moved no node) is planned for again every period, not only at the
+            transition (``authority/core/central_step.py``).
     """
 
     name: str
@@ -50,6 +53,7 @@ class StrategyPolicy:
     poor_active: bool
     planner: Planner = "paper"
     searched_plan: bool = False
+    replan_untrusted: bool = False
 
     @property
     def applies_observations(self) -> bool:
@@ -68,7 +72,7 @@ POLICIES: dict[str, StrategyPolicy] = {p.name: p for p in (
                    failover=False, poor_active=True),
     StrategyPolicy("central", "the authority's monitor judges every robot and moves tasks (paper Fig. 2)",
                    central_observes=True, central_acts=True, local_monitor=False, judge="beta",
-                   failover=True, poor_active=True),
+                   failover=True, poor_active=True, replan_untrusted=True),
     StrategyPolicy("local", "each robot's monitor judges its neighbours and assists them (paper Fig. 3)",
                    central_observes=False, central_acts=False, local_monitor=True, judge="beta",
                    failover=True, poor_active=True),
@@ -77,7 +81,7 @@ POLICIES: dict[str, StrategyPolicy] = {p.name: p for p in (
                    failover=False, poor_active=False),
     StrategyPolicy("threshold", "the baseline of the paper's ref. [10]: untrusted above mean + 1 sd, acts as central",
                    central_observes=True, central_acts=True, local_monitor=False, judge="threshold",
-                   failover=True, poor_active=True),
+                   failover=True, poor_active=True, replan_untrusted=True),
     StrategyPolicy("adaptive", "beyond the paper: leg-time evidence per robot, whole re-partition around the untrusted",
                    central_observes=True, central_acts=True, local_monitor=False, judge="legs",
                    failover=True, poor_active=True, planner="repartition"),
