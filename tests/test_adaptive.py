@@ -183,3 +183,15 @@ def test_adaptive_detects_and_relieves_the_poor_robot_in_process() -> None:
     assert untrusted[0][0] <= 4 * authority.period
     assert len(authority.nodes_of("r3")) == 1
     assert max(len(authority.nodes_of(r)) for r in authority.robots) == 5
+
+
+def test_a_world_starts_from_given_blocks_with_the_default_period() -> None:
+    default = build_world(Scenario.museum())
+    blocks = {r: list(nodes) for r, nodes in default.partition.blocks.items()}
+    blocks["r2"] += blocks["r3"][1:]
+    blocks["r3"] = blocks["r3"][:1]
+    world = build_world(Scenario.museum(map__blocks=blocks))
+    assert world.partition.blocks["r3"] == (default.partition.blocks["r3"][0],)
+    assert len(world.partition.blocks["r2"]) == 7
+    assert world.period == default.period  # P is the default partition's, not the given one's
+    assert "r2" in world.neighbours["r3"]

@@ -87,4 +87,4 @@ def _given_blocks(world: World, blocks: dict[str, list[int]]) -> World:
             raise ValueError(f"{graph.source}: map.blocks: {problem}: {items}")
     partition = Partition(world.partition.strategy, {r: tuple(sorted(v)) for r, v in blocks.items()})
     owners = owners_of_blocks(partition.blocks)
-    return World(graph, partition, world.period, {r: neighbours(graph, owners, r) for r in partition.robots()})
+    return World(graph, partition, world.period, all_neighbours(graph, owners, partition.robots()))
