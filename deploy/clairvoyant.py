@@ -11,6 +11,10 @@ the scenario from that assignment (``map.blocks``) for the seeds :data:`SEARCH_S
 run's: the bound is one plan per scenario, as a static deployment would be), and the candidate with the
 lowest mean ``running_max_mean_s`` wins (ties: the first).
 
+Told the onset too (``robots.poor_onset_s``), the plan takes over at the first period end from the onset
+(``map.blocks_from_s``; the default partition until then): a plan from t = 0 would waste a poor robot
+that is still good (museum, onset 600 s: 93.7 s, beaten by adaptive's 88.3 s, which no bound may be).
+
 The search runs in the run layer before the run (``launcher.execute_run``), so both drivers start from
 the plan it found; results are cached per scenario for the life of the process, and the key leaves the
 seed out, so a sweep's trials pay once.
@@ -42,8 +46,9 @@ SEARCH_SEEDS = (1, 2, 3)
 
 
 def _with_blocks(scenario: Scenario, blocks: dict[str, list[int]], **fields: object) -> Scenario:
-    """``scenario`` with ``map.blocks`` set to ``blocks`` (and other top-level fields replaced)."""
-    return msgspec.structs.replace(scenario, map=msgspec.structs.replace(scenario.map, blocks=blocks), **fields)
+    """``scenario`` with ``map.blocks`` set to ``blocks`` from the poor robots' onset (other fields replaced)."""
+    mp = msgspec.structs.replace(scenario.map, blocks=blocks, blocks_from_s=scenario.robots.poor_onset_s)
+    return msgspec.structs.replace(scenario, map=mp, **fields)
 
 
 def _candidates(scenario: Scenario) -> list[dict[str, list[int]]]:

@@ -195,3 +195,22 @@ def test_a_world_starts_from_given_blocks_with_the_default_period() -> None:
     assert len(world.partition.blocks["r2"]) == 7
     assert world.period == default.period  # P is the default partition's, not the given one's
     assert "r2" in world.neighbours["r3"]
+
+
+def test_blocks_from_a_later_time_take_over_at_the_first_period_end_from_then() -> None:
+    from trustpatrol.deploy.inprocess import InProcessRun
+
+    default = build_world(Scenario.museum())
+    blocks = {r: list(nodes) for r, nodes in default.partition.blocks.items()}
+    blocks["r2"] += blocks["r3"][1:]
+    blocks["r3"] = blocks["r3"][:1]
+    scenario = Scenario.museum(strategy="naive", seed=1, duration_s=600.0, map__blocks=blocks,
+                               map__blocks_from_s=300.0)
+    assert build_world(scenario).partition.blocks == default.partition.blocks  # the run starts as partitioned
+    run = InProcessRun(scenario).run()
+    moves = run.authority.records.reassignments
+    period = run.authority.period
+    first_end = period * math.ceil(300.0 / period)  # 362 s: the period ends are k P
+    assert {(m.node, m.from_robot, m.to_robot) for m in moves} == {(v, "r3", "r2") for v in blocks["r2"][-3:]}
+    assert all(m.t == pytest.approx(first_end) for m in moves)
+    assert run.authority.nodes_of("r3") == blocks["r3"]

@@ -43,6 +43,7 @@ from trustpatrol.common.model.route import plan_route
 if TYPE_CHECKING:
     from collections import Counter
 
+    from trustpatrol.authority.core.intake import TrustIntake
     from trustpatrol.authority.core.records import RunRecords
     from trustpatrol.authority.core.tasks import TaskBoard
     from trustpatrol.common.model.config import Scenario
@@ -55,7 +56,7 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["REPLAN_GAIN", "AdaptiveMonitor", "AdaptiveStep", "adaptive_step"]
+__all__ = ["REPLAN_GAIN", "AdaptiveMonitor", "AdaptiveStep", "ScheduledPlan", "adaptive_step"]
 
 #: A new plan is carried out only if its expected max refresh is below (1 - gain) x the current one's.
 #: Choice: 10 %, the size of the bound's own slack (the turns it assumes at pi against the museum's pi/4 to
@@ -159,12 +160,34 @@ def _plan(ledger: TrustLedger, owners: OwnerTable, evidence: LegEvidence, world:
     return chosen
 
 
+class ScheduledPlan:
+    """``map.blocks`` that take over at ``map.blocks_from_s`` > 0 (the clairvoyant bound's onset): once, whole."""
+
+    def __init__(self, world: World, scenario: Scenario, tasks: TaskBoard) -> None:
+        """The plan of ``scenario.map.blocks``, due from ``scenario.map.blocks_from_s``."""
+        blocks = {r: tuple(nodes) for r, nodes in scenario.map.blocks.items()}
+        self._plan: Plan | None = Plan("scheduled", blocks, {}) if blocks else None
+        self._from, self._tasks = scenario.map.blocks_from_s, tasks
+
+    @classmethod
+    def of(cls, world: World, scenario: Scenario, tasks: TaskBoard) -> ScheduledPlan | None:
+        """The scheduled plan of ``scenario``, None when there is none (no blocks, or blocks from the start)."""
+        return cls(world, scenario, tasks) if scenario.map.blocks and scenario.map.blocks_from_s > 0.0 else None
+
+    def due(self, at: float, now: float, sent: float | None = None) -> list[Action]:
+        """At a period end ``at``: the plan's moves once ``at`` reached its time (then never again)."""
+        if self._plan is None or at < self._from:
+            return []
+        plan, self._plan = self._plan, None
+        return self._tasks.apply_plan(plan, now, sent)
+
+
 class AdaptiveMonitor:
     """The authority's ``adaptive`` component: the leg test, fed by the intake, and the period step."""
 
     def __init__(self, world: World, scenario: Scenario, ledger: TrustLedger, tasks: TaskBoard,
-                 tracker: RefreshTracker, records: RunRecords, counters: Counter[str]) -> None:
-        """Build the leg test, its alarm level derived from P, the initial routes and the known noise."""
+                 tracker: RefreshTracker, records: RunRecords, counters: Counter[str], intake: TrustIntake) -> None:
+        """Build the leg test (told every visit ``intake`` accepts), its alarm level from P, the routes and noise."""
         rc = scenario.robots
         self.speed, self.turn_rate, self.world = float(rc.speed), float(rc.turn_rate), world
         routes = {r: plan_route(world.graph, block).order for r, block in world.partition.blocks.items()}
@@ -177,6 +200,7 @@ class AdaptiveMonitor:
         self._ledger, self._tasks, self._tracker, self._records, self._counters = ledger, tasks, tracker, records, counters
         self._memo: dict[Any, Plan | None] = {}
         self._routes = RouteCache(world.graph)
+        intake.legs = self.legs
 
     def on_alarm(self, now: float, live: Sequence[str]) -> list[Action]:
         """After a visit: an alarm is applied at once, and re-planned on if it untrusted its robot."""

@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING, Any
 from trustpatrol.authority.core.announcer import RunAnnouncer
 from trustpatrol.authority.core.asks import TrustReporter, assist_grant, trust_answer
 from trustpatrol.authority.core.central_monitor import ReassignPlan
-from trustpatrol.authority.core.adaptive_step import AdaptiveMonitor
+from trustpatrol.authority.core.adaptive_step import AdaptiveMonitor, ScheduledPlan
 from trustpatrol.authority.core.central_step import Decision, central_step, judge_trusted
 from trustpatrol.authority.core.events import AuthorityError, RobotBack, RobotLost
 from trustpatrol.authority.core.failover import FailoverPlan
@@ -149,8 +149,8 @@ class AuthorityCore:
             future_tolerance_s=future_tolerance_s, windows=self.windows, marks=self.marks)
         self.reporters = self.intake.reporters
         self.adaptive = AdaptiveMonitor(self.world, scenario, self.ledger, self.tasks, self.tracker, self.records,
-                                        self.counters) if self.policy.judge == "legs" else None
-        self.intake.legs = self.adaptive.legs if self.adaptive is not None else None
+                                        self.counters, self.intake) if self.policy.judge == "legs" else None
+        self.scheduled = ScheduledPlan.of(self.world, scenario, self.tasks)  # map.blocks from a later time
         self.reporter = TrustReporter(self.robots, self.records, self.stamper)  # the dashboard's trust_report
         self.failed: dict[str, float] = self.failures.failed
         self.failovers: list[FailoverPlan] = self.failures.failovers
@@ -222,9 +222,8 @@ class AuthorityCore:
             return []
         match msg:
             case Ack(of_sender=of_sender, of_seq=seq, t=t):
-                if of_sender == AUTHORITY_ID and self.announcer.acknowledged(sender, seq):  # RunStart's
-                    if self.adaptive is not None:  # stamped when the robot started: its first leg's start
-                        self.adaptive.legs.started(sender, t)
+                if of_sender == AUTHORITY_ID and self.announcer.acknowledged(sender, seq):  # RunStart's, stamped
+                    if self.adaptive is not None: self.adaptive.legs.started(sender, t)  # when the robot started
                 elif of_sender == AUTHORITY_ID and not self.sender.acknowledge(sender, seq, now):
                     self.counters["stale_acks"] += 1
                 return []
@@ -278,6 +277,7 @@ class AuthorityCore:
         """Period ``closed.k``: evaluated, recorded and stamped at its end; sent (and resent from) ``sent``."""
         actions: list[Action] = []
         now = at = closed.end
+        actions.extend(self.scheduled.due(at, now, sent) if self.scheduled is not None else [])
         if self.adaptive is not None:  # the leg test needs no start-up grace: see leg_evidence.py
             actions.extend(self.adaptive.period(at, now, self.active_robots(), sent))
         elif self.policy.central_observes and closed.k >= self.scenario.monitor.first_observed_period:

@@ -70,6 +70,8 @@ class MapConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only
     # the initial assignment, robot -> nodes, instead of the room / chain partition (every node once; P stays
     # that of the default partition). Empty: the default. The clairvoyant baseline's search fills it in.
     blocks: dict[str, list[int]] = msgspec.field(default_factory=dict)
+    blocks_from_s: NonNeg = 0.0  # when map.blocks take over: 0 = the run starts from them; later = the authority
+    # moves the default partition's nodes to them at the first period end from then (the clairvoyant's onset)
 
 
 class RobotsConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):

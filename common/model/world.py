@@ -68,7 +68,9 @@ def build_world(scenario: Scenario) -> World:
                              f"{len(robots)} robots (robots.count)")
         partition = chain_partition(graph, robots, {r: scenario.robots.speed for r in robots})
     world = World.of(graph, partition, scenario)
-    return world if not cfg.blocks else _given_blocks(world, cfg.blocks)
+    if cfg.blocks:
+        _given_blocks(world, cfg.blocks)  # checked even when they take over later
+    return world if not cfg.blocks or cfg.blocks_from_s > 0.0 else _given_blocks(world, cfg.blocks)
 
 
 def _given_blocks(world: World, blocks: dict[str, list[int]]) -> World:
