@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import functools
 import logging
-import math
 from collections.abc import Iterable
 from typing import Any
 
@@ -42,7 +41,8 @@ from trustpatrol.agents.core.patrol import Patrol
 from trustpatrol.agents.core.performance import PerformanceModel, robot_index
 from trustpatrol.agents.core.poses import PoseSampler
 from trustpatrol.agents.core.tasks import RouteChange, TaskSchedule, task_changes
-from trustpatrol.agents.core.watermark import WatermarkBeat, promise
+from trustpatrol.agents.core.timeline import ARRIVAL, CHANGE, HEARTBEAT, MONITOR, next_event
+from trustpatrol.agents.core.watermark import WatermarkBeat
 from trustpatrol.common.model.strategy import POLICIES, poor_performers, policy_for
 from trustpatrol.common.model.world import World
 from trustpatrol.common.wire.contract import Action, Send, Stamper
@@ -64,8 +64,6 @@ logger = logging.getLogger(__name__)
 __all__ = ["RobotCore", "RobotCoreError", "names_known"]
 
 AUTHORITY = "authority"
-# kinds of timed events, in their tie order (the order of RobotCore._events)
-_ARRIVAL, _CHANGE, _MONITOR, _HEARTBEAT, _POSE = range(5)
 
 
 def _alias(*path: str, doc: str = "") -> property:
@@ -195,13 +193,12 @@ class RobotCore:
 
     def next_deadline(self) -> float | None:
         best = self.reliable.next_deadline()
-        if self._running:  # a hot path of the in-process driver: no lists, one pass
-            leg, monitor = self.patrol.leg, self.monitor
-            for t in (self.duration, leg.arrival if leg is not None else None, self.tasks.next_time(),
-                      monitor.next_deadline() if monitor is not None else None,
-                      None if self.poses.record_only else self.poses.next_time(), self.beat.next_time()):
-                if t is not None and (best is None or t < best):
-                    best = t
+        if self._running:
+            t, _, _ = next_event(self.patrol.leg, self.tasks, self.monitor, self.beat,
+                                 None if self.poses.record_only else self.poses)
+            t = self.duration if t is None or t > self.duration else t
+            if best is None or t < best:
+                best = t
         return best
 
     def on_timer(self, now: float) -> list[Action]:
@@ -286,32 +283,29 @@ class RobotCore:
 
     # ------------------------------------------------------------------ event loop
 
-    def _events(self) -> list[tuple[float, int]]:
-        """The next leg arrival, due route change, monitor period, heartbeat and pose sample, as (t, kind)."""
-        leg, monitor = self.patrol.leg, self.monitor
-        times = (leg.arrival if leg is not None else None, self.tasks.next_time(),
-                 monitor.next_deadline() if monitor is not None else None, self.beat.next_time(), self.poses.next_time())
-        return [(t, kind) for kind, t in enumerate(times) if t is not None]
-
     def _run_until(self, until: float) -> list[Action]:
-        """Handle every event at or before ``until``, in time order (ties: arrival, change, monitor, heartbeat, pose)."""
+        """Handle every event at or before ``until``, in time order (ties: arrival, change, monitor, heartbeat,
+        pose).
+
+        The events and their order: :func:`agents.core.timeline.next_event`.
+        """
         actions: list[Action] = []
-        while events := self._events():
-            t, kind = min(events)
-            if t > until:
+        patrol, tasks, monitor, poses, beat = self.patrol, self.tasks, self.monitor, self.poses, self.beat
+        while True:
+            t, kind, bound = next_event(patrol.leg, tasks, monitor, beat, poses)
+            if t is None or t > until:
                 break
-            if kind == _ARRIVAL:
+            if kind == ARRIVAL:
                 actions.append(self._arrive(t))
-            elif kind == _CHANGE:
-                self._apply_now(self.tasks.pop_due(t), t)
-            elif kind == _MONITOR:
-                actions += self.monitor.on_timer(t)  # type: ignore[union-attr]
-                self._apply(self.monitor.pop_route_changes(), t)  # type: ignore[union-attr]
-            elif kind == _HEARTBEAT:
-                actions.append(self.beat.beat(t, len(self.patrol.visit_log), self.patrol.leg))
+            elif kind == CHANGE:
+                self._apply_now(tasks.pop_due(t), t)
+            elif kind == MONITOR:
+                actions += monitor.on_timer(t)  # type: ignore[union-attr]
+                self._apply(monitor.pop_route_changes(), t)  # type: ignore[union-attr]
+            elif kind == HEARTBEAT:
+                actions.append(beat.beat(t, len(patrol.visit_log), patrol.leg))
             else:
-                bound = min((e for e, k in events if k != _POSE), default=math.inf)
-                actions += self.poses.due(t, until, bound, self.patrol.leg, self.patrol.pose)
+                actions += poses.due(t, until, bound, patrol.leg, patrol.pose)
         return actions
 
     def _arrive(self, t: float) -> Send:
@@ -320,9 +314,7 @@ class RobotCore:
             self.monitor.record_visit(self.robot_id, node, t)
         self.performance.after_visit(t)
         self.patrol.start_leg(t, self.performance.leg_speed(t))
-        report = self.stamper.make(VisitReport, t=t, node=node, index=len(self.patrol.visit_log) - 1,
-                                   watermark=promise(self.patrol.leg, t))  # the arrival of the leg just started
-        self.beat.sent(t, report.watermark)
+        report = self.beat.report(t, node, len(self.patrol.visit_log) - 1, self.patrol.leg)
         return self.reliable.track(Send("visit", report), t, receiver=AUTHORITY)
 
     # ------------------------------------------------------------------ route changes

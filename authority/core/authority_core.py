@@ -22,10 +22,10 @@ a message it may have sent under a wrong name; the authority's own echoes are co
 (k = 1, 2, ... while k * P <= ``duration_s``) closes once every live robot's watermark has passed k * P,
 or at k * P + ``timing.allowed_lateness_s`` (``windows.py``): trust rows, the team's M_k^R and the
 Assignment broadcast every period, the central monitor (where the policy observes) from period
-``monitor.first_observed_period`` (``startup_grace_periods`` + 1) on; it acts on its decisions only where the policy acts. A period's statistics
-are evaluated at k * P and its messages are stamped k * P, whenever it closes. A message closes a
-window only after the timer has found it waiting at its end, so that, at one instant, the messages due
-then all arrive before a period closes (as the in-process driver orders them).
+``monitor.first_observed_period`` (``startup_grace_periods`` + 1) on; it acts on its decisions only where
+the policy acts. A period's statistics are evaluated at k * P and its messages are stamped k * P, whenever
+it closes. A message closes a window only after the timer has found it waiting at its end, so that, at
+one instant, the messages due then all arrive before a period closes (as the in-process driver orders them).
 """
 
 from __future__ import annotations
@@ -265,8 +265,7 @@ class AuthorityCore:
         actions.extend(self.announcer.due(now))
         return actions
 
-    def _close_windows(self, now: float) -> list[Action]:
-        """Close the period windows due at ``now``; held visits of the next window then count."""
+    def _close_windows(self, now: float) -> list[Action]:  # each closed period, then the next one's held visits
         live, actions = self.active_robots(), []
         for closed in self.windows.due(now, lambda end: self.marks.passed(end, live)):
             actions.extend(self._period(closed, now))
