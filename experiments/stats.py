@@ -64,8 +64,9 @@ IDLENESS_COLUMNS = {f"{key}_idleness_s": key for key in (
 _FLOATS = {"running_max_mean_s", "running_max_std_s", "max_refresh_s", "poor_untrusted_s", "detection_periods",
            "wall_s", *IDLENESS_COLUMNS}
 _INTS = {"trial", "seed", "reassignments", "returns", "false_untrusted", "complete_patrol_cycles", "reruns"}
-#: Strategies whose trust decisions come from the beta model (threshold is the reference [10] baseline).
-BETA_STRATEGIES = tuple(name for name, p in POLICIES.items() if p.judge == "beta")
+#: Strategies whose trust decisions come from the beta model on the paper's statistics (threshold is the reference
+#: [10] baseline; the clairvoyant bound is no strategy to make claims about).
+BETA_STRATEGIES = tuple(name for name, p in POLICIES.items() if p.judge == "beta" and not p.searched_plan)
 #: Beta strategies that act on their trust decisions (the central monitor moves tasks, or local monitors assist).
 ACTING_BETA = tuple(name for name in BETA_STRATEGIES if POLICIES[name].central_acts or POLICIES[name].local_monitor)
 _RETURN_REASONS = frozenset({"returned", "return"})
