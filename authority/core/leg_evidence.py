@@ -22,8 +22,9 @@ looks slow. Here every robot is judged against its *own* expectation, leg by leg
   so a real process's scheduling delays do not enter leg durations; the margin needs no more.
   Persistence is what tells a poor robot from a transient slowdown: a slowdown alone can never reach
   the alarm; a robot that stays slow reaches it after about ``alarm_s / (T/E - 1 - DRIFT)`` legs' worth
-  of bound (museum, noise on: the alarm is about 130 s, reached by the paper's poor robot, at 2.7 E per
-  leg on average, in about 4 P; noise off: the margin alone, within one or two slow legs).
+  of bound (museum, noise on: the alarm is 126 s, reached by the paper's poor robot, at 2.7 E per leg on
+  average, after a median 5.1 P over seeds 1-20, at most 11.2 P; noise off: the margin alone, within one
+  or two slow legs, at most 1 P).
 * Evidence for the beta model (whose confidence test stays the decision rule): an alarm is one negative
   observation of weight ``alarm_weight`` (:func:`alarm_weight`: the fewest unit negatives that take a
   robot with one unit positive from the prior to untrusted, so an alarm against a fresh robot condemns it
