@@ -70,12 +70,13 @@ class OwnerView:
         return replace(self, overrides={**self.overrides, **changes})
 
 
-def owner_mirror(blocks: Mapping[str, Iterable[int]]) -> OwnerTable:
+def owner_mirror(blocks: Mapping[str, Iterable[int]], template: OwnerTable | None = None) -> OwnerTable:
     """A robot's mirror of the authority's owner table: the initial partition until an Assignment comes.
 
-    It starts at version -1, so the authority's first table (version 0) is adopted too.
+    It starts at version -1, so the authority's first table (version 0) is adopted too. ``template``, the
+    table of the same ``blocks`` (``World.initial_owners``), is copied instead of building a new one.
     """
-    return OwnerTable(blocks, version=-1)
+    return template.mirror(-1) if template is not None else OwnerTable(blocks, version=-1)
 
 
 class LocalOwnership:

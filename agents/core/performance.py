@@ -72,7 +72,7 @@ class PerformanceModel:
 
     def leg_speed(self, t: float) -> float:
         """The max forward speed of a leg starting at ``t``."""
-        slowed = any(a <= t < b for a, b in self.slowdowns)
+        slowed = bool(self.slowdowns) and any(a <= t < b for a, b in self.slowdowns)
         return self.speed * (self.config.slowdown_factor if slowed else 1.0)
 
     def _resample_speed(self, t: float) -> None:

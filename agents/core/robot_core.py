@@ -30,6 +30,7 @@ import functools
 import logging
 import math
 from collections.abc import Iterable
+from operator import itemgetter
 from typing import Any
 
 import numpy as np
@@ -80,8 +81,9 @@ def names_known(msg: Any, team: frozenset[str], nodes: frozenset[int]) -> bool:
             robots, named = [msg.from_robot, msg.to_robot], [msg.node]
         case ReturnAllTasks():
             robots, named = [msg.robot], list(msg.nodes)
-        case Assignment():
-            robots, named = [r for _, r in msg.owners], [v for v, _ in msg.owners]
+        case Assignment():  # a whole table: checked by C-level set operations, not a Python loop
+            return (set(map(itemgetter(1), msg.owners)) <= team
+                    and set(map(int, map(itemgetter(0), msg.owners))) <= nodes)
         case AssistGrant():
             robots, named = [msg.assisted], [msg.node]
         case TrustAnswer():
@@ -140,7 +142,8 @@ class RobotCore:
         self.dedup = Deduplicator()
         self.tasks = TaskSchedule(rc.task_apply_delay_s)
         self.poses = PoseSampler(rc.pose_rate_hz, self.stamper)
-        self.owner_table = owner_mirror(partition.blocks)
+        self.owner_table = owner_mirror(
+            partition.blocks, world.initial_owners if world is not None and world.partition is partition else None)
         self.started = False
         self.stopped = False
         self.t_start = 0.0

@@ -15,7 +15,8 @@ from trustpatrol.common.model.graph import PatrolGraph
 from trustpatrol.common.model.museum import D_DEFAULT, L_DEFAULT, room_geometry, rooms_graph
 
 #: Team sizes of the benchmark and the grids that give them one room each (rows, cols).
-GRID_SHAPES: dict[int, tuple[int, int]] = {8: (2, 4), 16: (4, 4), 32: (4, 8), 64: (8, 8)}
+GRID_SHAPES: dict[int, tuple[int, int]] = {8: (2, 4), 16: (4, 4), 32: (4, 8), 64: (8, 8), 128: (8, 16), 256: (16, 16),
+                                           512: (16, 32), 1000: (25, 40)}
 
 
 def room_grid(rows: int, cols: int, d: float = D_DEFAULT, h: float | None = None,

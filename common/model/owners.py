@@ -52,14 +52,32 @@ class OwnerTable:
         authority's first table, so that it adopts that table too)."""
         self.original: dict[str, tuple[int, ...]] = {r: tuple(sorted(int(v) for v in b)) for r, b in blocks.items()}
         self._owners: dict[int, str] = owners_of_blocks(self.original)
-        self._index()
+        self._by_robot: dict[str, set[int]] | None = None  # built when first read
         self.version = version
 
-    def _index(self) -> None:
-        """robot -> its nodes, the inverse of the table (nodes_of and neighbours read it)."""
-        self._by_robot: dict[str, set[int]] = {}
-        for node, robot in self._owners.items():
-            self._by_robot.setdefault(robot, set()).add(node)
+    def _index(self) -> dict[str, set[int]]:
+        """robot -> its nodes, the inverse of the table (nodes_of and neighbours read it).
+
+        Built on first use: a robot's mirror of the table, replaced at every new Assignment, rarely needs it.
+        """
+        if self._by_robot is None:
+            self._by_robot = {}
+            for node, robot in self._owners.items():
+                self._by_robot.setdefault(robot, set()).add(node)
+        return self._by_robot
+
+    def mirror(self, version: int = -1) -> OwnerTable:
+        """A copy at ``version`` for a robot (the same ``original``, read-only; its own table).
+
+        Copying is one C-level dict copy, not the per-node work of building a table from blocks: a team
+        of N robots on N rooms would otherwise spend N x nodes on its mirrors.
+        """
+        table = OwnerTable.__new__(OwnerTable)
+        table.original = self.original
+        table._owners = dict(self._owners)
+        table._by_robot = None
+        table.version = version
+        return table
 
     def owner(self, node: int) -> str | None:
         return self._owners.get(node)
@@ -74,7 +92,7 @@ class OwnerTable:
 
     def nodes_of(self, robot: str) -> list[int]:
         """The nodes ``robot`` owns now, sorted."""
-        return sorted(self._by_robot.get(robot, ()))
+        return sorted(self._index().get(robot, ()))
 
     def move(self, node: int, robot: str) -> str | None:
         """Give ``node`` to ``robot``; returns the previous owner, or ``robot`` itself if nothing changed."""
@@ -82,9 +100,10 @@ class OwnerTable:
         if previous == robot:
             return robot
         self._owners[node] = robot
-        if previous is not None:
-            self._by_robot[previous].discard(node)
-        self._by_robot.setdefault(robot, set()).add(node)
+        if self._by_robot is not None:
+            if previous is not None:
+                self._by_robot[previous].discard(node)
+            self._by_robot.setdefault(robot, set()).add(node)
         self.version += 1
         return previous
 
@@ -92,15 +111,15 @@ class OwnerTable:
         """Take a newer snapshot (a robot's mirror of an Assignment); False if ``version`` is not newer."""
         if version <= self.version:
             return False
-        self._owners = {int(v): r for v, r in owners.items()}
-        self._index()
+        self._owners = dict(zip(map(int, owners.keys()), owners.values()))
+        self._by_robot = None
         self.version = version
         return True
 
     def neighbours(self, graph: Any, robot: str) -> list[str]:
         """N_r under the current ownership (the same set as :func:`neighbours`, from the robot's nodes only)."""
         found: set[str] = set()
-        for node in self._by_robot.get(robot, ()):
+        for node in self._index().get(robot, ()):
             for other in graph.neighbors(node):
                 holder = self._owners.get(other)
                 if holder is not None and holder != robot:

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from trustpatrol.common.model.config import Scenario
 from trustpatrol.common.model.graph import PatrolGraph
 from trustpatrol.common.model.museum import museum_graph
-from trustpatrol.common.model.owners import all_neighbours, owners_of_blocks
+from trustpatrol.common.model.owners import OwnerTable, all_neighbours, owners_of_blocks
 from trustpatrol.common.model.partition import Partition, chain_partition, room_partition
 
 
@@ -32,6 +32,12 @@ class World:
     @property
     def robots(self) -> list[str]:
         return self.partition.robots()
+
+    @functools.cached_property
+    def initial_owners(self) -> OwnerTable:
+        """The owner table of the initial partition, built once: a template for :meth:`OwnerTable.mirror`
+        (never changed itself)."""
+        return OwnerTable(self.partition.blocks)
 
     @classmethod
     def of(cls, graph: PatrolGraph, partition: Partition, scenario: Scenario) -> World:
