@@ -1,6 +1,10 @@
-"""The speed and scale benchmark: both drivers on the museum and on grids of rooms (16, 32, 64 robots).
+"""The speed and scale benchmark: both drivers on the museum and on grids of rooms (16 to 1,000 robots).
 
-    python -m bench.benchmark [--out bench.json] [--full] [--teams 8,16,32,64] [--repeats N] ...
+    python -m bench.benchmark [--out bench.json] [--full] [--teams 8,16,32,64] [--repeats N]
+                              [--large-teams 256,512,1000] [--large-duration 3600] ...
+
+The large teams run in-process only, for one sim hour each; the in-process growth slope is fitted over
+every in-process team (8 to 1,000), and the issue's targets are printed beside the figures.
 
 Per map and driver (central strategy, the paper's poor performer r3, seed 1), the median over the runs of:
 sim seconds per wall second, the wall time of a 30-minute run (measured start-up + 1800 s / speed),
@@ -70,7 +74,9 @@ def one_inprocess(team: int, duration: float, strategy: str, folder: Path) -> di
     started = time.perf_counter()
     run = InProcessRun(scenario)
     setup = time.perf_counter() - started
+    cpu = time.process_time()
     run.run()
+    cpu = time.process_time() - cpu
     to_authority = run.counters["to_authority"]
     rtts = []
     for i in range(200):
@@ -79,7 +85,8 @@ def one_inprocess(team: int, duration: float, strategy: str, folder: Path) -> di
         run.authority.on_ask("trust", q, run.now)
         rtts.append(time.perf_counter() - t0)
     summary = run.write(folder / f"ip-{team}-{os.getpid()}")
-    return {"sim_per_wall": duration / run.wall_s, "run_wall_s": run.wall_s, "setup_s": setup,
+    return {"sim_per_wall": duration / run.wall_s, "sim_per_cpu": duration / cpu, "run_wall_s": run.wall_s,
+            "setup_s": setup,
             "wall_30min_s": setup + 1800.0 / (duration / run.wall_s),
             "peak_mb_total": _hwm_kb(os.getpid()) / 1024.0, "peak_mb_per_process": _hwm_kb(os.getpid()) / 1024.0,
             "authority_msgs_per_s": to_authority / run.wall_s,
@@ -241,7 +248,8 @@ def _run_processes(team: int, duration: float, scale: float, strategy: str, fold
 
 
 # ---------------------------------------------------------------------------------------------- report
-METRICS = (("sim_per_wall", "sim s/wall s", "{:.0f}"), ("wall_30min_s", "30-min wall s", "{:.1f}"),
+METRICS = (("sim_per_wall", "sim s/wall s", "{:.0f}"), ("sim_per_cpu", "sim s/CPU s", "{:.0f}"),
+           ("wall_30min_s", "30-min wall s", "{:.1f}"),
            ("peak_mb_per_process", "peak MB/proc", "{:.0f}"), ("peak_mb_total", "peak MB total", "{:.0f}"),
            ("authority_msgs_per_s", "auth msg/s", "{:.0f}"), ("query_rtt_p50_ms", "query p50 ms", "{:.3f}"),
            ("query_rtt_p99_ms", "query p99 ms", "{:.3f}"), ("authority_cpu_pct", "auth CPU %", "{:.0f}"))
@@ -281,12 +289,30 @@ def table(rows: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def large_team_targets(rows: list[dict[str, Any]], growth: dict[str, float]) -> list[str]:
+    """The in-process targets of issue 14 beside the measured figures (the largest team's row)."""
+    mine = [r for r in rows if r["driver"] == "inprocess"]
+    if not mine:
+        return []
+    big = max(mine, key=lambda r: r["team"])
+    hour = 3600.0 / big["sim_per_wall"] + big.get("setup_s", 0.0)
+    slope_value = growth.get("wall_per_sim_s", math.nan)
+    return [f"in-process {big['team']} robots: 1 sim hour in {hour:.1f} wall s including set-up (target <= 60), "
+            f"peak {big['peak_mb_total']:.0f} MB (target < 2048), {big['sim_per_wall']:.0f} sim s per wall s",
+            f"in-process wall per sim s from {min(r['team'] for r in mine)} to {big['team']} robots: log-log slope "
+            f"{slope_value:.2f} (target <= 1.1)"]
+
+
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m bench.benchmark", description=__doc__.split("\n")[0])
     p.add_argument("--out", default="bench.json", help="JSON results file (default bench.json)")
     p.add_argument("--teams", default="8,16,32,64", help="team sizes: 8 is the museum, others room grids")
     p.add_argument("--repeats", type=int, default=3, help="runs per in-process cell and museum process cell")
-    p.add_argument("--repeats-large", type=int, default=1, help="runs per multi-process grid cell")
+    p.add_argument("--repeats-large", type=int, default=1,
+                   help="runs per multi-process grid cell and per large in-process team")
+    p.add_argument("--large-teams", default="256,512,1000",
+                   help="in-process only team sizes (room grids), run for --large-duration ('' skips)")
+    p.add_argument("--large-duration", type=float, default=3600.0, help="sim seconds of a large in-process run")
     p.add_argument("--strategy", default="central")
     p.add_argument("--scales", default=",".join(f"{s:g}" for s in SWEEP_SCALES),
                    help="museum time scales to cross-check against the in-process reference ('' skips)")
@@ -317,6 +343,11 @@ def main(argv: list[str] | None = None) -> int:
             references[(team, 1800.0)] = ip[0]["summary"]
             rows.append({"map": "museum" if team == 8 else f"grid{team}", "team": team, "driver": "inprocess",
                          **median_row(ip)})
+            print(" | ".join(table(rows[-1:])[1:]), flush=True)
+        for team in [int(t) for t in args.large_teams.split(",") if t]:
+            ip = [run_inprocess(team, args.large_duration, args.strategy, work) for _ in range(args.repeats_large)]
+            rows.append({"map": f"grid{team}", "team": team, "driver": "inprocess",
+                         "duration_s": args.large_duration, **median_row(ip)})
             print(" | ".join(table(rows[-1:])[1:]), flush=True)
         if not args.no_processes:
             for team in teams:
@@ -369,6 +400,7 @@ def main(argv: list[str] | None = None) -> int:
     print("growth with team size (log-log slope, 1 = linear): "
           + "; ".join(f"{d}: " + ", ".join(f"{k} {v:.2f}" for k, v in g.items() if math.isfinite(v))
                       for d, g in growth.items()))
+    print("\n".join(large_team_targets(rows, growth.get("inprocess", {}))))
     if sweep:
         print(f"museum time-scale sweep: matching {matching}; highest matching scale (all below matched too): "
               f"{highest}")
