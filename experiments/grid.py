@@ -4,7 +4,7 @@
 "robots.count": [8, 16]}``) gives 3 x 2 = 6 cells; every cell runs every strategy and trial. A field is a
 dotted scenario path as in the TOML and in ``Scenario.replace`` overrides; a value on the command line is
 a TOML value (``0.05``, ``16``, ``true``, ``["r3", "r6"]``, ``"text"``), and a word that is not TOML
-(``first``) is a string. Every value and every cell is validated like a TOML override before any run starts
+(``first``) is a string; a relative ``map.file`` is made absolute against the working folder. Every value and every cell is validated like a TOML override before any run starts
 (:func:`make_grid`): a bad field or value is a one-line :class:`ConfigError` naming the field and the problem.
 
 ``strategy`` and ``seed`` are not grid fields: ``--strategies`` and ``--seed`` / ``--trials`` sweep them,
@@ -16,6 +16,7 @@ from __future__ import annotations
 import itertools
 import json
 import logging
+import os
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -124,9 +125,11 @@ def make_grid(base: Scenario, grid: Mapping[str, Sequence[Any]] | None, *, sourc
               check_world: bool = True) -> Grid:
     """Validate a grid against the base scenario and return it.
 
-    Every value is applied alone to ``base`` (so the error names its field), then every cell as a whole
-    (cross-field rules: ``robots.poor`` within ``robots.count``, ...), and, with ``check_world``, each
-    cell's map is built (a missing graph file, more robots than nodes).
+    Every value is applied alone to ``base`` (so the error names its field; a value that is only valid with
+    another grid field, ``robots.poor = ["r12"]`` beside ``robots.count = 16``, is tried with the first value
+    of every other field), then every cell as a whole (cross-field rules: ``robots.poor`` within
+    ``robots.count``, ...), and, with ``check_world``, each cell's map is built (a missing graph file, more
+    robots than nodes).
 
     Args:
         base: the experiment's scenario.
@@ -140,8 +143,7 @@ def make_grid(base: Scenario, grid: Mapping[str, Sequence[Any]] | None, *, sourc
     """
     if not grid:
         return Grid()
-    fields: list[str] = []
-    values: list[tuple[Any, ...]] = []
+    raw_items: dict[str, list[Any]] = {}
     for field, raw in grid.items():
         if field in RESERVED:
             raise ConfigError(f"{source}: {field}: not a grid field, use {RESERVED[field]}")
@@ -150,9 +152,23 @@ def make_grid(base: Scenario, grid: Mapping[str, Sequence[Any]] | None, *, sourc
         items = [raw] if isinstance(raw, (str, bytes)) or not isinstance(raw, Sequence) else list(raw)
         if not items:
             raise ConfigError(f"{source}: {field}: no values")
+        if field == "map.file":  # a graph file named on the command line is relative to the working folder
+            items = [os.path.abspath(v) if isinstance(v, str) and v else v for v in items]
+        raw_items[field] = items
+    fields: list[str] = []
+    values: list[tuple[Any, ...]] = []
+    for field, items in raw_items.items():
+        others = {f: v[0] for f, v in raw_items.items() if f != field}
         checked = []
         for value in items:
-            scenario = override(base, {field: value}, source=f"{source} {field}={encode_value(value)}")
+            label = f"{source} {field}={encode_value(value)}"
+            try:
+                scenario = override(base, {field: value}, source=label)
+            except ConfigError as alone:  # it may need another grid field (robots.poor = r12 with robots.count = 16)
+                try:
+                    scenario = override(base, {**others, field: value}, source=label)
+                except ConfigError:
+                    raise alone from None
             checked.append(_at(msgspec.to_builtins(scenario), field))
         if len({encode_value(v) for v in checked}) < len(checked):
             raise ConfigError(f"{source}: {field}: a value is repeated in {[encode_value(v) for v in checked]}")
@@ -180,6 +196,8 @@ def _check_world(scenario: Scenario, source: str) -> None:
 
     try:
         build_world(scenario)
+    except FileNotFoundError:
+        raise ConfigError(f"{source}: $.map.file: no such graph file {scenario.map.file!r}") from None
     except (ValueError, OSError) as err:
         text = str(err).splitlines()[0] if str(err) else type(err).__name__
         raise ConfigError(f"{source}: {text}") from None

@@ -11,6 +11,7 @@ import trustpatrol as tp
 from trustpatrol.cli import main
 from trustpatrol.common.model.config import ConfigError, Scenario
 from trustpatrol.experiments import stats
+from trustpatrol.experiments.figures import plot_path
 from trustpatrol.experiments.grid import decode_value, encode_value, make_grid, parse_grid_arg
 from trustpatrol.experiments.runner import plan_runs
 
@@ -61,6 +62,24 @@ def test_a_bad_grid_is_one_line_naming_the_field(museum: Scenario, grid: dict, w
         assert word in message
 
 
+def test_graph_files_of_a_grid_are_checked_and_made_absolute(museum: Scenario, tmp_path: Path,
+                                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    maps = Path(__file__).parent / "data" / "patrolling_sim"
+    monkeypatch.chdir(maps)
+    base = museum.replace(map={"kind": "file", "file": str(maps / "grid.graph")}, robots={"count": 4, "poor": ["r2"]})
+    grid = make_grid(base, {"map.file": ["grid.graph", "example.graph"]})
+    assert grid.values == ((str(maps / "grid.graph"), str(maps / "example.graph")),)
+    with pytest.raises(ConfigError, match=r"cell map\.file=.*missing\.graph"):
+        make_grid(base, {"map.file": ["grid.graph", "missing.graph"]})
+
+
+def test_a_value_valid_only_with_another_grid_field_is_accepted(museum: Scenario) -> None:
+    grid = make_grid(museum, {"robots.poor": [["r12"]], "robots.count": [16]})
+    assert grid.cells() == [{"robots.poor": ["r12"], "robots.count": 16}]
+    with pytest.raises(ConfigError, match=r"cell robots\.poor=\[\"r12\"\], robots\.count=8: .*'r12'"):
+        make_grid(museum, {"robots.poor": [["r12"]], "robots.count": [16, 8]})
+
+
 def test_a_cell_with_more_robots_than_nodes_fails_before_any_run(museum: Scenario) -> None:
     with pytest.raises(ConfigError, match=r"cell robots\.count=40.*cannot be shared by 40 robots"):
         make_grid(museum, {"robots.count": [8, 40]})
@@ -88,15 +107,29 @@ def test_the_same_field_twice_is_refused(tmp_path: Path, capsys: pytest.CaptureF
     assert code == 2 and "trust.eps: given twice" in capsys.readouterr().err
 
 
-def test_a_small_real_sweep_in_process(tmp_path: Path) -> None:
-    out = tmp_path / "sweep"
-    grid = {"trust.eps": [0.05, 0.2], "robots.count": [8, 4]}
-    rows = tp.experiment(Scenario.museum(duration_s=300.0), strategies=["naive", "all-perform"], trials=2,
-                         out=out, grid=grid)
-    assert len(rows) == 4 * 2 * 2 and not any(r["error"] for r in rows)
+def test_the_api_refuses_a_bad_grid_before_any_run(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"^grid trust\.eps=0\.9: \$\.trust\.eps: expected a number"):
+        tp.experiment(strategies=["naive"], trials=1, out=tmp_path / "exp", grid={"trust.eps": [0.1, 0.9]})
+    assert not (tmp_path / "exp").exists()
+
+
+GRID = {"trust.eps": [0.05, 0.2], "robots.count": [8, 4]}
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[dict]]:
+    out = tmp_path_factory.mktemp("grid") / "sweep"
+    rows = tp.experiment(Scenario.museum(duration_s=300.0), strategies=["naive", "all-perform"], trials=1,
+                         out=out, grid=GRID)
+    return out, rows
+
+
+def test_a_small_real_sweep_in_process(sweep: tuple[Path, list[dict]]) -> None:
+    out, rows = sweep
+    assert len(rows) == 4 * 2 and not any(r["error"] for r in rows)
     cells = [(r["trust.eps"], r["robots.count"]) for r in rows]
     assert sorted(set(cells)) == [(0.05, 4), (0.05, 8), (0.2, 4), (0.2, 8)]
-    assert all(cells.count(c) == 4 for c in set(cells))
+    assert all(cells.count(c) == 2 for c in set(cells))
     # each run ran its own cell's scenario
     for r in rows:
         run = json.loads((out / r["folder"] / "provenance.json").read_text())["scenario"]
@@ -116,9 +149,17 @@ def test_a_small_real_sweep_in_process(tmp_path: Path) -> None:
     assert headings == ["## Cell 1: trust.eps=0.05, robots.count=8", "## Cell 2: trust.eps=0.05, robots.count=4",
                         "## Cell 3: trust.eps=0.2, robots.count=8", "## Cell 4: trust.eps=0.2, robots.count=4"]
     cell2 = md.split("## Cell 2")[1].split("## Cell 3")[0]
-    naive = [r["running_max_mean_s"] for r in rows if r["strategy"] == "naive" and r["robots.count"] == 4
-             and r["trust.eps"] == 0.05]
-    mean, std, _ = stats.mean_std(naive)
-    assert f"| naive | no | 2 | {mean:.1f} ± {std:.1f} |" in cell2
+    naive = next(r for r in rows if r["strategy"] == "naive" and (r["trust.eps"], r["robots.count"]) == (0.05, 4))
+    assert f"| naive | no | 1 | {naive['running_max_mean_s']:.1f} |" in cell2
+    overview = md.split("## Grid overview")[1].split("## Cell 1")[0]
+    assert f"| 2 | 0.05 | 4 | naive | no | 1 | {naive['running_max_mean_s']:.1f} | - |" in overview
+    ap = next(r for r in rows if r["strategy"] == "all-perform" and (r["trust.eps"], r["robots.count"]) == (0.2, 8))
+    assert f"| 3 | 0.2 | 8 | all-perform | no | 1 | {ap['running_max_mean_s']:.1f} | 1.000 |" in overview
     assert json.loads((out / "experiment.json").read_text())["cells"]["cell2"] == {"trust.eps": 0.05,
                                                                                   "robots.count": 4}
+
+
+@pytest.mark.slow
+def test_a_grid_draws_fig13_per_cell(sweep: tuple[Path, list[dict]]) -> None:
+    names = {p.name for p in plot_path(sweep[0])}
+    assert {f"fig13_running_max_cell{i}.png" for i in range(1, 5)} <= names

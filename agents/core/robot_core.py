@@ -4,13 +4,15 @@
 * :mod:`agents.core.performance`: the poor performer's speed draws, transient slowdowns, the robot's RNG;
 * :mod:`agents.core.tasks`: task messages to route changes, applied at decision time + the apply delay;
 * :mod:`agents.core.poses`: pose samples and Pose messages;
+* :mod:`agents.core.watermark`: the watermark each visit report promises, the heartbeat of an idle robot;
 * the owner mirror (:class:`~common.model.owners.OwnerTable`) of the authority's Assignments;
 * :mod:`agents.core.local_monitor`: Fig. 3, when the strategy policy runs local monitors.
 
 The robot does nothing until a ``RunStart``. At the run start (sim time 0, or when the RunStart is
 handled if that is later) it stands at its route's first node facing the second and drives the route.
-The only timer events are leg arrivals, due route changes, local-monitor periods, pose samples and
-retransmissions, all handled in time order by :meth:`RobotCore.on_timer` (ties in that order).
+The only timer events are leg arrivals, due route changes, local-monitor periods, pose samples,
+heartbeats and retransmissions, all handled in time order by :meth:`RobotCore.on_timer` (ties in that
+order).
 
 Choices where the brief and the paper are silent:
 
@@ -28,7 +30,6 @@ from __future__ import annotations
 
 import functools
 import logging
-import math
 from collections.abc import Iterable
 from operator import itemgetter
 from typing import Any
@@ -41,6 +42,8 @@ from trustpatrol.agents.core.patrol import Patrol
 from trustpatrol.agents.core.performance import PerformanceModel, robot_index
 from trustpatrol.agents.core.poses import PoseSampler
 from trustpatrol.agents.core.tasks import RouteChange, TaskSchedule, task_changes
+from trustpatrol.agents.core.timeline import ARRIVAL, CHANGE, HEARTBEAT, MONITOR, next_event
+from trustpatrol.agents.core.watermark import WatermarkBeat, promise
 from trustpatrol.common.model.strategy import POLICIES, poor_performers, policy_for
 from trustpatrol.common.model.world import World
 from trustpatrol.common.wire.contract import Action, Send, Stamper
@@ -48,6 +51,7 @@ from trustpatrol.common.wire.messages import (
     Ack,
     AssistGrant,
     Assignment,
+    Heartbeat,
     ReassignTask,
     ReturnAllTasks,
     RunStart,
@@ -61,8 +65,6 @@ logger = logging.getLogger(__name__)
 __all__ = ["RobotCore", "RobotCoreError", "names_known"]
 
 AUTHORITY = "authority"
-# kinds of timed events, in their tie order (RobotCore._run_until)
-_ARRIVAL, _CHANGE, _MONITOR, _POSE = range(4)
 
 
 def _alias(*path: str, doc: str = "") -> property:
@@ -97,18 +99,8 @@ def names_known(msg: Any, team: frozenset[str], nodes: frozenset[int]) -> bool:
 class RobotCore:
     """One robot's protocol core (implements :class:`common.wire.contract.Core`)."""
 
-    def __init__(
-        self,
-        robot_id: str,
-        graph: Any,
-        partition: Any,
-        scenario: Any,
-        *,
-        strategy: str | None = None,
-        seed: int | None = None,
-        retry: RetryPolicy | None = None,
-        world: World | None = None,
-    ) -> None:
+    def __init__(self, robot_id: str, graph: Any, partition: Any, scenario: Any, *, strategy: str | None = None,
+                 seed: int | None = None, retry: RetryPolicy | None = None, world: World | None = None) -> None:
         """Build robot ``robot_id`` standing idle until a RunStart.
 
         Args:
@@ -142,6 +134,7 @@ class RobotCore:
         self.dedup = Deduplicator()
         self.tasks = TaskSchedule(rc.task_apply_delay_s)
         self.poses = PoseSampler(rc.pose_rate_hz, self.stamper)
+        self.beat = WatermarkBeat(scenario.timing.heartbeat_interval_s, self.stamper)
         self.owner_table = owner_mirror(
             partition.blocks, world.initial_owners if world is not None and world.partition is partition else None)
         self.started = False
@@ -190,7 +183,7 @@ class RobotCore:
         sender = self.reliable
         out = {"duplicates_ignored": self.dedup.duplicates, "first_sends": sender.first_sends,
                "retransmissions": sender.retransmissions, "given_up": sender.given_up, **self._counts, "visits": len(self.patrol.visit_log),
-               "outstanding": sender.outstanding}
+               "outstanding": sender.outstanding, "late_moves": self.tasks.late, "heartbeats": self.beat.heartbeats}
         if self.monitor is not None:
             out.update({f"monitor_{k}": v for k, v in self.monitor.counters.items()})
         return out
@@ -203,22 +196,10 @@ class RobotCore:
 
     def next_deadline(self) -> float | None:
         best = self.reliable.next_deadline()
-        if self.started and not self.stopped:  # a hot path of the in-process driver: no lists, no loop
-            t = self.duration
-            leg = self.patrol.leg
-            if leg is not None and leg.arrival < t:
-                t = leg.arrival
-            due = self.tasks.next_time()
-            if due is not None and due < t:
-                t = due
-            if self.monitor is not None:
-                due = self.monitor.next_deadline()
-                if due is not None and due < t:
-                    t = due
-            if not self.poses.record_only:
-                due = self.poses.next_time()
-                if due is not None and due < t:
-                    t = due
+        if self._running:
+            t, _, _ = next_event(self.patrol.leg, self.tasks, self.monitor, self.beat,
+                                 None if self.poses.record_only else self.poses)
+            t = self.duration if t is None or t > self.duration else t
             if best is None or t < best:
                 best = t
         return best
@@ -255,7 +236,7 @@ class RobotCore:
                     self.monitor.owners_changed()
             case VisitReport() if msg.sender == self.robot_id:
                 pass  # my own visits reach my monitor directly (see _arrive)
-            case VisitReport() | TrustAnswer() | AssistGrant() if self.monitor is not None:
+            case VisitReport() | Heartbeat() | TrustAnswer() | AssistGrant() if self.monitor is not None:
                 actions = self.monitor.on_message(msg, now)
                 self._apply(self.monitor.pop_route_changes(), now)
                 return actions
@@ -306,49 +287,40 @@ class RobotCore:
     # ------------------------------------------------------------------ event loop
 
     def _run_until(self, until: float) -> list[Action]:
-        """Handle every event at or before ``until``, in time order (ties: arrival, change, monitor, pose).
+        """Handle every event at or before ``until``, in time order (ties: arrival, change, monitor, heartbeat,
+        pose).
 
-        The events are the leg arrival, the earliest due route change, the monitor's next period and the
-        next pose sample; the earliest is found without building a list (the robot's hottest loop).
+        The events and their order: :func:`agents.core.timeline.next_event`.
         """
         actions: list[Action] = []
-        patrol, tasks, monitor, poses = self.patrol, self.tasks, self.monitor, self.poses
+        patrol, tasks, monitor, poses, beat = self.patrol, self.tasks, self.monitor, self.poses, self.beat
         while True:
-            leg = patrol.leg
-            t, kind = (leg.arrival if leg is not None else None), _ARRIVAL
-            due = tasks.next_time()
-            if due is not None and (t is None or due < t):
-                t, kind = due, _CHANGE
-            if monitor is not None:
-                due = monitor.next_deadline()
-                if due is not None and (t is None or due < t):
-                    t, kind = due, _MONITOR
-            bound = math.inf if t is None else t  # the next event that is not a pose sample
-            due = poses.next_time()
-            if due is not None and due < bound:
-                t, kind = due, _POSE
+            t, kind, bound = next_event(patrol.leg, tasks, monitor, beat, poses)
             if t is None or t > until:
                 break
-            if kind == _ARRIVAL:
+            if kind == ARRIVAL:
                 actions.append(self._arrive(t))
-            elif kind == _CHANGE:
+            elif kind == CHANGE:
                 self._apply_now(tasks.pop_due(t), t)
-            elif kind == _MONITOR:
+            elif kind == MONITOR:
                 actions += monitor.on_timer(t)  # type: ignore[union-attr]
                 self._apply(monitor.pop_route_changes(), t)  # type: ignore[union-attr]
+            elif kind == HEARTBEAT:
+                actions.append(beat.beat(t, len(patrol.visit_log), patrol.leg))
             else:
                 actions += poses.due(t, until, bound, patrol.leg, patrol.pose)
         return actions
 
     def _arrive(self, t: float) -> Send:
         node = self.patrol.arrive(t)
-        report = self.stamper.make(VisitReport, t=t, node=node)
-        send = self.reliable.track(Send("visit", report), t, receiver=AUTHORITY)
         if self.monitor is not None:
             self.monitor.record_visit(self.robot_id, node, t)
         self.performance.after_visit(t)
         self.patrol.start_leg(t, self.performance.leg_speed(t))
-        return send
+        report = self.stamper.make(VisitReport, t=t, node=node, index=len(self.patrol.visit_log) - 1,
+                                   watermark=promise(self.patrol.leg, t))  # the arrival of the leg just started
+        self.beat.sent(t, report.watermark)
+        return self.reliable.track(Send("visit", report), t, receiver=AUTHORITY)
 
     # ------------------------------------------------------------------ route changes
 

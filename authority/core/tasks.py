@@ -103,24 +103,32 @@ class TaskBoard:
         return frozenset(self._released)
 
     # ------------------------------------------------------------------------------ the authority's decisions
-    def reassign(self, plan: ReassignPlan, now: float) -> list[Action]:
-        """Fig. 2 line 15: hand ``plan.choice``'s node to its helper, which becomes an assistor."""
+    def reassign(self, plan: ReassignPlan, now: float, sent: float | None = None) -> list[Action]:
+        """Fig. 2 line 15: hand ``plan.choice``'s node to its helper, which becomes an assistor.
+
+        ``now`` is the decision's time (the messages' stamp); ``sent`` the time they leave (the period's
+        window may close after its end), from which their retransmission timers count; ``now`` if None.
+        """
         if plan.choice is None:
             return []
         robot, g, v = plan.robot, plan.choice.helper, plan.choice.node
         msg = self._stamper.make(ReassignTask, t=now, node=v, from_robot=robot, to_robot=g, reason="untrusted")
-        sends: list[Action] = [self._sender.track(Send("task", msg, to=receiver), now) for receiver in (robot, g)]
+        sent = now if sent is None else sent
+        sends: list[Action] = [self._sender.track(Send("task", msg, to=receiver), sent) for receiver in (robot, g)]
         self.move(v, g, now, "untrusted")
         self._ledger.add_assistor(g, robot)
         logger.info("node %d of untrusted %s reassigned to %s", v, robot, g)
         return sends
 
-    def return_all(self, robot: str, now: float) -> list[Action]:
-        """Fig. 2 line 18: every original node back to ``robot``; its helpers are released."""
+    def return_all(self, robot: str, now: float, sent: float | None = None) -> list[Action]:
+        """Fig. 2 line 18: every original node back to ``robot``; its helpers are released (``sent``: as in
+        :meth:`reassign`)."""
         original, owners = self.table.original[robot], self.table.view()
         holders = sorted({owners[v] for v in original if owners[v] != robot}, key=robot_sort_key)
         msg = self._stamper.make(ReturnAllTasks, t=now, robot=robot, nodes=list(original))
-        sends: list[Action] = [self._sender.track(Send("task", msg, to=receiver), now) for receiver in (robot, *holders)]
+        sent = now if sent is None else sent
+        sends: list[Action] = [self._sender.track(Send("task", msg, to=receiver), sent)
+                               for receiver in (robot, *holders)]
         for v in original:
             self.move(v, robot, now, "returned")
         for helper in self._ledger.release_assisted(robot):
