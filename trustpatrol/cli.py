@@ -129,7 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
     merge.add_argument("folder", help="run folder holding authority.json and robots/")
     merge.set_defaults(func=cmd_merge)
 
-    demo = sub.add_parser("demo", help="the main job: the museum with a poor performer, central strategy")
+    demo = sub.add_parser("demo", help="the main job: the museum with a poor performer, naive against adaptive")
     demo.add_argument("--out", default="runs/demo", help="run folder (default runs/demo)")
     demo.set_defaults(func=cmd_demo)
 
@@ -264,8 +264,12 @@ def cmd_merge(args: argparse.Namespace) -> int:
     return 0
 
 
+#: the demo's two runs: doing nothing about the poor performer, then the project's best strategy
+DEMO_STRATEGIES = ("naive", "adaptive")
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
-    """``trustpatrol demo``: the museum with its poor performer under the central strategy, as processes."""
+    """``trustpatrol demo``: the museum with its poor performer, naive then adaptive, each as processes."""
     import shutil
 
     from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
@@ -275,14 +279,22 @@ def cmd_demo(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists():
         shutil.rmtree(out)
-    scenario = override(load_scenario(default_scenario_path()), {"strategy": "central"})
-    print(f"museum, 8 robot processes + authority + router, poor performer {scenario.robots.poor}, "
-          f"{scenario.duration_s:.0f} sim s at {scenario.time_scale:g}x")
-    summary = execute_run(scenario, out, driver="zenoh", router=None, echo=False, warn=False)
-    print("\n".join(human_summary(summary)))
-    print(f"results in {out}/")
-    print(f"watch it in the browser: .venv/bin/trustpatrol dashboard {out}   (then open http://127.0.0.1:8765/)")
-    _warn_unfaithful(summary)
+    base = load_scenario(default_scenario_path())
+    print(f"museum, 8 robot processes + authority + router, poor performer {base.robots.poor}, "
+          f"{base.duration_s:.0f} sim s at {base.time_scale:g}x; strategies {' then '.join(DEMO_STRATEGIES)}")
+    summaries: dict[str, dict[str, object]] = {}
+    for strategy in DEMO_STRATEGIES:
+        summary = execute_run(override(base, {"strategy": strategy}), out / strategy, driver="zenoh", router=None,
+                              echo=False, warn=False)
+        summaries[strategy] = summary
+        print("\n".join(human_summary(summary)))
+        _warn_unfaithful(summary)
+    naive, best = (float(summaries[s]["running_max_mean_s"]) for s in DEMO_STRATEGIES)  # type: ignore[arg-type]
+    print(f"team running max refresh M_k^R on average: {DEMO_STRATEGIES[0]} {naive:.1f} s, "
+          f"{DEMO_STRATEGIES[1]} {best:.1f} s ({100.0 * (naive - best) / naive:.0f} % lower)")
+    print(f"results in {out}/{{{','.join(DEMO_STRATEGIES)}}}/")
+    print(f"watch it in the browser: .venv/bin/trustpatrol dashboard {out / DEMO_STRATEGIES[1]}   "
+          "(then open http://127.0.0.1:8765/)")
     return 0
 
 
