@@ -129,7 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
     merge.add_argument("folder", help="run folder holding authority.json and robots/")
     merge.set_defaults(func=cmd_merge)
 
-    demo = sub.add_parser("demo", help="the main job: the museum with a poor performer, central strategy")
+    demo = sub.add_parser("demo", help="the main job: the museum with a poor performer, naive against adaptive")
     demo.add_argument("--out", default="runs/demo", help="run folder (default runs/demo)")
     demo.set_defaults(func=cmd_demo)
 
@@ -158,7 +158,11 @@ def _add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robots", type=int, help="team size (robots.count)")
     p.add_argument("--poor", help="comma-separated poor performers, e.g. r3 ('' for none)")
     p.add_argument("--duration", type=float, help="sim seconds (duration_s)")
-    p.add_argument("--time-scale", type=float, help="sim seconds per wall second")
+    from trustpatrol.deploy.autoscale import time_scale_arg
+
+    p.add_argument("--time-scale", type=time_scale_arg,
+                   help="sim seconds per wall second, or 'auto': the highest this machine keeps, by short probe "
+                        "runs (deploy/autoscale.py)")
     p.add_argument("--seed", type=int, help="random seed")
     p.add_argument("--loss", type=float, metavar="P",
                    help="injected loss: drop probability in [0, 1) of published data messages and acks")
@@ -189,7 +193,7 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     updates: dict[str, object] = {}
     for field, value in (("strategy", args.strategy), ("robots.count", args.robots),
                          ("duration_s", args.duration), ("time_scale", args.time_scale), ("seed", args.seed)):
-        if value is not None:
+        if value is not None and value != "auto":
             updates[field] = value
     for field, value in (("network.loss_data", args.loss), ("network.loss_ack", args.loss),
                          ("network.loss_data", args.loss_data), ("network.loss_ack", args.loss_ack)):
@@ -220,6 +224,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise CliError("--dashboard watches real processes (zenoh driver); replay an in-process run with "
                        "'trustpatrol dashboard RUN_DIR'")
     secure = args.secure if args.secure is True or args.secure is False else Path(args.secure)
+    if args.time_scale == "auto" and args.driver == "zenoh":
+        from trustpatrol.common.model.config import override
+        from trustpatrol.deploy.autoscale import calibrate
+
+        calibration = calibrate(scenario)
+        print(f"trustpatrol: --time-scale auto: {calibration.describe()}", file=sys.stderr, flush=True)
+        scenario = override(scenario, {"time_scale": calibration.time_scale}, source="--time-scale auto")
     summary = execute_run(scenario, out, driver=args.driver, router=args.router, echo=not args.quiet,
                           secure=secure, warn=False, dashboard=args.dashboard)
     print("\n".join(human_summary(summary)))
@@ -253,8 +264,12 @@ def cmd_merge(args: argparse.Namespace) -> int:
     return 0
 
 
+#: the demo's two runs: doing nothing about the poor performer, then the project's best strategy
+DEMO_STRATEGIES = ("naive", "adaptive")
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
-    """``trustpatrol demo``: the museum with its poor performer under the central strategy, as processes."""
+    """``trustpatrol demo``: the museum with its poor performer, naive then adaptive, each as processes."""
     import shutil
 
     from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
@@ -264,14 +279,22 @@ def cmd_demo(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists():
         shutil.rmtree(out)
-    scenario = override(load_scenario(default_scenario_path()), {"strategy": "central"})
-    print(f"museum, 8 robot processes + authority + router, poor performer {scenario.robots.poor}, "
-          f"{scenario.duration_s:.0f} sim s at {scenario.time_scale:g}x")
-    summary = execute_run(scenario, out, driver="zenoh", router=None, echo=False, warn=False)
-    print("\n".join(human_summary(summary)))
-    print(f"results in {out}/")
-    print(f"watch it in the browser: .venv/bin/trustpatrol dashboard {out}   (then open http://127.0.0.1:8765/)")
-    _warn_unfaithful(summary)
+    base = load_scenario(default_scenario_path())
+    print(f"museum, 8 robot processes + authority + router, poor performer {base.robots.poor}, "
+          f"{base.duration_s:.0f} sim s at {base.time_scale:g}x; strategies {' then '.join(DEMO_STRATEGIES)}")
+    summaries: dict[str, dict[str, object]] = {}
+    for strategy in DEMO_STRATEGIES:
+        summary = execute_run(override(base, {"strategy": strategy}), out / strategy, driver="zenoh", router=None,
+                              echo=False, warn=False)
+        summaries[strategy] = summary
+        print("\n".join(human_summary(summary)))
+        _warn_unfaithful(summary)
+    naive, best = (float(summaries[s]["running_max_mean_s"]) for s in DEMO_STRATEGIES)  # type: ignore[arg-type]
+    print(f"team running max refresh M_k^R on average: {DEMO_STRATEGIES[0]} {naive:.1f} s, "
+          f"{DEMO_STRATEGIES[1]} {best:.1f} s ({100.0 * (naive - best) / naive:.0f} % lower)")
+    print(f"results in {out}/{{{','.join(DEMO_STRATEGIES)}}}/")
+    print(f"watch it in the browser: .venv/bin/trustpatrol dashboard {out / DEMO_STRATEGIES[1]}   "
+          "(then open http://127.0.0.1:8765/)")
     return 0
 
 
