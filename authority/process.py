@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from trustpatrol.authority.core.authority_core import AuthorityCore
+from trustpatrol.authority.core.joins import Joins
 from trustpatrol.authority.core.liveliness import Liveliness
 from trustpatrol.authority.storage import DB_NAME, AuthorityStore, DurableCore, replay
 from trustpatrol.common.model.config import override
@@ -76,7 +77,7 @@ async def run_authority(args: argparse.Namespace) -> int:
     scenario = setup.scenario
     core = AuthorityCore(setup.world.graph, setup.world.partition, scenario,
                          retry=RetryPolicy.for_time_scale(scenario.time_scale), world=setup.world)
-    core.open_joins(setup.run_id)
+    Joins.open(core, setup.run_id)
     joins = core.joins
     assert joins is not None
     if scenario.map.kind == "file":  # robots on other hosts get the graph file with their Welcome

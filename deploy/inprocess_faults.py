@@ -18,6 +18,7 @@ from typing import Any, Protocol
 
 from trustpatrol.agents.core.rejoin import take_up
 from trustpatrol.agents.core.robot_core import RobotCore
+from trustpatrol.authority.core.joins import Joins
 from trustpatrol.common.model.faults import Fault
 from trustpatrol.common.wire.messages import JoinRequest
 
@@ -102,7 +103,7 @@ class FaultCore:
         """Add the fault core to ``run``'s cores (after every robot: at an instant, the robots move first)."""
         core = cls(run, faults)
         if any(f.action == "restart" for f in faults):
-            run.authority.open_joins(run.run_id)
+            Joins.open(run.authority, run.run_id)
             run.authority.joins.incarnations.update(dict.fromkeys(run.robots, 1))  # every first life joined
         run.cores[FAULT_CORE] = core
         run._rank[FAULT_CORE] = len(run._rank)  # noqa: SLF001 - the driver's own table, extended once

@@ -427,6 +427,9 @@ def execute_run(scenario: Scenario, out: Path, *, driver: Driver = "zenoh", rout
     if driver not in DRIVERS:
         raise ValueError(f"driver: {driver!r} is not one of {', '.join(DRIVERS)}")
     planned = parse_faults(faults or [], robot_ids(scenario.robots.count), scenario.duration_s, driver=driver)
+    from trustpatrol.deploy.clairvoyant import with_searched_plan
+
+    scenario = with_searched_plan(scenario)  # the clairvoyant bound starts from its searched plan, in both drivers
     if driver == "inprocess":
         from trustpatrol.deploy.inprocess import InProcessRun
 

@@ -8,6 +8,7 @@ import pytest
 from trustpatrol.agents.core.rejoin import take_up
 from trustpatrol.agents.core.robot_core import RobotCore
 from trustpatrol.authority.core.authority_core import AuthorityCore
+from trustpatrol.authority.core.joins import Joins
 from trustpatrol.common.model.config import Scenario, default_scenario_path, load_scenario, override
 from trustpatrol.common.model.world import build_world
 from trustpatrol.common.wire import keys
@@ -24,7 +25,7 @@ R3_NODES = [8, 9, 10, 11]  # the museum's room 3 (common/model/museum.py)
 
 def authority() -> AuthorityCore:
     core = AuthorityCore(WORLD.graph, WORLD.partition, SCENARIO, world=WORLD)
-    core.open_joins("run-7")
+    Joins.open(core, "run-7")
     return core
 
 

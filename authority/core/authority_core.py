@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING, Any
 from trustpatrol.authority.core.announcer import RunAnnouncer
 from trustpatrol.authority.core.asks import TrustReporter, assist_grant, trust_answer
 from trustpatrol.authority.core.central_monitor import ReassignPlan
+from trustpatrol.authority.core.adaptive_step import AdaptiveMonitor, ScheduledPlan
 from trustpatrol.authority.core.central_step import Decision, central_step, judge_trusted
 from trustpatrol.authority.core.events import AuthorityError, RobotBack, RobotLost
 from trustpatrol.authority.core.failover import FailoverPlan
@@ -148,10 +149,12 @@ class AuthorityCore:
             stamper=self.stamper, dedup=self.dedup, counters=self.counters, rejected=self.rejected,
             future_tolerance_s=future_tolerance_s, windows=self.windows, marks=self.marks)
         self.reporters = self.intake.reporters
+        self.adaptive = AdaptiveMonitor(self.world, scenario, self.ledger, self.tasks, self.tracker, self.records,
+                                        self.counters, self.intake) if self.policy.judge == "legs" else None
+        self.scheduled = ScheduledPlan.of(self.world, scenario, self.tasks)  # map.blocks from a later time
         self.reporter = TrustReporter(self.robots, self.records, self.stamper)  # the dashboard's trust_report
         self.failed: dict[str, float] = self.failures.failed
         self.failovers: list[FailoverPlan] = self.failures.failovers
-        self.joins: Joins | None = None  # the join ask, once the run id is known (open_joins)
 
     # ------------------------------------------------------------------------------ state
     @property
@@ -204,10 +207,6 @@ class AuthorityCore:
         """Robots that have not acknowledged RunStart yet."""
         return self.announcer.awaiting()
 
-    def open_joins(self, run_id: str) -> None:
-        """Answer the join ask of robot processes for run ``run_id`` from now on (``joins.py``; ``self.joins``)."""
-        self.joins = Joins.of(self, run_id)
-
     # ------------------------------------------------------------------------------ inputs
     def on_message(self, msg: Any, now: float) -> list[Action]:
         match msg:
@@ -223,13 +222,15 @@ class AuthorityCore:
             self.rejected["unknown_sender"] += 1
             return []
         match msg:
-            case Ack(of_sender=of_sender, of_seq=seq):
-                if of_sender == AUTHORITY_ID and not self.announcer.acknowledged(sender, seq):
-                    if not self.sender.acknowledge(sender, seq, now):  # RunStart's acks are the announcer's
-                        self.counters["stale_acks"] += 1
+            case Ack(of_sender=of_sender, of_seq=seq, t=t):
+                if of_sender == AUTHORITY_ID and self.announcer.acknowledged(sender, seq):  # RunStart's, stamped
+                    if self.adaptive is not None: self.adaptive.legs.started(sender, t)  # when the robot started
+                elif of_sender == AUTHORITY_ID and not self.sender.acknowledge(sender, seq, now):
+                    self.counters["stale_acks"] += 1
                 return []
             case VisitReport() | Heartbeat():  # a watermark may close the window the timer found waiting
-                return self.intake.on_watermarked(msg, now) + (self._close_windows(now) if self.windows.waiting else [])
+                actions = self.intake.on_watermarked(msg, now) + (self._close_windows(now) if self.windows.waiting else [])
+                return actions + (self.adaptive.on_alarm(now, self.active_robots()) if self.adaptive else [])
             case TrustObservation() | AssistingNeighbour():
                 return self.intake.on_report(msg, now)
             case ReassignTask() | ReturnAllTasks():
@@ -238,10 +239,9 @@ class AuthorityCore:
         return []
 
     def on_ask(self, target: str, msg: Any, now: float) -> tuple[Any | None, list[Action]]:
-        """Answer a request: trust -> TrustAnswer, assist -> AssistGrant, join -> Welcome (after ``open_joins``)."""
+        """Answer a request: trust -> TrustAnswer, assist -> AssistGrant, join -> Welcome (after ``Joins.open``)."""
         match target, msg:
-            case "join", JoinRequest() if self.joins is not None:
-                return self.joins.answer(msg, now), []
+            case "join", JoinRequest() if self.joins is not None: return self.joins.answer(msg, now), []
             case "trust", TrustQuery():
                 return trust_answer(msg, now, robots=self.robots, ledger=self.ledger, owners=self.tasks.table,
                                     stamper=self.stamper, rejected=self.rejected), []
@@ -278,7 +278,10 @@ class AuthorityCore:
         """Period ``closed.k``: evaluated, recorded and stamped at its end; sent (and resent from) ``sent``."""
         actions: list[Action] = []
         now = at = closed.end
-        if self.policy.central_observes and closed.k >= self.scenario.monitor.first_observed_period:
+        actions.extend(self.scheduled.due(at, now, sent) if self.scheduled is not None else [])
+        if self.adaptive is not None:  # the leg test needs no start-up grace: see leg_evidence.py
+            actions.extend(self.adaptive.period(at, now, self.active_robots(), sent))
+        elif self.policy.central_observes and closed.k >= self.scenario.monitor.first_observed_period:
             step = central_step(
                 self.tracker, self.ledger, self.tasks.table, self.policy, at, world=self.world,
                 monitor=self.scenario.monitor, speed=self.speed, live=self.active_robots(),
@@ -322,3 +325,8 @@ class AuthorityCore:
                              ledger=self.ledger, owners=self.tasks.table, poor=self.poor, failed=self.failed,
                              counters=counters)
         return build_summary(self.records, state, max(now, self.intake.latest))
+
+
+#: The join ask of a core (``joins.Joins.open`` sets it once the process knows its run id; None: not served).
+#: A class default declared here, outside the class body, which is at the size limit of the pure layers.
+AuthorityCore.joins: Joins | None = None  # type: ignore[misc]

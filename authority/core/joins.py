@@ -88,6 +88,12 @@ class Joins:
         return cls(run_id, core.scenario, team=frozenset(core.robots), owners=core.tasks.table, records=core.records,
                    announcer=core.announcer, stamper=core.stamper, counters=core.counters)
 
+    @classmethod
+    def open(cls, core: Any, run_id: str) -> Joins:
+        """From now on ``core`` answers the join ask of run ``run_id`` (``core.joins``); the new Joins."""
+        core.joins = cls.of(core, run_id)
+        return core.joins
+
     def answer(self, msg: JoinRequest, now: float) -> Welcome:
         """The Welcome for ``msg.sender``; one with ``error`` set for a robot that is not in the team."""
         robot = msg.sender

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from trustpatrol.common.model.config import Scenario
 from trustpatrol.common.model.graph import PatrolGraph
 from trustpatrol.common.model.museum import museum_graph
-from trustpatrol.common.model.owners import all_neighbours, owners_of_blocks
+from trustpatrol.common.model.owners import OwnerTable, all_neighbours, owners_of_blocks
 from trustpatrol.common.model.partition import Partition, chain_partition, room_partition
 
 
@@ -32,6 +32,12 @@ class World:
     @property
     def robots(self) -> list[str]:
         return self.partition.robots()
+
+    @functools.cached_property
+    def initial_owners(self) -> OwnerTable:
+        """The owner table of the initial partition, built once: a template for :meth:`OwnerTable.mirror`
+        (never changed itself)."""
+        return OwnerTable(self.partition.blocks)
 
     @classmethod
     def of(cls, graph: PatrolGraph, partition: Partition, scenario: Scenario) -> World:
@@ -75,4 +81,26 @@ def build_world(scenario: Scenario) -> World:
             raise ValueError(f"{graph.source}: {len(graph.nodes)} nodes cannot be shared by "
                              f"{len(robots)} robots (robots.count)")
         partition = chain_partition(graph, robots, {r: scenario.robots.speed for r in robots})
-    return World.of(graph, partition, scenario)
+    world = World.of(graph, partition, scenario)
+    if cfg.blocks:
+        _given_blocks(world, cfg.blocks)  # checked even when they take over later
+    return world if not cfg.blocks or cfg.blocks_from_s > 0.0 else _given_blocks(world, cfg.blocks)
+
+
+def _given_blocks(world: World, blocks: dict[str, list[int]]) -> World:
+    """``world`` started from the scenario's ``map.blocks`` instead (P stays the default partition's).
+
+    Raises:
+        ValueError: the blocks leave a node out, name one the graph lacks, or leave a robot out.
+    """
+    graph = world.graph
+    missing = sorted(set(graph.nodes) - {v for nodes in blocks.values() for v in nodes})
+    unknown = sorted({v for nodes in blocks.values() for v in nodes} - set(graph.nodes))
+    robots = sorted(set(world.robots) - set(blocks))
+    for problem, items in (("nodes not in any block", missing), ("nodes not in the graph", unknown),
+                           ("robots without a block", robots)):
+        if items:
+            raise ValueError(f"{graph.source}: map.blocks: {problem}: {items}")
+    partition = Partition(world.partition.strategy, {r: tuple(sorted(v)) for r, v in blocks.items()})
+    owners = owners_of_blocks(partition.blocks)
+    return World(graph, partition, world.period, all_neighbours(graph, owners, partition.robots()))
