@@ -38,7 +38,7 @@ from trustpatrol.common.runtime.bus import Bus
 from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
 from trustpatrol.common.model.strategy import policy_for
 from trustpatrol.common.wire.messages import (
-    Ack, AssistClaim, Assignment, AssistingNeighbour, Pose, ReassignTask, RunStart, TrustObservation, TrustQuery,
+    Ack, AssistClaim, Assignment, AssistingNeighbour, Heartbeat, Pose, ReassignTask, RunStart, TrustObservation, TrustQuery,
     VisitReport, encode,
 )
 
@@ -73,7 +73,7 @@ def _valid(key: str) -> Any:
     return _with(_semantic(info), seq=HIGH + 10 * KINDS.index(info.kind))  # (sender, seq) unique over kinds
 
 
-KINDS = ("visit", "observation", "resend", "task", "ack", "assist", "assignment", "control")
+KINDS = ("visit", "observation", "resend", "task", "ack", "assist", "assignment", "control", "heartbeat")
 
 
 def _semantic(info: keys.KeyInfo) -> Any:
@@ -87,6 +87,8 @@ def _semantic(info: keys.KeyInfo) -> Any:
         "ack": Ack(sender=s, seq=HIGH, t=0.0, of_sender=info.receiver or "r1", of_seq=HIGH),
         "assist": AssistingNeighbour(sender=s, seq=HIGH, t=0.0, assisted=BAD_ROBOT, node=BAD_NODE),
         "assignment": Assignment(sender=s, seq=HIGH, t=0.0, owners=[(BAD_NODE, BAD_ROBOT)], version=HIGH),
+        # a promise that waits for visits never sent: it may not move the sender's watermark
+        "heartbeat": Heartbeat(sender=s, seq=HIGH, t=0.0, visits=HIGH, watermark=0.0),
         # a decodable RunStart would be a real command: only its malformed variants are sent
         "control": RunStart(sender=s, seq=HIGH, t=0.0, run_id="other", epoch_wall=0.0, time_scale=1.0,
                             duration_s=1.0, strategy="local"),
@@ -100,7 +102,7 @@ def fuzz_keys() -> list[str]:
         keys.direct(RUN, "r1", "r2", "task"), keys.direct(RUN, keys.AUTHORITY_ID, "r1", "task"),
         keys.direct(RUN, "r4", keys.AUTHORITY_ID, "ack"), keys.direct(RUN, keys.AUTHORITY_ID, "r1", "ack"),
         keys.direct(RUN, "r5", keys.AUTHORITY_ID, "assist"), keys.direct(RUN, "r3", keys.AUTHORITY_ID, "resend"),
-        keys.control(RUN), keys.assignment(RUN),
+        keys.control(RUN), keys.assignment(RUN), keys.broadcast(RUN, "r2", "heartbeat"),
     ]
 
 
