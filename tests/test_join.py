@@ -162,3 +162,32 @@ def test_the_authority_command_names_a_bad_scenario_in_one_line_before_it_connec
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and err == [f"authority: error: {tmp_path / 'nope.toml'}: cannot read: No such file or directory"]
     assert not (tmp_path / "run").exists()  # nothing written
+
+
+def test_robots_sharing_an_out_folder_each_rename_a_whole_map_copy_into_place(tmp_path, monkeypatch) -> None:
+    """Two robots of one host write the sent graph file under one ``out``: a reader only ever sees a whole file."""
+    import os
+
+    from trustpatrol.common.model.maps import grid_for_team
+    from trustpatrol.common.runtime import join
+
+    grid_for_team(16).save_json(tmp_path / "grid16.json")
+    sent = (tmp_path / "grid16.json").read_bytes()
+    scenario = override(load_scenario(default_scenario_path()),
+                        {"robots.count": 16, "map.kind": "file", "map.file": str(tmp_path / "grid16.json")})
+    welcome = Welcome(sender="authority", seq=1, t=0.0, run_id="run", incarnation=0, first_seq=0,
+                      scenario=msgspec.json.encode(scenario), map_name="grid16.json", map_file=sent)
+    out = tmp_path / "out"
+    seen: list[bytes] = []
+    real_replace = os.replace
+
+    def replace_and_look(src, dst):  # the moment another robot could read the file
+        seen.append((out / "map" / "grid16.json").read_bytes() if (out / "map" / "grid16.json").exists() else b"")
+        real_replace(src, dst)
+        seen.append((out / "map" / "grid16.json").read_bytes())
+
+    monkeypatch.setattr(join.os, "replace", replace_and_look)
+    setups = [join.setup_of(welcome, robot, out) for robot in ("r1", "r2")]
+    assert seen == [b"", sent, sent, sent]  # never a truncated or half-written copy, before or after a rename
+    assert all(s.scenario.map.file == str(out / "map" / "grid16.json") for s in setups)
+    assert sorted(p.name for p in (out / "map").iterdir()) == ["grid16.json"]  # no partial copy left behind

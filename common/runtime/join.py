@@ -13,6 +13,7 @@ The robot prints ``<id>: joining deployment '<name>' ...`` before it waits (test
 from __future__ import annotations
 
 import logging
+import os
 import socket
 import tempfile
 import time
@@ -107,6 +108,10 @@ def setup_of(welcome: Welcome, robot: str, out: Path | None) -> Setup:
         folder = (out / "map") if out is not None else Path(tempfile.mkdtemp(prefix="trustpatrol-map-"))
         folder.mkdir(parents=True, exist_ok=True)
         path = folder / welcome.map_name
-        path.write_bytes(welcome.map_file)
+        # robots of one host may share ``out``: each writes its own copy, then renames it into place (atomic),
+        # so no robot ever reads a copy that another is still writing
+        partial = folder / f".{welcome.map_name}.{robot}.partial"
+        partial.write_bytes(welcome.map_file)
+        os.replace(partial, path)
         scenario = msgspec.structs.replace(scenario, map=msgspec.structs.replace(scenario.map, file=str(path)))
     return Setup(robot, welcome.run_id, scenario, build_world(scenario), out)
