@@ -15,11 +15,15 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/trustpatrol demo
 
-# The whole suite: everything in one process (unit, golden, figures), then the e2e tests (real processes over
-# Zenoh on loopback; a few minutes).
+# Parallel workers of pytest-xdist for the whole suite and the e2e tests. Tests that share a module fixture stay
+# in one worker; the e2e tests are queued first (they mostly wait on the sim clock), the in-process tests fill in
+# (tests/conftest.py). JOBS=1 runs them one after the other in this process.
+JOBS ?= 3
+XDIST = $(if $(filter 1,$(JOBS)),,-n $(JOBS) --dist loadgroup --no-loadscope-reorder)
+
+# The whole suite: unit, golden, figures and the e2e tests (real processes over Zenoh on loopback), in one run.
 test: $(STAMP)
-	$(PY) -m pytest -q -m "not e2e"
-	$(PY) -m pytest -q -m e2e
+	$(PY) -m pytest -q $(XDIST)
 
 # The quick inner loop: no process, no Zenoh session, no whole-run goldens or figures (marks e2e and slow).
 unit: $(STAMP)
@@ -27,7 +31,7 @@ unit: $(STAMP)
 
 # Only the tests that start processes or open Zenoh sessions.
 e2e: $(STAMP)
-	$(PY) -m pytest -q -m e2e
+	$(PY) -m pytest -q -m e2e $(XDIST)
 
 bench: $(STAMP)
 	$(PY) -m bench.benchmark --out bench.json

@@ -191,6 +191,50 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         if item.get_closest_marker(E2E) is None and is_e2e(item):
             item.add_marker(E2E)
+    if config.pluginmanager.hasplugin("xdist"):
+        for item in items:
+            group = shared_fixture_group(item)
+            if group is not None and item.get_closest_marker("xdist_group") is None:
+                item.add_marker(pytest.mark.xdist_group(group))
+        items.sort(key=schedule_rank)  # stable: the file order stays within a rank
+
+
+# ------------------------------------------------------------------------- parallel runs (pytest-xdist)
+
+#: Fixture scopes that outlive one test: their tests must run in one worker, or each worker sets them up again.
+SHARED_SCOPES = frozenset({"class", "module", "package"})
+
+
+def shared_fixture_group(item: pytest.Item) -> str | None:
+    """The ``xdist_group`` of a test that uses a class-, module- or package-scoped fixture (None: it needs none).
+
+    ``make test`` runs ``pytest -n N --dist loadgroup``: the tests of one group run one after the other in one
+    worker, so a module fixture (e.g. the four real-process runs of tests/test_e2e_strategies.py) is set up once,
+    not once per worker that got one of its tests. A parametrized module fixture makes one group per parameter
+    (tests/test_crosscheck.py: central and local run in two workers at once).
+    """
+    info = getattr(item, "_fixtureinfo", None)
+    if info is None:
+        return None
+    shared = sorted(name for name, defs in info.name2fixturedefs.items()
+                    if defs and defs[-1].scope in SHARED_SCOPES)
+    if not shared:
+        return None
+    params = getattr(getattr(item, "callspec", None), "params", {})
+    keys = [f"{name}={params[name]}" for name in shared if name in params]
+    return item.nodeid.split("::")[0] + (f"[{','.join(keys)}]" if keys else "")
+
+
+def schedule_rank(item: pytest.Item) -> int:
+    """Where a test goes in the queue of the workers: the long ones first, the many short ones fill in at the end.
+
+    0: e2e tests that share a module fixture (several real-process runs each), 1: other e2e tests (one run or
+    one process each; they mostly wait on the sim clock), 2: ``slow`` in-process tests (whole runs, goldens,
+    figures), 3: the rest. Longest first keeps one late long test from finishing alone on one worker.
+    """
+    if item.get_closest_marker(E2E) is not None:
+        return 0 if item.get_closest_marker("xdist_group") is not None else 1
+    return 2 if item.get_closest_marker("slow") is not None else 3
 
 
 class Tripwire:
