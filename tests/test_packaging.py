@@ -1,8 +1,9 @@
 """The built wheel installs one top-level package, ``trustpatrol``, and works outside the repository.
 
 The wheel is built from the checkout, installed without dependencies into a fresh virtual environment
-(its dependencies come from the test interpreter's site-packages through PYTHONPATH, which does not
-process the editable install's .pth hook), and run from a folder outside the repository.
+without a pip of its own (the test interpreter's ``pip --python`` installs it; its dependencies come from
+the test interpreter's site-packages through PYTHONPATH, which does not process the editable install's .pth
+hook), and run from a folder outside the repository.
 """
 
 from __future__ import annotations
@@ -52,10 +53,10 @@ def test_wheel_holds_only_the_trustpatrol_package(wheel: Path) -> None:
 
 def test_installed_wheel_runs_the_api_outside_the_checkout(wheel: Path, tmp_path: Path) -> None:
     env_dir = tmp_path / "venv"
-    venv.create(env_dir, with_pip=True)
+    venv.create(env_dir, with_pip=False)  # the test interpreter's pip installs into it (ensurepip: ~9 CPU s)
     python = env_dir / "bin" / "python"
-    subprocess.run([str(python), "-m", "pip", "install", "--no-deps", "--no-index", "--quiet", str(wheel)],
-                   check=True, timeout=300, capture_output=True)
+    subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "--no-index",
+                    "--quiet", str(wheel)], check=True, timeout=300, capture_output=True)
     listing = subprocess.run(
         [str(python), "-c", "import sysconfig, os; p = sysconfig.get_paths()['purelib']; "
          "print('\\n'.join(sorted(n for n in os.listdir(p) if not n.endswith(('.dist-info', '.pth')) "
