@@ -4,8 +4,8 @@ A discrete-event loop: the next thing to happen is either the earliest message i
 deadline a core asked for; time jumps straight to it. Deterministic for a seed, and the reference the
 multi-process runs are checked against.
 
-Order at one instant t (``latency`` 0 puts every delivery at its sending instant): first the messages due
-at t in sending order, then the timers due at t (earliest deadline, ties in core order: authority, r1,
+Every delivery happens at its sending instant (the bus has no latency). Order at one instant t: first the
+messages sent at t in sending order, then the timers due at t (earliest deadline, ties in core order: authority, r1,
 r2, ...; messages they send at t are delivered before the next timer), and only then the asks (trust
 queries, assist claims) sent at t, in sending order. A query thus sees every observation sent at the
 same instant, also by robots whose checks come later in the order: in the real processes the robots'
@@ -13,18 +13,19 @@ simultaneous checks run in parallel and the authority answers a query only after
 publications ahead of it (a query is a round trip through the router, a publication one way).
 
 The event loop keeps the cores' deadlines in a heap and re-reads a core's ``next_deadline()`` only after
-calling it (a pure core changes only when called). Robots are run with ``batch_poses``: nobody receives
+calling it (a pure core changes only when called). Messages and asks in flight are all due at the current
+instant, so two FIFO queues hold them (a heap keyed by sending order gave the same order, at a log-n
+push and pop per delivery). Robots are run with ``batch_poses``: nobody receives
 poses, so their 1 Hz samples are no timer events; the robots record the same samples when they next run.
 """
 
 from __future__ import annotations
 
 import heapq
-import itertools
 import logging
 import os
 import time
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -50,7 +51,6 @@ class InProcessRun:
 
     scenario: Scenario
     run_id: str = "inprocess"
-    latency: float = 0.0
     world: World | None = None
     #: poses have no receivers (common/wire/channels.py): let the robots record them without timer events
     batch_poses: bool = True
@@ -71,9 +71,9 @@ class InProcessRun:
         self._routes: dict[tuple[str, str, str | None], list[str]] = {}  # (channel, sender, to) -> receivers
         self._hearers: dict[str, list[str]] = {}  # channel -> who hears it (an addressee aside)
         self._rank = {core_id: i for i, core_id in enumerate(self.cores)}
-        #: (t, phase, order, receiver, message): phase 0 messages, phase 1 asks (after the timers due at t)
-        self._inflight: list[tuple[float, int, int, str, Any]] = []
-        self._order = itertools.count()
+        #: (receiver, message) and (asker, ask) sent at the current instant, in sending order
+        self._messages: deque[tuple[str, Any]] = deque()
+        self._asks: deque[tuple[str, Ask]] = deque()
         self._timers: list[tuple[float, int, str]] = []  # (deadline, core rank, core id); stale entries skipped
         self._deadline: dict[str, float | None] = {}  # each core's deadline as last read
         self.now = 0.0
@@ -81,21 +81,22 @@ class InProcessRun:
         self.fault_core = FaultCore.install(self, self.faults) if self.faults else None
 
     # -- message plumbing -------------------------------------------------------------------------
-    def _dispatch(self, sender: str, actions: list[Any], now: float) -> None:
+    def _dispatch(self, sender: str, actions: list[Any]) -> None:
+        """Queue the messages and asks ``sender`` just sent, for delivery at the current instant."""
+        routes, post = self._routes, self._messages.append
         for action in actions:
             if isinstance(action, Ask):  # answered after this instant's messages and timers (see _ask)
                 self.counters["asks"] += 1
-                heapq.heappush(self._inflight, (now + self.latency, 1, next(self._order), AUTHORITY_ID,
-                                                (sender, action)))
+                self._asks.append((sender, action))
                 continue
             self.counters["published"] += 1
             key = (action.channel, action.msg.sender, action.to)
-            route = self._routes.get(key)
+            route = routes.get(key)
             if route is None:  # who hears it depends on channel, sender and receiver only (the channel table)
-                route = self._routes[key] = self._route(*key)
-            at = now + self.latency
+                route = routes[key] = self._route(*key)
+            msg = action.msg
             for receiver in route:
-                self._post(at, receiver, action.msg)
+                post((receiver, msg))
 
     def _route(self, channel: str, sender: str, to: str | None) -> list[str]:
         """``channels.receivers`` of one (channel, sender, to), from who hears the channel worked out once.
@@ -111,14 +112,11 @@ class InProcessRun:
         first = to is not None and to != sender and to in self.cores and channels.hears(to, channel, self._policy, to=to)
         return ([to] if first else []) + [p for p in hearers if p != sender and p != to]
 
-    def _post(self, at: float, receiver: str, msg: Any) -> None:
-        heapq.heappush(self._inflight, (at, 0, next(self._order), receiver, msg))
-
     def _ask(self, asker: str, action: Ask, now: float) -> list[Any]:
         """The authority answers ``action``; the answer goes back to ``asker``, other actions are returned."""
         answer, more = self.authority.on_ask(action.target, action.msg, now)
         if answer is not None:
-            self._post(now + self.latency, asker, answer)
+            self._messages.append((asker, answer))
         return more
 
     def _reschedule(self, core_id: str) -> None:
@@ -144,45 +142,42 @@ class InProcessRun:
         """Run from sim time 0 to ``scenario.duration_s``; returns self for chaining."""
         started = time.perf_counter()
         duration = self.scenario.duration_s
-        self._dispatch(AUTHORITY_ID, self.authority.announce(self.run_id, 0.0, 1.0), 0.0)
+        self._dispatch(AUTHORITY_ID, self.authority.announce(self.run_id, 0.0, 1.0))
         for core_id in self.cores:
             self._reschedule(core_id)
-        inflight, cores = self._inflight, self.cores
+        messages, asks, cores, counters = self._messages, self._asks, self.cores, self.counters
         last_t, same_t = -1.0, 0
         while True:
             timer = self._next_timer()
-            if inflight and (timer is None or inflight[0][0] < timer[0]
-                             or (inflight[0][0] == timer[0] and inflight[0][1] == 0)):
-                t, phase, _, core_id, msg = heapq.heappop(inflight)
-                if t > duration:
-                    break
-                if t > self.now:
-                    self.now = t
+            now = self.now  # every message and ask in flight is due now; a timer is never earlier than now
+            if messages and (timer is None or timer[0] >= now):
+                core_id, msg = messages.popleft()
                 if core_id == AUTHORITY_ID:
-                    self.counters["to_authority"] += 1
-                if phase:
-                    actions = self._ask(*msg, self.now)
-                else:
-                    self.counters["delivered"] += 1
-                    actions = cores[core_id].on_message(msg, self.now)
+                    counters["to_authority"] += 1
+                counters["delivered"] += 1
+                actions = cores[core_id].on_message(msg, now)
+            elif asks and (timer is None or timer[0] > now):
+                core_id = AUTHORITY_ID
+                counters["to_authority"] += 1
+                actions = self._ask(*asks.popleft(), now)
             elif timer is not None:
                 t, core_id = timer
                 if t > duration:
                     break
-                if t > self.now:
-                    self.now = t
-                actions = cores[core_id].on_timer(self.now)
+                if t > now:
+                    self.now = now = t
+                actions = cores[core_id].on_timer(now)
             else:
                 break
             if actions:
-                self._dispatch(core_id, actions, self.now)
+                self._dispatch(core_id, actions)
             self._reschedule(core_id)
-            if self.now == last_t:
+            if now == last_t:
                 same_t += 1
                 if same_t > MAX_EVENTS_AT_ONE_INSTANT:
-                    raise RuntimeError(f"no progress at sim time {self.now}: a core keeps asking for it")
+                    raise RuntimeError(f"no progress at sim time {now}: a core keeps asking for it")
             else:
-                last_t, same_t = self.now, 0
+                last_t, same_t = now, 0
         self.now = duration
         self.wall_s = time.perf_counter() - started
         return self

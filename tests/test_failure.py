@@ -232,7 +232,7 @@ class Dying:
         if now >= self.t_kill:
             self.dead = True
             lost = self.run.authority.on_message(RobotLost(self.core.robot_id), now)
-            self.run._dispatch(AUTHORITY_ID, lost, now)
+            self.run._dispatch(AUTHORITY_ID, lost)
             return []
         return self.core.on_timer(now)
 

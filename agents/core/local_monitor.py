@@ -212,16 +212,16 @@ class LocalMonitor:
 
     def on_message(self, msg: Any, now: float) -> list[Action]:
         """Handle a heard VisitReport or Heartbeat, a TrustAnswer, an AssistGrant or an Assignment."""
-        match msg:
-            case VisitReport() | Heartbeat():  # a watermark may let the waiting check run
-                self.on_visit(msg, now) if isinstance(msg, VisitReport) else self.gate.heartbeat(msg)
-                return self._run_check(now)
-            case TrustAnswer():
-                return self.on_trust_answer(msg, now)
-            case AssistGrant():
-                return self.on_grant(msg, now)
-            case Assignment():
-                self.ownership.adopt(dict(msg.owners), msg.version)
+        kind = type(msg)  # compared by identity: isinstance on a msgspec type costs ~1 us
+        if kind is VisitReport or kind is Heartbeat:  # a watermark may let the waiting check run
+            self.on_visit(msg, now) if kind is VisitReport else self.gate.heartbeat(msg)
+            return self._run_check(now)
+        if kind is TrustAnswer:
+            return self.on_trust_answer(msg, now)
+        if kind is AssistGrant:
+            return self.on_grant(msg, now)
+        if kind is Assignment:
+            self.ownership.adopt(dict(msg.owners), msg.version)
         return []
 
     def on_visit(self, msg: VisitReport, now: float) -> None:

@@ -97,13 +97,14 @@ class PoseSampler:
         if self.dt is None:
             return
         t_start, dt, k0 = self.t_start, self.dt, self.k
+        first = t_start + k0 * dt
+        if first > until or (first == until and not inclusive):
+            return  # the common case (the robot runs more often than it samples): nothing due
 
         def due(k: int) -> bool:  # sample k is taken now (t_start + k dt is non-decreasing in k)
             t = t_start + k * dt
             return t < until or (inclusive and t == until)
 
-        if not due(k0):
-            return
         k = max(k0 + 1, int((until - t_start) / dt))  # a guess, then stepped to the first sample not due
         while due(k):
             k += 1

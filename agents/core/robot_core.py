@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import functools
 import logging
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from operator import itemgetter
 from typing import Any
 
@@ -217,30 +217,38 @@ class RobotCore:
     def on_message(self, msg: Any, now: float) -> list[Action]:
         if self.poses.record_only and self._running:
             self.poses.record_before(min(now, self.duration), self.patrol.leg, self.patrol.pose)
-        match msg:
-            case RunStart():
-                return self._on_run_start(msg, now)
-            case Ack():
-                if msg.of_sender != self.robot_id:
-                    self._counts["ignored"] += 1
-                elif not self.reliable.acknowledge(msg.sender, msg.of_seq, now):
-                    self._counts["stale_acks"] += 1
-            case ReassignTask() | ReturnAllTasks():
-                return self._on_task(msg, now)
-            case Assignment() if msg.version <= self.owner_table.version:
-                pass  # not newer than my table: not read (a table names every node, a robot hears one per period)
-            case Assignment() | TrustAnswer() | AssistGrant() if not names_known(msg, self._team, self._node_set):
-                self._counts["rejected"] += 1  # names a robot or node that is not in this run
-            case Assignment():
-                if self.owner_table.replace(dict(msg.owners), msg.version) and self.monitor is not None:
-                    self.monitor.owners_changed()
-            case VisitReport() if msg.sender == self.robot_id:
-                pass  # my own visits reach my monitor directly (see _arrive)
-            case VisitReport() | Heartbeat() | TrustAnswer() | AssistGrant() if self.monitor is not None:
-                actions = self.monitor.on_message(msg, now)
-                self._apply(self.monitor.pop_route_changes(), now)
-                return actions
+        handler = _HANDLERS.get(type(msg))  # by exact type: a class pattern costs ~1 us per msgspec type tried
+        return handler(self, msg, now) if handler is not None else []
+
+    def _on_ack(self, msg: Ack, now: float) -> list[Action]:
+        if msg.of_sender != self.robot_id:
+            self._counts["ignored"] += 1
+        elif not self.reliable.acknowledge(msg.sender, msg.of_seq, now):
+            self._counts["stale_acks"] += 1
         return []
+
+    def _on_assignment(self, msg: Assignment, now: float) -> list[Action]:
+        if msg.version <= self.owner_table.version:
+            return []  # not newer than my table: not read (a table names every node, a robot hears one per period)
+        if not names_known(msg, self._team, self._node_set):
+            self._counts["rejected"] += 1  # names a robot or node that is not in this run
+        elif self.owner_table.replace(dict(msg.owners), msg.version) and self.monitor is not None:
+            self.monitor.owners_changed()
+        return []
+
+    def _on_answer(self, msg: TrustAnswer | AssistGrant, now: float) -> list[Action]:
+        if not names_known(msg, self._team, self._node_set):
+            self._counts["rejected"] += 1  # names a robot or node that is not in this run
+            return []
+        return self._on_heard(msg, now)
+
+    def _on_heard(self, msg: VisitReport | Heartbeat | TrustAnswer | AssistGrant, now: float) -> list[Action]:
+        """A neighbour's visit or heartbeat, or an answer to my monitor's ask: for the local monitor."""
+        if self.monitor is None or (type(msg) is VisitReport and msg.sender == self.robot_id):
+            return []  # my own visits reach my monitor directly (see _arrive)
+        actions = self.monitor.on_message(msg, now)
+        self._apply(self.monitor.pop_route_changes(), now)
+        return actions
 
     def finished(self, now: float) -> bool:
         """True once the run has started and ``now`` is at or past its end."""
@@ -333,3 +341,11 @@ class RobotCore:
         if changed and self._running and self.patrol.leg is None and now <= self.duration:
             t = max(now, self.t_start)  # an idle robot whose route became non-empty leaves at once
             self.patrol.start_leg(t, self.performance.leg_speed(t))
+
+
+#: RobotCore.on_message's handler of each message type (any other type is not for a robot)
+_HANDLERS: dict[type, Callable[[RobotCore, Any, float], list[Action]]] = {
+    RunStart: RobotCore._on_run_start, Ack: RobotCore._on_ack, ReassignTask: RobotCore._on_task,
+    ReturnAllTasks: RobotCore._on_task, Assignment: RobotCore._on_assignment, VisitReport: RobotCore._on_heard,
+    Heartbeat: RobotCore._on_heard, TrustAnswer: RobotCore._on_answer, AssistGrant: RobotCore._on_answer,
+}
