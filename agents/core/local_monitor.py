@@ -154,7 +154,8 @@ class LocalMonitor:
 
     def next_deadline(self) -> float | None:
         """The next check or query, or the lateness bound of a waiting check (None before :meth:`start`)."""
-        return min((t for t in (self.clock.next_deadline(), self.gate.deadline()) if t is not None), default=None)
+        check, late = self.clock.next_deadline(), self.gate.deadline()
+        return check if late is None or (check is not None and check <= late) else late
 
     def on_timer(self, now: float) -> list[Action]:
         """Run the check (once its watermarks allow) and the query that are due at ``now`` (each at most once)."""
@@ -207,7 +208,8 @@ class LocalMonitor:
             self.counters["visits_rejected"] += 1
             logger.debug("%s: visit of %s by %s at %s rejected: %s", self.robot_id, node, robot, t, err)
             return False
-        self._latest_visit = max(self._latest_visit, float(t))
+        if t > self._latest_visit:
+            self._latest_visit = float(t)
         return True
 
     def on_message(self, msg: Any, now: float) -> list[Action]:
@@ -232,7 +234,8 @@ class LocalMonitor:
             self.counters["visit_duplicates"] += 1
             return
         self.gate.heard(msg)  # counts it in visits_heard
-        self.record_visit(msg.sender, msg.node, min(float(msg.t), float(now)))
+        t, now = float(msg.t), float(now)
+        self.record_visit(msg.sender, msg.node, t if t <= now else now)
 
     def owners_changed(self) -> None:
         """The robot's owner table took a newer Assignment: drop my overrides that it confirms."""

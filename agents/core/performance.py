@@ -78,7 +78,7 @@ class PerformanceModel:
     def _resample_speed(self, t: float) -> None:
         rc = self.config
         sample = float(self.rng.normal(rc.poor_speed_mean, rc.poor_speed_std))
-        self.speed = float(np.clip(sample, rc.poor_speed_min, rc.poor_speed_max))
+        self.speed = float(min(max(sample, rc.poor_speed_min), rc.poor_speed_max))  # np.clip without its ~5 us
         self.speed_log.append((t, self.speed))
 
     def _sample_slowdowns(self, t_start: float, duration: float) -> list[tuple[float, float]]:

@@ -215,8 +215,8 @@ class RobotCore:
         return actions
 
     def on_message(self, msg: Any, now: float) -> list[Action]:
-        if self.poses.record_only and self._running:
-            self.poses.record_before(min(now, self.duration), self.patrol.leg, self.patrol.pose)
+        if self.poses.record_only and self.started and not self.stopped:
+            self.poses.record_before(now if now <= self.duration else self.duration, self.patrol.leg, self.patrol.pose)
         handler = _HANDLERS.get(type(msg))  # by exact type: a class pattern costs ~1 us per msgspec type tried
         return handler(self, msg, now) if handler is not None else []
 
