@@ -183,8 +183,11 @@ class AuthorityCore:
         return self.failures.active()
 
     def next_deadline(self) -> float | None:
-        times = (self.windows.next_deadline(), self.sender.next_deadline(), self.announcer.next_deadline())
-        return min((t for t in times if t is not None), default=None)
+        best = self.windows.next_deadline()  # plain comparisons: the in-process driver asks after every event
+        for t in (self.sender.next_deadline(), self.announcer.next_deadline()):
+            if t is not None and (best is None or t < best):
+                best = t
+        return best
 
     # ------------------------------------------------------------------------------ run start
     def announce(self, run_id: str, epoch_wall: float, time_scale: float, now: float = 0.0) -> list[Action]:
@@ -209,11 +212,11 @@ class AuthorityCore:
 
     # ------------------------------------------------------------------------------ inputs
     def on_message(self, msg: Any, now: float) -> list[Action]:
-        match msg:
-            case RobotLost(robot=robot):
-                return self.on_robot_lost(robot, now)
-            case RobotBack(robot=robot):
-                return self.on_robot_back(robot, now)
+        kind = type(msg)  # compared by identity: a class pattern costs ~1 us per msgspec type tried
+        if kind is RobotLost:
+            return self.on_robot_lost(msg.robot, now)
+        if kind is RobotBack:
+            return self.on_robot_back(msg.robot, now)
         sender = getattr(msg, "sender", None)
         if sender == AUTHORITY_ID:
             self.counters["own_echo"] += 1
@@ -221,20 +224,20 @@ class AuthorityCore:
         if sender not in self._team:
             self.rejected["unknown_sender"] += 1
             return []
-        match msg:
-            case Ack(of_sender=of_sender, of_seq=seq, t=t):
-                if of_sender == AUTHORITY_ID and self.announcer.acknowledged(sender, seq):  # RunStart's, stamped
-                    if self.adaptive is not None: self.adaptive.legs.started(sender, t)  # when the robot started
-                elif of_sender == AUTHORITY_ID and not self.sender.acknowledge(sender, seq, now):
-                    self.counters["stale_acks"] += 1
-                return []
-            case VisitReport() | Heartbeat():  # a watermark may close the window the timer found waiting
-                actions = self.intake.on_watermarked(msg, now) + (self._close_windows(now) if self.windows.waiting else [])
-                return actions + (self.adaptive.on_alarm(now, self.active_robots()) if self.adaptive else [])
-            case TrustObservation() | AssistingNeighbour():
-                return self.intake.on_report(msg, now)
-            case ReassignTask() | ReturnAllTasks():
-                return self.tasks.on_heard(msg, now)
+        if kind is Ack:
+            of_sender, seq = msg.of_sender, msg.of_seq
+            if of_sender == AUTHORITY_ID and self.announcer.acknowledged(sender, seq):  # RunStart's, stamped
+                if self.adaptive is not None: self.adaptive.legs.started(sender, msg.t)  # when the robot started
+            elif of_sender == AUTHORITY_ID and not self.sender.acknowledge(sender, seq, now):
+                self.counters["stale_acks"] += 1
+            return []
+        if kind is VisitReport or kind is Heartbeat:  # a watermark may close the window the timer found waiting
+            actions = self.intake.on_watermarked(msg, now) + (self._close_windows(now) if self.windows.waiting else [])
+            return actions + (self.adaptive.on_alarm(now, self.active_robots()) if self.adaptive else [])
+        if kind is TrustObservation or kind is AssistingNeighbour:
+            return self.intake.on_report(msg, now)
+        if kind is ReassignTask or kind is ReturnAllTasks:
+            return self.tasks.on_heard(msg, now)
         self.ignored[type(msg).__name__] += 1
         return []
 

@@ -97,7 +97,7 @@ class TrustIntake:
 
     def on_watermarked(self, msg: VisitReport | Heartbeat, now: float) -> list[Action]:
         """A visit report (:meth:`on_report`) or a heartbeat (it only moves its sender's watermark)."""
-        if isinstance(msg, VisitReport):
+        if type(msg) is VisitReport:  # not isinstance: ~1 us on a msgspec type
             return self.on_report(msg, now)
         self._marks.heartbeat(msg.sender, msg.visits, max(msg.t, msg.watermark))
         return []
@@ -108,23 +108,23 @@ class TrustIntake:
         if self._dedup.seen(msg.sender, msg.seq):
             self._dedup.first_time(msg.sender, msg.seq)  # counts the duplicate
             return [ack]
-        if isinstance(msg, VisitReport) and msg.t > now + self.future_tolerance_s:
+        kind = type(msg)  # compared by identity: isinstance on a msgspec type costs ~1 us
+        if kind is VisitReport and msg.t > now + self.future_tolerance_s:
             self._rejected["future_visit"] += 1  # not acknowledged: the robot sends it again later
             return []
         self._dedup.first_time(msg.sender, msg.seq)
-        match msg:
-            case VisitReport():
-                self._marks.visit(msg.sender, msg.index, msg.t, msg.watermark)
-                if self._windows.holds(msg.t):
-                    self.held.hold(msg.t, msg)
-                else:
-                    if self._windows.is_late(msg.t):
-                        self._counters["visits_after_close"] += 1
-                    self._on_visit(msg)
-            case TrustObservation():
-                self._on_observation(msg, now)
-            case AssistingNeighbour():
-                self._on_assisting(msg)
+        if kind is VisitReport:
+            self._marks.visit(msg.sender, msg.index, msg.t, msg.watermark)
+            if self._windows.holds(msg.t):
+                self.held.hold(msg.t, msg)
+            else:
+                if self._windows.is_late(msg.t):
+                    self._counters["visits_after_close"] += 1
+                self._on_visit(msg)
+        elif kind is TrustObservation:
+            self._on_observation(msg, now)
+        elif kind is AssistingNeighbour:
+            self._on_assisting(msg)
         return [ack]
 
     def release(self, until: float | None) -> None:
