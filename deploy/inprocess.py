@@ -127,16 +127,6 @@ class InProcessRun:
             if deadline is not None:
                 heapq.heappush(self._timers, (deadline, self._rank[core_id], core_id))
 
-    def _next_timer(self) -> tuple[float, str] | None:
-        """The earliest deadline, ties to the first core in ``self.cores`` order (lazy-deletion heap)."""
-        timers = self._timers
-        while timers:
-            deadline, _, core_id = timers[0]
-            if self._deadline.get(core_id) == deadline:
-                return deadline, core_id
-            heapq.heappop(timers)  # stale: the core's deadline moved since
-        return None
-
     # -- the loop ---------------------------------------------------------------------------------
     def run(self) -> InProcessRun:
         """Run from sim time 0 to ``scenario.duration_s``; returns self for chaining."""
@@ -145,39 +135,49 @@ class InProcessRun:
         self._dispatch(AUTHORITY_ID, self.authority.announce(self.run_id, 0.0, 1.0))
         for core_id in self.cores:
             self._reschedule(core_id)
-        messages, asks, cores, counters = self._messages, self._asks, self.cores, self.counters
+        messages, asks, cores = self._messages, self._asks, self.cores
+        timers, deadlines, rank = self._timers, self._deadline, self._rank
+        pop, push = heapq.heappop, heapq.heappush
+        delivered = to_authority = 0
         last_t, same_t = -1.0, 0
         while True:
-            timer = self._next_timer()
-            now = self.now  # every message and ask in flight is due now; a timer is never earlier than now
-            if messages and (timer is None or timer[0] >= now):
+            while timers and deadlines.get(timers[0][2]) != timers[0][0]:
+                pop(timers)  # stale: that core's deadline moved since (a lazy-deletion heap)
+            due = timers[0][0] if timers else None  # the earliest deadline, ties to the first core in order
+            now = self.now  # every message and ask in flight is due now (a stale deadline may be earlier)
+            if messages and (due is None or due >= now):
                 core_id, msg = messages.popleft()
                 if core_id == AUTHORITY_ID:
-                    counters["to_authority"] += 1
-                counters["delivered"] += 1
+                    to_authority += 1
+                delivered += 1
                 actions = cores[core_id].on_message(msg, now)
-            elif asks and (timer is None or timer[0] > now):
+            elif asks and (due is None or due > now):
                 core_id = AUTHORITY_ID
-                counters["to_authority"] += 1
+                to_authority += 1
                 actions = self._ask(*asks.popleft(), now)
-            elif timer is not None:
-                t, core_id = timer
-                if t > duration:
+            elif due is not None:
+                if due > duration:
                     break
-                if t > now:
-                    self.now = now = t
+                core_id = timers[0][2]
+                if due > now:
+                    self.now = now = due
                 actions = cores[core_id].on_timer(now)
             else:
                 break
             if actions:
                 self._dispatch(core_id, actions)
-            self._reschedule(core_id)
+            deadline = cores[core_id].next_deadline()  # _reschedule, inlined: it runs after every event
+            if deadline != deadlines.get(core_id):
+                deadlines[core_id] = deadline
+                if deadline is not None:
+                    push(timers, (deadline, rank[core_id], core_id))
             if now == last_t:
                 same_t += 1
                 if same_t > MAX_EVENTS_AT_ONE_INSTANT:
                     raise RuntimeError(f"no progress at sim time {now}: a core keeps asking for it")
             else:
                 last_t, same_t = now, 0
+        self.counters.update(delivered=delivered, to_authority=to_authority)
         self.now = duration
         self.wall_s = time.perf_counter() - started
         return self

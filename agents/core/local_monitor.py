@@ -46,7 +46,7 @@ from trustpatrol.agents.core.tasks import RouteChange
 from trustpatrol.common.model.owners import OwnerTable
 from trustpatrol.common.model.refresh import RefreshError, RefreshTracker
 from trustpatrol.common.model.world import World
-from trustpatrol.common.wire.contract import Action, Ask, Send, Stamper
+from trustpatrol.common.wire.contract import Action, Ask, Send, Stamper, earliest
 from trustpatrol.common.wire.messages import (
     AssistClaim,
     AssistGrant,
@@ -154,8 +154,7 @@ class LocalMonitor:
 
     def next_deadline(self) -> float | None:
         """The next check or query, or the lateness bound of a waiting check (None before :meth:`start`)."""
-        check, late = self.clock.next_deadline(), self.gate.deadline()
-        return check if late is None or (check is not None and check <= late) else late
+        return earliest(self.clock.next_deadline(), self.gate.deadline())
 
     def on_timer(self, now: float) -> list[Action]:
         """Run the check (once its watermarks allow) and the query that are due at ``now`` (each at most once)."""
@@ -208,8 +207,7 @@ class LocalMonitor:
             self.counters["visits_rejected"] += 1
             logger.debug("%s: visit of %s by %s at %s rejected: %s", self.robot_id, node, robot, t, err)
             return False
-        if t > self._latest_visit:
-            self._latest_visit = float(t)
+        self._latest_visit = max(self._latest_visit, float(t))
         return True
 
     def on_message(self, msg: Any, now: float) -> list[Action]:
@@ -234,8 +232,7 @@ class LocalMonitor:
             self.counters["visit_duplicates"] += 1
             return
         self.gate.heard(msg)  # counts it in visits_heard
-        t, now = float(msg.t), float(now)
-        self.record_visit(msg.sender, msg.node, t if t <= now else now)
+        self.record_visit(msg.sender, msg.node, float(msg.t) if msg.t <= now else float(now))
 
     def owners_changed(self) -> None:
         """The robot's owner table took a newer Assignment: drop my overrides that it confirms."""

@@ -247,7 +247,9 @@ class RobotCore:
         if self.monitor is None or (type(msg) is VisitReport and msg.sender == self.robot_id):
             return []  # my own visits reach my monitor directly (see _arrive)
         actions = self.monitor.on_message(msg, now)
-        self._apply(self.monitor.pop_route_changes(), now)
+        changes = self.monitor.pop_route_changes()
+        if changes:  # rarely: most heard messages are visits that change no route
+            self._apply(changes, now)
         return actions
 
     def finished(self, now: float) -> bool:

@@ -55,7 +55,7 @@ from trustpatrol.common.model.trust import TrustParams
 from trustpatrol.common.model.trust_ledger import TrustLedger
 from trustpatrol.common.model.watermarks import Watermarks
 from trustpatrol.common.model.world import World
-from trustpatrol.common.wire.contract import Action, Stamper
+from trustpatrol.common.wire.contract import Action, Stamper, earliest
 from trustpatrol.common.wire.messages import (
     Ack, AssistClaim, AssistingNeighbour, Heartbeat, JoinRequest, ReassignTask, ReturnAllTasks, RunStart,
     TrustObservation, TrustQuery, VisitReport,
@@ -183,11 +183,8 @@ class AuthorityCore:
         return self.failures.active()
 
     def next_deadline(self) -> float | None:
-        best = self.windows.next_deadline()  # plain comparisons: the in-process driver asks after every event
-        for t in (self.sender.next_deadline(), self.announcer.next_deadline()):
-            if t is not None and (best is None or t < best):
-                best = t
-        return best
+        windows, sender = self.windows.next_deadline(), self.sender.next_deadline()
+        return earliest(earliest(windows, sender), self.announcer.next_deadline())
 
     # ------------------------------------------------------------------------------ run start
     def announce(self, run_id: str, epoch_wall: float, time_scale: float, now: float = 0.0) -> list[Action]:

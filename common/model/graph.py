@@ -178,11 +178,9 @@ class PatrolGraph:
 
     def distance(self, u: int, v: int) -> float:
         """Shortest-path length (metres) from ``u`` to ``v``; ``math.inf`` if ``v`` is unreachable."""
-        search = self._sssp.get(u)
-        if search is not None:  # fast path: a distance already settled is final (route and plan costs ask often)
-            d = search.dist.get(v)
-            if d is not None:
-                return float(d)
+        d = self._sssp[u].dist.get(v) if u in self._sssp else None  # a settled distance is final: no checks
+        if d is not None:
+            return float(d)
         self._check(v)
         return float(self._from(u).distance(v))
 

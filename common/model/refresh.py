@@ -142,13 +142,9 @@ class RefreshTracker:
             OutOfOrderVisitError: ``t`` is earlier than the run start ``t0``.
             RefreshError: bad robot id or non-finite ``t``.
         """
-        if type(node) is not int or node not in self._last:  # exact-type fast paths: the hottest call of a run
-            node = self._node(node)
-        if type(robot) is not str or not robot:
-            robot = _robot_id(robot)
-        t = float(t)
-        if not -math.inf < t < math.inf:
-            t = _finite("visit time t", t)
+        node = node if type(node) is int and node in self._last else self._node(node)  # exact-type fast paths
+        robot = robot if type(robot) is str and robot else _robot_id(robot)
+        t = _finite("visit time t", t)
         last = self._last[node]
         if t < self.t0:
             raise OutOfOrderVisitError(f"{_WHERE}: visit of node {node} by {robot} at t={t!r} is earlier than the "

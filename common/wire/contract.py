@@ -24,6 +24,10 @@ import msgspec
 from trustpatrol.common.wire import channels
 
 
+#: (channel, receiver) pairs a Send was built with and found valid (the check depends on nothing else)
+_VALID_SENDS: set[tuple[str, str | None]] = set()
+
+
 @dataclass(frozen=True, slots=True)
 class Send:
     """Publish ``msg`` on ``channel``; ``to`` names the receiver of a directed channel."""
@@ -33,6 +37,8 @@ class Send:
     to: str | None = None
 
     def __post_init__(self) -> None:
+        if (self.channel, self.to) in _VALID_SENDS:  # checked once per pair: a run builds a Send per visit and ack
+            return
         chan = channels.CHANNELS.get(self.channel)
         if chan is None:
             raise ValueError(f"unknown channel {self.channel!r}")
@@ -43,6 +49,7 @@ class Send:
             raise ValueError(f"channel {self.channel!r} needs a receiver")
         elif channels.role_of(self.to) not in chan.addressed_to:
             raise ValueError(f"channel {self.channel!r} is never addressed to {self.to!r}")
+        _VALID_SENDS.add((self.channel, self.to))
 
 
 @dataclass(frozen=True, slots=True)
@@ -58,6 +65,11 @@ class Ask:
 
 
 Action = Send | Ask
+
+
+def earliest(a: float | None, b: float | None) -> float | None:
+    """The earlier of two deadlines, None meaning "no deadline" (a core's ``next_deadline`` from its parts)."""
+    return a if b is None or (a is not None and a <= b) else b
 
 
 class Core(Protocol):
