@@ -41,6 +41,7 @@ from trustpatrol.common.runtime.run_files import load_run_scenario  # noqa: E402
 from trustpatrol.common.model.world import build_world  # noqa: E402
 from trustpatrol.experiments import stats  # noqa: E402
 from trustpatrol.experiments.grid import encode_value  # noqa: E402
+from trustpatrol.experiments.rows import grid_fields_of, read_rows  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -279,12 +280,12 @@ def plot_run(folder: Path, outdir: Path | None = None, suffix: str = "") -> list
 def plot_experiment(folder: Path) -> list[Path]:
     """Fig. 13 and the run figures of a representative run per acting strategy (see the module docstring)."""
     folder = Path(folder)
-    rows = [r for r in stats.read_rows(folder / "results.csv") if not r.get("error")]
+    rows = [r for r in read_rows(folder / "results.csv") if not r.get("error")]
     outdir = folder / "figures"
-    grid = stats.grid_fields_of(folder / "results.csv")
+    grid = grid_fields_of(folder / "results.csv")
     if grid:  # a Fig. 13 per grid cell, the run figures of the first cell
         cells: dict[tuple[str, ...], list[dict[str, Any]]] = {}
-        for r in stats.read_rows(folder / "results.csv"):  # every row: cells numbered as in summary.md
+        for r in read_rows(folder / "results.csv"):  # every row: cells numbered as in summary.md
             cells.setdefault(tuple(encode_value(r[f]) for f in grid), []).extend([] if r.get("error") else [r])
         paths = [fig13(cell_rows, outdir / f"fig13_running_max_cell{i}.png")
                  for i, cell_rows in enumerate(cells.values(), 1)]

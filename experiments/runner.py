@@ -2,7 +2,7 @@
 
 Layout of an experiment folder::
 
-    results.csv                    one row per run (experiments/stats.py: COLUMNS)
+    results.csv                    one row per run (experiments/rows.py: COLUMNS)
     twins.csv                      the in-process twin of every real-process run (same scenario and seed)
     summary.md                     table, claims, noise comparison, timing noise
     experiment.json                the command's parameters
@@ -48,6 +48,7 @@ from trustpatrol.common.model.config import Scenario, override
 from trustpatrol.common.model.strategy import STRATEGY_NAMES, policy_for
 from trustpatrol.experiments import stats
 from trustpatrol.experiments.grid import Grid
+from trustpatrol.experiments.rows import COLUMNS, row_from_summary, write_rows
 
 log = logging.getLogger(__name__)
 
@@ -157,16 +158,16 @@ def execute_spec(job: dict[str, Any]) -> dict[str, Any]:
                 summary = execute_run(scenario, folder, driver=job["driver"], router=None, echo=False, warn=False)
             result["warning"] = faithful_warning(summary)
             _keep_scenario(folder, scenario)
-            result["row"] = {**stats.row_from_summary(summary, noise=spec.noise, trial=spec.trial,
-                                                      folder=str(folder.relative_to(out)),
-                                                      onset_s=scenario.robots.poor_onset_s), **job["cell"],
+            result["row"] = {**row_from_summary(summary, noise=spec.noise, trial=spec.trial,
+                                                folder=str(folder.relative_to(out)),
+                                                onset_s=scenario.robots.poor_onset_s), **job["cell"],
                              "reruns": reruns}
             break
         except Exception as err:  # noqa: BLE001 - recorded in the row, the sweep goes on
             error = f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
             log.warning("run %s attempt %d failed: %s", spec.folder, attempt, error)
     if result["row"] is None:
-        row = {c: None for c in stats.COLUMNS}
+        row = {c: None for c in COLUMNS}
         row.update(strategy=spec.strategy, noise=spec.noise, trial=spec.trial, seed=spec.seed,
                    driver=job["driver"], folder=spec.folder, error=error, **job["cell"])
         result["row"] = row
@@ -174,9 +175,9 @@ def execute_spec(job: dict[str, Any]) -> dict[str, Any]:
         folder = out / "twins" / spec.folder
         summary = execute_run(scenario, folder, driver="inprocess")
         _keep_scenario(folder, scenario)
-        result["twin"] = {**stats.row_from_summary(summary, noise=spec.noise, trial=spec.trial,
-                                                   folder=str(folder.relative_to(out)),
-                                                   onset_s=scenario.robots.poor_onset_s), **job["cell"]}
+        result["twin"] = {**row_from_summary(summary, noise=spec.noise, trial=spec.trial,
+                                             folder=str(folder.relative_to(out)),
+                                             onset_s=scenario.robots.poor_onset_s), **job["cell"]}
     return result
 
 
@@ -298,9 +299,9 @@ def run_experiment(
     results.sort(key=lambda r: order[RunSpec(**r["spec"])])
     rows = [r["row"] for r in results]
     twin_rows = [r["twin"] for r in results if r["twin"] is not None]
-    stats.write_rows(out / "results.csv", rows, grid.fields)
+    write_rows(out / "results.csv", rows, grid.fields)
     if twin_rows:
-        stats.write_rows(out / "twins.csv", twin_rows, grid.fields)
+        write_rows(out / "twins.csv", twin_rows, grid.fields)
     meta = {"trials": trials, "seeds": f"{seed}..{run_seed(seed, trials)}", "duration": f"{base.duration_s:g} sim s",
             "driver": driver, "time scale": f"{base.time_scale:g}x" if driver != "inprocess" else "virtual",
             "jobs": jobs, "wall time": f"{wall:.0f} s"}

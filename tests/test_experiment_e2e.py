@@ -15,6 +15,7 @@ import pytest
 
 from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
 from trustpatrol.experiments import stats
+from trustpatrol.experiments.rows import read_rows
 from trustpatrol.experiments.cli import add_commands  # noqa: F401 - the sub-commands import
 from trustpatrol.experiments.runner import run_experiment
 
@@ -51,7 +52,7 @@ def test_every_file_is_written(experiment) -> None:
 
 def test_rows_come_from_the_run_summaries(experiment) -> None:
     out, _, _ = experiment
-    rows = stats.read_rows(out / "results.csv")
+    rows = read_rows(out / "results.csv")
     assert sorted((r["strategy"], r["trial"], r["seed"]) for r in rows) == [
         ("central", 1, 5), ("central", 2, 6), ("naive", 1, 5), ("naive", 2, 6)]
     for r in rows:
@@ -82,8 +83,8 @@ def test_rows_come_from_the_run_summaries(experiment) -> None:
 def test_summary_table_and_claims_match_the_rows(experiment) -> None:
     out, result, _ = experiment
     md = (out / "summary.md").read_text()
-    rows = stats.read_rows(out / "results.csv")
-    twins = stats.read_rows(out / "twins.csv")
+    rows = read_rows(out / "results.csv")
+    twins = read_rows(out / "twins.csv")
     # the runner's table is the rendering of its rows (the meta line aside); results.csv holds the same rows
     assert md.split("\n")[4:] == stats.render_summary(result["rows"], result["twins"]).split("\n")[2:]
     from_csv = [x for g in stats.group_stats(rows) for x in g.running_max]

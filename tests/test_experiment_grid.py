@@ -10,7 +10,7 @@ import pytest
 import trustpatrol as tp
 from trustpatrol.cli import main
 from trustpatrol.common.model.config import ConfigError, Scenario
-from trustpatrol.experiments import stats
+from trustpatrol.experiments.rows import read_rows
 from trustpatrol.experiments.figures import plot_path
 from trustpatrol.experiments.grid import decode_value, encode_value, make_grid, parse_grid_arg
 from trustpatrol.experiments.runner import plan_runs
@@ -140,7 +140,7 @@ def test_a_small_real_sweep_in_process(sweep: tuple[Path, list[dict]]) -> None:
     # results.csv: a column per grid field, first, read back exactly
     header = (out / "results.csv").read_text().splitlines()[0].split(",")
     assert header[:3] == ["trust.eps", "robots.count", "strategy"]
-    back = stats.read_rows(out / "results.csv")
+    back = read_rows(out / "results.csv")
     assert [(b["trust.eps"], b["robots.count"], b["strategy"], b["seed"]) for b in back] == [
         (r["trust.eps"], r["robots.count"], r["strategy"], r["seed"]) for r in rows]
     # summary.md: every cell's statistics under its own heading, from that cell's runs only

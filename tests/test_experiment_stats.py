@@ -1,4 +1,5 @@
-"""experiments/stats.py fed with known rows: statistics, claim verdicts and the noise and timing comparisons.
+"""experiments/stats.py fed with known rows: statistics, claim verdicts and the noise and timing comparisons;
+experiments/rows.py: rows from a summary and through results.csv and back.
 
 Every expected number below is worked out by hand in the comment beside it.
 """
@@ -15,12 +16,14 @@ import pytest
 from trustpatrol.common.model import strategy as strategy_table
 from trustpatrol.common.model.strategy import POLICIES, STRATEGY_NAMES
 from trustpatrol.experiments import stats
+from trustpatrol.experiments.rows import (COLUMNS, IDLENESS_COLUMNS, grid_fields_of, read_rows, row_from_summary,
+                                          write_rows)
 from trustpatrol.experiments.runner import DEFAULT_STRATEGIES, Progress, plan_runs, run_seed
 
 
 def row(strategy: str, trial: int, rm: float, *, poor_t: float | None = 600.0, false: int = 0, noise: bool = False,
         moves: int = 0, error: str = "") -> dict:
-    r = {c: None for c in stats.COLUMNS}
+    r = {c: None for c in COLUMNS}
     r.update(strategy=strategy, noise=noise, trial=trial, seed=trial, driver="zenoh", running_max_mean_s=rm,
              running_max_std_s=1.0, max_refresh_s=rm + 50.0, poor_untrusted_s=poor_t, reassignments=moves,
              returns=0, false_untrusted=false, wall_s=10.0, folder=f"{strategy}/trial{trial}", error=error)
@@ -129,8 +132,8 @@ def test_summary_markdown_holds_table_claims_and_noise() -> None:
 
 def test_rows_round_trip_through_csv(tmp_path: Path) -> None:
     path = tmp_path / "results.csv"
-    stats.write_rows(path, ROWS)
-    back = stats.read_rows(path)
+    write_rows(path, ROWS)
+    back = read_rows(path)
     assert len(back) == len(ROWS)
     assert back[5]["poor_untrusted_s"] is None and back[5]["false_untrusted"] == 1
     assert back[-1]["noise"] is True and back[-1]["running_max_mean_s"] == 234.0
@@ -141,10 +144,10 @@ def test_rows_round_trip_through_csv(tmp_path: Path) -> None:
 def test_grid_columns_come_first_and_read_back_typed(tmp_path: Path) -> None:
     path = tmp_path / "results.csv"
     rows = [{**ROWS[0], "trust.eps": 0.05, "robots.poor": ["r3", "r6"], "local.coordination": "none"}]
-    stats.write_rows(path, rows, ("trust.eps", "robots.poor", "local.coordination"))
+    write_rows(path, rows, ("trust.eps", "robots.poor", "local.coordination"))
     assert path.read_text().splitlines()[1].startswith('0.05,"[""r3"", ""r6""]",none,naive,')
-    assert stats.grid_fields_of(path) == ("trust.eps", "robots.poor", "local.coordination")
-    back = stats.read_rows(path)[0]
+    assert grid_fields_of(path) == ("trust.eps", "robots.poor", "local.coordination")
+    back = read_rows(path)[0]
     assert (back["trust.eps"], back["robots.poor"], back["local.coordination"]) == (0.05, ["r3", "r6"], "none")
 
 
@@ -158,19 +161,19 @@ def test_row_from_summary() -> None:
         "reassignments": [{"t": 664.0, "reason": "untrusted"}, {"t": 700.0, "reason": "local"},
                           {"t": 900.0, "reason": "returned"}],
     }
-    r = stats.row_from_summary(summary, noise=False, trial=3, folder="central/trial3")
+    r = row_from_summary(summary, noise=False, trial=3, folder="central/trial3")
     assert (r["poor_untrusted_s"], r["false_untrusted"], r["reassignments"], r["returns"]) == (664.0, 1, 2, 1)
     assert r["worst_avg_idleness_s"] is None and r["complete_patrol_cycles"] is None  # no idleness section
     assert r["detection_periods"] is None  # no patrol period in this summary
-    timed = stats.row_from_summary({**summary, "patrol_period_s": 80.0}, noise=False, trial=3, onset_s=600.0)
+    timed = row_from_summary({**summary, "patrol_period_s": 80.0}, noise=False, trial=3, onset_s=600.0)
     assert timed["detection_periods"] == pytest.approx(0.8)  # (664 - 600) / 80
     rows = [{**timed, "trial": 1}, {**timed, "trial": 2, "detection_periods": 1.6}]
     table = stats.render_summary(rows).split("## Gap closed")[0]
     assert "| 664.0 ± 0.0 (2/2) | 1.20 ± 0.57 |" in table  # mean 1.2, sd sqrt(2 * 0.4^2) = 0.566
     idleness = {"worst_avg": 120.0, "graph_avg": 60.0, "graph_median": 55.0, "graph_std": 9.0, "global_min": 40.0,
                 "global_avg": 58.0, "global_std": 12.0, "global_max": 230.0, "complete_patrol_cycles": 14}
-    r = stats.row_from_summary({**summary, "idleness": idleness}, noise=False, trial=3)
-    assert [r[c] for c in stats.IDLENESS_COLUMNS] == [120.0, 60.0, 55.0, 9.0, 40.0, 58.0, 12.0, 230.0]
+    r = row_from_summary({**summary, "idleness": idleness}, noise=False, trial=3)
+    assert [r[c] for c in IDLENESS_COLUMNS] == [120.0, 60.0, 55.0, 9.0, 40.0, 58.0, 12.0, 230.0]
     assert r["complete_patrol_cycles"] == 14
 
 

@@ -11,7 +11,7 @@ pytestmark = pytest.mark.slow  # renders the figures of whole runs
 from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
 from trustpatrol.common.runtime.run_files import write_run_scenario
 from trustpatrol.deploy.inprocess import InProcessRun
-from trustpatrol.experiments import stats
+from trustpatrol.experiments.rows import row_from_summary, write_rows
 from trustpatrol.experiments.figures import plot_path
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -44,9 +44,9 @@ def test_plot_of_a_run_folder(run_folder: Path) -> None:
 def test_plot_of_an_experiment_folder(run_folder: Path) -> None:
     root = run_folder.parent.parent
     summary = __import__("json").loads((run_folder / "summary.json").read_text())
-    rows = [stats.row_from_summary(summary, noise=False, trial=1, folder="central/trial1")]
+    rows = [row_from_summary(summary, noise=False, trial=1, folder="central/trial1")]
     rows.append({**rows[0], "strategy": "naive", "trial": 1, "running_max_mean_s": 200.0, "folder": "missing"})
-    stats.write_rows(root / "results.csv", rows)
+    write_rows(root / "results.csv", rows)
     paths = plot_path(root)
     names = sorted(p.name for p in paths)
     assert names == ["fig13_running_max.png", "fig5_trust_central.png", "fig6_assignments_central.png",

@@ -9,11 +9,12 @@ import pytest
 
 from trustpatrol.common.model import strategy as strategy_table
 from trustpatrol.experiments import stats
+from trustpatrol.experiments.rows import COLUMNS
 from trustpatrol.experiments.gap import gap_closed, paired_vs_naive
 
 
 def row(strategy: str, seed: int, rm: float, worst: float | None = None, noise: bool = False) -> dict:
-    r = {c: None for c in stats.COLUMNS}
+    r = {c: None for c in COLUMNS}
     r.update(strategy=strategy, noise=noise, trial=seed, seed=seed, running_max_mean_s=rm,
              worst_avg_idleness_s=worst, reassignments=0, false_untrusted=0, folder=f"{strategy}/trial{seed}",
              error="")

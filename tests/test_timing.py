@@ -2,8 +2,8 @@
 
 The histogram is checked against numpy's nearest-rank percentiles on known samples; the shell is driven
 over a fake bus on a fake wall clock (no sleeping: the times are set by hand); the verdict of
-deploy/summary.py is fed hand-made per-process parts; experiments/stats.py's ``faithful`` column and mark
-are checked on hand-made rows.
+deploy/summary.py is fed hand-made per-process parts; the ``faithful`` column (experiments/rows.py) and
+its mark in summary.md (experiments/stats.py) are checked on hand-made rows.
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ from trustpatrol.common.wire import keys
 from trustpatrol.common.wire.messages import RunStart, VisitReport, encode
 from trustpatrol.deploy.summary import VIRTUAL_TIME, build_summary, faithful_warning, judge_timing
 from trustpatrol.experiments import stats
+from trustpatrol.experiments.rows import COLUMNS, read_rows, row_from_summary, write_rows
 
 RUN = "run1"
 
@@ -342,7 +343,7 @@ def test_a_run_without_telemetry_is_not_judged() -> None:
 # ------------------------------------------------------------------------------------------- experiments
 
 def _row(trial: int, faithful: bool | None) -> dict[str, Any]:
-    r = {c: None for c in stats.COLUMNS}
+    r = {c: None for c in COLUMNS}
     r.update(strategy="central", noise=False, trial=trial, seed=trial, driver="zenoh", running_max_mean_s=180.0,
              running_max_std_s=1.0, max_refresh_s=230.0, poor_untrusted_s=600.0, reassignments=1, returns=0,
              false_untrusted=0, wall_s=20.0, faithful=faithful, folder=f"central/trial{trial}", error="")
@@ -351,10 +352,10 @@ def _row(trial: int, faithful: bool | None) -> dict[str, Any]:
 
 def test_results_csv_keeps_the_faithful_column(tmp_path: Path) -> None:
     rows = [_row(1, True), _row(2, False), _row(3, None)]
-    stats.write_rows(tmp_path / "results.csv", rows)
+    write_rows(tmp_path / "results.csv", rows)
     assert "faithful" in (tmp_path / "results.csv").read_text().splitlines()[0].split(",")
-    assert [r["faithful"] for r in stats.read_rows(tmp_path / "results.csv")] == [True, False, None]
-    assert stats.row_from_summary({"strategy": "central", "faithful": False}, noise=False, trial=1)["faithful"] is False
+    assert [r["faithful"] for r in read_rows(tmp_path / "results.csv")] == [True, False, None]
+    assert row_from_summary({"strategy": "central", "faithful": False}, noise=False, trial=1)["faithful"] is False
 
 
 def test_summary_md_marks_unfaithful_runs() -> None:
