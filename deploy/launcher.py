@@ -173,7 +173,7 @@ class Launch:
     #: endpoint naming one of its ``--router-host``s) started on its ``router/router.json5``, or for the
     #: embedded router on ``tls/127.0.0.1`` (then made with the default ``--router-host``, 127.0.0.1).
     secure_dir: Path | None = None
-    #: Extra environment for every child (e.g. common.runtime.bus.LEASE_ENV).
+    #: Extra environment for every child (e.g. common.runtime.zenoh_config.LEASE_ENV).
     env: dict[str, str] = field(default_factory=dict)
     #: An argv prefix per child name, e.g. ``{"r3": ["ip", "netns", "exec", "ns1"]}``.
     wrap: dict[str, list[str]] = field(default_factory=dict)

@@ -23,7 +23,7 @@ import sys
 
 import zenoh
 
-from trustpatrol.common.runtime.bus import zenoh_config
+from trustpatrol.common.runtime.zenoh_config import zenoh_config
 
 log = logging.getLogger(__name__)
 

@@ -26,8 +26,9 @@ from pathlib import Path
 
 import zenoh
 
-from trustpatrol.common.runtime.bus import Bus, zenoh_config
+from trustpatrol.common.runtime.bus import Bus
 from trustpatrol.common.runtime.tls import TlsFiles, client_config
+from trustpatrol.common.runtime.zenoh_config import zenoh_config
 from trustpatrol.common.wire import keys
 from trustpatrol.common.wire.messages import RunStart, TrustObservation, VisitReport, decode, encode
 

@@ -18,8 +18,9 @@ import time
 import pytest
 
 from trustpatrol.common.wire import keys
-from trustpatrol.common.runtime.bus import Bus, BusClosed, Inbox, LivelinessEvent, Reply, Sample, zenoh_config
+from trustpatrol.common.runtime.bus import Bus, BusClosed, Inbox, LivelinessEvent, Reply, Sample
 from trustpatrol.common.runtime.sim_clock import SimClock
+from trustpatrol.common.runtime.zenoh_config import zenoh_config
 
 T = 5.0  # seconds: generous bound for any single condition on loopback
 RUN = "run1"

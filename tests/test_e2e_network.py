@@ -22,7 +22,8 @@ from pathlib import Path
 import pytest
 
 from trustpatrol.common.wire import keys
-from trustpatrol.common.runtime.bus import LEASE_ENV, Bus
+from trustpatrol.common.runtime.bus import Bus
+from trustpatrol.common.runtime.zenoh_config import LEASE_ENV
 from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
 from trustpatrol.common.wire.messages import MessageDecodeError, RunStart, VisitReport, decode
 from trustpatrol.deploy.launcher import Launch, free_port, spawn, stop, wait_ready

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import zenoh
 
-from trustpatrol.common.runtime.bus import zenoh_config
+from trustpatrol.common.runtime.zenoh_config import zenoh_config
 
 __all__ = ["CA_FILE", "CERT_FILE", "KEY_FILE", "TlsFiles", "add_tls_arguments", "apply_tls", "client_config",
            "tls_from_args"]
@@ -107,8 +107,8 @@ def apply_tls(conf: zenoh.Config, tls: TlsFiles) -> zenoh.Config:
 
 def client_config(router: str, tls: TlsFiles | None = None, *, connect_timeout_ms: int = -1,
                   lease_ms: int | None = None) -> zenoh.Config:
-    """The Zenoh config of a client of ``router``: :func:`~trustpatrol.common.runtime.bus.zenoh_config`, over
-    mutual TLS when ``tls`` is given.
+    """The Zenoh config of a client of ``router``
+    (:func:`~trustpatrol.common.runtime.zenoh_config.zenoh_config`), over mutual TLS when ``tls`` is given.
 
     Raises:
         ValueError: ``tls`` with a router endpoint that is not ``tls/...`` (the session would not use the
