@@ -10,7 +10,8 @@ line on stdout, read with a deadline (never a sleep); stop is SIGINT, then SIGKI
 * in a file ``test_e2e_*.py``;
 * that uses a fixture of :data:`E2E_FIXTURES` (directly or through another fixture);
 * whose module holds, at module level, a spawn helper or a Zenoh entry point (:data:`E2E_MODULES`:
-  ``launch``, ``Launch``, ``spawn`` ... of the launcher, ``Bus``, ``start_router``, the ``zenoh`` module).
+  ``launch``, ``Launch`` of the launcher, ``spawn`` ... of its children, ``Bus``, ``start_router``, the
+  ``zenoh`` module).
 
 What these rules cannot see (a subprocess in a helper, an import inside the test) the tripwire catches: a
 test without the mark that starts a Python process or opens a Zenoh session fails, saying so, instead of
@@ -47,7 +48,8 @@ E2E = "e2e"
 #: Fixtures that only a test talking to real processes or sockets uses.
 E2E_FIXTURES = frozenset({"router", "router_factory", "free_port"})
 #: Modules whose objects, imported into a test module, make all its tests e2e (the spawn helpers and Zenoh).
-E2E_MODULES = frozenset({"zenoh", "trustpatrol.deploy.launcher", "trustpatrol.common.runtime.bus"})
+E2E_MODULES = frozenset({"zenoh", "trustpatrol.deploy.launcher", "trustpatrol.deploy.children",
+                         "trustpatrol.common.runtime.bus"})
 #: Helpers of this conftest that count (imported as ``tests.conftest`` or as ``conftest``).
 E2E_HELPERS = frozenset({"start_router"})
 

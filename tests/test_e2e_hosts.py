@@ -26,7 +26,7 @@ from trustpatrol.common.wire.messages import SEQ_STRIDE, MessageDecodeError, Vis
 from trustpatrol.deploy import summary
 from trustpatrol.deploy.crosscheck import compare, time_offsets
 from trustpatrol.deploy.inprocess import InProcessRun
-from trustpatrol.deploy.launcher import Child, spawn, stop, wait_ready
+from trustpatrol.deploy.children import Child, spawn, stop, wait_ready
 
 READY_S = 90.0
 ROBOTS = [f"r{i}" for i in range(1, 9)]

@@ -26,7 +26,8 @@ from trustpatrol.common.runtime.bus import Bus
 from trustpatrol.common.runtime.zenoh_config import LEASE_ENV
 from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
 from trustpatrol.common.wire.messages import MessageDecodeError, RunStart, VisitReport, decode
-from trustpatrol.deploy.launcher import Launch, free_port, spawn, stop, wait_ready
+from trustpatrol.deploy.children import free_port, spawn, stop, wait_ready
+from trustpatrol.deploy.launcher import Launch
 from tests.conftest import start_router
 
 BASE = load_scenario(default_scenario_path())

@@ -23,7 +23,7 @@ from trustpatrol.common.runtime.run_files import write_run_scenario
 from trustpatrol.deploy import secure_init, summary
 from trustpatrol.deploy.crosscheck import compare
 from trustpatrol.deploy.inprocess import InProcessRun
-from trustpatrol.deploy.launcher import Child, spawn, stop, wait_ready
+from trustpatrol.deploy.children import Child, spawn, stop, wait_ready
 from tests.impostor import REFUSED
 from tests.netns import Network, network  # noqa: F401  (the fixture)
 from tests.test_e2e_network import assert_nothing_lost

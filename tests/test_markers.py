@@ -20,6 +20,7 @@ FILES = {
     "test_through_a_fixture.py": ("import pytest\n\n@pytest.fixture\ndef run(router_factory):\n    return 1\n\n"
                                   "def test_a(run):\n    pass\n"),
     "test_launcher_import.py": "from trustpatrol.deploy.launcher import launch\n\ndef test_a():\n    pass\n",
+    "test_children_import.py": "from trustpatrol.deploy.children import spawn\n\ndef test_a():\n    pass\n",
     "test_bus_import.py": "from trustpatrol.common.runtime.bus import Bus\n\ndef test_a():\n    pass\n",
     "test_zenoh_import.py": "import zenoh\n\ndef test_a():\n    pass\n",
     "test_explicit.py": "import pytest\n\n@pytest.mark.e2e\ndef test_a():\n    pass\n\ndef test_b():\n    pass\n",
@@ -27,8 +28,8 @@ FILES = {
                      "from trustpatrol.common.wire import keys\n\ndef test_a():\n    pass\n"),
 }
 E2E = {"test_e2e_named.py::test_a", "test_router_fixture.py::test_a", "test_through_a_fixture.py::test_a",
-       "test_launcher_import.py::test_a", "test_bus_import.py::test_a", "test_zenoh_import.py::test_a",
-       "test_explicit.py::test_a"}
+       "test_launcher_import.py::test_a", "test_children_import.py::test_a", "test_bus_import.py::test_a",
+       "test_zenoh_import.py::test_a", "test_explicit.py::test_a"}
 UNIT = {"test_router_fixture.py::test_b", "test_explicit.py::test_b", "test_pure.py::test_a"}
 INI = "[pytest]\nasyncio_default_fixture_loop_scope = function\nmarkers =\n    e2e: end to end\n"
 
@@ -39,7 +40,8 @@ def preloaded() -> None:
 
     pytester restores the snapshot after each in-process run, and numpy cannot be loaded twice in a process.
     """
-    for name in ("trustpatrol.deploy.launcher", "trustpatrol.common.runtime.bus", "zenoh"):
+    for name in ("trustpatrol.deploy.launcher", "trustpatrol.deploy.children", "trustpatrol.common.runtime.bus",
+                 "zenoh"):
         importlib.import_module(name)
 
 

@@ -26,7 +26,8 @@ from trustpatrol.common.runtime.message_bus import SENDER_MISMATCH, MessageBus
 from trustpatrol.common.wire import keys
 from trustpatrol.common.wire.messages import RunStart, VisitReport, encode
 from trustpatrol.deploy import secure_init
-from trustpatrol.deploy.launcher import Launch, free_port, spawn, stop, wait_ready
+from trustpatrol.deploy.children import free_port, spawn, stop, wait_ready
+from trustpatrol.deploy.launcher import Launch
 from tests.impostor import REFUSED, forge, refusal_matrix
 from tests.test_e2e_network import assert_nothing_lost
 
