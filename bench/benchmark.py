@@ -15,15 +15,15 @@ fitted growth of cost with team size (log-log slope: 1 = linear), and the museum
 highest time scale whose run still matches the in-process reference (deploy/crosscheck.py).
 
 In-process runs happen in a fresh interpreter each (``--one``), so that their VmHWM is their own. The
-multi-process runs are sampled from /proc (VmHWM, utime + stime) every ``SAMPLE_S`` wall seconds while
-they run, and a query client sends trust queries to the running authority through the router.
+multi-process runs (``bench/processes.py``) are sampled from /proc (VmHWM, utime + stime) every
+``SAMPLE_S`` wall seconds while they run, and a query client sends trust queries to the running authority
+through the router.
 Defaults finish in a few minutes on a 2-core machine; ``--full`` runs every map for 1800 sim s, 3 times.
 """
 
 from __future__ import annotations
 
 import argparse
-import asyncio
 import json
 import math
 import os
@@ -31,37 +31,16 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 from typing import Any
 
-from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
-from trustpatrol.common.model.maps import grid_for_team
+from bench.measuring import decisions, hwm_kb, percentile, scenario_for
+from bench.processes import run_processes
 
-SAMPLE_S = 0.25
-CLK_TCK = os.sysconf("SC_CLK_TCK")
 #: Default time scale and sim duration of the multi-process run per team size.
 PROCESS_PLAN = {8: (300.0, 1800.0), 16: (100.0, 600.0), 32: (50.0, 400.0), 64: (20.0, 300.0)}
 SWEEP_SCALES = (200.0, 300.0, 450.0)
-
-
-def scenario_for(team: int, duration: float, scale: float, folder: Path, strategy: str = "central"):
-    updates: dict[str, Any] = {"strategy": strategy, "duration_s": duration, "time_scale": scale, "seed": 1,
-                               "robots.count": team}
-    if team != 8:
-        path = folder / f"grid{team}.json"
-        if not path.exists():
-            grid_for_team(team).save_json(path)
-        updates.update({"map.kind": "file", "map.file": str(path)})
-    return override(load_scenario(default_scenario_path()), updates)
-
-
-def percentile(values: list[float], q: float) -> float:
-    if not values:
-        return math.nan
-    ordered = sorted(values)
-    return ordered[min(len(ordered) - 1, max(0, math.ceil(q / 100.0 * len(ordered)) - 1))]
 
 
 # ---------------------------------------------------------------------------------------------- in-process
@@ -88,11 +67,11 @@ def one_inprocess(team: int, duration: float, strategy: str, folder: Path) -> di
     return {"sim_per_wall": duration / run.wall_s, "sim_per_cpu": duration / cpu, "run_wall_s": run.wall_s,
             "setup_s": setup,
             "wall_30min_s": setup + 1800.0 / (duration / run.wall_s),
-            "peak_mb_total": _hwm_kb(os.getpid()) / 1024.0, "peak_mb_per_process": _hwm_kb(os.getpid()) / 1024.0,
+            "peak_mb_total": hwm_kb(os.getpid()) / 1024.0, "peak_mb_per_process": hwm_kb(os.getpid()) / 1024.0,
             "authority_msgs_per_s": to_authority / run.wall_s,
             "query_rtt_p50_ms": percentile(rtts, 50) * 1e3, "query_rtt_p99_ms": percentile(rtts, 99) * 1e3,
             "authority_cpu_pct": math.nan, "given_up": summary["messages"].get("given_up", 0), "match": True,
-            "events": run.counters["delivered"], "summary": _decisions(summary)}
+            "events": run.counters["delivered"], "summary": decisions(summary)}
 
 
 def run_inprocess(team: int, duration: float, strategy: str, folder: Path) -> dict[str, Any]:
@@ -100,151 +79,6 @@ def run_inprocess(team: int, duration: float, strategy: str, folder: Path) -> di
                           "--strategy", strategy, "--work", str(folder)],
                          capture_output=True, text=True, check=True, cwd=Path(__file__).resolve().parents[1])
     return json.loads(out.stdout.strip().splitlines()[-1])
-
-
-def _decisions(summary: dict[str, Any]) -> dict[str, Any]:
-    keys = ("patrol_period_s", "max_refresh_s", "transitions", "reassignments", "running_max_mean_s")
-    return {k: summary[k] for k in keys}
-
-
-# ------------------------------------------------------------------------------------------- processes
-def _hwm_kb(pid: int) -> float:
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return float(line.split()[1])
-    except OSError:
-        pass
-    return 0.0
-
-
-class Sampler(threading.Thread):
-    """Every SAMPLE_S: VmHWM and utime + stime of each child process of this one, by role."""
-
-    def __init__(self) -> None:
-        super().__init__(name="bench-sampler", daemon=True)
-        self.stop = threading.Event()
-        self.procs: dict[int, dict[str, Any]] = {}
-
-    def run(self) -> None:
-        me = str(os.getpid())
-        while not self.stop.wait(SAMPLE_S):  # a sampling period, not a synchronisation
-            for entry in os.scandir("/proc"):
-                if not entry.name.isdigit():
-                    continue
-                try:
-                    stat = Path(f"/proc/{entry.name}/stat").read_text()
-                    fields = stat[stat.rindex(")") + 2:].split()
-                    if fields[1] != me:  # ppid
-                        continue
-                    pid = int(entry.name)
-                    info = self.procs.setdefault(pid, {"role": _role(pid), "hwm_kb": 0.0, "first": time.monotonic()})
-                    info["hwm_kb"] = max(info["hwm_kb"], _hwm_kb(pid))
-                    info["cpu_s"] = (int(fields[11]) + int(fields[12])) / CLK_TCK
-                    info["last"] = time.monotonic()
-                except (OSError, ValueError, IndexError):
-                    continue
-
-
-def _role(pid: int) -> str:
-    args = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-    text = [a.decode(errors="replace") for a in args]
-    if "authority" in text:
-        return "authority"
-    if "trustpatrol.deploy.router" in text:
-        return "router"
-    return "robot" if "agents" in text else "other"
-
-
-async def _query_client(launch: Any, rtts: list[float], done: asyncio.Event) -> None:
-    """Trust queries to the running authority, 20 per wall second, until the run ends."""
-    from trustpatrol.common.wire import keys
-    from trustpatrol.common.runtime.bus import Bus
-    from trustpatrol.common.wire.messages import TrustQuery, encode
-
-    while "router" not in launch.children or not launch.children["router"].ready.is_set():
-        if done.is_set():
-            return
-        await asyncio.sleep(0.05)  # the launcher offers no event for "router started"; a benchmark may poll
-    endpoint = launch.children["router"].ready_line.split()[2]
-    async with Bus.open(connect=[endpoint], name="bench-query") as bus:
-        seq = 0
-        while not done.is_set():
-            seq += 1
-            payload = encode(TrustQuery(sender="bench", seq=seq, t=0.0, subjects=[]))
-            t0 = time.perf_counter()
-            replies = await bus.query(keys.trust_query(launch.run_id), payload, timeout=1.0)
-            if replies and replies[0].ok:
-                rtts.append(time.perf_counter() - t0)
-            try:
-                await asyncio.wait_for(done.wait(), 0.05)
-            except TimeoutError:
-                pass
-
-
-async def _launch_with_client(scenario: Any, out: Path) -> tuple[dict[str, Any], list[float]]:
-    from trustpatrol.deploy.launcher import Launch
-
-    launch = Launch(scenario, out, echo=False)
-    done = asyncio.Event()
-    rtts: list[float] = []
-    client = asyncio.create_task(_query_client(launch, rtts, done))
-    try:
-        summary = await launch.run()
-    finally:
-        done.set()
-        await client
-    return summary, rtts
-
-
-def run_processes(team: int, duration: float, scale: float, strategy: str, folder: Path,
-                  reference: dict[str, Any] | None) -> dict[str, Any]:
-    """One multi-process run with its figures; a run that fails to start or end is a row that says so."""
-    from trustpatrol.deploy.errors import LaunchError
-
-    try:
-        return _run_processes(team, duration, scale, strategy, folder, reference)
-    except LaunchError as err:
-        first = str(err).splitlines()[0]
-        print(f"  {team} robots at {scale:g}x failed: {first}", file=sys.stderr, flush=True)
-        return {"match": False, "given_up": 0, "problems": [f"launch failed: {first}"], "run_wall_s": math.nan}
-
-
-def _run_processes(team: int, duration: float, scale: float, strategy: str, folder: Path,
-                   reference: dict[str, Any] | None) -> dict[str, Any]:
-    from trustpatrol.deploy.crosscheck import compare
-
-    scenario = scenario_for(team, duration, scale, folder, strategy)
-    out = Path(tempfile.mkdtemp(prefix=f"mp-{team}-", dir=folder))
-    sampler = Sampler()
-    sampler.start()
-    started = time.monotonic()
-    summary, rtts = asyncio.run(_launch_with_client(scenario, out))
-    wall = time.monotonic() - started
-    sampler.stop.set()
-    sampler.join()
-    procs = list(sampler.procs.values())
-    authority = next((p for p in procs if p["role"] == "authority"), {})
-    auth_life = max(authority.get("last", 0) - authority.get("first", 0), 1e-9)
-    auth_json = json.loads((out / "authority.json").read_text())
-    bus = auth_json.get("bus", {})
-    through = int(bus.get("received", 0)) + int(bus.get("published", 0))
-    robots = summary["robots"].values()
-    lost = sum(1 for r in robots if r["visits_reported"] != r["robot_counters"].get("visits"))
-    problems = compare(reference, summary) if reference else []
-    play = duration / scale
-    return {"sim_per_wall": duration / wall, "run_wall_s": wall, "setup_s": wall - play,
-            "wall_30min_s": (wall - play) + 1800.0 / scale, "time_scale": scale,
-            "peak_mb_total": sum(p["hwm_kb"] for p in procs) / 1024.0,
-            "peak_mb_per_process": max((p["hwm_kb"] for p in procs), default=0.0) / 1024.0,
-            "peak_mb_robot": max((p["hwm_kb"] for p in procs if p["role"] == "robot"), default=0.0) / 1024.0,
-            "authority_msgs_per_s": through / play,
-            "query_rtt_p50_ms": percentile(rtts, 50) * 1e3, "query_rtt_p99_ms": percentile(rtts, 99) * 1e3,
-            "queries": len(rtts), "authority_cpu_pct": 100.0 * authority.get("cpu_s", 0.0) / auth_life,
-            "cpu_s_total": sum(p.get("cpu_s", 0.0) for p in procs),
-            "given_up": summary["messages"].get("given_up", 0),
-            "retransmissions": summary["messages"].get("retransmissions", 0), "robots_with_lost_visits": lost,
-            "match": not problems and lost == 0, "problems": problems, "summary": _decisions(summary)}
 
 
 # ---------------------------------------------------------------------------------------------- report
