@@ -25,6 +25,8 @@ __all__ = ["SAMPLE_S", "Sampler", "run_processes"]
 
 SAMPLE_S = 0.25
 CLK_TCK = os.sysconf("SC_CLK_TCK")
+#: The module a child runs -> its role in the figures.
+ROLES = {"trustpatrol.authority": "authority", "trustpatrol.agents": "robot", "trustpatrol.deploy.router": "router"}
 
 
 class Sampler(threading.Thread):
@@ -56,13 +58,10 @@ class Sampler(threading.Thread):
 
 
 def _role(pid: int) -> str:
-    args = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-    text = [a.decode(errors="replace") for a in args]
-    if "authority" in text:
-        return "authority"
-    if "trustpatrol.deploy.router" in text:
-        return "router"
-    return "robot" if "agents" in text else "other"
+    """The role of a child by the module it runs (``python -m MODULE``, as the launcher starts it)."""
+    args = [a.decode(errors="replace") for a in Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")]
+    module = args[args.index("-m") + 1] if "-m" in args[:-1] else ""
+    return ROLES.get(module, "other")
 
 
 async def _query_client(launch: Any, rtts: list[float], done: asyncio.Event) -> None:
