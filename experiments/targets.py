@@ -20,11 +20,12 @@ import argparse
 import logging
 import math
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from trustpatrol.common.model.idleness import idleness_metrics
+from trustpatrol.experiments.gap import gap_closed
 
 log = logging.getLogger(__name__)
 
@@ -75,19 +76,20 @@ def measure(scenario: Any, strategy: str, seed: int) -> dict[str, Any]:
             "false": len(set(first) - poor)}
 
 
-def _gap(naive: float, s: float, ref: float) -> float:
-    return (naive - s) / (naive - ref) if naive != ref else math.nan
+def _mean_gap(rows: Sequence[Mapping[str, Any]], strategy: str, reference: str, metric: str) -> float:
+    gap = gap_closed(rows, strategy, reference, metric=metric)
+    return gap.mean if gap is not None else math.nan
 
 
 def table(rows: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]:
-    """Per strategy: M, G, G*, Gw, Gw/G, detect, false (seeds paired by position)."""
+    """Per strategy: M, G, G*, Gw, Gw/G, detect, false (seeds paired by position; the gaps are
+    ``experiments/gap.py``'s, so a seed where the reference is no better than naive has no value)."""
+    by_seed = [{"strategy": name, "seed": seed, "M": run["M"], "worst": run["worst"]}
+               for name, runs in rows.items() for seed, run in enumerate(runs, 1)]
     out = []
-    seeds = range(len(rows["naive"]))
     for name, runs in rows.items():
-        g = [_gap(rows["naive"][i]["M"], runs[i]["M"], rows["all-perform"][i]["M"]) for i in seeds]
-        gs = [_gap(rows["naive"][i]["M"], runs[i]["M"], rows["clairvoyant"][i]["M"]) for i in seeds]
-        gw = [_gap(rows["naive"][i]["worst"], runs[i]["worst"], rows["all-perform"][i]["worst"]) for i in seeds]
-        mean = {k: sum(v) / len(v) for k, v in (("G", g), ("G*", gs), ("Gw", gw))}
+        mean = {"G": _mean_gap(by_seed, name, "all-perform", "M"), "G*": _mean_gap(by_seed, name, "clairvoyant", "M"),
+                "Gw": _mean_gap(by_seed, name, "all-perform", "worst")}
         detect = max(r["detect"] for r in runs)
         out.append({"strategy": name, "M": sum(r["M"] for r in runs) / len(runs), **mean,
                     "Gw/G": mean["Gw"] / mean["G"] if mean["G"] else math.nan,

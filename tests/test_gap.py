@@ -1,4 +1,5 @@
-"""Gap closed G / G* and the paired-seed tests against naive, checked against values worked out by hand."""
+"""Gap closed G / G* and the paired-seed tests against naive (and the issue-10 gap table of experiments/targets.py),
+checked against values worked out by hand."""
 
 from __future__ import annotations
 
@@ -8,9 +9,9 @@ import math
 import pytest
 
 from trustpatrol.common.model import strategy as strategy_table
-from trustpatrol.experiments import stats
-from trustpatrol.experiments.rows import COLUMNS
+from trustpatrol.experiments import stats, targets
 from trustpatrol.experiments.gap import gap_closed, paired_vs_naive
+from trustpatrol.experiments.rows import COLUMNS
 
 
 def row(strategy: str, seed: int, rm: float, worst: float | None = None, noise: bool = False) -> dict:
@@ -84,3 +85,18 @@ def test_paired_tests_against_naive_by_hand() -> None:
     same = paired_vs_naive([row("naive", 1, 5.0), row("threshold", 1, 5.0), row("naive", 2, 6.0),
                             row("threshold", 2, 6.0)], "threshold")
     assert same is not None and same.wilcoxon_p == 1.0 and math.isnan(same.ttest_p) and same.lower == 0
+
+
+def test_the_targets_table_takes_its_gaps_from_gap_closed() -> None:
+    # the ROWS numbers, per strategy in seed order: (M, worst)
+    runs = {"naive": [(200.0, 300.0), (210.0, 320.0)], "central": [(180.0, 290.0), (200.0, 300.0)],
+            "all-perform": [(50.0, 100.0), (60.0, 120.0)], "clairvoyant": [(100.0, 200.0), (110.0, 220.0)]}
+    rows = {s: [{"M": m, "worst": w, "detect": d, "false": f} for (m, w), d, f in zip(pairs, (1.5, 2.5), (0, 1))]
+            for s, pairs in runs.items()}
+    central = {r["strategy"]: r for r in targets.table(rows)}["central"]
+    # G: (20/150 + 10/150) / 2 = 0.1; G*: (20/100 + 10/100) / 2 = 0.15; Gw: (10/200 + 20/200) / 2 = 0.075
+    assert (central["G"], central["G*"], central["Gw"], central["Gw/G"]) == pytest.approx((0.1, 0.15, 0.075, 0.75))
+    assert (central["M"], central["detect"], central["false"]) == (190.0, 2.5, 1)
+    # a seed where all-perform is no better than naive has no G (as in summary.md), it does not make G NaN
+    rows["all-perform"][0]["M"] = 200.0
+    assert {r["strategy"]: r for r in targets.table(rows)}["central"]["G"] == pytest.approx(10 / 150)
