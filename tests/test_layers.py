@@ -40,7 +40,8 @@ IMPURE_LIBRARIES = frozenset({"zenoh", "asyncio", "time", "threading", "socket",
 #: Folders of the package a pure module must not import, whatever the layer table says.
 IMPURE_FOLDERS = ("common.runtime", "deploy", "experiments", "cli", "api")
 
-#: Size limits of the pure folders (the issue's "small cores"): lines per module, lines per class.
+#: Size limits (the issue's "small cores"): lines per module, for every module of the package and of ``bench/``
+#: (so that no module drifts past what a newcomer reads in one sitting); lines per class, in the pure folders.
 MAX_MODULE_LINES = 400
 MAX_CLASS_LINES = 250
 
@@ -264,12 +265,21 @@ def test_no_import_circle(imports: list[Import]) -> None:
     assert found == [], "\n\n".join("\n".join(_edges_within(c, imports)) for c in found)
 
 
+def bench_modules(repo: Path = REPO) -> dict[str, Path]:
+    """Module name -> file of every module of ``bench/`` (outside the package, run as ``python -m bench.X``)."""
+    root = repo / "bench"
+    return {".".join(["bench", *p.relative_to(root).with_suffix("").parts]): p for p in sorted(root.rglob("*.py"))}
+
+
+def module_size_problems(name: str, source: str) -> list[str]:
+    """A module over :data:`MAX_MODULE_LINES` lines."""
+    lines = len(source.splitlines())
+    return [f"{name}: {lines} lines (at most {MAX_MODULE_LINES})"] if lines > MAX_MODULE_LINES else []
+
+
 def size_problems(name: str, source: str) -> list[str]:
     """A pure module over :data:`MAX_MODULE_LINES` lines, or a class of it over :data:`MAX_CLASS_LINES`."""
-    problems = []
-    lines = len(source.splitlines())
-    if lines > MAX_MODULE_LINES:
-        problems.append(f"{name}: {lines} lines (at most {MAX_MODULE_LINES})")
+    problems = module_size_problems(name, source)
     for node in ast.walk(ast.parse(source)):
         if isinstance(node, ast.ClassDef) and node.end_lineno is not None:
             length = node.end_lineno - node.lineno + 1
@@ -282,6 +292,13 @@ def test_pure_modules_and_classes_are_small() -> None:
     problems = [p for name, path in package_modules().items() if any(_inside(name, f) for f in PURE)
                 for p in size_problems(name, path.read_text())]
     assert problems == [], "\n".join(problems)
+
+
+def test_no_module_of_the_package_or_of_bench_is_over_the_line_limit() -> None:
+    modules = {**package_modules(), **bench_modules()}
+    assert "bench.benchmark" in modules and f"{TOP}.cli" in modules and f"{TOP}.deploy.launcher" in modules
+    problems = [p for name, path in modules.items() for p in module_size_problems(name, path.read_text())]
+    assert problems == [], "split these along a seam (issue 9):\n" + "\n".join(problems)
 
 
 # ------------------------------------------------------------- the checker notices what it must notice
@@ -371,3 +388,6 @@ def test_the_size_check() -> None:
     assert len(size_problems("m", big_class)) == 1
     assert size_problems("m", "class A:\n" + "    x = 1\n" * (MAX_CLASS_LINES - 1)) == []
     assert len(size_problems("m", "x = 1\n" * (MAX_MODULE_LINES + 1))) == 1
+    assert len(module_size_problems("m", "x = 1\n" * (MAX_MODULE_LINES + 1))) == 1
+    assert module_size_problems("m", "x = 1\n" * MAX_MODULE_LINES) == []
+    assert module_size_problems("m", "class A:\n" + "    x = 1\n" * MAX_CLASS_LINES) == []  # classes: pure only
