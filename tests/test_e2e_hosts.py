@@ -218,3 +218,30 @@ def test_a_robot_without_an_authority_or_outside_the_team_ends_with_one_line(rou
                                "(key trustpatrol/@v1/@join/nobody-here/r1)")
     assert stranger.tail[-1].startswith("robot r9: error: the authority refused to let r9 join: 'r9' is not in "
                                         "the team ['r1', ")
+
+
+# ------------------------------------------------------------------------------ Ctrl-C while joining
+
+
+async def _interrupted_join(router: str) -> Child:
+    robot = await spawn("r1", cli("robot", "--id", "r1", "--router", router, "--deployment", "nobody-yet"),
+                        echo=False)
+    try:
+        joining = robot.seen("r1: joining")
+        try:
+            await asyncio.wait_for(joining.wait(), READY_S)
+        except TimeoutError:
+            raise AssertionError(f"r1 did not start joining: {' | '.join(robot.tail)}") from None
+        robot.proc.send_signal(signal.SIGINT)  # Ctrl-C: the terminal sends SIGINT to the foreground process
+        await asyncio.wait_for(robot.proc.wait(), 30.0)
+        await robot.reader
+    finally:
+        await stop(robot)
+    return robot
+
+
+def test_ctrl_c_while_a_robot_waits_to_join_ends_it_with_one_line_and_code_130(router: str) -> None:
+    robot = asyncio.run(_interrupted_join(router))
+    assert robot.proc.returncode == 130, list(robot.tail)
+    assert list(robot.tail) == ["r1: joining deployment 'nobody-yet' (waiting for its authority)",
+                                "robot r1: interrupted"]

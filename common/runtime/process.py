@@ -152,7 +152,10 @@ def main(args: argparse.Namespace, *, me: str, label: str,
          run: Callable[[argparse.Namespace], Coroutine[Any, Any, int]]) -> int:
     """Set up logging for participant ``me``, run ``run(args)`` on a new event loop, return its exit code.
 
-    A ``ValueError`` becomes ``<label>: error: <message>`` on stderr and exit code 2.
+    A ``ValueError`` becomes ``<label>: error: <message>`` on stderr and exit code 2. Ctrl-C before the stop
+    signals are installed (connecting to the router; a robot's join, waiting for its authority) ends it with ``<label>: interrupted`` and exit code 130, as a shell reports SIGINT;
+    the bus is closed on the way out (the main task is cancelled). Once the process runs, SIGINT stops it
+    cleanly instead (``install_stop_signals``: its files written, exit 0).
     """
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format=f"%(levelname)s {me} %(name)s: %(message)s", force=True)
@@ -161,3 +164,6 @@ def main(args: argparse.Namespace, *, me: str, label: str,
     except ValueError as err:
         print(f"{label}: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"{label}: interrupted", file=sys.stderr)
+        return 130
