@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -105,3 +106,29 @@ def test_the_worked_example_runs_and_draws_its_figure(tmp_path: Path, capsys: py
     assert set(lines) == {"naive", "central", "local", "all-perform"}
     assert lines["all-perform"] < lines["naive"]
     assert (tmp_path / "fig13_running_max.png").stat().st_size > 1000
+
+
+def test_run_takes_faults_like_the_command_line() -> None:
+    scenario = tp.Scenario.museum(duration_s=700.0)
+    result = tp.run(scenario, strategy="central", seed=2, faults=["r6:kill@300", "r3:partition@200+100"])
+    assert [(f["spec"], f["action"]) for f in sorted(result.summary["faults"], key=lambda f: f["at_s"])] == [
+        ("r3:partition@200+100", "partition"), ("r6:kill@300", "kill")]
+    r6 = result.summary["robots"]["r6"]
+    assert r6["failed"] is True and r6["failed_at"] == pytest.approx(300.0) and r6["nodes"] == []
+    assert not ((result.visits["robot"] == "r6") & (result.visits["t"] > 300.0)).any()  # dead: no visit after
+    moved = result.reassignments["node"][result.reassignments["reason"] == "failed"]
+    assert sorted(moved) == sorted(r6["original_nodes"])  # its nodes failed over to the others
+    healthy = tp.run(scenario, strategy="central", seed=2)
+    assert "faults" not in healthy.summary and not healthy.summary["robots"]["r6"]["failed"]
+
+
+@pytest.mark.parametrize(("faults", "problem"), [
+    (["r9:kill@100"], "target 'r9' is neither 'authority' nor a robot"),
+    (["authority:restart@100"], "the in-process driver injects kill, partition, restart of a robot only"),
+    (["r2:explode@100"], "r2:explode@100"),
+    ("r6:kill@300", "give a list of specs"),
+])
+def test_a_bad_fault_is_a_config_error_before_anything_runs(tmp_path: Path, faults: object, problem: str) -> None:
+    with pytest.raises(tp.ConfigError, match=f"^faults: .*{re.escape(problem)}"):
+        tp.run(tp.Scenario.museum(duration_s=700.0), faults=faults, out=tmp_path / "run")  # type: ignore[arg-type]
+    assert not (tmp_path / "run").exists()

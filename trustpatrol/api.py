@@ -3,6 +3,7 @@
     import trustpatrol as tp
     scenario = tp.Scenario.museum(duration_s=900)
     result = tp.run(scenario, strategy="central", seed=2)            # in-process, virtual time
+    hurt = tp.run(scenario, faults=["r6:kill@600", "r3:partition@300+120"])  # as trustpatrol run --fault
     result.summary["running_max_mean_s"], result.visits["t"]
     rows = tp.experiment(scenario, strategies=["naive", "central"], trials=5)
     rows = tp.experiment(scenario, strategies=["naive", "central"], grid={"trust.eps": [0.05, 0.1]})
@@ -145,17 +146,37 @@ def _with(scenario: Scenario | None, strategy: str | None, seed: int | None, ove
     return base.replace(**fields)
 
 
-def _execute(scenario: Scenario, out: Path, driver: Driver, router: str | None) -> None:
+def _check_faults(scenario: Scenario, faults: Sequence[str], driver: Driver) -> list[str]:
+    """``faults`` as a list, each spec checked against the team, the duration and the driver.
+
+    Raises:
+        ConfigError: a malformed spec, an unknown target, a time outside the run, or a fault ``driver`` cannot
+            inject (the message names the spec).
+    """
+    from trustpatrol.common.model.faults import FaultError, parse_faults
+    from trustpatrol.common.model.world import robot_ids
+
+    if isinstance(faults, str):
+        raise ConfigError(f"faults: give a list of specs, not the string {faults!r}")
+    specs = list(faults)
+    try:
+        parse_faults(specs, robot_ids(scenario.robots.count), scenario.duration_s, driver=driver)
+    except FaultError as err:
+        raise ConfigError(f"faults: {err}") from None
+    return specs
+
+
+def _execute(scenario: Scenario, out: Path, driver: Driver, router: str | None, faults: list[str]) -> None:
     from trustpatrol.common.model.world import build_world
     from trustpatrol.deploy.launcher import execute_run
 
     build_world(scenario)  # a bad map fails before anything is written
-    execute_run(scenario, out, driver=driver, router=router, echo=False)
+    execute_run(scenario, out, driver=driver, router=router, echo=False, faults=faults)
 
 
 def run(scenario: Scenario | None = None, *, strategy: str | None = None, seed: int | None = None,
         driver: Driver = "inprocess", out: str | Path | None = None, router: str | None = None,
-        **overrides: Any) -> RunResult:
+        faults: Sequence[str] = (), **overrides: Any) -> RunResult:
     """Run one scenario and return its result.
 
     Args:
@@ -166,22 +187,27 @@ def run(scenario: Scenario | None = None, *, strategy: str | None = None, seed: 
             authority and one OS process per robot over Zenoh on a scaled wall clock).
         out: run folder to write (must not exist or be empty); None: a temporary folder, removed after loading.
         router: ``"zenoh"`` only: the endpoint of an existing router (default: start one).
+        faults: faults to inject, the specs of ``trustpatrol run --fault`` (sim seconds): ``"r6:kill@600"`` (the
+            robot dies and stays dead: its nodes fail over), ``"r6:restart@600"`` (it dies and rejoins at once),
+            ``"r8:partition@1200+150"`` (cut off for 150 sim s) and, with ``driver="zenoh"`` only,
+            ``"authority:restart@900"`` / ``"authority:partition@T+D"``. ``summary["faults"]`` records them.
         overrides: further scenario fields, validated like the TOML (see ``Scenario.replace``).
 
     Raises:
-        ConfigError: an invalid override or map. LaunchError: a multi-process run failed.
+        ConfigError: an invalid override, map or fault spec. LaunchError: a multi-process run failed.
     """
     chosen = _with(scenario, strategy, seed, overrides)
+    specs = _check_faults(chosen, faults, driver)
     if out is None:
         with tempfile.TemporaryDirectory(prefix="trustpatrol-") as tmp:
-            _execute(chosen, Path(tmp) / "run", driver, router)
+            _execute(chosen, Path(tmp) / "run", driver, router, specs)
             result = RunResult.load(Path(tmp) / "run")
         result.path = None
         return result
     folder = Path(out)
     if folder.exists() and any(folder.iterdir()):
         raise ConfigError(f"out: {folder}: folder exists and is not empty")
-    _execute(chosen, folder, driver, router)
+    _execute(chosen, folder, driver, router, specs)
     return RunResult.load(folder)
 
 
