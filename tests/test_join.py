@@ -116,6 +116,57 @@ def test_an_authority_message_older_than_the_welcome_is_acknowledged_but_not_app
     assert sorted(r3.nodes) == [10, 11]
 
 
+def _tasks_to(actions: list, robot: str) -> list[tuple[int, int]]:
+    return [(a.msg.seq, a.msg.node) for a in actions if isinstance(a.msg, ReassignTask) and a.to == robot]
+
+
+def test_tasks_outstanding_to_a_previous_life_are_forgotten_at_the_rejoin_which_carries_them() -> None:
+    core = authority()
+    for rid in core.robots:
+        ask_join(core, rid, 0.0)
+    core.announce("run-7", 1000.0, 100.0, 0.0)
+    handed = _tasks_to(core.on_robot_lost("r4", 30.0), "r6")  # r6 takes two of r4's nodes ...
+    assert len(handed) == 2
+    due = core.sender.next_deadline()
+    assert _tasks_to(core.on_timer(due), "r6") == handed  # ... and dies unacknowledged: they are resent
+    backed_off = core.sender.estimator("r6").rto
+    assert backed_off > core.sender.policy.first_timeout
+    welcome = ask_join(core, "r6", due + 1.0)  # it restarts before its loss was noticed
+    assert {node for _, node in handed} <= set(welcome.nodes)  # the Welcome carries those tasks
+    assert all(seq < welcome.seq for seq, _ in handed)  # so the new life counts them as seen
+    assert core.counters["cancelled_to_previous_life"] == 2 and core.sender.outstanding_to("r6") == 0
+    assert core.sender.estimator("r6").rto == core.sender.policy.first_timeout  # a new process: timeouts afresh
+    later: list = []
+    while (t := core.sender.next_deadline()) is not None and t < 200.0:
+        later += core.on_timer(t)
+    assert later and _tasks_to(later, "r6") == []  # r2's still go out (r2 never acknowledged); r6's never again
+    assert core.sender.outstanding_to("r2") == 2
+
+
+def test_an_ack_of_a_previous_lifes_late_message_reaches_the_new_life_which_ignores_it() -> None:
+    core = authority()
+    ask_join(core, "r3", 0.0)
+    core.announce("run-7", 1000.0, 100.0, 0.0)
+    old = Stamper("r3").make(VisitReport, t=20.0, node=9)  # sent by the first life just before it died
+    welcome = ask_join(core, "r3", 40.0)
+    r3 = robot()
+    take_up(r3, welcome, 40.0)
+    sent: list[Send] = []
+    while not any(a.channel == "visit" for a in sent):
+        sent += r3.on_timer(r3.next_deadline())
+    new = next(a.msg for a in sent if a.channel == "visit")
+    assert r3.reliable.outstanding == 1
+    acks = [a for a in core.on_message(old, 45.0) if isinstance(a.msg, Ack)]  # processed once, acknowledged
+    assert [(a.to, a.msg.of_seq) for a in acks] == [("r3", old.seq)]
+    assert [v.node for v in core.records.visits] == [9]
+    for ack in acks:
+        r3.on_message(ack.msg, 46.0)
+    assert r3.counters["stale_acks"] == 1 and r3.reliable.outstanding == 1  # its own visit still awaits its Ack
+    for ack in core.on_message(new, new.t):
+        r3.on_message(ack.msg, new.t)
+    assert r3.reliable.outstanding == 0 and [v.node for v in core.records.visits] == [9, new.node]
+
+
 def test_a_welcome_that_only_repeats_the_initial_block_leaves_the_core_as_a_fresh_one() -> None:
     welcome = ask_join(authority(), "r3", 0.0)
     fresh, joined = robot(), robot()

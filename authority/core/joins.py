@@ -21,6 +21,14 @@ nodes in the owner table now; ``at_node``, the node of its latest recorded visit
   authority's now): the robot counts those as seen, so a task resent to its previous life is not applied
   twice. What the authority decides about the robot's return (its token coming back: ``RobotBack``, its
   nodes returned) comes after the Welcome, to the new incarnation.
+* Messages to the previous life: the authority's reliable messages still outstanding to the robot when it
+  rejoins (tasks sent after it died but before its loss was noticed; a loss noticed first cancelled them
+  already) are forgotten at the Welcome, which carries their effect (the owner table in ``nodes``, the
+  RunStart in ``run_start``), and so are the round trips measured to the dead process (a new process, maybe
+  on another path: its timeouts start afresh); the count is ``counters["cancelled_to_previous_life"]``. A
+  previous life's message still in flight is processed once and acknowledged like any other; that Ack
+  reaches the new life, whose sequence numbers start at ``first_seq``: it can match none of its own
+  messages, and the robot counts it as stale (``stale_acks``) and ignores it.
 * The robot resumes at the node of its latest reported visit (a rebooted robot stands where it stopped,
   to the precision of the authority's knowledge), facing along its route; before its first visit it starts
   at its route's first node, as at the run start.
@@ -43,6 +51,7 @@ from trustpatrol.common.wire.messages import SEQ_STRIDE, JoinRequest, Welcome
 if TYPE_CHECKING:
     from trustpatrol.common.model.config import Scenario
     from trustpatrol.common.model.owners import OwnerTable
+    from trustpatrol.common.wire.reliable import ReliableSender
 
 logger = logging.getLogger(__name__)
 
@@ -68,6 +77,7 @@ class Joins:
         records: RunRecords,
         announcer: RunAnnouncer,
         stamper: Stamper,
+        sender: ReliableSender,
         counters: Counter[str],
     ) -> None:
         self.run_id = run_id
@@ -77,6 +87,7 @@ class Joins:
         self._records = records
         self._announcer = announcer
         self._stamper = stamper
+        self._sender = sender
         self._counters = counters
         self.incarnations: dict[str, int] = {}
         self.map_name = ""
@@ -86,7 +97,7 @@ class Joins:
     def of(cls, core: Any, run_id: str) -> Joins:
         """The joins of ``core`` (an ``AuthorityCore``) for run ``run_id``, over its owner table and records."""
         return cls(run_id, core.scenario, team=frozenset(core.robots), owners=core.tasks.table, records=core.records,
-                   announcer=core.announcer, stamper=core.stamper, counters=core.counters)
+                   announcer=core.announcer, stamper=core.stamper, sender=core.sender, counters=core.counters)
 
     @classmethod
     def open(cls, core: Any, run_id: str) -> Joins:
@@ -107,6 +118,7 @@ class Joins:
         self._counters["joins" if incarnation == 0 else "rejoins"] += 1
         if incarnation:
             logger.warning("%s rejoins the run (incarnation %d)", robot, incarnation)
+            self._counters["cancelled_to_previous_life"] += self._sender.restart(robot)
         return self._stamper.make(
             Welcome, t=t, run_id=self.run_id, incarnation=incarnation, first_seq=incarnation * SEQ_STRIDE,
             scenario=self._scenario, nodes=self._owners.nodes_of(robot), at_node=self._last_node(robot),

@@ -194,6 +194,12 @@ class ReliableSender:
         self.cancelled += len(keys)
         return len(keys)
 
+    def restart(self, receiver: str) -> int:
+        """``receiver`` is a new process now (a robot that rejoined): forget what is outstanding to its previous
+        life and the round trips measured to it; returns how many messages were forgotten (also in ``cancelled``)."""
+        self._rto.pop(receiver, None)
+        return self.cancel(receiver)
+
     def outstanding_to(self, receiver: str) -> int:
         return sum(1 for to, _ in self._pending if to == receiver)
 
