@@ -165,33 +165,49 @@ async def _reboot(router: str, out: Path) -> tuple[dict, float, float]:
     return codes, t_kill, t_back
 
 
-def test_a_robot_killed_and_started_again_rejoins_and_is_counted_once(router: str, tmp_path: Path) -> None:
-    out = tmp_path / "run"
-    codes, t_kill, t_back = asyncio.run(_reboot(router, out))
-    assert all(code == 0 for code in codes.values()), codes  # the second r6 ended well too
+def assert_rejoined_once(out: Path, rid: str) -> tuple[int, int]:
+    """Robot ``rid`` of the run in ``out`` was killed once and rejoined: each of its visits is recorded once.
+
+    Its second life wrote ``robots/<rid>.*`` (the first, killed, wrote nothing): every visit of it is in the
+    authority's record once, stamped from its sequence base on; the first life's visits are below it.
+    Returns how many visits of each life the authority processed.
+    """
     authority = json.loads((out / "authority.json").read_text())
-    assert authority["joins"]["r6"] == 2 and authority["counters"]["rejoins"] == 1
-    r6 = json.loads((out / "robots" / "r6.json").read_text())
-    assert r6["incarnation"] == 1 and r6["counters"]["outstanding"] == 0 and r6["counters"]["given_up"] == 0
-    # the second life's ground truth is in the authority's record, each visit once
-    second = [(round(float(r["t"]), 6), int(r["node"])) for r in _rows(out / "robots" / "r6.csv")]
-    recorded = [(round(float(r["t"]), 6), int(r["node"])) for r in _rows(out / "visits.csv") if r["robot"] == "r6"]
-    assert second and min(t for t, _ in second) >= t_back - 1e-6
-    assert len(recorded) == len(set(recorded)), "a visit of r6 was counted twice"
+    joins = authority["joins"][rid]  # 2, or more if a Welcome came after its ask timed out (one incarnation each)
+    assert joins >= 2 and authority["counters"]["rejoins"] == joins - 1
+    assert authority["counters"]["robots_failed"] == 1 and authority["counters"]["robots_back"] == 1
+    assert authority["robots"][rid]["failed"] is False
+    own = json.loads((out / "robots" / f"{rid}.json").read_text())
+    assert own["incarnation"] == joins - 1  # the second life took the last Welcome
+    assert own["counters"]["outstanding"] == 0 and own["counters"]["given_up"] == 0
+    second = [(round(float(r["t"]), 6), int(r["node"])) for r in _rows(out / "robots" / f"{rid}.csv")]
+    recorded = [(round(float(r["t"]), 6), int(r["node"])) for r in _rows(out / "visits.csv") if r["robot"] == rid]
+    assert second, f"{rid}'s second life made no visit"
+    t_back = min(t for t, _ in second)
+    assert len(recorded) == len(set(recorded)), f"a visit of {rid} was counted twice"
     assert sorted(v for v in recorded if v[0] >= t_back - 1e-6) == sorted(second)
     # sequence numbers: the first life's below SEQ_STRIDE, the second's from it on, each processed once
     with sqlite3.connect(out / "authority.db") as db:
         payloads = [row[0] for row in db.execute("SELECT payload FROM inputs WHERE kind = 'message'")]
-    seqs = [m.seq for m in map(decode, payloads) if isinstance(m, VisitReport) and m.sender == "r6"]
+    seqs = [m.seq for m in map(decode, payloads) if isinstance(m, VisitReport) and m.sender == rid]
     lives = ([s for s in seqs if s < SEQ_STRIDE], [s for s in seqs if s >= SEQ_STRIDE])
-    assert lives[0] and len(lives[1]) == len(second), (len(lives[1]), len(second))
+    assert lives[0] and len(set(lives[1])) == len(second), (len(lives[1]), len(second))
     assert len(set(seqs)) == len(recorded)  # every logged distinct seq is one recorded visit
-    # the authority took it back: failed on the kill, back on the rejoin, its nodes its own again
-    robot = authority["robots"]["r6"]
-    assert authority["counters"]["robots_failed"] == 1 and authority["counters"]["robots_back"] == 1
-    assert robot["failed"] is False and sorted(robot["nodes"]) == sorted(robot["original_nodes"])
+    return len(set(lives[0])), len(set(lives[1]))
+
+
+def test_a_robot_killed_and_started_again_rejoins_and_is_counted_once(router: str, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    codes, t_kill, t_back = asyncio.run(_reboot(router, out))
+    assert all(code == 0 for code in codes.values()), codes  # the second r6 ended well too
+    first, second = assert_rejoined_once(out, "r6")
+    r6 = [(round(float(r["t"]), 6), int(r["node"])) for r in _rows(out / "robots" / "r6.csv")]
+    assert min(t for t, _ in r6) >= t_back - 1e-6  # the second life's log starts with its first new visit
+    # the authority took it back: its nodes its own again
+    robot = json.loads((out / "authority.json").read_text())["robots"]["r6"]
+    assert sorted(robot["nodes"]) == sorted(robot["original_nodes"])
     print(f"\nr6 killed after its visit at sim {t_kill:.1f} s, back (first new visit) at sim {t_back:.1f} s; "
-          f"{len(lives[0])} + {len(lives[1])} visits recorded once each")
+          f"{first} + {second} visits recorded once each")
 
 
 # ------------------------------------------------------------------------------ refusals, one line each
