@@ -34,7 +34,7 @@ from trustpatrol.deploy import secure_init, summary
 from trustpatrol.deploy.crosscheck import compare, time_offsets
 from trustpatrol.deploy.fault_injection import play
 from trustpatrol.deploy.inprocess import InProcessRun
-from trustpatrol.deploy.launcher import Child, spawn, stop, wait_ready
+from trustpatrol.deploy.children import Child, spawn, stop, wait_ready
 from tests.impostor import REFUSED
 from tests.netns import Host, Network, network  # noqa: F401  (the fixture)
 from tests.test_e2e_hosts import assert_rejoined_once
