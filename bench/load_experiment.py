@@ -7,9 +7,9 @@ Part 1, per repetition: three 8-robot museum runs at the same time (central seed
 central seed 23 with ``--loss 0.3``), each a real multi-process run (``trustpatrol run``: router,
 authority, one process per robot), beside ``--busy`` busy-loop processes. Each is compared with the
 in-process reference of its scenario (no loss: the reference is what the run should have been): it
-*matches* when its trust transitions and reassignments are the same, in the same patrol periods
-(``floor(t / P)``), and its ``running_max_mean_s`` is within 1 % of the reference's. The table gives
-per run: time scale, ``faithful``, the run's worst delivery-lag p99 (sim s), periods closed by lateness,
+*matches* when ``deploy/crosscheck.py`` finds no difference: the same trust transitions and
+reassignments in the same patrol periods (``floor(t / P)``), and ``running_max_mean_s`` within 1 % of
+the reference's. The table gives per run: time scale, ``faithful``, the run's worst delivery-lag p99 (sim s), periods closed by lateness,
 late data and late moves, and the match; then how many matched and how many mismatched silently
 (``faithful: true`` but no match, the failure this experiment looks for).
 
@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import subprocess
 import sys
 import tempfile
@@ -30,10 +29,10 @@ from pathlib import Path
 from typing import Any
 
 from trustpatrol.common.model.config import Scenario
+from trustpatrol.deploy.crosscheck import compare
 from trustpatrol.deploy.inprocess import InProcessRun
 
 RUNS = (("central", 21, 0.0), ("local", 22, 0.0), ("central", 23, 0.3))
-TOLERANCE = 0.01
 _BUSY = "while True: pass"
 
 
@@ -42,23 +41,6 @@ def reference(strategy: str, seed: int, duration: float) -> dict[str, Any]:
     scenario = Scenario.museum(strategy=strategy, seed=seed, duration_s=duration)
     with tempfile.TemporaryDirectory() as tmp:
         return InProcessRun(scenario).run().write(Path(tmp))
-
-
-def _events(summary: dict[str, Any], key: str, fields: tuple[str, ...]) -> list[tuple[Any, ...]]:
-    period = summary["patrol_period_s"]
-    return [(*(e[f] for f in fields), math.floor(e["t"] / period + 1e-9)) for e in summary[key]]
-
-
-def mismatch(ref: dict[str, Any], run: dict[str, Any]) -> list[str]:
-    """Why ``run`` does not match ``ref`` (empty: it matches), one short line each."""
-    out = []
-    for key, fields in (("transitions", ("robot", "to_trusted")), ("reassignments", ("node", "from", "to"))):
-        if _events(ref, key, fields) != _events(run, key, fields):
-            out.append(f"{key} {_events(run, key, fields)} != {_events(ref, key, fields)}")
-    a, b = ref["running_max_mean_s"], run["running_max_mean_s"]
-    if a is None or b is None or abs(a - b) > TOLERANCE * a:
-        out.append(f"running_max_mean_s {b} vs {a}")
-    return out
 
 
 def launch(strategy: str, seed: int, loss: float, scale: float, duration: float, out: Path) -> subprocess.Popen:
@@ -74,7 +56,7 @@ def row(name: str, scale: float, summary: dict[str, Any] | None, ref: dict[str, 
         return {"run": name, "scale": scale, "faithful": None, "lag_p99_s": None, "by_lateness": None,
                 "late_data": None, "late_moves": None, "match": False, "why": error}
     timing = (summary.get("timing") or {}).get("run") or {}
-    why = mismatch(ref, summary)
+    why = compare(ref, summary)
     return {"run": name, "scale": scale, "faithful": summary.get("faithful"), "lag_p99_s": timing.get("lag_p99_s"),
             "by_lateness": timing.get("windows_by_lateness"), "late_data": timing.get("late_data"),
             "late_moves": timing.get("late_moves"), "match": not why,

@@ -2,21 +2,20 @@
 
 Same scenario, same seed, a 1200 sim s museum run at time scale 150 (8 wall s), central and local.
 
-What must agree, and the tolerances:
+What must agree (``deploy/crosscheck.py``, issue 11's rule):
 
-* Trust transitions: the same sequence of (robot, direction). Times within half a patrol period P (about
-  30 s): a transition can only happen at a period tick (central, the authority's k P) or when the
-  observations of a local check (each robot's k P) arrive, so "the same time" means "the same period";
-  the multi-process run is later by the delivery delay only (milliseconds of wall time x the scale,
-  measured about 2 sim s at 150x on a loaded 2-core machine).
-* Reassignments: the same sequence of (node, from, to), times within P / 2 for the same reason.
-* Team max refresh: within 5 % of the reference. Visit times come from the kinematic model, not from
-  the clock, and the poor performer's speed draws come from the same seeded stream in the same order;
-  the network enters only through the instant a route change takes effect (a reassignment applied a
-  few sim seconds later than in the reference). Legs are never cut short, so the change takes effect at
-  the same next arrival unless an arrival falls inside that delay; then one visit order differs and
-  the gap can change by about one leg (a museum leg is 2.5-5 m, 10-20 s at the normal 0.25 m/s, 4-8 %
-  of the poor performer's 230-250 s gap). Measured difference: 0.00 s (central, every run).
+* Trust transitions: the same sequence of (robot, direction), each in the same patrol period
+  (``floor(t / P)``) as the reference's. A transition happens at a period end (central: the authority
+  closes window k on the robots' watermarks and decides at ``k P``; local: the observations of each
+  robot's check at its ``k P``), so an event-time run decides on the same stamps in the same period
+  whatever its delivery delay.
+* Reassignments: the same sequence of (node, from, to), in the same periods, for the same reason.
+* Team running max refresh averaged over the periods (``running_max_mean_s``): within 1 % of the
+  reference. Visit times come from the kinematic model, not from the clock, and the poor performer's
+  speed draws come from the same seeded stream in the same order; the network enters only through the
+  instant a route change takes effect, which a node move states (``k P + task_apply_delay_s``): a move
+  that arrives before it changes nothing; one that arrives later is counted (``late_moves``) and makes
+  the run unfaithful.
 * Nothing lost: every robot's reliable messages acknowledged, none given up.
 
 Local: with coordination "first" the first claim wins, so the claim order must not depend on the network.
@@ -34,7 +33,7 @@ from typing import Any
 import pytest
 
 from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
-from trustpatrol.deploy.crosscheck import compare, time_offsets
+from trustpatrol.deploy.crosscheck import compare, period_events, time_offsets
 from trustpatrol.deploy.inprocess import InProcessRun
 from trustpatrol.deploy.launcher import launch
 
@@ -83,13 +82,28 @@ def test_nothing_was_lost(pair) -> None:
 
 
 def test_compare_notices_a_different_reassignment() -> None:
-    base = {"patrol_period_s": 60.0, "max_refresh_s": 250.0,
-            "transitions": [{"t": 482.8, "robot": "r3", "to_trusted": False}],
-            "reassignments": [{"t": 482.8, "node": 10, "from": "r3", "to": "r2"}]}
-    moved_elsewhere = {**base, "reassignments": [{"t": 482.8, "node": 8, "from": "r3", "to": "r1"}]}
-    a_period_later = {**base, "transitions": [{"t": 543.2, "robot": "r3", "to_trusted": False}]}
-    worse = {**base, "max_refresh_s": 270.0}
+    base = {"patrol_period_s": 60.0, "running_max_mean_s": 175.0,
+            "transitions": [{"t": 480.0, "robot": "r3", "to_trusted": False}],
+            "reassignments": [{"t": 480.0, "node": 10, "from": "r3", "to": "r2"}]}
+    moved_elsewhere = {**base, "reassignments": [{"t": 480.0, "node": 8, "from": "r3", "to": "r1"}]}
+    same_period_later = {**base, "transitions": [{"t": 539.9, "robot": "r3", "to_trusted": False}]}
+    next_period = {**base, "transitions": [{"t": 540.0, "robot": "r3", "to_trusted": False}]}
+    within_one_percent = {**base, "running_max_mean_s": 176.7}
+    worse = {**base, "running_max_mean_s": 176.8}
     assert compare(base, base) == []
+    assert compare(base, same_period_later) == []
+    assert compare(base, within_one_percent) == []
     assert len(compare(base, moved_elsewhere)) == 1
-    assert len(compare(base, a_period_later)) == 1
+    assert len(compare(base, next_period)) == 1
     assert len(compare(base, worse)) == 1
+    assert len(compare(base, {**base, "running_max_mean_s": None})) == 1
+
+
+def test_a_stamp_at_a_period_end_computed_in_another_order_is_in_that_period() -> None:
+    period = 60.35533905932738
+    base = {"patrol_period_s": period, "running_max_mean_s": 175.0, "reassignments": [],
+            "transitions": [{"t": 11 * period, "robot": "r3", "to_trusted": False}]}
+    summed = {**base, "transitions": [{"t": sum([period] * 11), "robot": "r3", "to_trusted": False}]}
+    assert (11 * period) / period < 11  # 11 P, computed as a product, divides back to just under 11
+    assert compare(base, summed) == []
+    assert period_events(base, "transitions", ("robot",)) == [("r3", 11)]
