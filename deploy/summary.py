@@ -45,7 +45,7 @@ from trustpatrol.common.runtime.timing import Bounds, breaches
 VIRTUAL_TIME = "virtual time"
 _WORST = ("lateness_p50_s", "lateness_p99_s", "lateness_max_s", "lag_p50_s", "lag_p99_s", "lag_max_s")
 _SUMMED = ("lateness_samples", "lag_samples", "late_messages", "duplicate_arrivals", "windows_by_watermark",
-           "windows_by_lateness", "late_data", "late_moves")
+           "windows_by_lateness", "late_data", "late_moves", "late_moves_unread")
 
 
 def _clean(value: Any) -> Any:
@@ -164,7 +164,8 @@ def _event_time(report: Mapping[str, Any] | None, counters: Mapping[str, Any]) -
     """A process's timing report with its core's event-time counts (``timing.EVENT_COUNTS``) added.
 
     The authority's: periods closed by watermark and by lateness, visits after their window (``late_data``);
-    a robot's: node moves after their effective time (``late_moves``), and its local monitor's checks
+    a robot's: node moves after their effective time (``late_moves``; ``late_moves_unread``, telemetry, those
+    that came before the route was read and so applied as of their effective time), and its local monitor's checks
     closed by lateness and visits heard after their check (``late_data``).
     """
     if not report:
@@ -176,6 +177,7 @@ def _event_time(report: Mapping[str, Any] | None, counters: Mapping[str, Any]) -
         out["late_data"] = int(counters.get("visits_after_close", 0))
     if "late_moves" in counters:
         out["late_moves"] = int(counters["late_moves"])
+        out["late_moves_unread"] = int(counters.get("late_moves_unread", 0))  # telemetry: as of their time
         if "monitor_checks_by_lateness" in counters:
             out["windows_by_lateness"] = int(counters["monitor_checks_by_lateness"])
             out["late_data"] = int(counters.get("monitor_visits_after_check", 0))

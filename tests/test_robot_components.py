@@ -162,15 +162,26 @@ def test_task_changes() -> None:
 
 def test_task_schedule_applies_at_decision_plus_delay() -> None:
     schedule = TaskSchedule(10.0)
-    assert schedule.due_now(RouteChange("add", 1, 0.0), 5.0, started=False)  # before the run: at once
-    assert schedule.due_now(RouteChange("add", 2, 0.0), 10.0, started=True)  # exactly due
-    assert not schedule.due_now(RouteChange("remove", 3, 4.0), 5.0, started=True)
-    assert not schedule.due_now(RouteChange("add", 4, 1.0), 5.0, started=True)
-    assert not schedule.due_now(RouteChange("add", 5, 1.0), 5.0, started=True)
+    assert schedule.apply_at(RouteChange("add", 1, 0.0), 5.0, False, 0.0) == 5.0  # before the run: at once
+    assert schedule.apply_at(RouteChange("add", 2, 0.0), 10.0, True, 0.0) == 10.0  # exactly due
+    assert schedule.apply_at(RouteChange("remove", 3, 4.0), 5.0, True, 0.0) is None
+    assert schedule.apply_at(RouteChange("add", 4, 1.0), 5.0, True, 0.0) is None
+    assert schedule.apply_at(RouteChange("add", 5, 1.0), 5.0, True, 0.0) is None
     assert schedule.next_time() == 11.0
     assert schedule.pop_due(10.9) == []
     assert schedule.pop_due(11.0) == [("add", 4), ("add", 5)]  # ties in arrival order
     assert schedule.pop_due(100.0) == [("remove", 3)] and schedule.next_time() is None
+    assert (schedule.late, schedule.late_unread) == (0, 0)
+
+
+def test_a_late_change_applies_as_of_its_effective_time_unless_the_route_was_read_since() -> None:
+    schedule = TaskSchedule(10.0)
+    # effective at 20, arrived at 30; the robot last chose a leg at 18: nothing read the route in between
+    assert schedule.apply_at(RouteChange("add", 1, 10.0), 30.0, True, 18.0) == 20.0
+    assert (schedule.late, schedule.late_unread) == (0, 1)
+    # the robot arrived (and chose its next leg) at 25, after the effective time: applied now, counted late
+    assert schedule.apply_at(RouteChange("add", 2, 10.0), 30.0, True, 25.0) == 30.0
+    assert (schedule.late, schedule.late_unread, schedule.late_max_s) == (1, 1, 10.0)
 
 
 # ------------------------------------------------------------------ poses

@@ -192,9 +192,11 @@ def test_a_reassignment_takes_effect_at_its_decision_time_plus_the_apply_delay()
     assert 8 not in core.nodes
     drive(core, 110.0)
     assert 8 in core.nodes and core.assignment_log[-1] == (110.0, 8, "add")
+    drive(core, 140.0)
+    assert any(110.0 < t <= 140.0 for t, _ in core.visit_log)  # the robot chose a leg after 110
     late = ReassignTask(sender="authority", seq=8, t=100.0, node=9, from_robot="r3", to_robot="r1")
-    core.on_message(late, 120.0)  # past its effective time: applied on arrival
-    assert 9 in core.nodes and core.assignment_log[-1] == (120.0, 9, "add")
+    core.on_message(late, 140.0)  # past its effective time, and the route was read since: applied on arrival
+    assert 9 in core.nodes and core.assignment_log[-1] == (140.0, 9, "add")
 
 
 def visited_between(core: RobotCore, t0: float, t1: float) -> set[int]:

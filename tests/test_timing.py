@@ -140,9 +140,12 @@ def test_copies_of_recent_messages_are_counted_not_measured_and_memory_stays_bou
 
 
 def test_bounds_follow_the_scenarios_node_move_delay() -> None:
-    # task_apply_delay_s 10, timing.allowed_lateness_s 5
-    assert Bounds.for_scenario(Scenario.museum()) == Bounds(p99_s=1.0, max_s=5.0, lag_p99_s=5.0)
-    assert Bounds.for_scenario(Scenario.museum(timing__allowed_lateness_s=0.5)).lag_p99_s == 1.0
+    # task_apply_delay_s 10, timing.allowed_lateness_s 5 (local checks), timing.central_lateness_s 60 (periods)
+    # central decides nothing on arrival: its timer lateness is telemetry; local's queries and claims are not
+    assert Bounds.for_scenario(Scenario.museum()) == Bounds(p99_s=1.0, max_s=5.0, lag_p99_s=60.0, timer=False)
+    assert Bounds.for_scenario(Scenario.museum(strategy="local")) == Bounds(p99_s=1.0, max_s=5.0, lag_p99_s=5.0)
+    assert Bounds.for_scenario(Scenario.museum(strategy="local", timing__allowed_lateness_s=0.5)).lag_p99_s == 1.0
+    assert Bounds.for_scenario(Scenario.museum(timing__central_lateness_s=20.0)).lag_p99_s == 20.0
     assert Bounds.for_scenario(Scenario.museum(robots__task_apply_delay_s=30.0)).max_s == 15.0
     assert Bounds.for_scenario(Scenario.museum(robots__task_apply_delay_s=0.0)).max_s == 1.0  # never below p99
 
@@ -308,6 +311,16 @@ def test_event_time_counts_judge_a_run_and_replace_the_lag_maximum() -> None:
     verdict = judge_timing({"authority": {**ok, "late_data": 3}, "r1": ok}, time_scale=100.0)
     assert verdict["faithful"] is False and verdict["faithful_reason"].startswith("authority: late data")
     assert verdict["timing"]["run"]["late_data"] == 3 and verdict["fitting_time_scale"] == 50.0
+
+
+def test_timer_lateness_is_telemetry_where_no_decision_waits_on_arrival() -> None:
+    slow = _report(lateness_p99=3.0, lateness_max=9.0, late_data=0, late_moves=0)
+    assert sorted(b.statistic for b in breaches(slow)) == ["max", "p99"]  # judged unless told otherwise
+    assert breaches({**slow, "timer_judged": False}) == []
+    assert [b.what for b in breaches({**slow, "timer_judged": False, "late_moves": 1})] == [
+        "late moves (node moves after their effective time)"]
+    # without event-time counts (an older report) the flag changes nothing
+    assert len(breaches(_report(lateness_p99=3.0, timer_judged=False))) == 1
 
 
 def test_the_summary_adds_the_cores_event_time_counts_to_their_reports() -> None:

@@ -10,6 +10,7 @@ import pytest
 
 from trustpatrol.agents.core.local_monitor import LocalMonitor
 from trustpatrol.agents.core.robot_core import RobotCore
+from trustpatrol.agents.core.window_push import WindowPush
 from trustpatrol.authority.core.authority_core import AuthorityCore
 from trustpatrol.authority.core.windows import Closed, PeriodWindows
 from trustpatrol.common.model.config import Scenario
@@ -18,7 +19,8 @@ from trustpatrol.common.model.partition import room_partition
 from trustpatrol.common.model.watermarks import HeldVisits, Watermarks
 from trustpatrol.common.wire.contract import Stamper
 from trustpatrol.common.wire.messages import Ack, Heartbeat, ReassignTask, ReturnAllTasks, RunStart, VisitReport
-from trustpatrol.common.wire.reliable import ReliableSender
+from trustpatrol.common.wire.contract import Send
+from trustpatrol.common.wire.reliable import ReliableSender, RetryPolicy
 
 GRAPH = museum_graph()
 PARTITION = room_partition(GRAPH)
@@ -95,7 +97,7 @@ def test_a_period_waits_for_the_last_watermark_and_is_stamped_at_its_end() -> No
     core = authority()
     end = core.period
     beat_all(core, end + 1.0, 1.0, but="r8")
-    assert core.on_timer(end) == [] and core.next_deadline() == pytest.approx(end + 5.0)
+    assert core.on_timer(end) == [] and core.next_deadline() == pytest.approx(end + 60.0)
     late_beat = Stamper("r8").make(Heartbeat, t=end + 2.0, watermark=end + 2.0)
     actions = core.on_message(late_beat, end + 2.0)  # the last watermark passes: the period closes now
     assignment = [a.msg for a in actions if a.channel == "assignment"]
@@ -105,7 +107,7 @@ def test_a_period_waits_for_the_last_watermark_and_is_stamped_at_its_end() -> No
 
 
 def test_a_period_closes_after_the_allowed_lateness_without_a_watermark() -> None:
-    core = authority(allowed_lateness_s=2.0)
+    core = authority(central_lateness_s=2.0, allowed_lateness_s=50.0)  # the local checks' bound is not the authority's
     end = core.period
     beat_all(core, end + 1.0, 1.0, but="r8")
     assert core.on_timer(end) == []
@@ -184,6 +186,19 @@ def test_a_move_that_arrives_after_its_effective_time_is_counted_late() -> None:
     late = ReassignTask(sender="authority", seq=6, t=30.0, node=9, from_robot="r3", to_robot="r1")
     core.on_message(late, 50.0)  # should have taken effect at 40
     assert core.counters["late_moves"] == 1 and core.tasks.late_max_s == pytest.approx(10.0)
+    assert any(40.0 < t <= 50.0 for t, _ in core.visit_log)  # it arrived since 40: the route was read without it
+
+
+def test_a_late_move_that_nothing_read_yet_applies_as_of_its_effective_time() -> None:
+    core = robot()
+    drive(core, 50.0)
+    last_arrival = core.visit_log[-1][0]
+    decided = last_arrival - 5.0  # effective at last_arrival + 5, before the next arrival
+    assert core.patrol.leg is not None and core.patrol.leg.arrival > decided + 11.0
+    core.on_message(ReassignTask(sender="authority", seq=5, t=decided, node=8, from_robot="r3", to_robot="r1"),
+                    max(50.0, decided + 10.0 + 1.0))
+    assert (core.counters["late_moves"], core.counters["late_moves_unread"]) == (0, 1)
+    assert core.assignment_log[-1] == (pytest.approx(decided + 10.0), 8, "add")
 
 
 # --- a local monitor's check -----------------------------------------------------------------------------
@@ -222,3 +237,40 @@ def test_a_local_check_runs_after_the_allowed_lateness_without_watermarks() -> N
     assert mon.on_timer(t_check) == [] and mon.on_timer(t_check + 4.9) == []
     assert len(mon.on_timer(t_check + 5.0)) == 8 and mon.last_check == t_check
     assert mon.counters["checks_by_lateness"] == 1
+
+
+# --- the push at the authority's period ends -------------------------------------------------------------
+
+def _visit(seq: int, t: float) -> Send:
+    return Send("visit", Stamper("r1", seq).make(VisitReport, t=t, node=1, index=seq, watermark=t + 10.0))
+
+
+def test_hurry_resends_only_what_is_stamped_by_the_end_and_not_just_sent_or_about_to_be() -> None:
+    sender = ReliableSender(RetryPolicy(first_timeout=20.0, min_timeout=2.0, max_timeout=100.0))
+    sender.track(_visit(0, 50.0), 50.0, receiver="authority")  # due at 70
+    sender.track(_visit(1, 59.0), 59.0, receiver="authority")  # sent 1 s ago
+    sender.track(_visit(2, 61.0), 61.0, receiver="authority")  # stamped after the end
+    copies = sender.hurry("authority", 60.0, 60.0, within=2.0)
+    assert [c.msg.seq for c in copies] == [0] and copies[0].to == "authority"
+    assert (sender.retransmissions, sender.hurried) == (1, 1)
+    assert sender.next_deadline() == 70.0  # the regular timers are left as they were
+    assert [c.msg.seq for c in sender.hurry("authority", 61.0, 60.0, within=2.0)] == [1]  # seq 0 went 1 s ago
+    assert [c.msg.seq for c in sender.hurry("authority", 62.0, 60.0, within=2.0)] == [0]
+    assert [c.msg.seq for c in sender.hurry("authority", 69.0, 60.0, within=2.0)] == [1]  # seq 0's timer: 70
+    assert sender.acknowledge("authority", 0, 69.5)
+    assert sender.estimator("authority").samples == 0  # a hurried copy's acknowledgement is no sample (Karn)
+    assert sender.outstanding_to("authority", stamped_until=60.0) == 1
+
+
+def test_the_push_repeats_every_round_trip_until_the_end_is_acknowledged_then_waits_for_the_next_end() -> None:
+    sender = ReliableSender(RetryPolicy(first_timeout=20.0, min_timeout=2.0, max_timeout=100.0))
+    push = WindowPush(60.0, 200.0, "authority")
+    assert push.next_time() == 60.0
+    assert push.due(60.0, sender) == [] and push.next_time() == 120.0  # nothing outstanding
+    sender.track(_visit(0, 110.0), 110.0, receiver="authority")
+    assert [c.msg.seq for c in push.due(120.0, sender)] == [0] and push.next_time() == 122.0
+    assert [c.msg.seq for c in push.due(122.0, sender)] == [0] and push.next_time() == 124.0
+    sender.acknowledge("authority", 0, 123.0)
+    assert push.due(124.0, sender) == [] and push.next_time() == 180.0 and push.pushes == 2
+    assert push.due(180.0, sender) == [] and push.next_time() is None  # 240 is past the run's end
+    assert WindowPush(math.nan, 200.0, "authority").next_time() is None

@@ -5,6 +5,7 @@
 * :mod:`agents.core.tasks`: task messages to route changes, applied at decision time + the apply delay;
 * :mod:`agents.core.poses`: pose samples and Pose messages;
 * :mod:`agents.core.watermark`: the watermark each visit report promises, the heartbeat of an idle robot;
+* :mod:`agents.core.window_push`: at the authority's period ends, the reports its window waits for, again;
 * the owner mirror (:class:`~common.model.owners.OwnerTable`) of the authority's Assignments;
 * :mod:`agents.core.local_monitor`: Fig. 3, when the strategy policy runs local monitors.
 
@@ -30,6 +31,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import math
 from collections.abc import Iterable
 from operator import itemgetter
 from typing import Any
@@ -44,6 +46,7 @@ from trustpatrol.agents.core.poses import PoseSampler
 from trustpatrol.agents.core.tasks import RouteChange, TaskSchedule, task_changes
 from trustpatrol.agents.core.timeline import ARRIVAL, CHANGE, HEARTBEAT, MONITOR, next_event
 from trustpatrol.agents.core.watermark import WatermarkBeat
+from trustpatrol.agents.core.window_push import WindowPush
 from trustpatrol.common.model.strategy import POLICIES, poor_performers, policy_for
 from trustpatrol.common.model.world import World
 from trustpatrol.common.wire.contract import Action, Send, Stamper
@@ -135,11 +138,13 @@ class RobotCore:
         self.tasks = TaskSchedule(rc.task_apply_delay_s)
         self.poses = PoseSampler(rc.pose_rate_hz, self.stamper)
         self.beat = WatermarkBeat(scenario.timing.heartbeat_interval_s, self.stamper)
+        self.push = WindowPush(world.period if world is not None else math.nan, scenario.duration_s, AUTHORITY)
         self.owner_table = owner_mirror(
             partition.blocks, world.initial_owners if world is not None and world.partition is partition else None)
         self.started = False
         self.stopped = False
         self.t_start = 0.0
+        self._monitor_ran = 0.0  # the latest local-monitor step (it reads the route)
         self.duration = float(scenario.duration_s)
         # ignored: tasks and acks not for me; rejected: messages naming a node or robot not in this run
         self._counts = dict.fromkeys(("ignored", "rejected", "stale_acks"), 0)
@@ -179,11 +184,13 @@ class RobotCore:
         self.poses.record_only = bool(value)
 
     @property
-    def counters(self) -> dict[str, int]:
+    def counters(self) -> dict[str, float]:  # counts, and the timeout towards the authority (sim s)
         sender = self.reliable
         out = {"duplicates_ignored": self.dedup.duplicates, "first_sends": sender.first_sends,
                "retransmissions": sender.retransmissions, "given_up": sender.given_up, **self._counts, "visits": len(self.patrol.visit_log),
-               "outstanding": sender.outstanding, "late_moves": self.tasks.late, "heartbeats": self.beat.heartbeats}
+               "outstanding": sender.outstanding, "late_moves": self.tasks.late,
+               "late_moves_unread": self.tasks.late_unread, "heartbeats": self.beat.heartbeats,
+               "window_pushes": self.push.pushes, "rto_authority_s": sender.estimator(AUTHORITY).rto}
         if self.monitor is not None:
             out.update({f"monitor_{k}": v for k, v in self.monitor.counters.items()})
         return out
@@ -196,6 +203,8 @@ class RobotCore:
 
     def next_deadline(self) -> float | None:
         best = self.reliable.next_deadline()
+        if self.started and (push := self.push.next_time()) is not None:
+            best = push if best is None else min(best, push)
         if self._running:
             t, _, _ = next_event(self.patrol.leg, self.tasks, self.monitor, self.beat,
                                  None if self.poses.record_only else self.poses)
@@ -212,6 +221,8 @@ class RobotCore:
                 self.patrol.halt(self.duration)
                 self.stopped = True
         actions += self.reliable.due(now)
+        if self.started:
+            actions += self.push.due(now, self.reliable)
         return actions
 
     def on_message(self, msg: Any, now: float) -> list[Action]:
@@ -303,6 +314,7 @@ class RobotCore:
             elif kind == CHANGE:
                 self._apply_now(tasks.pop_due(t), t)
             elif kind == MONITOR:
+                self._monitor_ran = t
                 actions += monitor.on_timer(t)  # type: ignore[union-attr]
                 self._apply(monitor.pop_route_changes(), t)  # type: ignore[union-attr]
             elif kind == HEARTBEAT:
@@ -323,8 +335,12 @@ class RobotCore:
     # ------------------------------------------------------------------ route changes
 
     def _apply(self, changes: Iterable[RouteChange], now: float) -> None:
-        """Apply each change that is due at ``now``; queue the others until their effective time."""
-        self._apply_now([(c.change, c.node) for c in changes if self.tasks.due_now(c, now, self.started)], now)
+        """Apply each change that is due at ``now`` (as of its effective time if nothing has read the route
+        since, ``tasks.py``); queue the others until their effective time."""
+        log = self.patrol.visit_log
+        read_at = now if self.patrol.leg is None else max(log[-1][0] if log else self.t_start, self._monitor_ran)
+        for at, batch in self.tasks.batches(changes, now, self.started, read_at):
+            self._apply_now(batch, at)
 
     def _apply_now(self, changes: Iterable[tuple[Any, int]], now: float) -> None:
         changed = False

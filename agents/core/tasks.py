@@ -3,9 +3,14 @@
 A change is decided at some sim time (the authority's or a local monitor's decision, stamped on the
 task message) and applied at that time + ``robots.task_apply_delay_s``, or at once if that is already
 past. Every party of a reassignment thus applies it at the same sim time, whatever the network delay,
-so the robots' paths (and the poor performer's speed draws) do not depend on message timing. A change
-whose message came after its effective time is applied on arrival (the leg already driven cannot be
-undone) and counted in ``TaskSchedule.late``: that robot's path may differ from the reference's.
+so the robots' paths (and the poor performer's speed draws) do not depend on message timing.
+
+A change whose message came after its effective time: if nothing has read the route since that time
+(legs are never cut short, so the route is read only when the robot arrives and chooses its next leg,
+and by a local monitor's step), it is applied *as of* its effective time and the path is the reference's
+(counted in ``TaskSchedule.late_unread``: a retransmitted move under loss is mostly such). Otherwise it is
+applied on arrival (the leg already driven cannot be undone) and counted in ``TaskSchedule.late``: that
+robot's path may differ from the reference's.
 """
 
 from __future__ import annotations
@@ -13,6 +18,7 @@ from __future__ import annotations
 import heapq
 import itertools
 import logging
+from collections.abc import Iterable
 from typing import NamedTuple
 
 from trustpatrol.agents.core.patrol import Change
@@ -59,22 +65,45 @@ class TaskSchedule:
         self.apply_delay = float(apply_delay)
         self._pending: list[tuple[float, int, Change, int]] = []  # (effective t, order, change, node)
         self._order = itertools.count()
-        #: changes of the running robot applied after their effective time (their message came late)
+        #: changes of the running robot applied after their effective time (their message came late) and
+        #: after the route was read since
         self.late = 0
+        #: changes whose message came late but before the route was read: applied as of their effective time
+        self.late_unread = 0
         #: the largest such delay (sim s)
         self.late_max_s = 0.0
 
-    def due_now(self, change: RouteChange, now: float, started: bool) -> bool:
-        """True if ``change`` applies at ``now`` (its effective time is past, or the run has not started);
-        otherwise it is queued until its effective time."""
+    def apply_at(self, change: RouteChange, now: float, started: bool, read_at: float) -> float | None:
+        """When ``change`` applies: its effective time if that is past and the route was last read (``read_at``,
+        the robot's latest arrival or monitor step; ``now`` for an idle robot, which would have left at once)
+        before it, else ``now`` if it is due or the run has not started; None if it is queued until its
+        effective time."""
         effective = change.decided + self.apply_delay
-        if effective <= now or not started:
-            if started and effective < now:
-                self.late += 1
-                self.late_max_s = max(self.late_max_s, now - effective)
-            return True
-        heapq.heappush(self._pending, (effective, next(self._order), change.change, int(change.node)))
-        return False
+        if not started or effective == now:
+            return now
+        if effective > now:
+            heapq.heappush(self._pending, (effective, next(self._order), change.change, int(change.node)))
+            return None
+        if read_at <= effective:
+            self.late_unread += 1
+            return effective
+        self.late += 1
+        self.late_max_s = max(self.late_max_s, now - effective)
+        return now
+
+    def batches(self, changes: Iterable[RouteChange], now: float, started: bool,
+                read_at: float) -> list[tuple[float, list[tuple[Change, int]]]]:
+        """The ``changes`` to apply now, as ``(time, [(change, node), ...])``: each late unread one alone at its
+        effective time, then the due ones together at ``now`` (:meth:`apply_at`; the others are queued)."""
+        out: list[tuple[float, list[tuple[Change, int]]]] = []
+        due: list[tuple[Change, int]] = []
+        for c in changes:
+            at = self.apply_at(c, now, started, read_at)
+            if at == now:
+                due.append((c.change, c.node))
+            elif at is not None:
+                out.append((at, [(c.change, c.node)]))
+        return out + [(now, due)]
 
     def next_time(self) -> float | None:
         """The effective time of the earliest queued change (None: nothing queued)."""

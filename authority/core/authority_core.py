@@ -20,7 +20,7 @@ The components, each with the protocol choices it implements in its docstring:
 The dispatcher's own choices: a sender that is not a team robot is refused (no Ack, so a robot retries
 a message it may have sent under a wrong name; the authority's own echoes are counted apart). Period k
 (k = 1, 2, ... while k * P <= ``duration_s``) closes once every live robot's watermark has passed k * P,
-or at k * P + ``timing.allowed_lateness_s`` (``windows.py``): trust rows, the team's M_k^R and the
+or at k * P + ``timing.central_lateness_s`` (``windows.py``): trust rows, the team's M_k^R and the
 Assignment broadcast every period, the central monitor (where the policy observes) from period
 ``monitor.first_observed_period`` (``startup_grace_periods`` + 1) on; it acts on its decisions only where
 the policy acts. A period's statistics are evaluated at k * P and its messages are stamped k * P, whenever
@@ -129,7 +129,7 @@ class AuthorityCore:
         self.ignored: Counter[str] = Counter()
         self.plans: list[ReassignPlan] = []
         self.threshold_reports: list[ThresholdReport] = []
-        self.windows = PeriodWindows(self.period, scenario.duration_s, scenario.timing.allowed_lateness_s,
+        self.windows = PeriodWindows(self.period, scenario.duration_s, scenario.timing.central_lateness_s,
                                      counters=self.counters)
         self.marks = Watermarks(self.robots, ordered=True)
         self.announcer = RunAnnouncer(self.robots, self.stamper, self.counters,

@@ -5,7 +5,8 @@ closes at the first moment, at or after sim time ``k P``, when either
 
 * every live robot's watermark is past ``k P`` (``common/model/watermarks.py``: every visit stamped up to
   ``k P`` has arrived): closed *by watermark*, the decision is the one the in-process driver takes; or
-* ``k P + allowed_lateness_s`` has come: closed *by lateness*, with what has arrived.
+* ``k P + allowed_lateness_s`` has come (the scenario's ``timing.central_lateness_s``): closed *by
+  lateness*, with what has arrived.
 
 The statistics of a closed window are evaluated at ``k P`` whatever the moment of closing, and its
 messages are stamped ``k P``, so a node move still takes effect at ``k P + task_apply_delay_s``. Windows

@@ -150,7 +150,8 @@ class NetworkConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_
 class TimingConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
     """Event time in the distributed runs: when a window closes without every watermark, and heartbeats."""
 
-    allowed_lateness_s: NonNeg = 5.0  # a period window closes at the latest this long after its end (sim s)
+    allowed_lateness_s: NonNeg = 5.0  # a local monitor's check runs at the latest this long after its time (sim s)
+    central_lateness_s: NonNeg = 60.0  # the authority's period window closes at the latest this long after its end
     heartbeat_interval_s: Pos = 2.0  # a robot with no visit to report sends its watermark this often (sim s)
 
 

@@ -61,6 +61,14 @@ class StrategyPolicy:
         return self.local_monitor
 
     @property
+    def decides_on_arrival(self) -> bool:
+        """Some decision still depends on when a message arrives, not only on its stamp: a local monitor's
+        trust queries and assist claims are answered as the authority stands when they arrive, and the leg
+        test raises its alarms on the visit that arrives (``common/runtime/timing.py`` judges such runs on
+        timer lateness and delivery lag as well)."""
+        return self.local_monitor or self.judge == "legs"
+
+    @property
     def robots_hear_visits(self) -> bool:
         """Robots subscribe to each other's visit reports (their local monitors watch neighbour nodes)."""
         return self.local_monitor

@@ -42,9 +42,16 @@ these counts to each process's report (``deploy/summary.py``), and then
 
 * any late data or late move is a breach of its own (the run's decisions or paths differ from the
   in-process reference's);
-* the delivery lag's p99 is judged against the scenario's ``timing.allowed_lateness_s`` instead of
-  1 sim s (the windows wait that long), and its maximum not at all: a message that came too late for its
-  window or its move is counted as such (a retransmission after an injected loss is normal).
+* the delivery lag's p99 is judged against what the run's windows wait instead of 1 sim s: the
+  scenario's ``timing.allowed_lateness_s`` when its strategy still decides on arrival
+  (``StrategyPolicy.decides_on_arrival``: local monitors' queries and claims, the leg test's alarms),
+  else ``timing.central_lateness_s`` (the authority's period windows: every input there is retransmitted
+  until acknowledged, and what came too late is counted); its maximum is not judged at all: a message
+  that came too late for its window or its move is counted as such (a retransmission after an injected
+  loss is normal);
+* in a strategy that decides nothing on arrival, timer lateness is telemetry (``timer_judged: false``): a
+  late timer only sends a stamped message late (a visit, a heartbeat) or closes a window late, and what
+  that changes is a late move, which is counted.
 """
 
 from __future__ import annotations
@@ -158,18 +165,26 @@ class Bounds:
             also the lag of a late message.
         max_s: the bound of their maxima (sim s).
         lag_p99_s: the bound of p99 delivery lag in a run with event-time counts (sim s).
+        timer: timer lateness is judged (False: telemetry only, in a run whose every decision is taken on
+            stamps and whose late inputs are counted).
     """
 
     p99_s: float = ALLOWED_P99_S
     max_s: float = 5.0
     lag_p99_s: float = ALLOWED_P99_S
+    timer: bool = True
 
     @classmethod
     def for_scenario(cls, scenario: Scenario) -> Bounds:
         """The bounds of ``scenario``: max = half its ``robots.task_apply_delay_s``, at least the p99 bound;
-        the lag's p99 bound is its ``timing.allowed_lateness_s`` (at least the p99 bound)."""
+        the lag's p99 bound is what the run's windows wait (at least the p99 bound): the local monitors'
+        ``timing.allowed_lateness_s`` when the strategy still decides on arrival
+        (``StrategyPolicy.decides_on_arrival``), else the authority's ``timing.central_lateness_s``, and
+        then timer lateness is not judged."""
+        arrival = scenario.policy.decides_on_arrival
+        wait = scenario.timing.allowed_lateness_s if arrival else scenario.timing.central_lateness_s
         return cls(max_s=max(ALLOWED_P99_S, scenario.robots.task_apply_delay_s / 2.0),
-                   lag_p99_s=max(ALLOWED_P99_S, scenario.timing.allowed_lateness_s))
+                   lag_p99_s=max(ALLOWED_P99_S, wait), timer=arrival)
 
 
 class RecentKeys:
@@ -240,6 +255,7 @@ class Timing:
         out["allowed_p99_s"] = self.bounds.p99_s
         out["allowed_max_s"] = self.bounds.max_s
         out["allowed_lag_p99_s"] = self.bounds.lag_p99_s
+        out["timer_judged"] = self.bounds.timer
         return out
 
 
@@ -285,8 +301,8 @@ def breaches(report: Mapping[str, Any]) -> list[Breach]:
     event_time = any(key in report for key in EVENT_COUNTS)
     lag = (("p99", float(report.get("allowed_lag_p99_s") or p99)),) if event_time else (("p99", p99), ("max", top))
     found = []
-    for name, what, limits in (("lateness", "timer lateness", (("p99", p99), ("max", top))),
-                               ("lag", "delivery lag", lag)):
+    timer = (("p99", p99), ("max", top)) if report.get("timer_judged", True) or not event_time else ()
+    for name, what, limits in (("lateness", "timer lateness", timer), ("lag", "delivery lag", lag)):
         for statistic, allowed in limits:
             observed = report.get(f"{name}_{statistic}_s")
             if observed is not None and observed > allowed:

@@ -45,7 +45,7 @@ class RetryPolicy:
 
     @classmethod
     def for_time_scale(cls, time_scale: float, wall_first_timeout: float = 0.25,
-                       wall_min_timeout: float = 0.1, wall_granularity: float = 0.001) -> RetryPolicy:
+                       wall_min_timeout: float = 0.02, wall_granularity: float = 0.001) -> RetryPolicy:
         """A policy for processes on a wall clock running ``time_scale`` sim seconds per second.
 
         Sim-second timeouts shrink in wall time as the scale grows: before the first round-trip sample
@@ -85,6 +85,8 @@ class _Pending:
     timeout: float  # the current wait before the next try
     due: float
     attempts: int = 1
+    last: float = 0.0  # time of the latest transmission
+    hurried: bool = False  # sent again by :meth:`ReliableSender.hurry` (no round-trip sample then)
 
 
 @dataclass
@@ -94,6 +96,7 @@ class ReliableSender:
     Attributes:
         first_sends: messages tracked (first transmissions).
         retransmissions: further transmissions (so ``retransmissions / first_sends`` is the resend rate).
+        hurried: those of them sent by :meth:`hurry`.
         given_up: messages dropped after ``policy.max_attempts`` transmissions.
         cancelled: messages forgotten by :meth:`cancel`.
     """
@@ -101,6 +104,7 @@ class ReliableSender:
     policy: RetryPolicy = field(default_factory=RetryPolicy)
     first_sends: int = 0
     retransmissions: int = 0
+    hurried: int = 0
     given_up: int = 0
     cancelled: int = 0
     _pending: dict[tuple[str, int], _Pending] = field(default_factory=dict)
@@ -129,7 +133,7 @@ class ReliableSender:
                 raise ValueError(f"channel {action.channel!r} has no channel to resend on")
             resend = Send(via, action.msg, to=receiver)
         timeout = self.estimator(receiver).rto
-        self._pending[(receiver, action.msg.seq)] = _Pending(resend, now, timeout, now + timeout)
+        self._pending[(receiver, action.msg.seq)] = _Pending(resend, now, timeout, now + timeout, last=now)
         self.first_sends += 1
         return action
 
@@ -142,8 +146,11 @@ class ReliableSender:
         pending = self._pending.pop((receiver, seq), None)
         if pending is None:
             return False
-        if now is not None and pending.attempts == 1:
-            self.estimator(receiver).sample(now - pending.sent)
+        if now is not None:
+            est = self.estimator(receiver)
+            est.heard = now if est.heard is None else max(est.heard, now)
+            if pending.attempts == 1 and not pending.hurried:
+                est.sample(now - pending.sent)
         return True
 
     def estimator(self, receiver: str) -> RtoEstimator:
@@ -171,10 +178,25 @@ class ReliableSender:
                             type(pending.resend.msg).__name__, key[1], key[0], pending.attempts)
                 continue
             pending.attempts += 1
-            pending.timeout = self.estimator(key[0]).back_off(pending.timeout)
+            pending.timeout = self.estimator(key[0]).back_off(pending.timeout, now)
             pending.due = now + pending.timeout
+            pending.last = now
             self.retransmissions += 1
             out.append(pending.resend)
+        return out
+
+    def hurry(self, receiver: str, now: float, stamped_until: float, within: float) -> list[Send]:
+        """Copies, to send at ``now``, of the messages outstanding to ``receiver`` stamped up to ``stamped_until``
+        and not sent within the last ``within`` s nor due within the next (their regular timer is left as it
+        is, and they give no round-trip sample); counted in ``retransmissions`` and ``hurried``."""
+        out: list[Send] = []
+        for (to, _), pending in self._pending.items():
+            if (to == receiver and pending.resend.msg.t <= stamped_until and now - pending.last >= within
+                    and pending.due > now + within):
+                pending.last, pending.hurried = now, True
+                out.append(pending.resend)
+        self.retransmissions += len(out)
+        self.hurried += len(out)
         return out
 
     @property
@@ -194,8 +216,10 @@ class ReliableSender:
         self.cancelled += len(keys)
         return len(keys)
 
-    def outstanding_to(self, receiver: str) -> int:
-        return sum(1 for to, _ in self._pending if to == receiver)
+    def outstanding_to(self, receiver: str, stamped_until: float | None = None) -> int:
+        """Messages outstanding to ``receiver`` (only those stamped up to ``stamped_until`` if given)."""
+        return sum(1 for (to, _), p in self._pending.items()
+                   if to == receiver and (stamped_until is None or p.resend.msg.t <= stamped_until))
 
     def pending_actions(self) -> list[Send]:
         """Every unacknowledged message as it is resent, oldest first (for persistence and shutdown flushes)."""
