@@ -18,7 +18,15 @@ from trustpatrol.common.model.museum import museum_graph, room_nodes
 from trustpatrol.common.model.partition import room_partition
 from trustpatrol.common.model.watermarks import HeldVisits, Watermarks
 from trustpatrol.common.wire.contract import Stamper
-from trustpatrol.common.wire.messages import Ack, Heartbeat, ReassignTask, ReturnAllTasks, RunStart, VisitReport
+from trustpatrol.common.wire.messages import (
+    Ack,
+    Heartbeat,
+    ReassignTask,
+    ReturnAllTasks,
+    RunStart,
+    TrustObservation,
+    VisitReport,
+)
 from trustpatrol.common.wire.contract import Send
 from trustpatrol.common.wire.reliable import ReliableSender, RetryPolicy
 
@@ -262,8 +270,8 @@ def test_hurry_resends_only_what_is_stamped_by_the_end_and_not_just_sent_or_abou
     assert sender.outstanding_to("authority", stamped_until=60.0) == 1
 
 
-def test_the_push_repeats_every_round_trip_until_the_end_is_acknowledged_then_waits_for_the_next_end() -> None:
-    sender = ReliableSender(RetryPolicy(first_timeout=20.0, min_timeout=2.0, max_timeout=100.0))
+def test_the_push_repeats_a_few_round_trips_until_the_end_is_acknowledged_then_waits_for_the_next_end() -> None:
+    sender = ReliableSender(RetryPolicy(first_timeout=50.0, min_timeout=2.0, max_timeout=100.0))
     push = WindowPush(60.0, 200.0, "authority")
     assert push.next_time() == 60.0
     assert push.due(60.0, sender) == [] and push.next_time() == 120.0  # nothing outstanding
@@ -272,5 +280,18 @@ def test_the_push_repeats_every_round_trip_until_the_end_is_acknowledged_then_wa
     assert [c.msg.seq for c in push.due(122.0, sender)] == [0] and push.next_time() == 124.0
     sender.acknowledge("authority", 0, 123.0)
     assert push.due(124.0, sender) == [] and push.next_time() == 180.0 and push.pushes == 2
-    assert push.due(180.0, sender) == [] and push.next_time() is None  # 240 is past the run's end
+    sender.track(_visit(1, 170.0), 170.0, receiver="authority")
+    assert [len(push.due(t, sender)) for t in (180.0, 182.0, 184.0)] == [1, 1, 1]  # PUSHES rounds, then none
+    assert push.next_time() is None  # 240 is past the run's end
     assert WindowPush(math.nan, 200.0, "authority").next_time() is None
+
+
+def test_the_push_leaves_a_backlog_and_other_messages_to_the_regular_timers() -> None:
+    sender = ReliableSender(RetryPolicy(first_timeout=50.0, min_timeout=2.0, max_timeout=100.0))
+    push = WindowPush(60.0, 600.0, "authority")
+    other = Send("observation", Stamper("r1", 100).make(TrustObservation, t=50.0, subject="r2", positive=False))
+    sender.track(other, 50.0, receiver="authority")
+    assert push.due(60.0, sender) == []  # not a visit report: it gates no window
+    for seq in range(4):  # more than BACKLOG visit reports outstanding: the authority is not keeping up
+        sender.track(_visit(seq, 100.0 + seq), 100.0 + seq, receiver="authority")
+    assert push.due(120.0, sender) == [] and push.next_time() == 180.0

@@ -6,11 +6,16 @@ that matters is the robot's latest visit stamped up to ``k P`` (its promise pass
 one still unacknowledged. Lost, it would wait for its retransmission timeout, which under load is many
 sim seconds (the measured round trip plus four deviations, backed off after each loss: measured here at
 30 % loss, 100x and a load average of 18, 5 to 66 sim s), and the window, and every decision stamped at
-its end, with it. At each period end the robot therefore sends every visit report still unacknowledged
-and stamped up to that end again, and keeps doing so every round trip (the smoothed round-trip time,
-at least the retry policy's floor) until the authority has acknowledged them all
-(:meth:`~common.wire.reliable.ReliableSender.hurry`; the regular timers go on beside it). The cost is a
-copy per robot and period when an acknowledgement is merely on its way.
+its end, with it. At each period end the robot therefore sends its visit reports still unacknowledged
+and stamped up to that end again, and does so up to :data:`PUSHES` times, a round trip apart (twice the
+smoothed round-trip time, at least the retry policy's floor), until the authority has acknowledged them
+(:meth:`~common.wire.reliable.ReliableSender.hurry`; the regular timers go on beside it). At 30 % loss a
+report then misses its window's end by more than three round trips 1 time in 120.
+
+Bounded so that it cannot storm: only visit reports (nothing else gates a window), at most
+:data:`PUSHES` rounds per period end, and none while more than :data:`BACKLOG` of them are outstanding
+(an authority that is not keeping up, or cut off, is left to the backed-off timers). Without these
+bounds a lossy local run at 150x on a loaded machine pushed 4,000-13,000 copies per robot.
 """
 
 from __future__ import annotations
@@ -18,9 +23,15 @@ from __future__ import annotations
 import math
 
 from trustpatrol.common.wire.contract import Send
+from trustpatrol.common.wire.messages import VisitReport
 from trustpatrol.common.wire.reliable import ReliableSender
 
-__all__ = ["WindowPush"]
+__all__ = ["BACKLOG", "PUSHES", "WindowPush"]
+
+#: Push rounds per period end at most.
+PUSHES = 3
+#: No push while more visit reports stamped up to the period end than this are outstanding.
+BACKLOG = 3
 
 
 class WindowPush:
@@ -32,6 +43,7 @@ class WindowPush:
         self.duration_s = float(duration_s)
         self.receiver = receiver
         self.end = 0.0  # the period end being pushed for (0: none yet)
+        self.rounds = 0  # push rounds made for it
         self.at: float | None = self.period if math.isfinite(self.period) and 0 < self.period <= duration_s else None
         self.pushes = 0
 
@@ -43,14 +55,18 @@ class WindowPush:
         """The copies to send at ``now`` (empty before the next push)."""
         if self.at is None or now < self.at:
             return []
-        k = math.floor(now / self.period + 1e-9)
-        if k * self.period > self.end:
-            self.end = min(k * self.period, self.duration_s)
+        end = min(math.floor(now / self.period + 1e-9) * self.period, self.duration_s)
+        if end > self.end:
+            self.end, self.rounds = end, 0
         est = sender.estimator(self.receiver)
-        within = max(sender.policy.min_timeout, est.srtt or 0.0)
-        out = sender.hurry(self.receiver, now, self.end, within)
-        self.pushes += len(out)
-        if sender.outstanding_to(self.receiver, stamped_until=self.end):
+        within = max(sender.policy.min_timeout, 2.0 * (est.srtt or 0.0))
+        waiting = sender.outstanding_to(self.receiver, stamped_until=self.end, kind=VisitReport)
+        out: list[Send] = []
+        if 0 < waiting <= BACKLOG:
+            out = sender.hurry(self.receiver, now, self.end, within, kind=VisitReport)
+            self.rounds += 1
+            self.pushes += len(out)
+        if 0 < waiting <= BACKLOG and self.rounds < PUSHES:
             self.at = now + within
         else:
             following = (math.floor(self.end / self.period + 1e-9) + 1) * self.period

@@ -185,14 +185,17 @@ class ReliableSender:
             out.append(pending.resend)
         return out
 
-    def hurry(self, receiver: str, now: float, stamped_until: float, within: float) -> list[Send]:
-        """Copies, to send at ``now``, of the messages outstanding to ``receiver`` stamped up to ``stamped_until``
-        and not sent within the last ``within`` s nor due within the next (their regular timer is left as it
-        is, and they give no round-trip sample); counted in ``retransmissions`` and ``hurried``."""
+    def hurry(self, receiver: str, now: float, stamped_until: float, within: float,
+              kind: type | None = None) -> list[Send]:
+        """Copies, to send at ``now``, of the messages (of type ``kind`` if given) outstanding to ``receiver``,
+        stamped up to ``stamped_until`` and not sent within the last ``within`` s nor due within the next
+        (their regular timer is left as it is, and they give no round-trip sample); counted in
+        ``retransmissions`` and ``hurried``."""
         out: list[Send] = []
         for (to, _), pending in self._pending.items():
-            if (to == receiver and pending.resend.msg.t <= stamped_until and now - pending.last >= within
-                    and pending.due > now + within):
+            msg = pending.resend.msg
+            if (to == receiver and msg.t <= stamped_until and (kind is None or isinstance(msg, kind))
+                    and now - pending.last >= within and pending.due > now + within):
                 pending.last, pending.hurried = now, True
                 out.append(pending.resend)
         self.retransmissions += len(out)
@@ -216,10 +219,12 @@ class ReliableSender:
         self.cancelled += len(keys)
         return len(keys)
 
-    def outstanding_to(self, receiver: str, stamped_until: float | None = None) -> int:
-        """Messages outstanding to ``receiver`` (only those stamped up to ``stamped_until`` if given)."""
+    def outstanding_to(self, receiver: str, stamped_until: float | None = None, kind: type | None = None) -> int:
+        """Messages outstanding to ``receiver`` (only those stamped up to ``stamped_until``, of type ``kind``,
+        if given)."""
         return sum(1 for (to, _), p in self._pending.items()
-                   if to == receiver and (stamped_until is None or p.resend.msg.t <= stamped_until))
+                   if to == receiver and (stamped_until is None or p.resend.msg.t <= stamped_until)
+                   and (kind is None or isinstance(p.resend.msg, kind)))
 
     def pending_actions(self) -> list[Send]:
         """Every unacknowledged message as it is resent, oldest first (for persistence and shutdown flushes)."""
