@@ -22,6 +22,7 @@ from pathlib import Path
 from trustpatrol.agents.core.final_flush import FinalFlush
 from trustpatrol.agents.core.rejoin import take_up
 from trustpatrol.agents.core.robot_core import RobotCore
+from trustpatrol.agents.options import parser
 from trustpatrol.common.runtime import process, run_files
 from trustpatrol.common.runtime.core_shell import CoreShell
 from trustpatrol.common.runtime.join import join, setup_of
@@ -84,17 +85,6 @@ async def _flush(shell: CoreShell, core: RobotCore) -> None:
         unacked = core.reliable.pending_actions()
         log.warning("%s: final flush gave up after %d rounds; unacknowledged: %s", core.node_id, flush.rounds,
                     ", ".join(f"{type(a.msg).__name__} {a.msg.seq} to {a.to}" for a in unacked))
-
-
-def parser(prog: str = "trustpatrol robot", *, add_help: bool = True) -> argparse.ArgumentParser:
-    """The robot's command line: the common options, ``--id``, ``--out`` and ``--join-timeout``."""
-    p = process.base_parser(prog, "one trustpatrol robot: joins the run of its deployment's authority",
-                            add_help=add_help)
-    p.add_argument("--id", required=True, help="robot id, r1..rN")
-    p.add_argument("--out", help="folder for the robot's own files (robots/<id>.*); default: none written")
-    p.add_argument("--join-timeout", type=float, default=0.0, metavar="S",
-                   help="wall s to wait for the authority (default 0: for ever)")
-    return p
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:

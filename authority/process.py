@@ -19,6 +19,7 @@ which robot died (and which came back, e.g. restarted and joined again).
 from __future__ import annotations
 
 import argparse
+import importlib
 import logging
 import os
 import sys
@@ -31,20 +32,18 @@ from typing import Any
 from trustpatrol.authority.core.authority_core import AuthorityCore
 from trustpatrol.authority.core.joins import Joins
 from trustpatrol.authority.core.liveliness import Liveliness
-from trustpatrol.authority.storage import DB_NAME, AuthorityStore, DurableCore, replay
+from trustpatrol.authority.options import ANNOUNCED, DB_NAME, parser
+from trustpatrol.authority.storage import AuthorityStore, DurableCore, replay
 from trustpatrol.common.model.config import override
-from trustpatrol.common.model.strategy import STRATEGY_NAMES
 from trustpatrol.common.model.world import build_world
 from trustpatrol.common.runtime import process, run_files
 from trustpatrol.common.runtime.core_shell import CoreShell
+from trustpatrol.common.runtime.options import DEFAULT_DEPLOYMENT
 from trustpatrol.common.runtime.sim_clock import SimClock
 from trustpatrol.common.wire import keys
 from trustpatrol.common.wire.reliable import RetryPolicy
 
 log = logging.getLogger(__name__)
-
-#: The line the authority prints once it announced the run (the launcher's fault injection reads the epoch).
-ANNOUNCED = "authority: run announced"
 
 
 def _setup(args: argparse.Namespace) -> process.Setup:
@@ -66,6 +65,12 @@ def _setup(args: argparse.Namespace) -> process.Setup:
     return process.Setup(keys.AUTHORITY_ID, run_id, scenario, world, out)
 
 
+#: Modules the authority's core imports on first use during the run (``route.py``: the Christofides tour of a
+#: failover's or a re-plan's partition of the whole graph); imported before the run instead, so that no import
+#: of a third of a second falls into it.
+RUN_TIME_IMPORTS = ("networkx",)
+
+
 async def run_authority(args: argparse.Namespace) -> int:
     """The authority process (see the module docstring); its exit code.
 
@@ -74,6 +79,8 @@ async def run_authority(args: argparse.Namespace) -> int:
     """
     setup = _setup(args)
     assert setup.out is not None
+    for module in RUN_TIME_IMPORTS:
+        importlib.import_module(module)
     scenario = setup.scenario
     core = AuthorityCore(setup.world.graph, setup.world.partition, scenario,
                          retry=RetryPolicy.for_time_scale(scenario.time_scale), world=setup.world)
@@ -105,7 +112,7 @@ async def run_authority(args: argparse.Namespace) -> int:
 
         async def body(shell: CoreShell) -> int:
             shell.serve(keys.join_all(args.deployment), target="join", asker=keys.joiner)
-            named = f" --deployment {args.deployment}" if args.deployment != process.DEFAULT_DEPLOYMENT else ""
+            named = f" --deployment {args.deployment}" if args.deployment != DEFAULT_DEPLOYMENT else ""
             print(f"authority: run {setup.run_id} of deployment {args.deployment!r}, robots "
                   f"{', '.join(setup.world.robots)}; start each with: trustpatrol robot --id rN --router "
                   f"{args.router}{named}", flush=True)
@@ -158,26 +165,6 @@ async def _wait_until(shell: CoreShell, predicate: Callable[[], bool], timeout: 
             return False
         await shell.drain_step(left)
     return True
-
-
-def parser(prog: str = "trustpatrol authority", *, add_help: bool = True) -> argparse.ArgumentParser:
-    """The authority's command line: the common options and its own."""
-    p = process.base_parser(prog, "the trustpatrol trust authority: serves one run to the robots that join it",
-                            add_help=add_help)
-    p.add_argument("--scenario", required=True, help="the scenario: a TOML file or a run's scenario.json")
-    p.add_argument("--out", required=True, help="the run folder the authority writes its files into")
-    p.add_argument("--run-id", help="run id (namespaces every key; default: a new one, or the resumed log's)")
-    p.add_argument("--strategy", choices=STRATEGY_NAMES, help="overrides the scenario's strategy")
-    p.add_argument("--start-timeout", type=float, default=600.0,
-                   help="wall s to wait for every robot to join and declare its token (default 600)")
-    p.add_argument("--drain-timeout", type=float, default=10.0, help="wall s to wait for robots to leave")
-    p.add_argument("--lead", type=float, default=0.3, help="wall s between RunStart and sim time 0")
-    p.add_argument("--resume", action="store_true",
-                   help=f"restart after a crash: replay OUT/{DB_NAME} and continue the announced run")
-    p.add_argument("--resume-grace", type=float, default=3.0,
-                   help="wall s a resumed authority, or one whose router came back, waits for a robot's "
-                        "token before counting it lost")
-    return p
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:

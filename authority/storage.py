@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from trustpatrol.authority.core.authority_core import AuthorityCore, RobotBack, RobotLost
+from trustpatrol.authority.options import DB_NAME
 from trustpatrol.common.wire.messages import MessageDecodeError, decode, encode
 from trustpatrol.common.wire.contract import Action
 
@@ -41,7 +42,6 @@ log = logging.getLogger(__name__)
 
 __all__ = ["DB_NAME", "StorageError", "StoredInput", "AuthorityStore", "DurableCore", "replay"]
 
-DB_NAME = "authority.db"
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS inputs (

@@ -18,7 +18,7 @@ import logging
 import time
 from typing import Any, Protocol
 
-from trustpatrol.authority.process import ANNOUNCED
+from trustpatrol.authority.options import ANNOUNCED
 from trustpatrol.common.model.faults import Fault
 
 log = logging.getLogger(__name__)

@@ -28,8 +28,8 @@ def cmd_robot(args: argparse.Namespace) -> int:
 
 def add_commands(sub: argparse._SubParsersAction) -> None:  # noqa: SLF001 - argparse's own type
     """Register ``authority`` and ``robot`` on the ``trustpatrol`` sub-command parser ``sub``."""
-    from trustpatrol.agents.process import parser as robot_parser
-    from trustpatrol.authority.process import parser as authority_parser
+    from trustpatrol.agents.options import parser as robot_parser  # the parsers only: no process's modules
+    from trustpatrol.authority.options import parser as authority_parser
 
     authority = sub.add_parser("authority", parents=[authority_parser(add_help=False)],
                                help="the trust authority of one run, on its own host (robots join it)",

@@ -25,74 +25,74 @@ import logging
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
-
-import networkx
-import numpy
+from typing import TYPE_CHECKING, Any
 
 from trustpatrol.common.model.graph_formats import (
     METRIC_TOLERANCE, GraphFileError, PatrollingSimReader, edge_problem, is_int, node_link_graph, node_problem,
 )
+from trustpatrol.common.model.plain_graph import PlainGraph
 from trustpatrol.common.model.shortest import ResumableDijkstra
+
+if TYPE_CHECKING:
+    import networkx
+    import numpy
 
 logger = logging.getLogger(__name__)
 
 class PatrolGraph:
     """A validated, read-only patrol graph with cached shortest paths."""
 
-    def __init__(self, graph: networkx.Graph, source: str = "<memory>") -> None:
+    def __init__(self, graph: PlainGraph | networkx.Graph, source: str = "<memory>") -> None:
         """Validate ``graph`` and keep a frozen, normalised copy of it.
 
         Args:
-            graph: undirected simple graph; nodes are int ids with finite ``x``, ``y`` (metres) and an
-                optional int ``room``; every edge has a positive finite ``length`` (metres) not shorter
-                than the Euclidean distance between its ends (minus 1e-9). Other attributes are kept.
+            graph: undirected simple graph (a :class:`PlainGraph`, or a ``networkx.Graph``); nodes are int
+                ids with finite ``x``, ``y`` (metres) and an optional int ``room``; every edge has a positive
+                finite ``length`` (metres) not shorter than the Euclidean distance between its ends (minus
+                1e-9). Other attributes are kept.
             source: name used in error messages (a file name, or ``<memory>``).
 
         Raises:
             GraphFileError: naming ``source``, the node or edge, and the problem.
         """
         self._source = str(source)
-        if not isinstance(graph, networkx.Graph) or graph.is_directed() or graph.is_multigraph():
-            raise GraphFileError(f"{self._source}: the patrol graph must be an undirected simple networkx.Graph, "
-                                 f"got {type(graph).__name__}")
-        g = networkx.Graph()
-        g.graph.update(graph.graph)
-        for node in graph.nodes:
-            if not is_int(node):
-                raise GraphFileError(f"{self._source}: node {node!r}: node ids must be int")
-        for node in sorted(graph.nodes):
-            attrs = dict(graph.nodes[node])
-            problem = node_problem(attrs)
-            if problem is not None:
-                raise GraphFileError(f"{self._source}: node {node}: field {problem[0]}: {problem[1]}")
-            attrs["x"], attrs["y"] = float(attrs["x"]), float(attrs["y"])
-            if attrs.get("room", 0) is None:
-                del attrs["room"]
-            g.add_node(node, **attrs)
-        for u, v, data in graph.edges(data=True):
-            if u == v:
-                raise GraphFileError(f"{self._source}: edge ({u}, {v}): self loops are not allowed")
-            a, b = min(u, v), max(u, v)
-            attrs = dict(data)
-            problem = edge_problem(attrs, (g.nodes[a]["x"], g.nodes[a]["y"]), (g.nodes[b]["x"], g.nodes[b]["y"]))
-            if problem is not None:
-                raise GraphFileError(f"{self._source}: edge ({a}, {b}): field {problem[0]}: {problem[1]}")
-            attrs["length"] = float(attrs["length"])
-            g.add_edge(a, b, **attrs)
-        self._g = networkx.freeze(g)
-        self._nodes = sorted(g.nodes)
+        self._graph_attrs, self._attrs, self._edges = _normalised(graph, self._source)
+        #: node -> {neighbour: edge attributes}, in the order the edges were added (networkx's adjacency order)
+        self._nbrs: dict[int, dict[int, dict[str, Any]]] = {node: {} for node in self._attrs}
+        for a, b, attrs in self._edges:
+            self._nbrs[a][b] = self._nbrs[b][a] = attrs
+        self._nodes = list(self._attrs)
         self._node_set = frozenset(self._nodes)
         self._fingerprint: str | None = None
-        #: node -> [(neighbour, length), ...] in networkx's adjacency order (the searches read it)
-        self._adj = {u: [(v, data["length"]) for v, data in nbrs.items()] for u, nbrs in self._g.adjacency()}
+        self._nx: networkx.Graph | None = None
+        #: node -> [(neighbour, length), ...] in adjacency order (the searches read it)
+        self._adj = {u: [(v, data["length"]) for v, data in nbrs.items()] for u, nbrs in self._nbrs.items()}
         self._sssp: dict[int, ResumableDijkstra] = {}
+
+    def _edge_view(self) -> list[tuple[int, int, dict[str, Any]]]:
+        """Every edge once as ``(u, v, attrs)``, in networkx's ``edges(data=True)`` order."""
+        seen: set[int] = set()
+        view = []
+        for u, nbrs in self._nbrs.items():
+            view.extend((u, v, data) for v, data in nbrs.items() if v not in seen)
+            seen.add(u)
+        return view
 
     # ----------------------------------------------------------------- queries
     @property
     def nx(self) -> networkx.Graph:
-        """The underlying (frozen) networkx graph; treat it as read-only."""
-        return self._g
+        """The graph as a frozen networkx graph (built on first use: networkx is imported only then)."""
+        if self._nx is None:
+            import networkx
+
+            g = networkx.Graph()
+            g.graph.update(self._graph_attrs)
+            for node, attrs in self._attrs.items():
+                g.add_node(node, **attrs)
+            for a, b, attrs in self._edges:
+                g.add_edge(a, b, **attrs)
+            self._nx = networkx.freeze(g)
+        return self._nx
 
     @property
     def nodes(self) -> list[int]:
@@ -106,9 +106,8 @@ class PatrolGraph:
         Caches that outlive one graph object key on it (``route.plan_route``).
         """
         if self._fingerprint is None:
-            nodes = [(n, self._g.nodes[n]["x"], self._g.nodes[n]["y"], self._g.nodes[n].get("room"))
-                     for n in self._nodes]
-            edges = sorted((min(u, v), max(u, v), d["length"]) for u, v, d in self._g.edges(data=True))
+            nodes = [(n, a["x"], a["y"], a.get("room")) for n, a in self._attrs.items()]
+            edges = sorted((a, b, d["length"]) for a, b, d in self._edges)
             self._fingerprint = hashlib.sha256(repr((nodes, edges)).encode()).hexdigest()
         return self._fingerprint
 
@@ -123,25 +122,25 @@ class PatrolGraph:
         return self._source
 
     def _check(self, node: int) -> None:
-        if node not in self._g:
+        if node not in self._node_set:
             raise KeyError(f"{self._source}: unknown node {node!r}")
 
     def position(self, node: int) -> tuple[float, float]:
         """Position ``(x, y)`` of ``node`` in metres."""
         self._check(node)
-        data = self._g.nodes[node]
+        data = self._attrs[node]
         return (data["x"], data["y"])
 
     def room(self, node: int) -> int | None:
         """Room id of ``node``, or None if it has none."""
         self._check(node)
-        return self._g.nodes[node].get("room")
+        return self._attrs[node].get("room")
 
     def rooms(self) -> dict[int, list[int]]:
         """Map room id -> sorted node ids of that room (nodes without a room are left out)."""
         result: dict[int, list[int]] = {}
-        for node in self._nodes:
-            room = self._g.nodes[node].get("room")
+        for node, attrs in self._attrs.items():
+            room = attrs.get("room")
             if room is not None:
                 result.setdefault(room, []).append(node)
         return dict(sorted(result.items()))
@@ -149,8 +148,8 @@ class PatrolGraph:
     def room_neighbours(self) -> dict[int, set[int]]:
         """Map every room id -> the other rooms joined to it by at least one edge."""
         result: dict[int, set[int]] = {room: set() for room in self.rooms()}
-        for u, v in self._g.edges:
-            ru, rv = self._g.nodes[u].get("room"), self._g.nodes[v].get("room")
+        for u, v, _ in self._edges:
+            ru, rv = self._attrs[u].get("room"), self._attrs[v].get("room")
             if ru is not None and rv is not None and ru != rv:
                 result[ru].add(rv)
                 result[rv].add(ru)
@@ -160,14 +159,14 @@ class PatrolGraph:
         """Length (metres) of the edge ``u``-``v``; KeyError if there is no such edge."""
         self._check(u)
         self._check(v)
-        if not self._g.has_edge(u, v):
+        if v not in self._nbrs[u]:
             raise KeyError(f"{self._source}: no edge ({u}, {v})")
-        return self._g.edges[u, v]["length"]
+        return self._nbrs[u][v]["length"]
 
     def neighbors(self, node: int) -> list[int]:
         """Sorted ids of the nodes adjacent to ``node``."""
         self._check(node)
-        return sorted(self._g.adj[node])
+        return sorted(self._nbrs[node])
 
     def _from(self, u: int) -> ResumableDijkstra:
         self._check(u)
@@ -195,6 +194,8 @@ class PatrolGraph:
 
     def distance_matrix(self, nodes: Sequence[int]) -> numpy.ndarray:
         """Matrix ``M[i, j] = distance(nodes[i], nodes[j])`` (float, ``inf`` where unreachable)."""
+        import numpy
+
         nodes = list(nodes)
         matrix = numpy.zeros((len(nodes), len(nodes)), dtype=float)
         for i, u in enumerate(nodes):
@@ -208,28 +209,29 @@ class PatrolGraph:
         ``bbox`` is ``(xmin, ymin, xmax, ymax)`` in metres (None for an empty graph); ``width`` and
         ``height`` are its sides.
         """
-        xs = [self._g.nodes[n]["x"] for n in self._nodes]
-        ys = [self._g.nodes[n]["y"] for n in self._nodes]
+        xs = [a["x"] for a in self._attrs.values()]
+        ys = [a["y"] for a in self._attrs.values()]
         bbox = (min(xs), min(ys), max(xs), max(ys)) if xs else None
         return {
             "source": self._source,
-            "nodes": self._g.number_of_nodes(),
-            "edges": self._g.number_of_edges(),
+            "nodes": len(self._nodes),
+            "edges": len(self._edges),
             "rooms": len(self.rooms()),
-            "total_length": float(sum(d["length"] for _, _, d in self._g.edges(data=True))),
+            "total_length": float(sum(d["length"] for _, _, d in self._edge_view())),
             "bbox": bbox,
             "width": bbox[2] - bbox[0] if bbox else 0.0,
             "height": bbox[3] - bbox[1] if bbox else 0.0,
         }
 
     def __repr__(self) -> str:
-        return (f"PatrolGraph({self._source!r}, nodes={self._g.number_of_nodes()}, "
-                f"edges={self._g.number_of_edges()})")
+        return f"PatrolGraph({self._source!r}, nodes={len(self._nodes)}, edges={len(self._edges)})"
 
     # ------------------------------------------------------------------- JSON
     def to_node_link(self) -> dict:
         """The graph as networkx node-link data (``edges`` key), ready for ``json.dump``."""
-        return networkx.node_link_data(self._g, edges="edges")
+        import networkx
+
+        return networkx.node_link_data(self.nx, edges="edges")
 
     @classmethod
     def from_node_link(cls, data: dict, source: str = "<memory>") -> PatrolGraph:
@@ -283,3 +285,43 @@ class PatrolGraph:
         if suffix == ".graph":
             return cls.load_patrolling_sim(path)
         raise GraphFileError(f"{path}: unknown graph file type {suffix!r} (expected .json or .graph)")
+
+
+def _normalised(graph: PlainGraph | networkx.Graph, source: str) -> tuple[
+        dict[str, Any], dict[int, dict[str, Any]], list[tuple[int, int, dict[str, Any]]]]:
+    """``graph`` validated and normalised: its own attributes, node -> attributes (sorted by id), and its edges
+    as ``(min end, max end, attributes)`` in the order given (see :class:`PatrolGraph`).
+
+    Raises:
+        GraphFileError: naming ``source``, the node or edge, and the problem.
+    """
+    if not all(hasattr(graph, a) for a in ("is_directed", "is_multigraph", "nodes", "edges", "graph")) \
+            or graph.is_directed() or graph.is_multigraph():
+        raise GraphFileError(f"{source}: the patrol graph must be an undirected simple graph, "
+                             f"got {type(graph).__name__}")
+    for node in graph.nodes:
+        if not is_int(node):
+            raise GraphFileError(f"{source}: node {node!r}: node ids must be int")
+    nodes: dict[int, dict[str, Any]] = {}
+    for node in sorted(graph.nodes):
+        attrs = dict(graph.nodes[node])
+        problem = node_problem(attrs)
+        if problem is not None:
+            raise GraphFileError(f"{source}: node {node}: field {problem[0]}: {problem[1]}")
+        attrs["x"], attrs["y"] = float(attrs["x"]), float(attrs["y"])
+        if attrs.get("room", 0) is None:
+            del attrs["room"]
+        nodes[node] = attrs
+    edges = []
+    for u, v, data in graph.edges(data=True):
+        if u == v:
+            raise GraphFileError(f"{source}: edge ({u}, {v}): self loops are not allowed")
+        a, b = min(u, v), max(u, v)
+        attrs = dict(data)
+        pa, pb = nodes[a], nodes[b]
+        problem = edge_problem(attrs, (pa["x"], pa["y"]), (pb["x"], pb["y"]))
+        if problem is not None:
+            raise GraphFileError(f"{source}: edge ({a}, {b}): field {problem[0]}: {problem[1]}")
+        attrs["length"] = float(attrs["length"])
+        edges.append((a, b, attrs))
+    return dict(graph.graph), nodes, edges

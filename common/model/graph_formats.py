@@ -1,6 +1,6 @@
 """Reading patrol graphs: node-link JSON validated field by field, and patrolling_sim's ``.graph`` text.
 
-Both build a plain ``networkx.Graph`` (``x``, ``y``, optional ``room`` on nodes, ``length`` on edges) that
+Both build a :class:`~trustpatrol.common.model.plain_graph.PlainGraph` (``x``, ``y``, optional ``room`` on nodes, ``length`` on edges) that
 :class:`~trustpatrol.common.model.graph.PatrolGraph` wraps; every problem is one line naming the file, the
 line or field, and what is wrong (:class:`GraphFileError`). The formats are described in ``graph.py``.
 """
@@ -11,7 +11,7 @@ import logging
 import math
 from typing import Any
 
-import networkx
+from trustpatrol.common.model.plain_graph import PlainGraph
 
 logger = logging.getLogger(__name__)
 
@@ -68,7 +68,7 @@ def edge_problem(attrs: dict, pu: tuple[float, float], pv: tuple[float, float]) 
     return None
 
 
-def node_link_graph(data: Any, source: str = "<memory>") -> networkx.Graph:
+def node_link_graph(data: Any, source: str = "<memory>") -> PlainGraph:
     """Validate networkx node-link data field by field and build the graph.
 
     Raises:
@@ -93,7 +93,7 @@ def node_link_graph(data: Any, source: str = "<memory>") -> networkx.Graph:
     if not isinstance(edges, list):
         raise fail(edge_key, "missing or not a list")
 
-    g = networkx.Graph()
+    g = PlainGraph()
     g.graph.update(graph_attrs)
     for i, item in enumerate(nodes):
         where = f"nodes[{i}]"
@@ -173,7 +173,7 @@ class PatrollingSimReader:
             raise self.error(line, f"{what}: {token!r} is not finite")
         return value, line
 
-    def read(self) -> networkx.Graph:
+    def read(self) -> PlainGraph:
         """The graph of the whole file (positions in metres, edge lengths metric)."""
         count, count_line = self.integer("node count", minimum=1)
         self.integer("image width (px)")
@@ -216,7 +216,7 @@ class PatrollingSimReader:
             raise self.error(line, f"count mismatch: the header (line {count_line}) declares {count} vertices "
                                    f"but data continues with {token!r}")
 
-        g = networkx.Graph()
+        g = PlainGraph()
         for vid in sorted(positions):
             g.add_node(vid, x=positions[vid][0], y=positions[vid][1])
         raised, worst = 0, 0.0

@@ -52,9 +52,8 @@ import itertools
 import math
 from collections.abc import Sequence
 
-import networkx
-
 from trustpatrol.common.model.graph import PatrolGraph
+from trustpatrol.common.model.plain_graph import PlainGraph
 
 D_DEFAULT = 2.5
 H_DEFAULT = math.sqrt(2.0) * D_DEFAULT
@@ -129,7 +128,7 @@ def rooms_graph(grid: Sequence[Sequence[int]], d: float, h: float, l: float, t: 
     shape = [(0.0, 0.0), (d, 0.0), (t, t), (0.0, d)]  # A, B, C, D
     lengths = {(0, 1): d, (1, 2): h, (2, 3): h, (0, 3): d, (1, 3): math.hypot(d, d)}
 
-    g = networkx.Graph(name=name, d=d, h=h, l=l)
+    g = PlainGraph(name=name, d=d, h=h, l=l)
     cell: dict[int, tuple[int, int]] = {}
     rows = len(grid)
     for row, room_ids in enumerate(grid):

@@ -14,11 +14,11 @@ candidate, and no randomness is used.
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
-import networkx as nx
 import numpy as np
 
 if TYPE_CHECKING:
@@ -67,7 +67,7 @@ class Route:
             dup = sorted({n for n in order if order.count(n) > 1})
             raise RouteError(f"route.py: Route.order: nodes {dup} appear more than once")
         length = float(self.length)
-        if not np.isfinite(length) or length < 0.0:
+        if not math.isfinite(length) or length < 0.0:
             raise RouteError(f"route.py: Route.length: {self.length!r} is not a finite non-negative number")
         object.__setattr__(self, "length", length)
         object.__setattr__(self, "_index", index)
@@ -278,6 +278,8 @@ def _held_karp(dist: np.ndarray) -> np.ndarray:
 
 
 def _christofides(dist: np.ndarray) -> np.ndarray:
+    import networkx as nx  # only here: a process that plans no large route never imports networkx
+
     n = len(dist)
     complete = nx.Graph()
     complete.add_nodes_from(range(n))

@@ -4,7 +4,7 @@
 What every process does, in this order:
 
 1. parse ``--router``, ``--deployment``, ``--partition``, ``-v`` and the mutual-TLS options ``--tls`` /
-   ``--cert --key --ca`` (:func:`base_parser`, ``common/runtime/tls.py``; the process adds its own options)
+   ``--cert --key --ca`` (``common/runtime/options.py``, ``common/runtime/tls.py``; the process adds its own options)
    and log to stderr, each line tagged with the process's id (:func:`main`);
 2. open its MessageBus to the router (:func:`open_bus`, with mutual TLS when given);
 3. know its run: the authority reads its scenario file, a robot asks the authority to join (``join.py``);
@@ -40,32 +40,13 @@ from trustpatrol.common.model.world import World
 from trustpatrol.common.runtime.core_shell import CoreShell, Watcher, install_stop_signals
 from trustpatrol.common.runtime.message_bus import MessageBus
 from trustpatrol.common.runtime.timing import Bounds, Timing
-from trustpatrol.common.runtime.tls import add_tls_arguments, client_config, tls_from_args
+from trustpatrol.common.runtime.tls import client_config, tls_from_args
 from trustpatrol.common.wire import keys
 from trustpatrol.common.wire.loss import LossModel
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DEFAULT_DEPLOYMENT", "Setup", "base_parser", "main", "open_bus", "run_core"]
-
-#: The deployment a robot joins and an authority serves when ``--deployment`` is not given.
-DEFAULT_DEPLOYMENT = "default"
-
-
-def base_parser(prog: str, description: str, *, add_help: bool = True) -> argparse.ArgumentParser:
-    """A parser with the options every process takes; the process adds its own (``add_help=False``: a parent
-    parser of a ``trustpatrol`` sub-command)."""
-    parser = argparse.ArgumentParser(prog=prog, description=description, add_help=add_help)
-    parser.add_argument("--router", required=True, help="Zenoh endpoint of the router, e.g. tcp/127.0.0.1:7447")
-    parser.add_argument("--deployment", default=DEFAULT_DEPLOYMENT,
-                        help=f"the deployment's name: robots join the authority serving the same one (default "
-                             f"{DEFAULT_DEPLOYMENT!r}; one router may carry several)")
-    parser.add_argument("--partition", action="append", default=[], metavar="T+D",
-                        help="fault injection: drop everything this process sends and receives from sim time T "
-                             "for D sim s, as if cut off the router (repeatable; trustpatrol run --fault)")
-    parser.add_argument("-v", "--verbose", action="store_true", help="log at debug level")
-    add_tls_arguments(parser)
-    return parser
+__all__ = ["Setup", "main", "open_bus", "run_core"]
 
 
 @dataclass(frozen=True)
