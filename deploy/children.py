@@ -1,6 +1,7 @@
 """The launcher's child processes: start one, read what it prints, wait for its ready line, stop it.
 
-A child runs in its own session (a signal to the launcher's terminal does not reach it), its stdout and
+A child runs in its own session (a signal to the launcher's terminal does not reach it, and its stdin is a
+pipe whose end, the launcher's death, ends it: ``common/runtime/parent_pipe.py``), its stdout and
 stderr merged into one pipe that a reader task drains: every line is kept in a short tail (named in the
 error when the child dies), may set the events of :meth:`Child.seen`, and is echoed with the child's name in
 front. A child is ready once it prints a line starting with ``ready `` (or ``router ready ``).
@@ -16,7 +17,9 @@ import socket
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Any
 
+from trustpatrol.common.runtime.parent_pipe import PARENT_PIPE_ENV
 from trustpatrol.deploy.errors import LaunchError
 
 log = logging.getLogger(__name__)
@@ -34,7 +37,7 @@ class Child:
     """One child process and what it printed."""
 
     name: str
-    proc: asyncio.subprocess.Process
+    proc: Any  # asyncio.subprocess.Process, or a deploy.forked.ForkedProcess (the same interface)
     echo: bool
     ready: asyncio.Event = field(default_factory=asyncio.Event)
     ready_line: str = ""
@@ -42,6 +45,13 @@ class Child:
     reader: asyncio.Task[None] | None = None
     lines: dict[str, str] = field(default_factory=dict)  # prefix -> the line that set its event (seen)
     _awaited: list[tuple[str, asyncio.Event]] = field(default_factory=list)
+
+    @classmethod
+    def reading(cls, name: str, proc: Any, echo: bool) -> Child:
+        """Child ``name`` of ``proc``, its output read from now on."""
+        child = cls(name, proc, echo)
+        child.reader = asyncio.create_task(child.read_output(), name=f"read {name}")
+        return child
 
     @property
     def pid(self) -> int:
@@ -88,14 +98,16 @@ def free_port() -> int:
 
 
 async def spawn(name: str, argv: list[str], *, echo: bool, env: dict[str, str] | None = None) -> Child:
-    """Start ``argv`` as child ``name`` in a session of its own (``env`` on top of ours) and start reading it."""
-    env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
+    """Start ``argv`` as child ``name`` in a session of its own (``env`` on top of ours) and start reading it.
+
+    Its stdin is a pipe from the launcher that nobody writes: the child ends when it closes
+    (``common/runtime/parent_pipe.py``), so a launcher killed outright leaves no child behind.
+    """
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", PARENT_PIPE_ENV: "1", **(env or {})}
     proc = await asyncio.create_subprocess_exec(
-        *argv, stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.PIPE,
+        *argv, stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
         stderr=asyncio.subprocess.STDOUT, env=env, start_new_session=True)
-    child = Child(name, proc, echo)
-    child.reader = asyncio.create_task(child.read_output(), name=f"read {name}")
-    return child
+    return Child.reading(name, proc, echo)
 
 
 async def wait_ready(children: list[Child], timeout: float) -> None:

@@ -23,6 +23,7 @@ import sys
 
 import zenoh
 
+from trustpatrol.common.runtime.parent_pipe import watch_parent
 from trustpatrol.common.runtime.zenoh_config import zenoh_config
 
 log = logging.getLogger(__name__)
@@ -96,6 +97,7 @@ async def serve(conf: zenoh.Config, listen: list[str]) -> None:
     stop = asyncio.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
+    watch_parent("router")  # a child of the launcher ends with it
     session = await asyncio.to_thread(zenoh.open, conf)
     try:
         print(f"{READY_PREFIX} {' '.join(listen)}", flush=True)

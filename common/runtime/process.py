@@ -39,6 +39,7 @@ from trustpatrol.common.model.faults import parse_faults
 from trustpatrol.common.model.world import World
 from trustpatrol.common.runtime.core_shell import CoreShell, Watcher, install_stop_signals
 from trustpatrol.common.runtime.message_bus import MessageBus
+from trustpatrol.common.runtime.parent_pipe import watch_parent
 from trustpatrol.common.runtime.timing import Bounds, Timing
 from trustpatrol.common.runtime.tls import client_config, tls_from_args
 from trustpatrol.common.wire import keys
@@ -133,12 +134,18 @@ def main(args: argparse.Namespace, *, me: str, label: str,
          run: Callable[[argparse.Namespace], Coroutine[Any, Any, int]]) -> int:
     """Set up logging for participant ``me``, run ``run(args)`` on a new event loop, return its exit code.
 
-    A ``ValueError`` becomes ``<label>: error: <message>`` on stderr and exit code 2.
+    A ``ValueError`` becomes ``<label>: error: <message>`` on stderr and exit code 2. A child of the launcher
+    stops when the launcher dies (``parent_pipe.py``).
     """
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format=f"%(levelname)s {me} %(name)s: %(message)s", force=True)
+
+    async def watched() -> int:
+        watch_parent(label)
+        return await run(args)
+
     try:
-        return asyncio.run(run(args))
+        return asyncio.run(watched())
     except ValueError as err:
         print(f"{label}: error: {err}", file=sys.stderr)
         return 2
