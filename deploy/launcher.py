@@ -3,11 +3,15 @@
 It is a thin user of the per-host commands (``trustpatrol authority``, ``trustpatrol robot``: the same
 options as ``python -m trustpatrol.authority`` / ``trustpatrol.agents``, which it runs), with the run id as
 the deployment's name, so runs sharing a router never join each other's authority. It starts the router
-(unless an endpoint is given), the authority and the robots, waits for each to print
-its ready line, lets the run play out (the processes end themselves after the sim duration), stops
-whatever is left (SIGINT, then SIGTERM, then SIGKILL), and merges the per-process files into
-``summary.json``; a run that did not keep its time scale (``faithful: false``, see ``deploy/summary.py``)
-is logged as one warning line, unless the caller reports it itself (``warn=False``). Every child's output
+(unless an endpoint is given) and, beside it, a warm parent that has imported what the processes import
+(``deploy/forkserver.py``); then it forks the authority and every robot from that parent at once (a robot
+waits for the authority's join queryable; a wrapped child, or every child under ``TRUSTPATROL_SPAWN=1`` or
+where forking is not safe, is spawned as ``python -m ...`` instead), waits for each to print its ready
+line, lets the run play out (the processes end themselves after the sim duration), stops whatever is left
+(SIGINT, then SIGTERM, then SIGKILL), and merges the per-process files into ``summary.json`` (with its
+start-up and teardown times: ``deploy/lifecycle.py``); a run that did not keep its time scale
+(``faithful: false``, see ``deploy/summary.py``) is logged as one warning line, unless the caller reports
+it itself (``warn=False``). Every child's output
 is echoed with its name in front; a child that dies is reported by name with its exit code and the tail
 of its output (the child processes themselves: ``deploy/children.py``).
 
@@ -19,6 +23,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import os
 import shutil
 import signal
 import sys
@@ -30,16 +35,19 @@ from typing import Any, Literal
 
 from trustpatrol.common.model.config import Scenario
 from trustpatrol.common.model.faults import Fault, parse_faults
-from trustpatrol.common.runtime.run_files import write_run_scenario
+from trustpatrol.common.runtime.run_files import write_json, write_run_scenario
 from trustpatrol.common.model.world import robot_ids
 from trustpatrol.deploy import provenance, summary
 from trustpatrol.deploy.children import Child, free_port, spawn, stop, wait_ready
 from trustpatrol.deploy.errors import LaunchError
 from trustpatrol.deploy.fault_injection import partitions_of, play
+from trustpatrol.deploy.lifecycle import Timeline, run_start_of
 
 log = logging.getLogger(__name__)
 
 READY_TIMEOUT_S = 60.0
+#: Set to "1": the launcher spawns every child (``python -m ...``) instead of forking them from a warm parent.
+SPAWN_ENV = "TRUSTPATROL_SPAWN"
 #: Child name and Zenoh login of the live dashboard (a read-only observer).
 DASHBOARD_ID = "dashboard"
 
@@ -75,6 +83,11 @@ class Launch:
     dashboard: int | None = None
     #: Faults to inject (common/model/faults.py, parsed for this run's team and duration; deploy/fault_injection.py).
     faults: list[Fault] = field(default_factory=list)
+    #: Fork the authority and the robots from one warm parent (deploy/forkserver.py) instead of spawning each
+    #: (``python -m ...``); a wrapped child is always spawned, and so is everyone if SPAWN_ENV is "1".
+    fork: bool = True
+    #: Wall time (epoch s) the command started, for the start-up figure (None: when :meth:`run` starts).
+    command_start: float | None = None
     #: What the faults did (summary.json ``faults``) and which processes died (``deaths``).
     fault_log: list[dict[str, Any]] = field(default_factory=list, init=False)
     deaths: list[dict[str, Any]] = field(default_factory=list, init=False)
@@ -82,6 +95,7 @@ class Launch:
     _endpoint: str = field(default="", init=False, repr=False)
     _planned: set[int] = field(default_factory=set, init=False, repr=False)  # pids a fault kills
     _changed: asyncio.Event = field(default_factory=asyncio.Event, init=False, repr=False)
+    _forks: Any = field(default=None, init=False, repr=False)  # deploy.forked.ForkServer while the run lasts
 
     def authority_args(self, endpoint: str, *extra: str) -> list[str]:
         """The ``trustpatrol authority`` options of this run (``extra``: e.g. ``--resume``)."""
@@ -143,17 +157,29 @@ class Launch:
             own = ["--config", str(self._security.router_config)] if name == ROUTER else [
                 "--tls", str(self._security.processes[name])]
             args = (*args, *own)
+        if self._forks is not None and name not in self.wrap:
+            return self._forks.child(name, module, list(args), echo=self.echo, env=dict(self.env))
         argv = [*self.wrap.get(name, []), *self._python(module, *args)]
         return spawn(name, argv, echo=self.echo, env=dict(self.env))
 
     async def run(self) -> dict[str, Any]:
+        timeline = Timeline(self.command_start) if self.command_start is not None else Timeline()
         self._security = self._secure_files()  # before anything is written: a bad --secure DIR leaves no trace
         self.out.mkdir(parents=True, exist_ok=True)
         scenario_path = self.out / "scenario.json"
         write_run_scenario(scenario_path, self.scenario)
         started = time.monotonic()
         try:
-            endpoint = self._endpoint = self.router or await self._start_router()
+            # the router and the warm parent start side by side; then the authority and every robot at once
+            # (a robot waits for the authority's join queryable)
+            warm = asyncio.create_task(self._warm_parent(scenario_path))
+            try:
+                endpoint = self._endpoint = self.router or await self._start_router()
+                timeline.mark("router_ready")
+            finally:
+                self._forks = await warm
+            if self._forks is not None:
+                timeline.mark("warm_parent_ready")
             if self.dashboard is not None:  # attached before the run starts, so it sees the RunStart
                 view = await self._spawn(DASHBOARD_ID, "trustpatrol.deploy.dashboard", str(self.out), "--router",
                                          endpoint, "--run-id", self.run_id, "--port", str(self.dashboard))
@@ -163,16 +189,20 @@ class Launch:
             # the per-host commands (trustpatrol authority / robot), one deployment per run: the run id
             authority = await self._spawn("authority", "trustpatrol.authority", *self.authority_args(endpoint))
             self.children["authority"] = authority
-            await wait_ready([authority], READY_TIMEOUT_S)
             robots = robot_ids(self.scenario.robots.count)
             for rid in robots:
                 self.children[rid] = await self._spawn(rid, "trustpatrol.agents", *self.robot_args(rid, endpoint))
+            await wait_ready([authority], READY_TIMEOUT_S)
+            timeline.mark("authority_ready")
             await wait_ready([self.children[r] for r in robots], READY_TIMEOUT_S)
+            timeline.mark("robots_ready")
             await self._watch(authority, robots)
         finally:
             codes = await asyncio.gather(*(stop(c) for c in self.children.values()))
             for child, code in zip(self.children.values(), codes):
                 log.debug("%s exit code %s", child.name, code)
+            if self._forks is not None:
+                await self._forks.aclose()
             if self._security is not None and self.secure_dir is None:
                 shutil.rmtree(self._security.folder, ignore_errors=True)  # the private keys die with the run
         wall = time.monotonic() - started
@@ -183,10 +213,26 @@ class Launch:
                 "faults": self.fault_log, "deaths": self.deaths}
         result = summary.merge_summary(self.out, meta)
         provenance.write(self.out, self.scenario, driver="zenoh")
+        result["lifecycle"] = timeline.section(
+            run_start_of(self.out), self.scenario.duration_s / self.scenario.time_scale, time.time(),
+            forked=self._forks is not None, processes=len(self.children))
+        write_json(self.out / "summary.json", result)
         warning = summary.faithful_warning(result) if self.warn else None
         if warning:
             log.warning("%s: %s", self.out, warning)
         return result
+
+    async def _warm_parent(self, scenario: Path) -> Any:
+        """The warm parent of this run's children (deploy/forkserver.py); None: spawn them instead."""
+        if not self.fork or os.environ.get(SPAWN_ENV) == "1":
+            return None
+        from trustpatrol.deploy.forked import ForkServer
+
+        try:
+            return await ForkServer.start(scenario, dict(self.env))
+        except LaunchError as err:
+            log.warning("forking from a warm parent is not possible (%s); spawning every process", err)
+            return None
 
     def _secure_files(self) -> Any:
         """The run's ``secure init`` files (a throw-away one, or ``secure_dir``'s); None if not secure.
@@ -288,18 +334,20 @@ class Launch:
 
 def launch(scenario: Scenario, out: Path, *, router: str | None = None, echo: bool = True,
            secure: bool | Path = False, warn: bool = True, dashboard: int | None = None,
-           faults: list[Fault] | None = None) -> dict[str, Any]:
+           faults: list[Fault] | None = None, command_start: float | None = None) -> dict[str, Any]:
     """Run ``scenario`` as separate processes and return its summary (``secure``: True for throw-away
     certificates, or the folder of a ``secure init``: see :class:`Launch`; ``warn``: log a warning line if
-    the run was not faithful to its time scale; ``faults``: to inject)."""
+    the run was not faithful to its time scale; ``faults``: to inject; ``command_start``: see :class:`Launch`)."""
     secure_dir = secure if isinstance(secure, Path) else None
     return asyncio.run(Launch(scenario, out, router=router, echo=echo, secure=secure is True, secure_dir=secure_dir,
-                              warn=warn, dashboard=dashboard, faults=list(faults or [])).run())
+                              warn=warn, dashboard=dashboard, faults=list(faults or []),
+                              command_start=command_start).run())
 
 
 def execute_run(scenario: Scenario, out: Path, *, driver: Driver = "zenoh", router: str | None = None,
                 echo: bool = True, secure: bool | Path = False, warn: bool = True,
-                dashboard: int | None = None, faults: list[str] | None = None) -> dict[str, Any]:
+                dashboard: int | None = None, faults: list[str] | None = None,
+                command_start: float | None = None) -> dict[str, Any]:
     """Run ``scenario`` with ``driver`` into the run folder ``out`` and return its summary.
 
     Args:
@@ -311,6 +359,8 @@ def execute_run(scenario: Scenario, out: Path, *, driver: Driver = "zenoh", rout
             (an in-process run keeps virtual time: always faithful).
         faults: ``--fault`` specs (``common/model/faults.py``), checked against the team, the duration and
             what ``driver`` can inject.
+        command_start: wall time (epoch s) the command started, for the summary's start-up figure
+            (``deploy/lifecycle.py``; None: when the launch starts).
 
     Raises:
         LaunchError: a multi-process run could not start or did not end well.
@@ -327,4 +377,4 @@ def execute_run(scenario: Scenario, out: Path, *, driver: Driver = "zenoh", rout
 
         return InProcessRun(scenario, faults=planned).run().write(out)
     return launch(scenario, out, router=router, echo=echo, secure=secure, warn=warn, dashboard=dashboard,
-                  faults=planned)
+                  faults=planned, command_start=command_start)

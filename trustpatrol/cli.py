@@ -242,8 +242,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         calibration = calibrate(scenario)
         print(f"trustpatrol: --time-scale auto: {calibration.describe()}", file=sys.stderr, flush=True)
         scenario = override(scenario, {"time_scale": calibration.time_scale}, source="--time-scale auto")
+    from trustpatrol.deploy.lifecycle import process_start
+
     summary = execute_run(scenario, out, driver=args.driver, router=args.router, echo=not args.quiet,
-                          secure=secure, warn=False, dashboard=args.dashboard, faults=args.fault)
+                          secure=secure, warn=False, dashboard=args.dashboard, faults=args.fault,
+                          command_start=process_start())
     print("\n".join(human_summary(summary)))
     print(f"results in {out}/ (summary.json, visits.csv, trust.csv, robots/)")
     print(f"replay it in the browser: trustpatrol dashboard {out}")
