@@ -2,8 +2,8 @@
 
 The histogram is checked against numpy's nearest-rank percentiles on known samples; the shell is driven
 over a fake bus on a fake wall clock (no sleeping: the times are set by hand); the verdict of
-deploy/summary.py is fed hand-made per-process parts; experiments/stats.py's ``faithful`` column and mark
-are checked on hand-made rows.
+deploy/summary.py is fed hand-made per-process parts; the ``faithful`` column (experiments/rows.py) and
+its mark in summary.md (experiments/stats.py) are checked on hand-made rows.
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ from trustpatrol.common.wire import keys
 from trustpatrol.common.wire.messages import RunStart, VisitReport, encode
 from trustpatrol.deploy.summary import VIRTUAL_TIME, build_summary, faithful_warning, judge_timing
 from trustpatrol.experiments import stats
+from trustpatrol.experiments.rows import COLUMNS, read_rows, row_from_summary, write_rows
 
 RUN = "run1"
 
@@ -140,9 +141,12 @@ def test_copies_of_recent_messages_are_counted_not_measured_and_memory_stays_bou
 
 
 def test_bounds_follow_the_scenarios_node_move_delay() -> None:
-    # task_apply_delay_s 10, timing.allowed_lateness_s 5
-    assert Bounds.for_scenario(Scenario.museum()) == Bounds(p99_s=1.0, max_s=5.0, lag_p99_s=5.0)
-    assert Bounds.for_scenario(Scenario.museum(timing__allowed_lateness_s=0.5)).lag_p99_s == 1.0
+    # task_apply_delay_s 10, timing.allowed_lateness_s 5 (local checks), timing.central_lateness_s 60 (periods)
+    # central decides nothing on arrival: its timer lateness is telemetry; local's queries and claims are not
+    assert Bounds.for_scenario(Scenario.museum()) == Bounds(p99_s=1.0, max_s=5.0, lag_p99_s=60.0, timer=False)
+    assert Bounds.for_scenario(Scenario.museum(strategy="local")) == Bounds(p99_s=1.0, max_s=5.0, lag_p99_s=5.0)
+    assert Bounds.for_scenario(Scenario.museum(strategy="local", timing__allowed_lateness_s=0.5)).lag_p99_s == 1.0
+    assert Bounds.for_scenario(Scenario.museum(timing__central_lateness_s=20.0)).lag_p99_s == 20.0
     assert Bounds.for_scenario(Scenario.museum(robots__task_apply_delay_s=30.0)).max_s == 15.0
     assert Bounds.for_scenario(Scenario.museum(robots__task_apply_delay_s=0.0)).max_s == 1.0  # never below p99
 
@@ -310,6 +314,16 @@ def test_event_time_counts_judge_a_run_and_replace_the_lag_maximum() -> None:
     assert verdict["timing"]["run"]["late_data"] == 3 and verdict["fitting_time_scale"] == 50.0
 
 
+def test_timer_lateness_is_telemetry_where_no_decision_waits_on_arrival() -> None:
+    slow = _report(lateness_p99=3.0, lateness_max=9.0, late_data=0, late_moves=0)
+    assert sorted(b.statistic for b in breaches(slow)) == ["max", "p99"]  # judged unless told otherwise
+    assert breaches({**slow, "timer_judged": False}) == []
+    assert [b.what for b in breaches({**slow, "timer_judged": False, "late_moves": 1})] == [
+        "late moves (node moves after their effective time)"]
+    # without event-time counts (an older report) the flag changes nothing
+    assert len(breaches(_report(lateness_p99=3.0, timer_judged=False))) == 1
+
+
 def test_the_summary_adds_the_cores_event_time_counts_to_their_reports() -> None:
     authority, robots = _parts(_report(lag_max=25.0), r1=_report(lag_max=25.0))
     authority["counters"] = {"windows_closed_by_watermark": 28, "windows_closed_by_lateness": 1,
@@ -342,7 +356,7 @@ def test_a_run_without_telemetry_is_not_judged() -> None:
 # ------------------------------------------------------------------------------------------- experiments
 
 def _row(trial: int, faithful: bool | None) -> dict[str, Any]:
-    r = {c: None for c in stats.COLUMNS}
+    r = {c: None for c in COLUMNS}
     r.update(strategy="central", noise=False, trial=trial, seed=trial, driver="zenoh", running_max_mean_s=180.0,
              running_max_std_s=1.0, max_refresh_s=230.0, poor_untrusted_s=600.0, reassignments=1, returns=0,
              false_untrusted=0, wall_s=20.0, faithful=faithful, folder=f"central/trial{trial}", error="")
@@ -351,10 +365,10 @@ def _row(trial: int, faithful: bool | None) -> dict[str, Any]:
 
 def test_results_csv_keeps_the_faithful_column(tmp_path: Path) -> None:
     rows = [_row(1, True), _row(2, False), _row(3, None)]
-    stats.write_rows(tmp_path / "results.csv", rows)
+    write_rows(tmp_path / "results.csv", rows)
     assert "faithful" in (tmp_path / "results.csv").read_text().splitlines()[0].split(",")
-    assert [r["faithful"] for r in stats.read_rows(tmp_path / "results.csv")] == [True, False, None]
-    assert stats.row_from_summary({"strategy": "central", "faithful": False}, noise=False, trial=1)["faithful"] is False
+    assert [r["faithful"] for r in read_rows(tmp_path / "results.csv")] == [True, False, None]
+    assert row_from_summary({"strategy": "central", "faithful": False}, noise=False, trial=1)["faithful"] is False
 
 
 def test_summary_md_marks_unfaithful_runs() -> None:
