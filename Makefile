@@ -17,8 +17,10 @@ demo: $(STAMP)
 
 # Parallel workers of pytest-xdist for the whole suite and the e2e tests. Tests that share a module fixture stay
 # in one worker; the e2e tests are queued first (they mostly wait on the sim clock), the in-process tests fill in
-# (tests/conftest.py). JOBS=1 runs them one after the other in this process.
-JOBS ?= 3
+# (tests/conftest.py). Two workers on 2 cores: two real-process runs at once (10 processes each, about 0.65 of a
+# core at 150x) leave the runs room to keep their time scale; a third at once would saturate the cores and
+# make the timing claims (crosscheck, liar, running max) depend on the scheduler. JOBS=1: one process, in order.
+JOBS ?= 2
 XDIST = $(if $(filter 1,$(JOBS)),,-n $(JOBS) --dist loadgroup --no-loadscope-reorder)
 
 # The whole suite: unit, golden, figures and the e2e tests (real processes over Zenoh on loopback), in one run.

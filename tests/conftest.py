@@ -193,7 +193,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         if item.get_closest_marker(E2E) is None and is_e2e(item):
             item.add_marker(E2E)
-    if config.pluginmanager.hasplugin("xdist"):
+    if os.environ.get("PYTEST_XDIST_WORKER") and config.pluginmanager.hasplugin("xdist"):  # a worker of ``-n N``
         for item in items:
             group = shared_fixture_group(item)
             if group is not None and item.get_closest_marker("xdist_group") is None:
@@ -211,7 +211,7 @@ def shared_fixture_group(item: pytest.Item) -> str | None:
     """The ``xdist_group`` of a test that uses a class-, module- or package-scoped fixture (None: it needs none).
 
     ``make test`` runs ``pytest -n N --dist loadgroup``: the tests of one group run one after the other in one
-    worker, so a module fixture (e.g. the four real-process runs of tests/test_e2e_strategies.py) is set up once,
+    worker (the workers collect, so they add the marks; a run without ``-n`` is left as it is), so a module fixture (e.g. the four real-process runs of tests/test_e2e_strategies.py) is set up once,
     not once per worker that got one of its tests. A parametrized module fixture makes one group per parameter
     (tests/test_crosscheck.py: central and local run in two workers at once).
     """

@@ -91,3 +91,45 @@ def test_which_command_lines_are_python(argv: object, python: bool) -> None:
     from tests.conftest import Tripwire
 
     assert Tripwire.is_python(argv) == python
+
+
+PARALLEL = {
+    "test_shared.py": ("import pytest\n\n@pytest.fixture(scope='module', params=['x', 'y'])\ndef run(request):\n"
+                       "    return request.param\n\n@pytest.fixture(scope='module')\ndef other():\n    return 1\n\n"
+                       "def test_a(run):\n    pass\n\ndef test_b(run, other):\n    pass\n\n"
+                       "def test_alone(tmp_path_factory):\n    pass\n"),
+    "test_slow_one.py": "import pytest\n\n@pytest.mark.slow\ndef test_a():\n    pass\n",
+    "test_e2e_single.py": "def test_a(tmp_path):\n    pass\n",
+    "test_e2e_shared.py": ("import pytest\n\n@pytest.fixture(scope='module')\ndef runs():\n    return 1\n\n"
+                           "def test_a(runs):\n    pass\n"),
+}
+
+
+def _queued(pytester: pytest.Pytester) -> list[tuple[str, str | None]]:
+    """The collected tests in the order a worker reports them to the scheduler, each with its xdist group."""
+    recorder = pytester.inline_run("--collect-only", "-p", "no:cacheprovider")
+    items = recorder.getcalls("pytest_collection_finish")[0].session.items
+    marks = [item.get_closest_marker("xdist_group") for item in items]
+    return [(item.nodeid, mark.args[0] if mark else None) for item, mark in zip(items, marks)]
+
+
+def test_an_xdist_worker_groups_module_fixtures_and_queues_the_long_tests_first(
+        synthetic: pytest.Pytester, monkeypatch: pytest.MonkeyPatch) -> None:
+    synthetic.makeini(INI + "    slow: slow\n")
+    for name, text in PARALLEL.items():
+        synthetic.makepyfile(**{name.removesuffix(".py"): text})
+    monkeypatch.setenv("PYTEST_XDIST_WORKER", "gw0")
+    assert _queued(synthetic) == [
+        ("test_e2e_shared.py::test_a", "test_e2e_shared.py"),  # e2e sharing a module fixture
+        ("test_e2e_single.py::test_a", None),  # other e2e (a session fixture is no reason to group)
+        ("test_slow_one.py::test_a", None),  # slow in-process
+        ("test_shared.py::test_a[x]", "test_shared.py[run=x]"),  # one group per parameter of a module fixture
+        ("test_shared.py::test_b[x]", "test_shared.py[run=x]"),
+        ("test_shared.py::test_a[y]", "test_shared.py[run=y]"),
+        ("test_shared.py::test_b[y]", "test_shared.py[run=y]"),
+        ("test_shared.py::test_alone", None),
+    ]
+    monkeypatch.delenv("PYTEST_XDIST_WORKER")
+    queued = _queued(synthetic)  # without -n: pytest's own (file) order and no groups
+    assert [group for _, group in queued] == [None] * 8
+    assert [nodeid for nodeid, _ in queued][2:4] == ["test_shared.py::test_a[x]", "test_shared.py::test_b[x]"]
