@@ -185,15 +185,7 @@ class RobotCore:
 
     @property
     def counters(self) -> dict[str, float]:  # counts, and the timeout towards the authority (sim s)
-        sender = self.reliable
-        out = {"duplicates_ignored": self.dedup.duplicates, "first_sends": sender.first_sends,
-               "retransmissions": sender.retransmissions, "given_up": sender.given_up, **self._counts, "visits": len(self.patrol.visit_log),
-               "outstanding": sender.outstanding, "late_moves": self.tasks.late,
-               "late_moves_unread": self.tasks.late_unread, "heartbeats": self.beat.heartbeats,
-               "window_pushes": self.push.pushes, "rto_authority_s": sender.estimator(AUTHORITY).rto}
-        if self.monitor is not None:
-            out.update({f"monitor_{k}": v for k, v in self.monitor.counters.items()})
-        return out
+        return _counters(self)
 
     # ------------------------------------------------------------------ Core protocol
 
@@ -308,11 +300,8 @@ class RobotCore:
     # ------------------------------------------------------------------ event loop
 
     def _run_until(self, until: float) -> list[Action]:
-        """Handle every event at or before ``until``, in time order (ties: arrival, change, monitor, heartbeat,
-        pose).
-
-        The events and their order: :func:`agents.core.timeline.next_event`.
-        """
+        """Handle every event at or before ``until``, in time order (the order of ties:
+        :func:`agents.core.timeline.next_event`)."""
         actions: list[Action] = []
         patrol, tasks, monitor, poses, beat = self.patrol, self.tasks, self.monitor, self.poses, self.beat
         while True:
@@ -359,6 +348,18 @@ class RobotCore:
         if changed and self._running and self.patrol.leg is None and now <= self.duration:
             t = max(now, self.t_start)  # an idle robot whose route became non-empty leaves at once
             self.patrol.start_leg(t, self.performance.leg_speed(t))
+
+
+def _counters(core: RobotCore) -> dict[str, float]:
+    sender = core.reliable
+    out = {"duplicates_ignored": core.dedup.duplicates, "first_sends": sender.first_sends,
+           "retransmissions": sender.retransmissions, "given_up": sender.given_up, **core._counts,
+           "visits": len(core.patrol.visit_log), "outstanding": sender.outstanding, "late_moves": core.tasks.late,
+           "late_moves_unread": core.tasks.late_unread, "heartbeats": core.beat.heartbeats,
+           "window_pushes": core.push.pushes, "rto_authority_s": sender.estimator(AUTHORITY).rto}
+    if core.monitor is not None:
+        out.update({f"monitor_{k}": v for k, v in core.monitor.counters.items()})
+    return out
 
 
 #: RobotCore.on_message's handler of each message type (any other type is not for a robot)
