@@ -211,9 +211,10 @@ def shared_fixture_group(item: pytest.Item) -> str | None:
     """The ``xdist_group`` of a test that uses a class-, module- or package-scoped fixture (None: it needs none).
 
     ``make test`` runs ``pytest -n N --dist loadgroup``: the tests of one group run one after the other in one
-    worker (the workers collect, so they add the marks; a run without ``-n`` is left as it is), so a module fixture (e.g. the four real-process runs of tests/test_e2e_strategies.py) is set up once,
-    not once per worker that got one of its tests. A parametrized module fixture makes one group per parameter
-    (tests/test_crosscheck.py: central and local run in two workers at once).
+    worker (the workers collect, so they add the marks; a run without ``-n`` is left as it is), so a module
+    fixture (e.g. the four real-process runs of tests/test_e2e_strategies.py) is set up once, not once per
+    worker that got one of its tests. A parametrized module fixture makes one group per parameter
+    (``tests/test_crosscheck.py pair=central`` and ``... pair=local`` may run in two workers at once).
     """
     info = getattr(item, "_fixtureinfo", None)
     if info is None:
@@ -224,7 +225,8 @@ def shared_fixture_group(item: pytest.Item) -> str | None:
         return None
     params = getattr(getattr(item, "callspec", None), "params", {})
     keys = [f"{name}={params[name]}" for name in shared if name in params]
-    return item.nodeid.split("::")[0] + (f"[{','.join(keys)}]" if keys else "")
+    # xdist reads the group after the last "@" of "nodeid@group", unless a "]" follows it: no "@[]" in a group
+    return "".join(c for c in " ".join([item.nodeid.split("::")[0], *keys]) if c not in "@[]")
 
 
 def schedule_rank(item: pytest.Item) -> int:

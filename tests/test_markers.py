@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from xdist.scheduler.loadgroup import LoadGroupScheduling
 
 CONFTEST = Path(__file__).with_name("conftest.py")
 
@@ -123,12 +124,14 @@ def test_an_xdist_worker_groups_module_fixtures_and_queues_the_long_tests_first(
         ("test_e2e_shared.py::test_a", "test_e2e_shared.py"),  # e2e sharing a module fixture
         ("test_e2e_single.py::test_a", None),  # other e2e (a session fixture is no reason to group)
         ("test_slow_one.py::test_a", None),  # slow in-process
-        ("test_shared.py::test_a[x]", "test_shared.py[run=x]"),  # one group per parameter of a module fixture
-        ("test_shared.py::test_b[x]", "test_shared.py[run=x]"),
-        ("test_shared.py::test_a[y]", "test_shared.py[run=y]"),
-        ("test_shared.py::test_b[y]", "test_shared.py[run=y]"),
+        ("test_shared.py::test_a[x]", "test_shared.py run=x"),  # one group per parameter of a module fixture
+        ("test_shared.py::test_b[x]", "test_shared.py run=x"),
+        ("test_shared.py::test_a[y]", "test_shared.py run=y"),
+        ("test_shared.py::test_b[y]", "test_shared.py run=y"),
         ("test_shared.py::test_alone", None),
     ]
+    for _, group in _queued(synthetic):  # xdist's split of "nodeid@group" must give the group back
+        assert group is None or LoadGroupScheduling._split_scope(None, f"x.py::t[1]@{group}") == group
     monkeypatch.delenv("PYTEST_XDIST_WORKER")
     queued = _queued(synthetic)  # without -n: pytest's own (file) order and no groups
     assert [group for _, group in queued] == [None] * 8
