@@ -1,7 +1,7 @@
 """The trust authority as its own OS process: the pure ``AuthorityCore`` inside a Zenoh shell
 (``common/runtime/process.py``).
 
-    trustpatrol authority --router tcp/base-station:7447 --scenario museum.toml --out runs/today \
+    trustpatrol authority --router tcp/base-station:7447 --out runs/today [--scenario museum.toml] \
         [--run-id ID] [--strategy NAME] [--deployment NAME] [--tls DIR]
 
 (``python -m trustpatrol.authority`` takes the same options.) It writes the effective scenario (``--strategy``
@@ -32,7 +32,7 @@ from trustpatrol.authority.core.authority_core import AuthorityCore
 from trustpatrol.authority.core.joins import Joins
 from trustpatrol.authority.core.liveliness import Liveliness
 from trustpatrol.authority.storage import DB_NAME, AuthorityStore, DurableCore, replay
-from trustpatrol.common.model.config import override
+from trustpatrol.common.model.config import default_scenario_path, override
 from trustpatrol.common.model.strategy import STRATEGY_NAMES
 from trustpatrol.common.model.world import build_world
 from trustpatrol.common.runtime import process, run_files
@@ -58,7 +58,7 @@ def _setup(args: argparse.Namespace) -> process.Setup:
     if run_id is None and args.resume:
         run_id = AuthorityStore.run_id_of(out / DB_NAME)
     run_id = keys.validate_id(run_id or f"run-{uuid.uuid4().hex[:10]}", "--run-id")
-    scenario = run_files.load_run_scenario(Path(args.scenario))
+    scenario = run_files.load_run_scenario(Path(args.scenario) if args.scenario else default_scenario_path())
     if args.strategy:
         scenario = override(scenario, {"strategy": args.strategy}, source="--strategy")
     world = build_world(scenario)
@@ -137,7 +137,8 @@ async def _run(args: argparse.Namespace, core: DurableCore, shell: CoreShell, li
         epoch = time.time() + args.lead
         shell.clock = SimClock(epoch, scenario.time_scale)
         liveliness.arm()
-        await shell.execute(core.announce(args.run_id, epoch, scenario.time_scale, shell.now()))
+        # the run's id: --run-id, or the one _setup picked (args.run_id is None then)
+        await shell.execute(core.announce(shell.run_id, epoch, scenario.time_scale, shell.now()))
         print(f"{ANNOUNCED} epoch={epoch!r} time_scale={scenario.time_scale!r}", flush=True)
     while not shell.stopping and await shell.step(until=scenario.duration_s):
         pass
@@ -164,7 +165,8 @@ def parser(prog: str = "trustpatrol authority", *, add_help: bool = True) -> arg
     """The authority's command line: the common options and its own."""
     p = process.base_parser(prog, "the trustpatrol trust authority: serves one run to the robots that join it",
                             add_help=add_help)
-    p.add_argument("--scenario", required=True, help="the scenario: a TOML file or a run's scenario.json")
+    p.add_argument("--scenario", help="the scenario: a TOML file or a run's scenario.json (default: the shipped "
+                                      "museum, the paper's 8 robots: trustpatrol/common/model/scenarios/museum.toml)")
     p.add_argument("--out", required=True, help="the run folder the authority writes its files into")
     p.add_argument("--run-id", help="run id (namespaces every key; default: a new one, or the resumed log's)")
     p.add_argument("--strategy", choices=STRATEGY_NAMES, help="overrides the scenario's strategy")

@@ -54,10 +54,10 @@ class Hosts:
         child = self.children[rid] = await spawn(rid, self.robot_argv(rid, out=out), echo=False)
         return child
 
-    async def authority(self, *extra: str) -> Child:
+    async def authority(self, *extra: str, run_id: bool = True) -> Child:
         child = self.children["authority"] = await spawn("authority", cli(
             "authority", "--router", self.router, "--scenario", str(self.scenario_file), "--out", str(self.out),
-            "--deployment", self.deployment, "--run-id", self.deployment, *extra), echo=False)
+            "--deployment", self.deployment, *(["--run-id", self.deployment] if run_id else []), *extra), echo=False)
         return child
 
     def tails(self) -> str:
@@ -122,6 +122,33 @@ def test_robots_started_before_the_authority_join_its_run_and_it_matches_the_ref
         assert info["robot_counters"]["outstanding"] == 0 and info["robot_counters"]["given_up"] == 0, rid
     print(f"\nper-host run: {wall:.1f} wall s, {merged['messages']['published']} published by the processes "
           f"with files, decisions match the reference ({time_offsets(reference, merged)})")
+
+
+# ------------------------------------------------------------------------------ no --run-id: the authority picks one
+
+
+async def _picked_run_id(router: str, out: Path) -> tuple[Hosts, dict[str, int | None]]:
+    hosts = Hosts(router, out, "hosts-pick", {"strategy": "central", "robots.count": 2, "robots.poor": [],
+                                              "duration_s": 300.0, "time_scale": 100.0})
+    authority = await hosts.authority(run_id=False)  # as the README's commands start it
+    for rid in ("r1", "r2"):
+        await hosts.robot(rid)
+    await wait_ready([authority, hosts.children["r1"], hosts.children["r2"]], READY_S)
+    return hosts, await hosts.finish()
+
+
+def test_an_authority_started_without_a_run_id_runs_the_one_it_picked(router: str, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    hosts, codes = asyncio.run(_picked_run_id(router, out))
+    assert codes == {"authority": 0, "r1": 0, "r2": 0}, hosts.tails()
+    authority = json.loads((out / "authority.json").read_text())
+    run_id = authority["run_id"]
+    assert run_id.startswith("run-") and f"authority: run {run_id} of deployment 'hosts-pick'" in hosts.tails()
+    for rid in ("r1", "r2"):  # the robots took its RunStart (it named that run) and patrolled
+        own = json.loads((out / "robots" / f"{rid}.json").read_text())
+        assert own["bus"]["malformed"] == 0 and own["counters"]["visits"] > 5, (rid, own["bus"], own["counters"])
+    assert sum(1 for _ in (out / "visits.csv").open()) - 1 == sum(
+        json.loads((out / "robots" / f"{r}.json").read_text())["counters"]["visits"] for r in ("r1", "r2"))
 
 
 # ------------------------------------------------------------------------------ a robot host reboots

@@ -215,6 +215,14 @@ def test_the_authority_command_names_a_bad_scenario_in_one_line_before_it_connec
     assert not (tmp_path / "run").exists()  # nothing written
 
 
+def test_an_authority_without_scenario_runs_the_shipped_museum_and_picks_a_run_id(tmp_path) -> None:
+    from trustpatrol.authority.process import _setup, parse_args
+
+    setup = _setup(parse_args(["--router", "tcp/127.0.0.1:9", "--out", str(tmp_path / "run")]))
+    assert setup.scenario == load_scenario(default_scenario_path()) and setup.world.robots == WORLD.robots
+    assert setup.run_id.startswith("run-") and (tmp_path / "run" / "scenario.json").is_file()
+
+
 def test_robots_sharing_an_out_folder_each_rename_a_whole_map_copy_into_place(tmp_path, monkeypatch) -> None:
     """Two robots of one host write the sent graph file under one ``out``: a reader only ever sees a whole file."""
     import os
