@@ -8,8 +8,9 @@ from typing import Any
 def human_summary(summary: dict[str, Any]) -> list[str]:
     """Who became untrusted when, which nodes moved, max refresh per robot and for the team."""
     wall = summary.get("wall_s")
+    took = f" in {wall:.1f} wall s" if wall is not None else ""  # unknown for processes started by hand
     lines = [f"strategy {summary['strategy']}, seed {summary.get('seed')}, "
-             f"{summary.get('duration_s') or 0:.0f} sim s in {wall or 0:.1f} wall s ({summary.get('driver')} driver)"]
+             f"{summary.get('duration_s') or 0:.0f} sim s{took} ({summary.get('driver')} driver)"]
     events = summary.get("transitions", [])
     if events:
         for e in events:

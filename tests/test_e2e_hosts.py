@@ -137,7 +137,7 @@ async def _picked_run_id(router: str, out: Path) -> tuple[Hosts, dict[str, int |
     return hosts, await hosts.finish()
 
 
-def test_an_authority_started_without_a_run_id_runs_the_one_it_picked(router: str, tmp_path: Path) -> None:
+def test_an_authority_started_without_a_run_id_runs_the_one_it_picked(router: str, tmp_path: Path, capsys) -> None:
     out = tmp_path / "run"
     hosts, codes = asyncio.run(_picked_run_id(router, out))
     assert codes == {"authority": 0, "r1": 0, "r2": 0}, hosts.tails()
@@ -149,6 +149,13 @@ def test_an_authority_started_without_a_run_id_runs_the_one_it_picked(router: st
         assert own["bus"]["malformed"] == 0 and own["counters"]["visits"] > 5, (rid, own["bus"], own["counters"])
     assert sum(1 for _ in (out / "visits.csv").open()) - 1 == sum(
         json.loads((out / "robots" / f"{r}.json").read_text())["counters"]["visits"] for r in ("r1", "r2"))
+    capsys.readouterr()
+    from trustpatrol.cli import main
+
+    assert main(["merge", str(out)]) == 0  # the README's last step: the run as its scenario.json says
+    assert capsys.readouterr().out.splitlines()[0] == "strategy central, seed 1, 300 sim s (external driver)"
+    merged = json.loads((out / "summary.json").read_text())
+    assert (merged["seed"], merged["duration_s"], merged["time_scale"], merged["run_id"]) == (1, 300.0, 100.0, run_id)
 
 
 # ------------------------------------------------------------------------------ a robot host reboots

@@ -267,10 +267,19 @@ def cmd_merge(args: argparse.Namespace) -> int:
     from trustpatrol.deploy.console_report import human_summary
     from trustpatrol.deploy.summary import merge_summary
 
+    from trustpatrol.common.runtime.run_files import load_run_scenario
+
     folder = Path(args.folder)
     if not (folder / "authority.json").exists():
         raise CliError(f"{folder}: no authority.json (is this a finished run folder?)")
-    summary = merge_summary(folder, {"driver": "external"})
+    import json
+
+    meta: dict[str, object] = {"driver": "external",
+                               "run_id": json.loads((folder / "authority.json").read_text()).get("run_id")}
+    if (folder / "scenario.json").exists():  # what the authority ran (its processes were started by hand)
+        scenario = load_run_scenario(folder / "scenario.json")
+        meta.update(seed=scenario.seed, duration_s=scenario.duration_s, time_scale=scenario.time_scale)
+    summary = merge_summary(folder, meta)
     print("\n".join(human_summary(summary)))
     return 0
 
