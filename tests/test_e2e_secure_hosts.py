@@ -204,7 +204,8 @@ REBOOT_ROBOTS = 6
 
 
 async def _reboot_run(net: Network, tmp_path: Path) -> tuple[Deployment, float]:
-    deployment = Deployment(net, tmp_path, _scenario(strategy="central", duration_s=2400.0,
+    # 3600 sim s at 100x: 32 wall s left after the kill, for a restart that took 3 to 20 wall s on a loaded machine
+    deployment = Deployment(net, tmp_path, _scenario(strategy="central", duration_s=3600.0,
                                                      **{"robots.count": REBOOT_ROBOTS}))
     try:
         await deployment.open()
