@@ -1,4 +1,4 @@
-# The trustpatrol image: one image for the authority and every robot (the router uses eclipse/zenoh).
+# The trustpatrol image: one image for the router, the authority and every robot (deploy/compose.yaml).
 #   docker build -f deploy/Dockerfile -t trustpatrol .
 FROM python:3.11-slim
 WORKDIR /app

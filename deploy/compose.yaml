@@ -1,7 +1,6 @@
-# docker-compose run of the same per-host commands a multi-machine deployment uses: a Zenoh router (the
-# official eclipse/zenoh image), `trustpatrol authority` and eight `trustpatrol robot`s, all meeting on the
-# router over mutual TLS with the security files of `trustpatrol secure init` (README, "Run on several
-# machines"). Each robot is given only its id, the router and its certificates: it joins the authority's
+# docker-compose run of the same per-host commands a multi-machine deployment uses: `trustpatrol router`,
+# `trustpatrol authority` and eight `trustpatrol robot`s, all meeting on the router over mutual TLS with the
+# security files of `trustpatrol secure init` (README, "Run on several machines"). Each robot is given only its id, the router and its certificates: it joins the authority's
 # run over Zenoh and gets the run id, the scenario and its route from it (start order does not matter).
 #
 #   docker build -f deploy/Dockerfile -t trustpatrol .
@@ -28,11 +27,13 @@ services:
     volumes: ["../certs:/certs"]
 
   router:
-    image: eclipse/zenoh:1.10.2
+    # the embedded router on the file zenohd reads: `image: eclipse/zenoh:1.10.2` with
+    # `command: ["-c", "/certs/router/router.json5"]` runs the same configuration (README, step 3)
+    image: trustpatrol
     depends_on:
       certs:
         condition: service_completed_successfully
-    command: ["-c", "/certs/router/router.json5"]  # listens on tls/0.0.0.0:7447, TLS links only
+    command: ["router", "--config", "/certs/router/router.json5"]  # listens on tls/0.0.0.0:7447, TLS links only
     ports: ["7447:7447"]
     volumes: ["../certs/router:/certs/router:ro"]
 

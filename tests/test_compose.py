@@ -1,4 +1,4 @@
-"""deploy/compose.yaml starts the same processes the launcher does, with arguments they accept."""
+"""deploy/compose.yaml starts the per-host sub-commands (router, authority, robot) with the files of secure init."""
 
 from __future__ import annotations
 
@@ -19,10 +19,10 @@ def _services() -> dict:
     return yaml.safe_load(COMPOSE.read_text())["services"]
 
 
-def test_compose_has_certs_router_authority_and_eight_robots() -> None:
+def test_compose_has_certs_router_authority_and_eight_robots_all_of_the_trustpatrol_image() -> None:
     services = _services()
-    assert services["router"]["image"].startswith("eclipse/zenoh")
     assert set(services) == {"certs", "router", "authority", *(f"r{i}" for i in range(1, 9))}
+    assert {s["image"] for s in services.values()} == {"trustpatrol"}
 
 
 def test_every_command_is_accepted_by_its_process() -> None:
@@ -72,7 +72,7 @@ def test_every_process_mounts_only_its_own_certificate_folder_and_connects_over_
         assert certs == {f"/certs/{name}": f"../certs/{name}"}
         assert all(v.endswith(":ro") for v in services[name]["volumes"] if "/certs" in v)
     router = services["router"]
-    assert router["command"] == ["-c", "/certs/router/router.json5"]
+    assert router["command"] == ["router", "--config", "/certs/router/router.json5"]  # parsed: the test below
     assert _mounts(router) == {"/certs/router": "../certs/router"}
     assert router["depends_on"] == {"certs": {"condition": "service_completed_successfully"}}
 
@@ -101,6 +101,8 @@ def test_the_certs_service_makes_what_the_others_mount(tmp_path: Path) -> None:
     cert = x509.load_pem_x509_certificate((folder / "router" / "cert.pem").read_bytes())
     names = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
     assert names.get_values_for_type(x509.DNSName) == ["router"]  # the host the clients dial: tls/router:7447
+    router = build_parser().parse_args([part.replace("/certs", str(folder)) for part in services["router"]["command"]])
+    assert router.func.__name__ == "cmd_router" and Path(router.config) == folder / "router" / "router.json5"
     conf = zenoh.Config.from_file(str(folder / "router" / "router.json5"))
     port = services["router"]["ports"][0].split(":")[1]
     assert json.loads(conf.get_json("listen/endpoints")) == [f"tls/0.0.0.0:{port}"]
