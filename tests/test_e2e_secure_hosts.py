@@ -1,10 +1,10 @@
-"""Hosts as network namespaces (tests/netns.py): a deployment across seven of them, started by hand, and an intruder.
+"""Hosts as network namespaces (tests/netns.py): a deployment, one host per process, started by hand; an intruder.
 
 The router runs on host ``base`` (``base.local``, 10.77.0.1) as ``trustpatrol router --config router.json5``
 with the file of ``trustpatrol secure init --router-host base.local``; the authority (``trustpatrol
 authority``) and four robots (``trustpatrol robot --id rN --router tls/base.local:7447 --tls certs/rN``,
 nothing else but the deployment's name and a folder for their logs) run each on a host of their own; the
-seventh host is an intruder. Addresses exist inside the namespaces only.
+last host is an intruder. Addresses exist inside the namespaces only.
 
 * The intruder's refusal matrix (tests/impostor.py) comes first; then, during the run, it forges r2's
   visits and observations with r1's certificate and serves the authority's queryables. The run must
