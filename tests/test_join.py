@@ -215,6 +215,17 @@ def test_the_authority_command_names_a_bad_scenario_in_one_line_before_it_connec
     assert not (tmp_path / "run").exists()  # nothing written
 
 
+def test_ctrl_c_while_the_command_still_loads_is_one_line_and_code_130(monkeypatch, capsys) -> None:
+    from trustpatrol import cli
+
+    def interrupted() -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "build_parser", interrupted)
+    assert cli.main(["robot", "--id", "r1", "--router", "tcp/127.0.0.1:9"]) == 130
+    assert capsys.readouterr().err.splitlines() == ["trustpatrol: interrupted"]
+
+
 def test_an_authority_without_scenario_runs_the_shipped_museum_and_picks_a_run_id(tmp_path) -> None:
     from trustpatrol.authority.process import _setup, parse_args
 

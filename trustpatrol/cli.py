@@ -323,7 +323,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Parse ``argv`` (default: the command line), run the sub-command and return the exit code."""
-    parser = build_parser()
+    try:
+        parser = build_parser()  # imports the sub-commands' options: seconds on a loaded machine
+    except KeyboardInterrupt:  # Ctrl-C right after starting: one line, as the processes' own (code 130)
+        print("trustpatrol: interrupted", file=sys.stderr)
+        return 130
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(levelname)s %(name)s: %(message)s")
