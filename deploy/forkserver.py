@@ -43,10 +43,13 @@ from typing import Any
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MAX_PACKET", "WARM_MODULES", "serve", "thread_count", "warm"]
+__all__ = ["ALL_PAIRS_LIMIT", "MAX_PACKET", "WARM_MODULES", "serve", "thread_count", "warm"]
 
 #: What the children import: the robot and authority processes (and what the authority imports during the run).
 WARM_MODULES = ("trustpatrol.agents.process", "trustpatrol.authority.process", "trustpatrol.deploy.router")
+#: Largest graph (nodes) whose shortest paths between all pairs the warm parent works out before forking (the
+#: 64-room grid's 256 nodes: 0.2 s); the children of a larger one search theirs as they need them.
+ALL_PAIRS_LIMIT = 400
 #: Largest message of the protocol, bytes.
 MAX_PACKET = 1 << 20
 
@@ -73,11 +76,11 @@ def warm(scenario_path: Path | None) -> None:
     from trustpatrol.common.model.world import build_world
     from trustpatrol.common.runtime.run_files import load_run_scenario
 
-    world = build_world(load_run_scenario(scenario_path))
-    graph = world.graph
-    if graph.source.startswith("museum"):  # the museum graph is cached per process (world._museum): warm it
-        for u in graph.nodes:
-            graph.distance(u, u)  # settles every node from u: all pairs, once, shared by every child
+    graph = build_world(load_run_scenario(scenario_path)).graph  # kept by world.py's caches (museum, file)
+    nodes = graph.nodes if len(graph.nodes) <= ALL_PAIRS_LIMIT else []
+    for u in nodes:  # every shortest path, once, shared by every child
+        for v in nodes:
+            graph.distance(u, v)
 
 
 def _send(sock: socket.socket, message: dict[str, Any]) -> None:

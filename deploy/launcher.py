@@ -164,6 +164,7 @@ class Launch:
 
     async def run(self) -> dict[str, Any]:
         timeline = Timeline(self.command_start) if self.command_start is not None else Timeline()
+        timeline.mark("launch")
         self._security = self._secure_files()  # before anything is written: a bad --secure DIR leaves no trace
         self.out.mkdir(parents=True, exist_ok=True)
         scenario_path = self.out / "scenario.json"
@@ -369,9 +370,10 @@ def execute_run(scenario: Scenario, out: Path, *, driver: Driver = "zenoh", rout
     if driver not in DRIVERS:
         raise ValueError(f"driver: {driver!r} is not one of {', '.join(DRIVERS)}")
     planned = parse_faults(faults or [], robot_ids(scenario.robots.count), scenario.duration_s, driver=driver)
-    from trustpatrol.deploy.clairvoyant import with_searched_plan
+    if scenario.policy.searched_plan:  # imported only then: the search needs the authority's core (and scipy)
+        from trustpatrol.deploy.clairvoyant import with_searched_plan
 
-    scenario = with_searched_plan(scenario)  # the clairvoyant bound starts from its searched plan, in both drivers
+        scenario = with_searched_plan(scenario)  # the clairvoyant bound starts from its searched plan, in both drivers
     if driver == "inprocess":
         from trustpatrol.deploy.inprocess import InProcessRun
 

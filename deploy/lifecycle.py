@@ -6,7 +6,8 @@
   its launch.
 * ``teardown_s``: from the run's end (RunStart + duration / time scale, wall) until the launcher is done:
   every process stopped and the files merged into the summary.
-* ``router_ready_s``, ``authority_ready_s``, ``robots_ready_s``: when the router, the authority and the
+* ``launch_s``: when the launcher started (the command's own imports and checks before it);
+  ``router_ready_s``, ``authority_ready_s``, ``robots_ready_s``: when the router, the authority and the
   last robot printed their ready lines, and ``warm_parent_ready_s`` when the warm parent could fork, from
   the command's start; ``forked``: whether the authority and the robots were forked from the warm parent
   (``deploy/forkserver.py``) instead of spawned; ``processes``: how many the launcher started.

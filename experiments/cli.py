@@ -31,8 +31,8 @@ def _strategies(text: str) -> list[str]:
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Add ``experiment`` and ``plot`` to the ``trustpatrol`` sub-command parser."""
+    from trustpatrol.common.model.strategy import STRATEGY_NAMES as DEFAULT_STRATEGIES  # the runner's default
     from trustpatrol.deploy.launcher import DRIVERS
-    from trustpatrol.experiments.runner import DEFAULT_STRATEGIES
 
     exp = sub.add_parser("experiment", help="the paper's Section V-VI: every strategy x trials, results.csv, "
                                             "summary.md and figures")

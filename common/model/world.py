@@ -7,8 +7,10 @@ Every core of a run derives the same world from the same scenario; nothing in it
 from __future__ import annotations
 
 import functools
+import hashlib
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from trustpatrol.common.model.config import Scenario
 from trustpatrol.common.model.graph import PatrolGraph
@@ -61,6 +63,25 @@ def _museum(**params: float) -> PatrolGraph:
     return museum_graph(**params)
 
 
+#: Graph files loaded so far, by content (digest and file type): the robots of one host each write their copy of
+#: the graph the authority sent (under their run folder) and load it; forked from one warm parent
+#: (``deploy/forkserver.py``), they find it loaded, with its shortest paths. A graph is read-only.
+_LOADED: dict[str, PatrolGraph] = {}
+#: The cache is emptied when it holds this many graphs (a bound on memory, not a tuning knob).
+LOADED_LIMIT = 16
+
+
+def _load(path: str) -> PatrolGraph:
+    """The graph of the file at ``path``, loaded once per content (see :data:`_LOADED`)."""
+    key = f"{hashlib.sha256(Path(path).read_bytes()).hexdigest()}{Path(path).suffix.lower()}"
+    graph = _LOADED.get(key)
+    if graph is None:
+        if len(_LOADED) >= LOADED_LIMIT:
+            _LOADED.clear()
+        graph = _LOADED[key] = PatrolGraph.load(path)
+    return graph
+
+
 def build_world(scenario: Scenario) -> World:
     """Load or generate the map and partition it among ``scenario.robots.count`` robots.
 
@@ -72,7 +93,7 @@ def build_world(scenario: Scenario) -> World:
         params = {k: v for k, v in (("d", cfg.d), ("h", cfg.h), ("l", cfg.l)) if v is not None}
         graph = _museum(**params)
     else:
-        graph = PatrolGraph.load(cfg.file)
+        graph = _load(cfg.file)
     robots = robot_ids(scenario.robots.count)
     if len(graph.rooms()) == len(robots):
         partition = room_partition(graph, robots)
