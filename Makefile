@@ -31,6 +31,7 @@ e2e: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m bench.benchmark --out bench.json
+	$(PY) -m bench.startup --out bench_startup.json
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

@@ -200,6 +200,7 @@ class Launch:
             await self._watch(authority, robots)
         finally:
             codes = await asyncio.gather(*(stop(c) for c in self.children.values()))
+            timeline.mark("stopped")
             for child, code in zip(self.children.values(), codes):
                 log.debug("%s exit code %s", child.name, code)
             if self._forks is not None:

@@ -9,7 +9,8 @@
 * ``launch_s``: when the launcher started (the command's own imports and checks before it);
   ``router_ready_s``, ``authority_ready_s``, ``robots_ready_s``: when the router, the authority and the
   last robot printed their ready lines, and ``warm_parent_ready_s`` when the warm parent could fork, from
-  the command's start; ``forked``: whether the authority and the robots were forked from the warm parent
+  the command's start; ``stopped_s`` when every process had exited (the rest of teardown is the merge);
+* ``forked``: whether the authority and the robots were forked from the warm parent
   (``deploy/forkserver.py``) instead of spawned; ``processes``: how many the launcher started.
 """
 
