@@ -177,6 +177,9 @@ class PatrolGraph:
 
     def distance(self, u: int, v: int) -> float:
         """Shortest-path length (metres) from ``u`` to ``v``; ``math.inf`` if ``v`` is unreachable."""
+        d = self._sssp[u].dist.get(v) if u in self._sssp else None  # a settled distance is final: no checks
+        if d is not None:
+            return float(d)
         self._check(v)
         return float(self._from(u).distance(v))
 
