@@ -34,7 +34,7 @@ from typing import Any
 
 from trustpatrol.common.model.config import default_scenario_path
 from trustpatrol.common.model.maps import grid_for_team
-from trustpatrol.deploy.launcher import SPAWN_ENV
+from trustpatrol.deploy.forked import SPAWN_ENV
 
 #: The issue's targets (wall s).
 WHOLE_RUN_TARGET_S = 6.0

@@ -15,6 +15,7 @@ import json
 import logging
 import os
 import socket
+import subprocess
 import sys
 from collections import deque
 from pathlib import Path
@@ -27,13 +28,39 @@ from trustpatrol.deploy.forkserver import MAX_PACKET
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ForkServer", "ForkedProcess"]
+__all__ = ["SPAWN_ENV", "ForkServer", "ForkedProcess", "prestart"]
 
 #: The warm parent's BLAS libraries (numpy's, scipy's OpenBLAS) start no thread pool: a process with threads
 #: cannot be forked safely (and the cores' arrays are far too small for threaded BLAS).
 SINGLE_THREADED = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+#: Set to "1": the launcher spawns every child (``python -m ...``) instead of forking them from a warm parent.
+SPAWN_ENV = "TRUSTPATROL_SPAWN"
+#: The warm parent :func:`prestart` started, not yet taken by a launch: its process and our socket end.
+_EARLY: tuple[subprocess.Popen[bytes], socket.socket] | None = None
 #: Wall seconds the warm parent may take to import and build the world before the launcher gives up on it.
 WARM_TIMEOUT_S = 60.0
+
+
+def _start_process(env: dict[str, str]) -> tuple[subprocess.Popen[bytes], socket.socket]:
+    """Start a warm parent (``env`` on top of ours); it and our end of its socket pair."""
+    mine, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "trustpatrol.deploy.forkserver", "--fd", str(theirs.fileno())],
+        pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        env={**os.environ, "PYTHONUNBUFFERED": "1", **SINGLE_THREADED, **env}, start_new_session=True)
+    theirs.close()
+    return proc, mine
+
+
+def prestart() -> None:
+    """Start the warm parent of this process's next launch now, so that it imports while the command does.
+
+    The next :meth:`ForkServer.start` without extra environment takes it; one never taken exits when this
+    process does (its socket closes). Nothing happens under :data:`SPAWN_ENV`.
+    """
+    global _EARLY
+    if _EARLY is None and os.environ.get(SPAWN_ENV) != "1":
+        _EARLY = _start_process({})
 
 
 class ForkedProcess:
@@ -72,7 +99,7 @@ class ForkedProcess:
 class ForkServer:
     """A running warm parent (see the module docstring); :meth:`start` it, :meth:`fork` from it, :meth:`aclose` it."""
 
-    def __init__(self, proc: asyncio.subprocess.Process, sock: socket.socket) -> None:
+    def __init__(self, proc: subprocess.Popen[bytes], sock: socket.socket) -> None:
         self.proc = proc
         self._sock = sock
         self._pending: deque[tuple[asyncio.Future[ForkedProcess], int, int]] = deque()
@@ -84,24 +111,25 @@ class ForkServer:
 
     @classmethod
     async def start(cls, scenario: Path | None, env: dict[str, str]) -> ForkServer:
-        """Start the warm parent (building ``scenario``'s world) and wait until it can fork.
+        """The warm parent (the one :func:`prestart` started, when ``env`` adds nothing; else a new one), once
+        it has built ``scenario``'s world and can fork.
 
         Raises:
             LaunchError: it failed, or refused to fork (more than one thread), or did not get ready in time.
         """
-        mine, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-        argv = [sys.executable, "-m", "trustpatrol.deploy.forkserver", "--fd", str(theirs.fileno()),
-                *(["--scenario", str(scenario)] if scenario is not None else [])]
-        proc = await asyncio.create_subprocess_exec(
-            *argv, pass_fds=(theirs.fileno(),), stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.PIPE,
-            stderr=asyncio.subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1", **SINGLE_THREADED, **env},
-            start_new_session=True)
-        theirs.close()
+        global _EARLY
+        if _EARLY is not None and not env:
+            (proc, mine), _EARLY = _EARLY, None
+        else:
+            proc, mine = _start_process(env)
         mine.setblocking(False)
         server = cls(proc, mine)
         server._echo = asyncio.create_task(server._keep_output(), name="forkserver output")
         try:
+            mine.send(json.dumps({"scenario": None if scenario is None else str(scenario)}).encode())
             first = await asyncio.wait_for(asyncio.get_running_loop().sock_recv(mine, MAX_PACKET), WARM_TIMEOUT_S)
+        except OSError as err:
+            first = json.dumps({"error": f"gone ({err})"}).encode()
         except TimeoutError:
             await server.aclose()
             raise LaunchError(f"the warm parent did not get ready within {WARM_TIMEOUT_S:.0f} s") from None
@@ -183,7 +211,10 @@ class ForkServer:
 
     async def _keep_output(self) -> None:
         assert self.proc.stdout is not None
-        async for raw in self.proc.stdout:
+        reader = asyncio.StreamReader()
+        await asyncio.get_running_loop().connect_read_pipe(lambda: asyncio.StreamReaderProtocol(reader),
+                                                           self.proc.stdout)
+        async for raw in reader:
             line = raw.decode(errors="replace").rstrip("\n")
             self._output.append(line)
             log.warning("forkserver: %s", line)
@@ -194,9 +225,9 @@ class ForkServer:
             self._reader.cancel()
         self._sock.close()
         try:
-            await asyncio.wait_for(self.proc.wait(), 5.0)
-        except TimeoutError:
+            await asyncio.to_thread(self.proc.wait, 5.0)
+        except subprocess.TimeoutExpired:
             self.proc.kill()
-            await self.proc.wait()
+            await asyncio.to_thread(self.proc.wait)
         if self._echo is not None:
             self._echo.cancel()

@@ -2,16 +2,17 @@
 
 Each robot and the authority cost about a second of CPU to import (zenoh, numpy, msgspec, the cores) before
 they do anything; ten of them on two cores are most of a run's start-up. So the launcher starts this server
-once (``python -m trustpatrol.deploy.forkserver --fd N --scenario FILE``): it imports what the authority
-and the robots import, builds the run's world (the museum graph and its shortest paths between every pair
-of nodes, the initial routes: module-level caches the children find filled), and then forks one child per
-request. Each child is still its own OS process in its own session, and opens its own Zenoh session after
+once (``python -m trustpatrol.deploy.forkserver --fd N``; ``trustpatrol run`` starts it first thing, so
+that it imports while the command does): it imports what the authority and the robots import, builds the
+run's world once told its scenario (the graph and its shortest paths between every pair of nodes, the
+initial routes: module-level caches the children find filled), and then forks one child per request. Each child is still its own OS process in its own session, and opens its own Zenoh session after
 the fork: the server never opens one, and it refuses to fork unless it has a single thread (Zenoh's
 runtime threads are created with its first session; a fork copies only the calling thread, so a runtime
 copied half-way would hang the child). It checks that by counting ``/proc/self/task``.
 
 The protocol runs over a ``SOCK_SEQPACKET`` Unix socket pair (one message per packet, JSON):
 
+* launcher to server, once: ``{"scenario": "OUT/scenario.json"}`` (or null: no world to build);
 * server to launcher, once: ``{"ready": pid}``, or ``{"error": "..."}`` and exit (nothing could be forked);
 * launcher to server: ``{"name": ..., "module": ..., "argv": [...], "env": {...}}`` with two descriptors
   attached (``SCM_RIGHTS``): the write end of the child's output pipe (its stdout and stderr) and the read
@@ -43,10 +44,11 @@ from typing import Any
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ALL_PAIRS_LIMIT", "MAX_PACKET", "WARM_MODULES", "serve", "thread_count", "warm"]
+__all__ = ["ALL_PAIRS_LIMIT", "MAX_PACKET", "WARM_MODULES", "serve", "thread_count", "warm_imports", "warm_world"]
 
-#: What the children import: the robot and authority processes (and what the authority imports during the run).
-WARM_MODULES = ("trustpatrol.agents.process", "trustpatrol.authority.process", "trustpatrol.deploy.router")
+#: What the children import: the robot and authority processes (and what the authority imports during the run:
+#: ``authority/process.py``'s RUN_TIME_IMPORTS).
+WARM_MODULES = ("trustpatrol.agents.process", "trustpatrol.authority.process")
 #: Largest graph (nodes) whose shortest paths between all pairs the warm parent works out before forking (the
 #: 64-room grid's 256 nodes: 0.2 s); the children of a larger one search theirs as they need them.
 ALL_PAIRS_LIMIT = 400
@@ -59,18 +61,22 @@ def thread_count() -> int:
     return len(os.listdir("/proc/self/task"))
 
 
-def warm(scenario_path: Path | None) -> None:
-    """Import the children's modules and fill the caches their start fills (the run's world, its routes).
-
-    Raises:
-        ValueError: the scenario does not load or build (the children would fail the same way).
-    """
+def warm_imports() -> None:
+    """Import the children's modules."""
     import importlib
 
     from trustpatrol.authority.process import RUN_TIME_IMPORTS
 
     for module in (*WARM_MODULES, *RUN_TIME_IMPORTS):
         importlib.import_module(module)
+
+
+def warm_world(scenario_path: Path | None) -> None:
+    """Fill the caches a child's start fills: the run's world, its routes and shortest paths.
+
+    Raises:
+        ValueError: the scenario does not load or build (the children would fail the same way).
+    """
     if scenario_path is None:
         return
     from trustpatrol.common.model.world import build_world
@@ -101,12 +107,13 @@ def _run_child(request: dict[str, Any], out_fd: int, pipe_fd: int, keep: set[int
         for sig in (signal.SIGCHLD, signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, signal.SIG_DFL)
         os.environ.update(request.get("env", {}))
+        logging.root.handlers.clear()  # the child configures its own logging, as a fresh interpreter would
         random.seed()  # not the server's state: every child draws its own
         module = request["module"]
         sys.argv = [module, *request["argv"]]
         loaded = sys.modules.get(module)
         if loaded is not None and not hasattr(loaded, "__path__") and callable(getattr(loaded, "main", None)):
-            code = loaded.main()  # a warm module (the router): its main, not a second copy as __main__
+            code = loaded.main()  # an imported module: its main, not a second copy as __main__
         else:
             runpy.run_module(module, run_name="__main__", alter_sys=True)
             code = 0
@@ -138,10 +145,16 @@ def _reap(sock: socket.socket, children: set[int]) -> None:
         _send(sock, {"exit": pid, "code": os.waitstatus_to_exitcode(status)})
 
 
-def serve(sock: socket.socket, scenario_path: Path | None) -> int:
-    """Warm up, then fork a child per request on ``sock`` until the launcher closes it; the exit code."""
+def serve(sock: socket.socket) -> int:
+    """Import, take the run's scenario, build its world, then fork a child per request on ``sock`` until the
+    launcher closes it; the exit code."""
+    warm_imports()
+    data = sock.recv(MAX_PACKET)
+    if not data:
+        return 0  # the launcher went away before its launch (e.g. a scenario it refused)
     try:
-        warm(scenario_path)
+        scenario = json.loads(data).get("scenario")
+        warm_world(Path(scenario) if scenario else None)
     except ValueError as err:
         _send(sock, {"error": str(err)})
         return 2
@@ -185,15 +198,14 @@ def serve(sock: socket.socket, scenario_path: Path | None) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m trustpatrol.deploy.forkserver --fd N [--scenario FILE]``; its exit code."""
+    """``python -m trustpatrol.deploy.forkserver --fd N``; its exit code."""
     parser = argparse.ArgumentParser(prog="python -m trustpatrol.deploy.forkserver", description=__doc__.splitlines()[0])
     parser.add_argument("--fd", type=int, required=True, help="the server's end of the launcher's socket pair")
-    parser.add_argument("--scenario", help="the run's scenario.json, to build its world before forking")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s forkserver %(name)s: %(message)s")
     sock = socket.socket(fileno=args.fd)
     try:
-        return serve(sock, Path(args.scenario) if args.scenario else None)
+        return serve(sock)
     finally:
         sock.close()
 

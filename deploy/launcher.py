@@ -41,13 +41,15 @@ from trustpatrol.deploy import provenance, summary
 from trustpatrol.deploy.children import Child, free_port, spawn, stop, wait_ready
 from trustpatrol.deploy.errors import LaunchError
 from trustpatrol.deploy.fault_injection import partitions_of, play
+from trustpatrol.deploy.forked import SPAWN_ENV
 from trustpatrol.deploy.lifecycle import Timeline, run_start_of
 
 log = logging.getLogger(__name__)
 
 READY_TIMEOUT_S = 60.0
-#: Set to "1": the launcher spawns every child (``python -m ...``) instead of forking them from a warm parent.
-SPAWN_ENV = "TRUSTPATROL_SPAWN"
+#: The children forked from the warm parent (the router and a dashboard are spawned: the warm parent has not
+#: imported what they import).
+FORKED = ("trustpatrol.authority", "trustpatrol.agents")
 #: Child name and Zenoh login of the live dashboard (a read-only observer).
 DASHBOARD_ID = "dashboard"
 
@@ -157,7 +159,7 @@ class Launch:
             own = ["--config", str(self._security.router_config)] if name == ROUTER else [
                 "--tls", str(self._security.processes[name])]
             args = (*args, *own)
-        if self._forks is not None and name not in self.wrap:
+        if self._forks is not None and name not in self.wrap and module in FORKED:
             return self._forks.child(name, module, list(args), echo=self.echo, env=dict(self.env))
         argv = [*self.wrap.get(name, []), *self._python(module, *args)]
         return spawn(name, argv, echo=self.echo, env=dict(self.env))

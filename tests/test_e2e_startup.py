@@ -60,20 +60,28 @@ def test_a_robot_imports_neither_networkx_nor_scipy():
 
 
 
-def _pids_mentioning(*needles: str) -> set[int]:
-    """Live processes whose command line holds one of ``needles`` (zombies count as gone)."""
-    found = set()
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie counts as gone)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _descendants(root: int) -> set[int]:
+    """Every live process below ``root`` (children, grandchildren, ...), from /proc."""
+    parents: dict[int, int] = {}
     for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit() or int(entry.name) == os.getpid():
-            continue
-        try:
-            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-            state = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
-        except OSError:
-            continue
-        if state != "Z" and any(n in cmdline for n in needles):
-            found.add(int(entry.name))
-    return found
+        if entry.name.isdigit():
+            try:
+                parents[int(entry.name)] = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except OSError:
+                continue
+    found, frontier = set(), {root}
+    while frontier:
+        frontier = {pid for pid, parent in parents.items() if parent in frontier} - found
+        found |= frontier
+    return {pid for pid in found if _alive(pid)}
 
 
 def _lines(proc: subprocess.Popen[str]) -> queue.Queue[str | None]:
@@ -114,24 +122,24 @@ def test_kill_9_of_the_launcher_leaves_no_process_behind(tmp_path, launch):
         [sys.executable, "-m", "trustpatrol.cli", "run", "--out", str(out), "--robots", "4", "--duration", "3600",
          "--time-scale", "20", "--strategy", "central"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
-    endpoint = "no router yet"
+    children: set[int] = set()
     try:
         lines = _lines(launcher)
-        endpoint = _wait_for_line(lines, r"\[router\] router ready (\S+)", 120).group(1)
         _wait_for_line(lines, r"\[authority\] authority: run announced", 120)
-        children = _pids_mentioning(endpoint, str(out))
+        children = _descendants(launcher.pid)
         # router, authority, 4 robots (and the warm parent when forking)
         assert len(children) >= (7 if launch == "fork" else 6), children
         launcher.kill()
         launcher.wait(10)
         deadline = time.monotonic() + 30.0
-        while (left := _pids_mentioning(endpoint, str(out))) and time.monotonic() < deadline:
+        while (left := {pid for pid in children if _alive(pid)}) and time.monotonic() < deadline:
             time.sleep(0.1)  # polling the process table for a condition, with a deadline
         assert not left, f"still running after the launcher's kill -9: {sorted(left)}"
     finally:
         launcher.kill()
-        for pid in _pids_mentioning(endpoint, str(out)):  # what a failed check left behind
-            os.kill(pid, signal.SIGKILL)
+        for pid in children:  # what a failed check left behind
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)
 
 
 def test_summary_times_start_up_and_teardown(tmp_path):

@@ -213,6 +213,10 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """``trustpatrol run``: one run into an empty ``--out`` folder, then its human summary."""
+    if args.driver == "zenoh":  # the processes' warm parent imports while this command does (deploy/forked.py)
+        from trustpatrol.deploy.forked import prestart
+
+        prestart()
     from trustpatrol.common.model.world import build_world
     from trustpatrol.deploy.console_report import human_summary
     from trustpatrol.deploy.launcher import execute_run
