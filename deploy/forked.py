@@ -104,7 +104,6 @@ class ForkServer:
         self._sock = sock
         self._pending: deque[tuple[asyncio.Future[ForkedProcess], int, int]] = deque()
         self._children: dict[int, ForkedProcess] = {}
-        self._early: dict[int, int] = {}  # exits reported before their fork's reply was handled (never, in order)
         self._reader: asyncio.Task[None] | None = None
         self._output: deque[str] = deque(maxlen=20)
         self._echo: asyncio.Task[None] | None = None
@@ -179,11 +178,8 @@ class ForkServer:
                 break
             message: dict[str, Any] = json.loads(data)
             if "exit" in message:
-                child = self._children.pop(message["exit"], None)
-                if child is None:
-                    self._early[message["exit"]] = message["code"]
-                else:
-                    child.ended(message["code"])
+                # the server replies to a fork before it can reap that child: the pid is known by now
+                self._children.pop(message["exit"]).ended(message["code"])
                 continue
             future, out_r, death_w = self._pending.popleft()
             if "error" in message:
@@ -195,8 +191,6 @@ class ForkServer:
             await loop.connect_read_pipe(lambda: asyncio.StreamReaderProtocol(reader), os.fdopen(out_r, "rb", 0))
             child = ForkedProcess(message["pid"], reader, death_w)
             self._children[child.pid] = child
-            if child.pid in self._early:
-                child.ended(self._early.pop(child.pid))
             future.set_result(child)
         gone = LaunchError("the warm parent exited: " + " | ".join(self._output))
         for future, out_r, death_w in self._pending:
