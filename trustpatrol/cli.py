@@ -213,19 +213,9 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """``trustpatrol run``: one run into an empty ``--out`` folder, then its human summary."""
-    if args.driver == "zenoh":  # the processes' warm parent imports while this command does (deploy/forked.py)
-        from trustpatrol.deploy.forked import prestart
-
-        prestart()
-    from trustpatrol.common.model.world import build_world
-    from trustpatrol.deploy.console_report import human_summary
-    from trustpatrol.deploy.launcher import execute_run
-
     out = Path(args.out)
     if out.exists() and any(out.iterdir()):
         raise CliError(f"--out {out}: folder exists and is not empty")
-    scenario = scenario_from_args(args)
-    build_world(scenario)  # the map file and the partition too: a bad graph fails before anything is written
     if args.secure and args.driver != "zenoh":
         raise CliError("--secure needs the zenoh driver")
     if args.secure is True and args.router:
@@ -234,6 +224,18 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.dashboard is not None and args.driver != "zenoh":
         raise CliError("--dashboard watches real processes (zenoh driver); replay an in-process run with "
                        "'trustpatrol dashboard RUN_DIR'")
+    if args.driver == "zenoh" and not args.secure:
+        # the processes' warm parent imports while this command does (deploy/forked.py); not for a secure run,
+        # whose certificate folder the launcher checks first (a refused run starts nothing)
+        from trustpatrol.deploy.forked import prestart
+
+        prestart()
+    from trustpatrol.common.model.world import build_world
+    from trustpatrol.deploy.console_report import human_summary
+    from trustpatrol.deploy.launcher import execute_run
+
+    scenario = scenario_from_args(args)
+    build_world(scenario)  # the map file and the partition too: a bad graph fails before anything is written
     secure = args.secure if args.secure is True or args.secure is False else Path(args.secure)
     from trustpatrol.common.model.faults import parse_faults
     from trustpatrol.common.model.world import robot_ids
