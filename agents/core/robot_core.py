@@ -196,7 +196,7 @@ class RobotCore:
 
     def next_deadline(self) -> float | None:
         best = self.reliable.next_deadline()
-        if self._running:
+        if self.started and not self.stopped:
             t, _, _ = next_event(self.patrol.leg, self.tasks, self.monitor, self.beat,
                                  None if self.poses.record_only else self.poses)
             t = self.duration if t is None or t > self.duration else t

@@ -213,7 +213,9 @@ class Deduplicator:
     def first_time(self, sender: str, seq: int) -> bool:
         """True the first time (sender, seq) is offered, False (and counted) for every repeat."""
         floor = self._floor.get(sender, -1)
-        above = self._above.setdefault(sender, set())
+        above = self._above.get(sender)
+        if above is None:  # not setdefault(sender, set()): that builds a set on every call
+            above = self._above[sender] = set()
         if seq <= floor or seq in above:
             self.duplicates += 1
             return False
