@@ -1,6 +1,6 @@
 """In-process speed of this tree against reference trees: median sim s per CPU s, and the ratios.
 
-    python -m bench.inprocess_speed [--runs 5] [--strategies central,local,naive,threshold]
+    python -m bench.inprocess_speed [--runs 5] [--strategies central,local,adaptive,naive,threshold]
                                     [--tree NAME=PATH[:PYTHON][@old]] ...
 
 Every sample is one fresh interpreter that builds and runs the 30-minute museum (8 robots, the paper's
@@ -19,6 +19,7 @@ install maps ``trustpatrol.*`` to its own folders), else this interpreter with `
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import statistics
 import subprocess
@@ -72,16 +73,21 @@ class Tree:
         env = dict(os.environ)
         env["PYTHONPATH"] = str(self.path) if self.old or self.python == sys.executable else ""
         out = subprocess.run([self.python, "-c", code], cwd=self.path, capture_output=True, text=True, env=env)
-        if out.returncode:
-            raise SystemExit(f"inprocess_speed: {self.name} {strategy}: {out.stderr.strip()[-800:]}")
+        if out.returncode:  # e.g. a tree from before that strategy: its column says n/a
+            print(f"inprocess_speed: {self.name} {strategy}: {out.stderr.strip()[-300:]}", file=sys.stderr)
+            return math.nan
         return float(out.stdout.split()[-1])
+
+
+def _cell(value: float, width: int, spec: str) -> str:
+    return f"{'n/a':>{width}s}" if math.isnan(value) else f"{value:{width}{spec}}"
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--runs", type=int, default=5, help="fresh interpreters per tree and strategy (>= 1)")
     p.add_argument("--inner", type=int, default=3, help="timed runs per interpreter (their median is the sample)")
-    p.add_argument("--strategies", default="central,local,naive,threshold")
+    p.add_argument("--strategies", default="central,local,adaptive,naive,threshold")
     p.add_argument("--tree", action="append", default=[], help="NAME=PATH[:PYTHON][@old]; repeatable")
     args = p.parse_args(argv)
     if args.runs < 1 or args.inner < 1:
@@ -107,8 +113,8 @@ def main(argv: list[str] | None = None) -> int:
           + "".join(f"{head.name + '/' + r.name:>14s}" for r in refs))
     for strategy in strategies:
         med = {t.name: statistics.median(samples[(t.name, strategy)]) for t in trees}
-        print(f"{strategy:10s}" + "".join(f"{med[t.name]:12.0f}" for t in trees)
-              + "".join(f"{med[head.name] / med[r.name]:14.2f}" for r in refs))
+        print(f"{strategy:10s}" + "".join(_cell(med[t.name], 12, ".0f") for t in trees)
+              + "".join(_cell(med[head.name] / med[r.name], 14, ".2f") for r in refs))
     return 0
 
 
