@@ -4,10 +4,10 @@ A discrete-event loop: the next thing to happen is either the earliest message i
 deadline a core asked for; time jumps straight to it. Deterministic for a seed, and the reference the
 multi-process runs are checked against.
 
-Every delivery happens at its sending instant (the bus has no latency). Order at one instant t: first the
-messages sent at t in sending order, then the timers due at t (earliest deadline, ties in core order: authority, r1,
-r2, ...; messages they send at t are delivered before the next timer), and only then the asks (trust
-queries, assist claims) sent at t, in sending order. A query thus sees every observation sent at the
+Every delivery happens at its sending instant (the bus has no latency). Order at one instant t: first
+the messages sent at t in sending order, then the timers due at t (earliest deadline, ties in core order:
+authority, r1, r2, ...; messages they send at t are delivered before the next timer), and only then the
+asks (trust queries, assist claims) sent at t, in sending order. A query thus sees every observation sent at the
 same instant, also by robots whose checks come later in the order: in the real processes the robots'
 simultaneous checks run in parallel and the authority answers a query only after the burst of
 publications ahead of it (a query is a round trip through the router, a publication one way).
@@ -15,8 +15,8 @@ publications ahead of it (a query is a round trip through the router, a publicat
 The event loop keeps the cores' deadlines in a heap and re-reads a core's ``next_deadline()`` only after
 calling it (a pure core changes only when called). Messages and asks in flight are all due at the current
 instant, so two FIFO queues hold them (a heap keyed by sending order gave the same order, at a log-n
-push and pop per delivery). Robots are run with ``batch_poses``: nobody receives
-poses, so their 1 Hz samples are no timer events; the robots record the same samples when they next run.
+push and pop per delivery). Robots are run with ``batch_poses``: nobody receives poses, so their 1 Hz
+samples are no timer events; the robots record the same samples when they next run.
 """
 
 from __future__ import annotations
