@@ -197,7 +197,7 @@ class RobotCore:
         best = self.reliable.next_deadline()
         if self.started and (push := self.push.next_time()) is not None:
             best = push if best is None else min(best, push)
-        if self._running:
+        if self.started and not self.stopped:
             t, _, _ = next_event(self.patrol.leg, self.tasks, self.monitor, self.beat,
                                  None if self.poses.record_only else self.poses)
             t = self.duration if t is None or t > self.duration else t
