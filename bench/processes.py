@@ -9,6 +9,7 @@ decisions are cross-checked against the in-process reference (``deploy/crosschec
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import math
 import os
@@ -65,29 +66,51 @@ def _role(pid: int) -> str:
 
 
 async def _query_client(launch: Any, rtts: list[float], done: asyncio.Event) -> None:
-    """Trust queries to the running authority, 20 per wall second, until the run ends."""
-    from trustpatrol.common.wire import keys
+    """Trust queries to the running authority, 20 per wall second, until the run ends.
+
+    Each query is stamped with the run's sim time (from the authority's RunStart, 0 before it): the
+    authority measures every stamped input's delivery lag, and queries stamped 0 made ``make bench``
+    report a lag p99 of about 1640 sim s at 300x (each query "arrived" its whole sim age late).
+    """
     from trustpatrol.common.runtime.bus import Bus
-    from trustpatrol.common.wire.messages import TrustQuery, encode
+    from trustpatrol.common.runtime.sim_clock import SimClock
+    from trustpatrol.common.wire import keys
+    from trustpatrol.common.wire.messages import RunStart, TrustQuery, decode, encode
 
     while "router" not in launch.children or not launch.children["router"].ready.is_set():
         if done.is_set():
             return
         await asyncio.sleep(0.05)  # the launcher offers no event for "router started"; a benchmark may poll
     endpoint = launch.children["router"].ready_line.split()[2]
+    clock: list[SimClock] = []
+
+    async def follow_start(subscription: Any) -> None:
+        async for sample in subscription:
+            msg = decode(sample.payload)
+            if isinstance(msg, RunStart):
+                clock.append(SimClock(msg.epoch_wall, msg.time_scale))
+                return
+
     async with Bus.open(connect=[endpoint], name="bench-query") as bus:
+        starts = asyncio.create_task(follow_start(bus.subscribe(keys.control(launch.run_id))))
         seq = 0
-        while not done.is_set():
-            seq += 1
-            payload = encode(TrustQuery(sender="bench", seq=seq, t=0.0, subjects=[]))
-            t0 = time.perf_counter()
-            replies = await bus.query(keys.trust_query(launch.run_id), payload, timeout=1.0)
-            if replies and replies[0].ok:
-                rtts.append(time.perf_counter() - t0)
-            try:
-                await asyncio.wait_for(done.wait(), 0.05)
-            except TimeoutError:
-                pass
+        try:
+            while not done.is_set():
+                seq += 1
+                now = max(0.0, clock[0].now()) if clock else 0.0
+                payload = encode(TrustQuery(sender="bench", seq=seq, t=now, subjects=[]))
+                t0 = time.perf_counter()
+                replies = await bus.query(keys.trust_query(launch.run_id), payload, timeout=1.0)
+                if replies and replies[0].ok:
+                    rtts.append(time.perf_counter() - t0)
+                try:
+                    await asyncio.wait_for(done.wait(), 0.05)
+                except TimeoutError:
+                    pass
+        finally:
+            starts.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await starts
 
 
 async def _launch_with_client(scenario: Any, out: Path) -> tuple[dict[str, Any], list[float]]:
