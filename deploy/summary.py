@@ -166,7 +166,7 @@ def _event_time(report: Mapping[str, Any] | None, counters: Mapping[str, Any]) -
     The authority's: periods closed by watermark and by lateness, visits after their window (``late_data``);
     a robot's: node moves after their effective time (``late_moves``; ``late_moves_unread``, telemetry, those
     that came before the route was read and so applied as of their effective time), and its local monitor's checks
-    closed by lateness and visits heard after their check (``late_data``).
+    closed by lateness and visits heard after their check or never heard (``late_data``).
     """
     if not report:
         return None
@@ -180,7 +180,8 @@ def _event_time(report: Mapping[str, Any] | None, counters: Mapping[str, Any]) -
         out["late_moves_unread"] = int(counters.get("late_moves_unread", 0))  # telemetry: as of their time
         if "monitor_checks_by_lateness" in counters:
             out["windows_by_lateness"] = int(counters["monitor_checks_by_lateness"])
-            out["late_data"] = int(counters.get("monitor_visits_after_check", 0))
+            out["late_data"] = int(counters.get("monitor_visits_after_check", 0)) + int(
+                counters.get("monitor_visits_missed", 0))
     return out
 
 

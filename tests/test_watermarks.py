@@ -247,6 +247,20 @@ def test_a_local_check_runs_after_the_allowed_lateness_without_watermarks() -> N
     assert mon.counters["checks_by_lateness"] == 1
 
 
+def test_a_local_monitor_counts_the_neighbour_visits_it_never_heard() -> None:
+    mon = monitor()
+    mon.start()
+    node = room_nodes(3)[1]
+    heard = lambda seq, index: mon.on_message(  # noqa: E731
+        VisitReport(sender="r3", seq=seq, t=10.0 * seq, node=node, index=index, watermark=10.0 * seq + 5.0),
+        10.0 * seq)
+    heard(1, 0)
+    heard(2, 3)  # visits 1 and 2 were lost on the way here
+    assert mon.counters["visits_missed"] == 2
+    heard(3, 1)  # one of them came after all (out of order)
+    assert mon.counters["visits_missed"] == 1 and mon.counters["visits_heard"] == 3
+
+
 # --- the push at the authority's period ends -------------------------------------------------------------
 
 def _visit(seq: int, t: float) -> Send:

@@ -5,7 +5,10 @@ A check due at sim time ``t`` (``local_clock.py``) runs once every neighbour's w
 never comes), or at ``t + timing.allowed_lateness_s`` with what has arrived; it is evaluated at ``t``.
 Until then, a visit stamped after ``t`` (the robot's own or a neighbour's) is held back, so that it
 cannot count in the check; a neighbour's visit stamped at or before a check that has already run is
-late: it is recorded (for later checks) and counted.
+late: it is recorded (for later checks) and counted. A neighbour's visit that never arrives (a broadcast
+lost on the way to this monitor: only the authority gets resends) shows as a gap in the neighbour's
+visit numbers; those are counted too (``visits_missed``), so that a run whose checks missed visits does
+not pass for faithful.
 """
 
 from __future__ import annotations
@@ -37,7 +40,9 @@ class CheckGate:
         #: the time of the latest check that ran
         self.last = 0.0
         self.counts = counts
-        counts.update(checks_by_lateness=0, visits_after_check=0)
+        counts.update(checks_by_lateness=0, visits_after_check=0, visits_missed=0)
+        self._next: dict[str, int] = {}  # per neighbour: the visit number after the highest heard
+        self._missing: set[tuple[str, int]] = set()
 
     def held_back(self, visit: Any, t: float) -> bool:
         """Hold ``visit`` (stamped ``t``) if it comes after the check that is waiting or due next; True if held."""
@@ -52,6 +57,13 @@ class CheckGate:
         check has already run) and its watermark taken."""
         self.counts["visits_heard"] += 1
         self.marks.visit(msg.sender, msg.index, msg.t, msg.watermark)
+        expected = self._next.get(msg.sender, 0)
+        if msg.index >= expected:
+            self._missing.update((msg.sender, i) for i in range(expected, msg.index))
+            self._next[msg.sender] = msg.index + 1
+        else:
+            self._missing.discard((msg.sender, msg.index))
+        self.counts["visits_missed"] = len(self._missing)
         if 0.0 < self.last and msg.t <= self.last:
             self.counts["visits_after_check"] += 1
 
