@@ -212,10 +212,10 @@ def judge_timing(reports: Mapping[str, Mapping[str, Any] | None], *, time_scale:
         p99, top = bounds.get("allowed_p99_s", Bounds().p99_s), bounds.get("allowed_max_s", Bounds().max_s)
         reason = f"every process within p99 {p99:g} sim s and max {top:g} sim s of timer lateness and delivery lag"
         if any("late_data" in r or "late_moves" in r for r in processes.values()):
-            lag = f"p99 {bounds.get('allowed_lag_p99_s', p99):g} sim s of delivery lag"
-            timer = (f"p99 {p99:g} sim s and max {top:g} sim s of timer lateness and "
-                     if bounds.get("timer_judged", True) else "")
-            reason = f"every process within {timer}{lag}; no late data, no late move"
+            reason = (f"every process within p99 {p99:g} sim s and max {top:g} sim s of timer lateness and p99 "
+                      f"{bounds.get('allowed_lag_p99_s', p99):g} sim s of delivery lag; no late data, no late move")
+            if not bounds.get("arrival_judged", True):
+                reason = "every decision on stamps: no late data, no late move"
         return {"timing": section, "faithful": True, "fitting_time_scale": time_scale, "faithful_reason": reason}
     name, worst = max(found, key=lambda item: item[1].ratio)
     out_of_bounds = len({n for n, _ in found})

@@ -53,7 +53,8 @@ def test_a_time_scale_the_machine_cannot_keep_is_reported_and_strict_exits_3(tmp
     reason = summary["faithful_reason"]
     worst = reason.split(":")[0]
     assert worst in summary["timing"]["processes"], reason  # names the process
-    assert "sim s allowed" in reason and reason in warnings[0]
+    # central decides on stamps: what 20000x breaks is counted (late data, late moves), or a bound is named
+    assert ("sim s allowed" in reason or "late" in reason) and reason in warnings[0]
     assert 0 < summary["fitting_time_scale"] < 20000
     assert f"a time scale of {summary['fitting_time_scale']:g}x would have fitted" in warnings[0]
     run = summary["timing"]["run"]

@@ -123,7 +123,7 @@ def test_policy_for_a_fast_clock_waits_at_least_a_quarter_wall_second() -> None:
     assert slow.first_timeout == RetryPolicy().first_timeout  # 0.25 sim s would be below the default
     assert slow.min_timeout == RetryPolicy().min_timeout
     assert fast.first_timeout == 50.0  # 0.25 wall s at 200 sim s per wall s
-    assert fast.min_timeout == 4.0  # measured round trips never time out below 0.02 wall s
+    assert fast.min_timeout == 20.0  # measured round trips never time out below 0.1 wall s
     assert fast.max_timeout >= fast.first_timeout >= fast.min_timeout
 
 
@@ -176,14 +176,16 @@ def test_granularity_floor_and_cap() -> None:
     assert slow.rto == 10.0
 
 
-def test_back_off_doubles_up_to_the_cap_and_new_messages_wait_one_step_until_a_sample() -> None:
-    est = estimator(cap=10.0)
-    assert est.back_off(3.0) == 6.0 and est.rto == 6.0  # new messages start one back-off step up
-    assert est.back_off(6.0) == 10.0 and est.rto == 6.0  # a straggler's further back-off stays its own
-    assert est.back_off(3.0) == 6.0 and est.rto == 6.0
+def test_back_off_doubles_up_to_the_cap_and_doubles_the_timeout_of_new_messages_until_a_sample() -> None:
+    est = estimator(cap=40.0)
+    assert est.back_off(3.0) == 6.0 and est.rto == 6.0  # new messages: twice the timeout
+    assert est.back_off(6.0) == 12.0 and est.rto == 12.0
+    assert est.back_off(3.0) == 6.0 and est.rto == 12.0  # an older, shorter timer does not lower it
     est.sample(1.0)
     assert est.rto == 3.0  # a valid sample ends the back-off: SRTT 1 + 4 * 0.5
-    assert est.back_off(10.0) == 10.0 and est.rto == 6.0  # one step above the measured 3 s, not the straggler's
+    # a straggler's long wait raises the timeout one doubling per expiry, not to its own wait
+    assert est.back_off(24.0) == 40.0 and est.rto == 6.0
+    assert est.back_off(40.0) == 40.0 and est.rto == 12.0
 
 
 def test_sender_samples_round_trips_per_receiver() -> None:
@@ -229,26 +231,3 @@ def test_retries_back_off_from_the_measured_timeout_with_a_cap() -> None:
         deadlines.append(now)
         sender.due(now)
     assert deadlines == [11.0, 13.0, 17.0, 23.0]  # waits 1, 2, 4, then 6 (capped)
-
-
-def test_a_receiver_that_answers_caps_the_back_off_two_steps_above_the_measured_timeout() -> None:
-    est = estimator(cap=100.0)
-    est.sample(1.0)  # measured timeout 3 s: SRTT 1 + 4 * 0.5
-    est.heard = 50.0  # an acknowledgement came at 50
-    assert est.responsive_cap() == 12.0
-    assert [est.back_off(w, 60.0) for w in (3.0, 6.0, 12.0)] == [6.0, 12.0, 12.0]  # lossy, not silent
-    assert est.back_off(12.0, 50.0 + 100.1) == 24.0  # silent for a whole cap: backed off to the cap
-    assert est.back_off(12.0) == 24.0  # no time given: plain back-off
-
-
-def test_a_lost_message_is_resent_at_the_responsive_cap_while_acks_come() -> None:
-    sender = ReliableSender(RetryPolicy(first_timeout=2.0, min_timeout=2.0, max_timeout=100.0, granularity=0.1))
-    sender.track(Send("task", FakeMsg("authority", 0, 0.0), to="r1"), now=0.0)
-    assert sender.acknowledge("r1", 0, 0.5)  # measured: SRTT 0.5 -> RTO max(0.5 + 1, 2) = 2
-    sender.track(Send("task", FakeMsg("authority", 1, 1.0), to="r1"), now=1.0)  # lost, and lost again
-    resent = []
-    now = 1.0
-    while len(resent) < 5:
-        now = sender.next_deadline()
-        resent += [now] * len(sender.due(now))
-    assert [b - a for a, b in zip([1.0] + resent, resent)] == [2.0, 4.0, 8.0, 8.0, 8.0]

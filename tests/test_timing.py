@@ -314,14 +314,14 @@ def test_event_time_counts_judge_a_run_and_replace_the_lag_maximum() -> None:
     assert verdict["timing"]["run"]["late_data"] == 3 and verdict["fitting_time_scale"] == 50.0
 
 
-def test_timer_lateness_is_telemetry_where_no_decision_waits_on_arrival() -> None:
-    slow = _report(lateness_p99=3.0, lateness_max=9.0, late_data=0, late_moves=0)
-    assert sorted(b.statistic for b in breaches(slow)) == ["max", "p99"]  # judged unless told otherwise
-    assert breaches({**slow, "timer_judged": False}) == []
-    assert [b.what for b in breaches({**slow, "timer_judged": False, "late_moves": 1})] == [
+def test_timer_lateness_and_lag_are_telemetry_where_no_decision_waits_on_arrival() -> None:
+    slow = _report(lateness_p99=3.0, lateness_max=9.0, lag_p99=80.0, late_data=0, late_moves=0)
+    assert sorted(b.what for b in breaches(slow)) == ["delivery lag", "timer lateness", "timer lateness"]
+    assert breaches({**slow, "arrival_judged": False}) == []
+    assert [b.what for b in breaches({**slow, "arrival_judged": False, "late_moves": 1})] == [
         "late moves (node moves after their effective time)"]
     # without event-time counts (an older report) the flag changes nothing
-    assert len(breaches(_report(lateness_p99=3.0, timer_judged=False))) == 1
+    assert len(breaches(_report(lateness_p99=3.0, arrival_judged=False))) == 1
 
 
 def test_the_summary_adds_the_cores_event_time_counts_to_their_reports() -> None:

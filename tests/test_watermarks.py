@@ -285,8 +285,10 @@ def test_hurry_resends_only_what_is_stamped_by_the_end_and_not_just_sent_or_abou
 
 
 def test_the_push_repeats_a_few_round_trips_until_the_end_is_acknowledged_then_waits_for_the_next_end() -> None:
-    sender = ReliableSender(RetryPolicy(first_timeout=50.0, min_timeout=2.0, max_timeout=100.0))
+    sender = ReliableSender(RetryPolicy(first_timeout=50.0, min_timeout=40.0, max_timeout=100.0))
     push = WindowPush(60.0, 200.0, "authority")
+    sender.track(_visit(99, 0.0), 0.0, receiver="authority")
+    assert sender.acknowledge("authority", 99, 1.0)  # a round trip of 1 s: pushes 2 s apart
     assert push.next_time() == 60.0
     assert push.due(60.0, sender) == [] and push.next_time() == 120.0  # nothing outstanding
     sender.track(_visit(0, 110.0), 110.0, receiver="authority")
@@ -295,7 +297,7 @@ def test_the_push_repeats_a_few_round_trips_until_the_end_is_acknowledged_then_w
     sender.acknowledge("authority", 0, 123.0)
     assert push.due(124.0, sender) == [] and push.next_time() == 180.0 and push.pushes == 2
     sender.track(_visit(1, 170.0), 170.0, receiver="authority")
-    assert [len(push.due(t, sender)) for t in (180.0, 182.0, 184.0)] == [1, 1, 1]  # PUSHES rounds, then none
+    assert [len(push.due(t, sender)) for t in (180.0, 182.0, 184.0, 186.0, 188.0)] == [1] * 5  # PUSHES rounds
     assert push.next_time() is None  # 240 is past the run's end
     assert WindowPush(math.nan, 200.0, "authority").next_time() is None
 

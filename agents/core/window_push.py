@@ -8,9 +8,9 @@ sim seconds (the measured round trip plus four deviations, backed off after each
 30 % loss, 100x and a load average of 18, 5 to 66 sim s), and the window, and every decision stamped at
 its end, with it. At each period end the robot therefore sends its visit reports still unacknowledged
 and stamped up to that end again, and does so up to :data:`PUSHES` times, a round trip apart (twice the
-smoothed round-trip time, at least the retry policy's floor), until the authority has acknowledged them
+smoothed round-trip time, not the timeout with its four deviations and its floor), until the authority has acknowledged them
 (:meth:`~common.wire.reliable.ReliableSender.hurry`; the regular timers go on beside it). At 30 % loss a
-report then misses its window's end by more than three round trips 1 time in 120.
+report then misses its window's end by more than five round trips 1 time in 1,400.
 
 Bounded so that it cannot storm: only visit reports (nothing else gates a window), at most
 :data:`PUSHES` rounds per period end, and none while more than :data:`BACKLOG` of them are outstanding
@@ -29,7 +29,7 @@ from trustpatrol.common.wire.reliable import ReliableSender
 __all__ = ["BACKLOG", "PUSHES", "WindowPush"]
 
 #: Push rounds per period end at most.
-PUSHES = 3
+PUSHES = 5
 #: No push while more visit reports stamped up to the period end than this are outstanding.
 BACKLOG = 3
 
@@ -59,7 +59,7 @@ class WindowPush:
         if end > self.end:
             self.end, self.rounds = end, 0
         est = sender.estimator(self.receiver)
-        within = max(sender.policy.min_timeout, 2.0 * (est.srtt or 0.0))
+        within = max(sender.policy.granularity, 2.0 * (est.srtt if est.srtt is not None else est.rto))
         waiting = sender.outstanding_to(self.receiver, stamped_until=self.end, kind=VisitReport)
         out: list[Send] = []
         if 0 < waiting <= BACKLOG:

@@ -49,9 +49,10 @@ these counts to each process's report (``deploy/summary.py``), and then
   until acknowledged, and what came too late is counted); its maximum is not judged at all: a message
   that came too late for its window or its move is counted as such (a retransmission after an injected
   loss is normal);
-* in a strategy that decides nothing on arrival, timer lateness is telemetry (``timer_judged: false``): a
-  late timer only sends a stamped message late (a visit, a heartbeat) or closes a window late, and what
-  that changes is a late move, which is counted.
+* in a strategy that decides nothing on arrival, timer lateness and delivery lag are telemetry
+  (``arrival_judged: false``): a late timer or a late message only makes a window wait (its lag under
+  loss is the retransmissions', bounded by the robots' push at each period end,
+  ``agents/core/window_push.py``) or close late, and what that changes is counted: late data, late moves.
 """
 
 from __future__ import annotations
@@ -165,8 +166,8 @@ class Bounds:
             also the lag of a late message.
         max_s: the bound of their maxima (sim s).
         lag_p99_s: the bound of p99 delivery lag in a run with event-time counts (sim s).
-        timer: timer lateness is judged (False: telemetry only, in a run whose every decision is taken on
-            stamps and whose late inputs are counted).
+        timer: timer lateness and delivery lag are judged (False: telemetry only, in a run whose every
+            decision is taken on stamps and whose late inputs are counted).
     """
 
     p99_s: float = ALLOWED_P99_S
@@ -255,7 +256,7 @@ class Timing:
         out["allowed_p99_s"] = self.bounds.p99_s
         out["allowed_max_s"] = self.bounds.max_s
         out["allowed_lag_p99_s"] = self.bounds.lag_p99_s
-        out["timer_judged"] = self.bounds.timer
+        out["arrival_judged"] = self.bounds.timer
         return out
 
 
@@ -301,7 +302,10 @@ def breaches(report: Mapping[str, Any]) -> list[Breach]:
     event_time = any(key in report for key in EVENT_COUNTS)
     lag = (("p99", float(report.get("allowed_lag_p99_s") or p99)),) if event_time else (("p99", p99), ("max", top))
     found = []
-    timer = (("p99", p99), ("max", top)) if report.get("timer_judged", True) or not event_time else ()
+    if not report.get("arrival_judged", True) and event_time:
+        timer, lag = (), ()
+    else:
+        timer = (("p99", p99), ("max", top))
     for name, what, limits in (("lateness", "timer lateness", timer), ("lag", "delivery lag", lag)):
         for statistic, allowed in limits:
             observed = report.get(f"{name}_{statistic}_s")

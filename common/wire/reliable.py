@@ -45,7 +45,7 @@ class RetryPolicy:
 
     @classmethod
     def for_time_scale(cls, time_scale: float, wall_first_timeout: float = 0.25,
-                       wall_min_timeout: float = 0.02, wall_granularity: float = 0.001) -> RetryPolicy:
+                       wall_min_timeout: float = 0.1, wall_granularity: float = 0.001) -> RetryPolicy:
         """A policy for processes on a wall clock running ``time_scale`` sim seconds per second.
 
         Sim-second timeouts shrink in wall time as the scale grows: before the first round-trip sample
@@ -146,11 +146,8 @@ class ReliableSender:
         pending = self._pending.pop((receiver, seq), None)
         if pending is None:
             return False
-        if now is not None:
-            est = self.estimator(receiver)
-            est.heard = now if est.heard is None else max(est.heard, now)
-            if pending.attempts == 1 and not pending.hurried:
-                est.sample(now - pending.sent)
+        if now is not None and pending.attempts == 1 and not pending.hurried:
+            self.estimator(receiver).sample(now - pending.sent)
         return True
 
     def estimator(self, receiver: str) -> RtoEstimator:
@@ -178,7 +175,7 @@ class ReliableSender:
                             type(pending.resend.msg).__name__, key[1], key[0], pending.attempts)
                 continue
             pending.attempts += 1
-            pending.timeout = self.estimator(key[0]).back_off(pending.timeout, now)
+            pending.timeout = self.estimator(key[0]).back_off(pending.timeout)
             pending.due = now + pending.timeout
             pending.last = now
             self.retransmissions += 1
