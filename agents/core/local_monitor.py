@@ -46,7 +46,7 @@ from trustpatrol.agents.core.tasks import RouteChange
 from trustpatrol.common.model.owners import OwnerTable
 from trustpatrol.common.model.refresh import RefreshError, RefreshTracker
 from trustpatrol.common.model.world import World
-from trustpatrol.common.wire.contract import Action, Ask, Send, Stamper
+from trustpatrol.common.wire.contract import Action, Ask, Send, Stamper, earliest
 from trustpatrol.common.wire.messages import (
     AssistClaim,
     AssistGrant,
@@ -154,7 +154,7 @@ class LocalMonitor:
 
     def next_deadline(self) -> float | None:
         """The next check or query, or the lateness bound of a waiting check (None before :meth:`start`)."""
-        return min((t for t in (self.clock.next_deadline(), self.gate.deadline()) if t is not None), default=None)
+        return earliest(self.clock.next_deadline(), self.gate.deadline())
 
     def on_timer(self, now: float) -> list[Action]:
         """Run the check (once its watermarks allow) and the query that are due at ``now`` (each at most once)."""
@@ -212,16 +212,16 @@ class LocalMonitor:
 
     def on_message(self, msg: Any, now: float) -> list[Action]:
         """Handle a heard VisitReport or Heartbeat, a TrustAnswer, an AssistGrant or an Assignment."""
-        match msg:
-            case VisitReport() | Heartbeat():  # a watermark may let the waiting check run
-                self.on_visit(msg, now) if isinstance(msg, VisitReport) else self.gate.heartbeat(msg)
-                return self._run_check(now)
-            case TrustAnswer():
-                return self.on_trust_answer(msg, now)
-            case AssistGrant():
-                return self.on_grant(msg, now)
-            case Assignment():
-                self.ownership.adopt(dict(msg.owners), msg.version)
+        kind = type(msg)  # compared by identity: isinstance on a msgspec type costs ~1 us
+        if kind is VisitReport or kind is Heartbeat:  # a watermark may let the waiting check run
+            self.on_visit(msg, now) if kind is VisitReport else self.gate.heartbeat(msg)
+            return self._run_check(now)
+        if kind is TrustAnswer:
+            return self.on_trust_answer(msg, now)
+        if kind is AssistGrant:
+            return self.on_grant(msg, now)
+        if kind is Assignment:
+            self.ownership.adopt(dict(msg.owners), msg.version)
         return []
 
     def on_visit(self, msg: VisitReport, now: float) -> None:
@@ -232,7 +232,7 @@ class LocalMonitor:
             self.counters["visit_duplicates"] += 1
             return
         self.gate.heard(msg)  # counts it in visits_heard
-        self.record_visit(msg.sender, msg.node, min(float(msg.t), float(now)))
+        self.record_visit(msg.sender, msg.node, float(msg.t) if msg.t <= now else float(now))
 
     def owners_changed(self) -> None:
         """The robot's owner table took a newer Assignment: drop my overrides that it confirms."""

@@ -32,7 +32,7 @@ from __future__ import annotations
 import functools
 import logging
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from operator import itemgetter
 from typing import Any
 
@@ -185,15 +185,7 @@ class RobotCore:
 
     @property
     def counters(self) -> dict[str, float]:  # counts, and the timeout towards the authority (sim s)
-        sender = self.reliable
-        out = {"duplicates_ignored": self.dedup.duplicates, "first_sends": sender.first_sends,
-               "retransmissions": sender.retransmissions, "given_up": sender.given_up, **self._counts, "visits": len(self.patrol.visit_log),
-               "outstanding": sender.outstanding, "late_moves": self.tasks.late,
-               "late_moves_unread": self.tasks.late_unread, "heartbeats": self.beat.heartbeats,
-               "window_pushes": self.push.pushes, "rto_authority_s": sender.estimator(AUTHORITY).rto}
-        if self.monitor is not None:
-            out.update({f"monitor_{k}": v for k, v in self.monitor.counters.items()})
-        return out
+        return _counters(self)
 
     # ------------------------------------------------------------------ Core protocol
 
@@ -226,32 +218,42 @@ class RobotCore:
         return actions
 
     def on_message(self, msg: Any, now: float) -> list[Action]:
-        if self.poses.record_only and self._running:
-            self.poses.record_before(min(now, self.duration), self.patrol.leg, self.patrol.pose)
-        match msg:
-            case RunStart():
-                return self._on_run_start(msg, now)
-            case Ack():
-                if msg.of_sender != self.robot_id:
-                    self._counts["ignored"] += 1
-                elif not self.reliable.acknowledge(msg.sender, msg.of_seq, now):
-                    self._counts["stale_acks"] += 1
-            case ReassignTask() | ReturnAllTasks():
-                return self._on_task(msg, now)
-            case Assignment() if msg.version <= self.owner_table.version:
-                pass  # not newer than my table: not read (a table names every node, a robot hears one per period)
-            case Assignment() | TrustAnswer() | AssistGrant() if not names_known(msg, self._team, self._node_set):
-                self._counts["rejected"] += 1  # names a robot or node that is not in this run
-            case Assignment():
-                if self.owner_table.replace(dict(msg.owners), msg.version) and self.monitor is not None:
-                    self.monitor.owners_changed()
-            case VisitReport() if msg.sender == self.robot_id:
-                pass  # my own visits reach my monitor directly (see _arrive)
-            case VisitReport() | Heartbeat() | TrustAnswer() | AssistGrant() if self.monitor is not None:
-                actions = self.monitor.on_message(msg, now)
-                self._apply(self.monitor.pop_route_changes(), now)
-                return actions
+        if self.poses.record_only and self.started and not self.stopped:
+            self.poses.record_before(now if now <= self.duration else self.duration, self.patrol.leg, self.patrol.pose)
+        handler = _HANDLERS.get(type(msg))  # by exact type: a class pattern costs ~1 us per msgspec type tried
+        return handler(self, msg, now) if handler is not None else []
+
+    def _on_ack(self, msg: Ack, now: float) -> list[Action]:
+        if msg.of_sender != self.robot_id:
+            self._counts["ignored"] += 1
+        elif not self.reliable.acknowledge(msg.sender, msg.of_seq, now):
+            self._counts["stale_acks"] += 1
         return []
+
+    def _on_assignment(self, msg: Assignment, now: float) -> list[Action]:
+        if msg.version <= self.owner_table.version:
+            return []  # not newer than my table: not read (a table names every node, a robot hears one per period)
+        if not names_known(msg, self._team, self._node_set):
+            self._counts["rejected"] += 1  # names a robot or node that is not in this run
+        elif self.owner_table.replace(dict(msg.owners), msg.version) and self.monitor is not None:
+            self.monitor.owners_changed()
+        return []
+
+    def _on_answer(self, msg: TrustAnswer | AssistGrant, now: float) -> list[Action]:
+        if not names_known(msg, self._team, self._node_set):
+            self._counts["rejected"] += 1  # names a robot or node that is not in this run
+            return []
+        return self._on_heard(msg, now)
+
+    def _on_heard(self, msg: VisitReport | Heartbeat | TrustAnswer | AssistGrant, now: float) -> list[Action]:
+        """A neighbour's visit or heartbeat, or an answer to my monitor's ask: for the local monitor."""
+        if self.monitor is None or (type(msg) is VisitReport and msg.sender == self.robot_id):
+            return []  # my own visits reach my monitor directly (see _arrive)
+        actions = self.monitor.on_message(msg, now)
+        changes = self.monitor.pop_route_changes()
+        if changes:  # rarely: most heard messages are visits that change no route
+            self._apply(changes, now)
+        return actions
 
     def finished(self, now: float) -> bool:
         """True once the run has started and ``now`` is at or past its end."""
@@ -298,11 +300,8 @@ class RobotCore:
     # ------------------------------------------------------------------ event loop
 
     def _run_until(self, until: float) -> list[Action]:
-        """Handle every event at or before ``until``, in time order (ties: arrival, change, monitor, heartbeat,
-        pose).
-
-        The events and their order: :func:`agents.core.timeline.next_event`.
-        """
+        """Handle every event at or before ``until``, in time order (the order of ties:
+        :func:`agents.core.timeline.next_event`)."""
         actions: list[Action] = []
         patrol, tasks, monitor, poses, beat = self.patrol, self.tasks, self.monitor, self.poses, self.beat
         while True:
@@ -349,3 +348,23 @@ class RobotCore:
         if changed and self._running and self.patrol.leg is None and now <= self.duration:
             t = max(now, self.t_start)  # an idle robot whose route became non-empty leaves at once
             self.patrol.start_leg(t, self.performance.leg_speed(t))
+
+
+def _counters(core: RobotCore) -> dict[str, float]:
+    sender = core.reliable
+    out = {"duplicates_ignored": core.dedup.duplicates, "first_sends": sender.first_sends,
+           "retransmissions": sender.retransmissions, "given_up": sender.given_up, **core._counts,
+           "visits": len(core.patrol.visit_log), "outstanding": sender.outstanding, "late_moves": core.tasks.late,
+           "late_moves_unread": core.tasks.late_unread, "heartbeats": core.beat.heartbeats,
+           "window_pushes": core.push.pushes, "rto_authority_s": sender.estimator(AUTHORITY).rto}
+    if core.monitor is not None:
+        out.update({f"monitor_{k}": v for k, v in core.monitor.counters.items()})
+    return out
+
+
+#: RobotCore.on_message's handler of each message type (any other type is not for a robot)
+_HANDLERS: dict[type, Callable[[RobotCore, Any, float], list[Action]]] = {
+    RunStart: RobotCore._on_run_start, Ack: RobotCore._on_ack, ReassignTask: RobotCore._on_task,
+    ReturnAllTasks: RobotCore._on_task, Assignment: RobotCore._on_assignment, VisitReport: RobotCore._on_heard,
+    Heartbeat: RobotCore._on_heard, TrustAnswer: RobotCore._on_answer, AssistGrant: RobotCore._on_answer,
+}

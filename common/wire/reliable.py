@@ -216,6 +216,12 @@ class ReliableSender:
         self.cancelled += len(keys)
         return len(keys)
 
+    def restart(self, receiver: str) -> int:
+        """``receiver`` is a new process now (a robot that rejoined): forget what is outstanding to its previous
+        life and the round trips measured to it; returns how many messages were forgotten (also in ``cancelled``)."""
+        self._rto.pop(receiver, None)
+        return self.cancel(receiver)
+
     def outstanding_to(self, receiver: str, stamped_until: float | None = None, kind: type | None = None) -> int:
         """Messages outstanding to ``receiver`` (only those stamped up to ``stamped_until``, of type ``kind``,
         if given)."""
