@@ -166,7 +166,7 @@ def _event_time(report: Mapping[str, Any] | None, counters: Mapping[str, Any]) -
     The authority's: periods closed by watermark and by lateness, visits after their window (``late_data``);
     a robot's: node moves after their effective time (``late_moves``; ``late_moves_unread``, telemetry, those
     that came before the route was read and so applied as of their effective time), and its local monitor's checks
-    closed by lateness and visits heard after their check (``late_data``).
+    closed by lateness and visits heard after their check or never heard (``late_data``).
     """
     if not report:
         return None
@@ -180,7 +180,8 @@ def _event_time(report: Mapping[str, Any] | None, counters: Mapping[str, Any]) -
         out["late_moves_unread"] = int(counters.get("late_moves_unread", 0))  # telemetry: as of their time
         if "monitor_checks_by_lateness" in counters:
             out["windows_by_lateness"] = int(counters["monitor_checks_by_lateness"])
-            out["late_data"] = int(counters.get("monitor_visits_after_check", 0))
+            out["late_data"] = int(counters.get("monitor_visits_after_check", 0)) + int(
+                counters.get("monitor_visits_missed", 0))
     return out
 
 
@@ -213,6 +214,8 @@ def judge_timing(reports: Mapping[str, Mapping[str, Any] | None], *, time_scale:
         if any("late_data" in r or "late_moves" in r for r in processes.values()):
             reason = (f"every process within p99 {p99:g} sim s and max {top:g} sim s of timer lateness and p99 "
                       f"{bounds.get('allowed_lag_p99_s', p99):g} sim s of delivery lag; no late data, no late move")
+            if not bounds.get("arrival_judged", True):
+                reason = "every decision on stamps: no late data, no late move"
         return {"timing": section, "faithful": True, "fitting_time_scale": time_scale, "faithful_reason": reason}
     name, worst = max(found, key=lambda item: item[1].ratio)
     out_of_bounds = len({n for n, _ in found})
