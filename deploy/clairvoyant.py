@@ -39,44 +39,52 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["SEARCH_SEEDS", "searched_blocks", "with_searched_plan"]
+__all__ = ["SEARCH_SEEDS", "Candidate", "searched_plan", "with_searched_plan"]
 
 #: The seeds each candidate is simulated over (a sweep's first trials use the same).
 SEARCH_SEEDS = (1, 2, 3)
 
 
-def _with_blocks(scenario: Scenario, blocks: dict[str, list[int]], **fields: object) -> Scenario:
-    """``scenario`` with ``map.blocks`` set to ``blocks`` from the poor robots' onset (other fields replaced)."""
-    mp = msgspec.structs.replace(scenario.map, blocks=blocks, blocks_from_s=scenario.robots.poor_onset_s)
+#: A candidate: robot -> its nodes, and the robots that share one tour over theirs (``map.tour_robots``).
+Candidate = tuple[dict[str, list[int]], list[str]]
+
+
+def _with_blocks(scenario: Scenario, candidate: Candidate, **fields: object) -> Scenario:
+    """``scenario`` started from ``candidate`` at the poor robots' onset (other fields replaced)."""
+    blocks, tour = candidate
+    mp = msgspec.structs.replace(scenario.map, blocks=blocks, tour_robots=tour,
+                                 blocks_from_s=scenario.robots.poor_onset_s)
     return msgspec.structs.replace(scenario, map=mp, **fields)
 
 
-def _candidates(scenario: Scenario) -> list[dict[str, list[int]]]:
+def _candidates(scenario: Scenario) -> list[Candidate]:
     """Every distinct candidate assignment (see the module docstring), the partition as built first."""
     world = build_world(scenario)
     rc = scenario.robots
     owners = {v: r for r, nodes in world.partition.blocks.items() for v in nodes}
-    anchors = {r: plan_route(world.graph, world.partition.blocks[r]).order[0] for r in rc.poor}
+    starts = {r: plan_route(world.graph, block).order[0] for r, block in world.partition.blocks.items() if block}
+    anchors = {r: starts.get(r) for r in rc.poor}
     believed = sorted({rc.poor_speed_min, max(rc.poor_speed_min, rc.poor_speed_mean - rc.poor_speed_std),
                        rc.poor_speed_mean})
-    seen: list[dict[str, list[int]]] = []
+    seen: list[Candidate] = []
     routes = RouteCache(world.graph)
     for poor_speed in believed:
         speeds = {r: (poor_speed if r in rc.poor else rc.speed) for r in world.robots}
-        for plan in candidate_plans(world.graph, owners, world.robots, speeds, anchors, rc.turn_rate, routes):
-            blocks = {r: list(nodes) for r, nodes in plan.blocks.items()}
-            if blocks not in seen:
-                seen.append(blocks)
+        for plan in candidate_plans(world.graph, owners, world.robots, speeds, anchors, rc.turn_rate, routes,
+                                    positions=starts, speed=rc.speed, any_kept=True):
+            candidate = ({r: list(nodes) for r, nodes in plan.blocks.items()}, sorted(plan.entries))
+            if candidate not in seen:
+                seen.append(candidate)
     return seen
 
 
-def _score(scenario: Scenario, blocks: dict[str, list[int]]) -> float:
-    """Mean ``running_max_mean_s`` of ``blocks`` over the search seeds (in-process runs)."""
+def _score(scenario: Scenario, candidate: Candidate) -> float:
+    """Mean ``running_max_mean_s`` of ``candidate`` over the search seeds (in-process runs)."""
     from trustpatrol.deploy.inprocess import InProcessRun
 
     values = []
     for seed in SEARCH_SEEDS:
-        run = InProcessRun(_with_blocks(scenario, blocks, seed=seed)).run()
+        run = InProcessRun(_with_blocks(scenario, candidate, seed=seed)).run()
         team = [row.running_max_s for row in run.authority.records.team]
         values.append(sum(team) / len(team) if team else float("inf"))
     return sum(values) / len(values)
@@ -87,21 +95,21 @@ def _search(encoded: bytes) -> str:
     from trustpatrol.common.model.config import Scenario
 
     scenario = msgspec.json.decode(encoded, type=Scenario)
-    scored = [(_score(scenario, blocks), i, blocks) for i, blocks in enumerate(_candidates(scenario))]
+    scored = [(_score(scenario, c), i, c) for i, c in enumerate(_candidates(scenario))]
     best = min(scored, key=lambda s: (s[0], s[1]))
-    logger.info("clairvoyant: %d candidates, best %.1f s (partition as built: %.1f s)", len(scored), best[0],
-                scored[0][0])
+    logger.info("clairvoyant: %d candidates, best %.1f s (%s; partition as built: %.1f s)", len(scored), best[0],
+                "a tour" if best[2][1] else "owned blocks", scored[0][0])
     return msgspec.json.encode(best[2]).decode()
 
 
-def searched_blocks(scenario: Scenario) -> dict[str, list[int]]:
-    """The best static assignment for ``scenario``'s poor robots (see the module docstring)."""
-    key = msgspec.json.encode(_with_blocks(scenario, {}, seed=0))  # one search for every seed
-    return msgspec.json.decode(_search(key).encode(), type=dict[str, list[int]])
+def searched_plan(scenario: Scenario) -> Candidate:
+    """The best static assignment for ``scenario``'s poor robots, and the robots on its tour (module docstring)."""
+    key = msgspec.json.encode(_with_blocks(scenario, ({}, []), seed=0))  # one search for every seed
+    return msgspec.json.decode(_search(key).encode(), type=tuple[dict[str, list[int]], list[str]])
 
 
 def with_searched_plan(scenario: Scenario) -> Scenario:
-    """``scenario`` started from :func:`searched_blocks` when its policy asks for it and it has no blocks yet."""
+    """``scenario`` started from :func:`searched_plan` when its policy asks for it and it has no blocks yet."""
     if not scenario.policy.searched_plan or scenario.map.blocks or not scenario.robots.poor:
         return scenario
-    return _with_blocks(scenario, searched_blocks(scenario))
+    return _with_blocks(scenario, searched_plan(scenario))

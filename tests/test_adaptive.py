@@ -182,7 +182,7 @@ def test_adaptive_detects_and_relieves_the_poor_robot_in_process() -> None:
     assert [robot for _, robot in untrusted] == ["r3"]  # nobody else
     assert untrusted[0][0] <= 4 * authority.period
     assert len(authority.nodes_of("r3")) == 1
-    assert max(len(authority.nodes_of(r)) for r in authority.robots) == 5
+    assert sorted(v for r in authority.robots for v in authority.nodes_of(r)) == list(range(32))
 
 
 def test_a_world_starts_from_given_blocks_with_the_default_period() -> None:

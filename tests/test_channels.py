@@ -8,7 +8,7 @@ from trustpatrol.common.model.strategy import POLICIES, policy_for
 from trustpatrol.common.wire import channels
 from trustpatrol.common.wire.contract import Ask, Send
 from trustpatrol.common.wire.messages import (
-    Ack, Assignment, AssistingNeighbour, Pose, ReassignTask, ReturnAllTasks, RunStart, TAGS, TrustObservation,
+    Ack, Assignment, AssistingNeighbour, Pose, ReassignTask, ReturnAllTasks, RunStart, TAGS, TourTask, TrustObservation,
     VisitReport,
 )
 
@@ -81,7 +81,7 @@ def test_every_channel_is_consistent() -> None:
 def test_types_for_kind() -> None:
     assert channels.types_for_kind("visit") == (VisitReport,)
     assert channels.types_for_kind("resend") == (VisitReport, TrustObservation)
-    assert channels.types_for_kind("task") == (ReassignTask, ReturnAllTasks)
+    assert channels.types_for_kind("task") == (ReassignTask, ReturnAllTasks, TourTask)
     assert channels.types_for_kind("control") == (RunStart,)
     assert channels.types_for_kind("assignment") == (Assignment,)
     assert channels.types_for_kind("ack") == (Ack,) and channels.types_for_kind("pose") == (Pose,)

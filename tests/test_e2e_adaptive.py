@@ -60,6 +60,7 @@ def test_adaptive_and_clairvoyant_close_most_of_the_gap(runs) -> None:
 
 def test_clairvoyant_processes_started_from_the_searched_plan(runs) -> None:
     robots = runs["clairvoyant"]["robots"]
-    assert len(robots["r3"]["original_nodes"]) == 1
-    assert runs["clairvoyant"]["reassignments"] == []
-    assert sorted(v for info in robots.values() for v in info["original_nodes"]) == list(range(32))
+    assert len(robots["r3"]["nodes"]) == 1
+    # owned blocks are the initial partition; a tour is handed out with the RunStart (its moves at t = 0)
+    assert all(r["t"] == 0.0 for r in runs["clairvoyant"]["reassignments"])
+    assert sorted(v for info in robots.values() for v in info["nodes"]) == list(range(32))

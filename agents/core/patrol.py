@@ -17,6 +17,10 @@ Choices where the brief and the paper are silent:
   short) and reports the visit, which is true, then continues with the new route's node closest to it.
   After any route change the next target is the successor of the current node in the new route if the
   node is on it, else the new route's node closest to the robot (ties: route order).
+* A shared tour (:meth:`Patrol.follow_tour`, the ``adaptive`` re-planner's cyclic candidate): the robot
+  drives to the tour's first node (its entry), turns in place there until its departure time, in full
+  turns of at most 2 pi each reported as visits (so waiting never looks like a stall), then follows the
+  tour's order. Route edits then edit the tour; :meth:`Patrol.leave_tour` gives it its own nodes again.
 """
 
 from __future__ import annotations
@@ -66,6 +70,8 @@ class Patrol:
         # a leg's motion depends on (from, to, start pose, speed) only: a robot looping its route reuses them
         self._waypoints: dict[tuple[int, int], list[tuple[float, float, float]]] = {}
         self._shapes: dict[tuple[int, int, float, float, float, float], LegShape] = {}
+        #: (entry node, departure time) of a shared tour not yet departed on
+        self.entry: tuple[int, float] | None = None
 
     def _initial_pose(self) -> Pose2D:
         x, y = self.graph.position(self.node)
@@ -81,6 +87,8 @@ class Patrol:
         order = self.route.order
         if not order:
             return None
+        if self.entry is not None:
+            return self.entry[0]
         if self.node in self.route:
             return self.route.successor(self.node)
         return min(order, key=lambda v: (self.graph.distance(self.node, v), order.index(v)))
@@ -93,7 +101,15 @@ class Patrol:
             self.leg = None
             return
         if target == self.node:
-            self.leg = spin_leg(self.pose, t, DWELL_ANGLE, self.turn_rate)
+            angle = DWELL_ANGLE
+            if self.entry is not None:  # waiting at the tour's entry: turn until the departure, then drive on
+                wait = self.entry[1] - t
+                if wait <= 1e-6:
+                    self.entry = None
+                    self.start_leg(t, speed)
+                    return
+                angle = min(DWELL_ANGLE, wait * self.turn_rate)
+            self.leg = spin_leg(self.pose, t, angle, self.turn_rate)
             return
         pose = self.pose
         key = (self.node, target, pose.x, pose.y, pose.theta, speed)
@@ -132,6 +148,25 @@ class Patrol:
         self.target = None
 
     # ------------------------------------------------------------------ route edits
+
+    def follow_tour(self, tour: tuple[int, ...], depart: float, now: float) -> None:
+        """Share the closed ``tour``: drive to ``tour[0]``, leave it at ``depart``, follow the order (logged at ``now``)."""
+        tour = tuple(int(v) for v in tour)
+        self._log_replace(set(tour), now)
+        self.route = Route(tour, route_length(self.graph, tour))
+        self.entry = (tour[0], float(depart)) if tour else None
+
+    def leave_tour(self, nodes: tuple[int, ...], now: float) -> None:
+        """Patrol ``nodes`` alone again (its own route over them; none: stand still), logged at ``now``."""
+        nodes = tuple(sorted(int(v) for v in nodes))
+        self._log_replace(set(nodes), now)
+        self.route = plan_route(self.graph, nodes)
+        self.entry = None
+
+    def _log_replace(self, nodes: set[int], now: float) -> None:
+        old = set(self.route.order)
+        self.assignment_log.extend((now, v, "remove") for v in sorted(old - nodes))
+        self.assignment_log.extend((now, v, "add") for v in sorted(nodes - old))
 
     def apply(self, change: Change, node: int, now: float) -> bool:
         """Add ``node`` to the route or remove it; True if the route changed (logged at ``now``)."""

@@ -41,7 +41,7 @@ from trustpatrol.agents.core.local_view import owner_mirror
 from trustpatrol.agents.core.patrol import Patrol
 from trustpatrol.agents.core.performance import PerformanceModel, robot_index
 from trustpatrol.agents.core.poses import PoseSampler
-from trustpatrol.agents.core.tasks import RouteChange, TaskSchedule, task_changes
+from trustpatrol.agents.core.tasks import RouteChange, TaskSchedule, follow, task_changes
 from trustpatrol.agents.core.timeline import ARRIVAL, CHANGE, HEARTBEAT, MONITOR, next_event
 from trustpatrol.agents.core.watermark import WatermarkBeat
 from trustpatrol.common.model.strategy import POLICIES, poor_performers, policy_for
@@ -55,6 +55,7 @@ from trustpatrol.common.wire.messages import (
     ReassignTask,
     ReturnAllTasks,
     RunStart,
+    TourTask,
     TrustAnswer,
     VisitReport,
 )
@@ -83,6 +84,10 @@ def names_known(msg: Any, team: frozenset[str], nodes: frozenset[int]) -> bool:
             robots, named = [msg.from_robot, msg.to_robot], [msg.node]
         case ReturnAllTasks():
             robots, named = [msg.robot], list(msg.nodes)
+        case TourTask():
+            if len(set(msg.tour)) != len(msg.tour):
+                return False
+            robots, named = [msg.robot], [*msg.tour, *msg.own]
         case Assignment():  # a whole table: checked by C-level set operations, not a Python loop
             return (set(map(itemgetter(1), msg.owners)) <= team
                     and set(map(int, map(itemgetter(0), msg.owners))) <= nodes)
@@ -225,7 +230,7 @@ class RobotCore:
                     self._counts["ignored"] += 1
                 elif not self.reliable.acknowledge(msg.sender, msg.of_seq, now):
                     self._counts["stale_acks"] += 1
-            case ReassignTask() | ReturnAllTasks():
+            case ReassignTask() | ReturnAllTasks() | TourTask():
                 return self._on_task(msg, now)
             case Assignment() if msg.version <= self.owner_table.version:
                 pass  # not newer than my table: not read (a table names every node, a robot hears one per period)
@@ -248,7 +253,7 @@ class RobotCore:
 
     # ------------------------------------------------------------------ handlers
 
-    def _ack(self, msg: RunStart | ReassignTask | ReturnAllTasks, now: float) -> tuple[list[Action], bool]:
+    def _ack(self, msg: RunStart | ReassignTask | ReturnAllTasks | TourTask, now: float) -> tuple[list[Action], bool]:
         """Acknowledge ``msg`` (every copy of it); True if this is its first copy."""
         ack = self.stamper.make(Ack, t=max(now, 0.0), of_sender=msg.sender, of_seq=msg.seq)
         return [Send("ack", ack, to=msg.sender)], self.dedup.first_time(msg.sender, msg.seq)
@@ -270,12 +275,18 @@ class RobotCore:
         self.patrol.start_leg(self.t_start, self.performance.leg_speed(self.t_start))
         return actions
 
-    def _on_task(self, msg: ReassignTask | ReturnAllTasks, now: float) -> list[Action]:
+    def _on_task(self, msg: ReassignTask | ReturnAllTasks | TourTask, now: float) -> list[Action]:
         actions, first = self._ack(msg, now)
         if not first:
             return actions
         if not names_known(msg, self._team, self._node_set):
             self._counts["rejected"] += 1  # acknowledged (a retry could not succeed) but not applied
+            return actions
+        if isinstance(msg, TourTask):  # a whole route, due at its decision time + the apply delay
+            if msg.robot != self.robot_id:
+                self._counts["ignored"] += 1
+            elif self.tasks.due_tour(msg, now, self.started):
+                self._apply_now([("tour", msg)], now)
             return actions
         changes = task_changes(msg, self.robot_id, self.patrol.route)
         if changes is None:
@@ -326,10 +337,11 @@ class RobotCore:
         """Apply each change that is due at ``now``; queue the others until their effective time."""
         self._apply_now([(c.change, c.node) for c in changes if self.tasks.due_now(c, now, self.started)], now)
 
-    def _apply_now(self, changes: Iterable[tuple[Any, int]], now: float) -> None:
+    def _apply_now(self, changes: Iterable[tuple[Any, Any]], now: float) -> None:
         changed = False
-        for change, node in changes:
-            changed = self.patrol.apply(change, node, now) or changed
+        for change, item in changes:
+            changed = (follow(self.patrol, item, now) if change == "tour" else self.patrol.apply(change, item, now)
+                       ) or changed
         if changed and self._running and self.patrol.leg is None and now <= self.duration:
             t = max(now, self.t_start)  # an idle robot whose route became non-empty leaves at once
             self.patrol.start_leg(t, self.performance.leg_speed(t))

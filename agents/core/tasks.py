@@ -13,15 +13,15 @@ from __future__ import annotations
 import heapq
 import itertools
 import logging
-from typing import NamedTuple
+from typing import Any, Literal, NamedTuple
 
-from trustpatrol.agents.core.patrol import Change
+from trustpatrol.agents.core.patrol import Change, Patrol
 from trustpatrol.common.model.route import Route
-from trustpatrol.common.wire.messages import ReassignTask, ReturnAllTasks
+from trustpatrol.common.wire.messages import ReassignTask, ReturnAllTasks, TourTask
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["RouteChange", "TaskSchedule", "task_changes"]
+__all__ = ["RouteChange", "TaskSchedule", "follow", "task_changes"]
 
 
 class RouteChange(NamedTuple):
@@ -52,12 +52,22 @@ def task_changes(msg: ReassignTask | ReturnAllTasks, me: str, route: Route) -> l
     return None
 
 
+def follow(patrol: Patrol, msg: TourTask, now: float) -> bool:
+    """Apply a TourTask to ``patrol``: a shared tour, or the robot's own nodes again (True: the route changed)."""
+    if msg.tour:
+        patrol.follow_tour(tuple(msg.tour), msg.depart, now)
+    else:
+        patrol.leave_tour(tuple(msg.own), now)
+    return True
+
+
 class TaskSchedule:
     """Route changes waiting for their effective time (decision time + the apply delay)."""
 
     def __init__(self, apply_delay: float) -> None:
         self.apply_delay = float(apply_delay)
-        self._pending: list[tuple[float, int, Change, int]] = []  # (effective t, order, change, node)
+        # (effective t, order, change, node); a TourTask is queued whole as ("tour", its message)
+        self._pending: list[tuple[float, int, Change | Literal["tour"], Any]] = []
         self._order = itertools.count()
         #: changes of the running robot applied after their effective time (their message came late)
         self.late = 0
@@ -76,13 +86,21 @@ class TaskSchedule:
         heapq.heappush(self._pending, (effective, next(self._order), change.change, int(change.node)))
         return False
 
+    def due_tour(self, msg: TourTask, now: float, started: bool) -> bool:
+        """As :meth:`due_now` for a whole TourTask (decided at ``msg.t``); queued as ``("tour", msg)``."""
+        effective = msg.t + self.apply_delay
+        if effective <= now or not started:
+            return True
+        heapq.heappush(self._pending, (effective, next(self._order), "tour", msg))
+        return False
+
     def next_time(self) -> float | None:
         """The effective time of the earliest queued change (None: nothing queued)."""
         return self._pending[0][0] if self._pending else None
 
-    def pop_due(self, t: float) -> list[tuple[Change, int]]:
-        """The queued ``(change, node)`` pairs effective at or before ``t``, in effective-time order."""
-        out: list[tuple[Change, int]] = []
+    def pop_due(self, t: float) -> list[tuple[Any, Any]]:
+        """The queued ``(change, node)`` pairs (``("tour", msg)``) effective at or before ``t``, in time order."""
+        out: list[tuple[Any, Any]] = []
         while self._pending and self._pending[0][0] <= t:
             _, _, change, node = heapq.heappop(self._pending)
             out.append((change, node))

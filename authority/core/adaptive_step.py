@@ -26,6 +26,7 @@ The statistics of Fig. 2 (M_k^r, A_k^r) are still computed for monitor.csv, with
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -37,7 +38,8 @@ from trustpatrol.authority.core.leg_evidence import (
     LegEvidence, alarm_level, alarm_weight, drift_for, longest_leg,
 )
 from trustpatrol.authority.core.replan import best_plan, candidate_plans
-from trustpatrol.common.model.plans import Plan, RouteCache, blocks_of, make_plan
+from trustpatrol.authority.core.tour_start import TourStarter, route_of
+from trustpatrol.common.model.plans import Plan, RouteCache, blocks_of, make_plan, tour_plan
 from trustpatrol.common.model.route import plan_route
 
 if TYPE_CHECKING:
@@ -76,7 +78,7 @@ class AdaptiveStep:
 def adaptive_step(
     tracker: RefreshTracker,
     ledger: TrustLedger,
-    owners: OwnerTable,
+    tasks: TaskBoard,
     evidence: LegEvidence,
     now: float,
     *,
@@ -93,6 +95,7 @@ def adaptive_step(
     believed speeds and anchors it was computed from: a period in which none of them changed costs no search;
     ``routes`` (likewise kept) remembers the routes of the map the searches planned.
     """
+    owners = tasks.table
     m, a = period_statistics(tracker, live, now, world.period)
     judgements: list[RobotJudgement] = []
     transitions: list[Transition] = []
@@ -109,7 +112,7 @@ def adaptive_step(
                     transitions.append(change)
         judgements.append(RobotJudgement(r, m[r], a[r], None, None, observation, relieved, ledger.is_trusted(r)))
     report = PeriodReport(t=now, judgements=tuple(judgements), transitions=tuple(transitions))
-    plan = _plan(ledger, owners, evidence, world, speed, turn_rate, live, {} if memo is None else memo,
+    plan = _plan(ledger, tasks, evidence, world, speed, turn_rate, live, {} if memo is None else memo,
                  routes or RouteCache(world.graph))
     return AdaptiveStep(report, tuple(transitions), plan)
 
@@ -119,37 +122,41 @@ def _relieved(owners: OwnerTable, robot: str) -> bool:
     return any(owners.owner(v) != robot for v in owners.original[robot])
 
 
-def _heading(world: World, routes: RouteCache, nodes: Sequence[int], last: int) -> int | None:
-    """Where a robot that last reported ``last`` is driving: its successor on the route over ``nodes``.
+def _heading(world: World, routes: RouteCache, tasks: TaskBoard, robot: str, last: int) -> int | None:
+    """Where ``robot``, which last reported ``last``, is driving: its successor on its route (:func:`_route`).
 
-    The route is ``plan_route``'s over the robot's nodes, as the robot plans it (exact until its route was
-    edited); a robot off its route heads for its closest node, as ``agents/core/patrol.py`` does. Keeping
-    that node as a slow robot's share saves it the slow drive back to where it was.
+    A robot off its route heads for its closest node, as ``agents/core/patrol.py`` does. Keeping that node
+    as a slow robot's share saves it the slow drive back to where it was.
     """
-    if not nodes:
+    order = route_of(routes, tasks, robot)
+    if not order:
         return None
-    order = routes.order(nodes)
     if last in order:
         return order[(order.index(last) + 1) % len(order)]
     return min(order, key=lambda v: (world.graph.distance(last, v), order.index(v)))
 
 
-def _plan(ledger: TrustLedger, owners: OwnerTable, evidence: LegEvidence, world: World, speed: float,
+def _plan(ledger: TrustLedger, tasks: TaskBoard, evidence: LegEvidence, world: World, speed: float,
           turn_rate: float, live: Sequence[str], memo: dict[Any, Plan | None], routes: RouteCache) -> Plan | None:
+    owners = tasks.table
     table = owners.as_dict()
     slow = sorted(r for r in live if not ledger.is_trusted(r))
     original = {v: r for r, nodes in owners.original.items() for v in nodes}
     if not slow:
-        if table == original or set(live) != set(owners.original):
+        if (table == original and tasks.tour is None) or set(live) != set(owners.original):
             return None
         return make_plan(world.graph, "return", blocks_of(original, live), dict.fromkeys(live, speed), turn_rate,
                          routes=routes)
     speeds = {r: (evidence.tail_speed(r) if r in slow else speed) for r in live}
-    anchors = {r: _heading(world, routes, owners.nodes_of(r), evidence.anchor(r)) for r in slow}
+    anchors = {r: _heading(world, routes, tasks, r, evidence.anchor(r)) for r in slow}
     key = (tuple(sorted(table.items())), tuple(sorted(speeds.items())), tuple(sorted(anchors.items())))
     if key in memo:
         return memo[key]
-    plans = candidate_plans(world.graph, table, live, speeds, anchors, turn_rate, routes)
+    positions = {r: _heading(world, routes, tasks, r, evidence.anchor(r)) for r in live}
+    plans = candidate_plans(world.graph, table, live, speeds, anchors, turn_rate, routes,
+                            positions={r: v for r, v in positions.items() if v is not None}, speed=speed)
+    if tasks.tour is not None:
+        plans[0] = _current_tour(tasks.tour, slow, live)
     current, best = plans[0], best_plan(plans)
     chosen = best if best.score < current.score * (1.0 - REPLAN_GAIN) else None
     if chosen is not None:
@@ -160,26 +167,67 @@ def _plan(ledger: TrustLedger, owners: OwnerTable, evidence: LegEvidence, world:
     return chosen
 
 
+def _current_tour(tour: Plan, slow: Sequence[str], live: Sequence[str]) -> Plan:
+    """The tour the robots follow, scored now: a slow robot (or a dead one) on it merges two gaps, 2 T / n."""
+    spoilt = any(r in tour.entries for r in slow) or any(r not in live for r in tour.entries)
+    gap = max((tour.expected_s[r] for r in tour.entries), default=0.0)
+    expected = {r: (2.0 * gap if spoilt and r in tour.entries else e) for r, e in tour.expected_s.items()}
+    return Plan("current", tour.blocks, expected, "tour", tour.tour, tour.entries, tour.travel_s)
+
+
 class ScheduledPlan:
-    """``map.blocks`` that take over at ``map.blocks_from_s`` > 0 (the clairvoyant bound's onset): once, whole."""
+    """``map.blocks`` that take over at ``map.blocks_from_s`` (the clairvoyant bound's plan): once, whole.
 
-    def __init__(self, world: World, scenario: Scenario, tasks: TaskBoard) -> None:
-        """The plan of ``scenario.map.blocks``, due from ``scenario.map.blocks_from_s``."""
-        blocks = {r: tuple(nodes) for r, nodes in scenario.map.blocks.items()}
-        self._plan: Plan | None = Plan("scheduled", blocks, {}) if blocks else None
-        self._from, self._tasks = scenario.map.blocks_from_s, tasks
+    With ``map.tour_robots`` those robots share one spaced tour over their blocks' nodes (``plans.tour_plan``,
+    from where the robots are then), handed out at the run start when ``blocks_from_s`` is 0.
+    """
 
-    @classmethod
-    def of(cls, world: World, scenario: Scenario, tasks: TaskBoard) -> ScheduledPlan | None:
-        """The scheduled plan of ``scenario``, None when there is none (no blocks, or blocks from the start)."""
-        return cls(world, scenario, tasks) if scenario.map.blocks and scenario.map.blocks_from_s > 0.0 else None
+    def __init__(self, world: World, scenario: Scenario, tasks: TaskBoard, records: RunRecords,
+                 intake: TrustIntake) -> None:
+        """The plan of ``scenario.map.blocks``, due from ``scenario.map.blocks_from_s`` (``records``: where robots are).
+
+        It also tells ``intake`` to give a shared tour's visits to their robots (``TaskBoard.tour_visit``,
+        for any tour: this one or the ``adaptive`` re-planner's).
+        """
+        intake.before_visit = tasks.tour_visit
+        rc = scenario.robots
+        self._tours = TourStarter(world, tasks, RouteCache(world.graph), speed=rc.speed, turn_rate=rc.turn_rate,
+                                   delay=rc.task_apply_delay_s)
+        blocks, mp = {r: tuple(nodes) for r, nodes in scenario.map.blocks.items()}, scenario.map
+        later = mp.blocks_from_s > 0.0 or bool(mp.tour_robots)  # else the world started from the blocks
+        self._plan: Plan | None = Plan("scheduled", blocks, {}) if blocks and later else None
+        self._from, self._tasks, self._world, self._records = scenario.map.blocks_from_s, tasks, world, records
+        self._tour, rc = frozenset(scenario.map.tour_robots), scenario.robots
+        self._speed, self._turn_rate = float(rc.speed), float(rc.turn_rate)
+
+    def start(self, now: float) -> list[Action]:
+        """At the run start (stamped ``now``): a tour due from 0 is handed out."""
+        return self._apply(0.0, now) if self._plan is not None and self._from <= 0.0 else []
 
     def due(self, at: float, now: float, sent: float | None = None) -> list[Action]:
         """At a period end ``at``: the plan's moves once ``at`` reached its time (then never again)."""
         if self._plan is None or at < self._from:
             return []
+        return self._apply(now, now if sent is None else sent)
+
+    def _last(self) -> dict[str, tuple[int, float]]:
+        """robot -> (node, time) of its last report (its start node at 0 before any)."""
+        last = {r: (plan_route(self._world.graph, b).order[0], 0.0) for r, b in self._world.partition.blocks.items() if b}
+        last.update((row.robot, (row.node, row.t)) for row in self._records.visits)
+        return last
+
+    def _apply(self, now: float, sent: float) -> list[Action]:
         plan, self._plan = self._plan, None
-        return self._tasks.apply_plan(plan, now, sent)
+        assert plan is not None
+        if not self._tour:
+            return self._tasks.apply_plan(plan, now, sent)
+        robots = list(self._world.robots)
+        kept = {r: plan.blocks.get(r, ()) for r in robots if r not in self._tour}
+        tour = tour_plan(self._world.graph, robots, dict.fromkeys(robots, self._speed), kept, {}, self._speed,
+                         self._turn_rate, self._tours.routes)
+        if tour is None:
+            return self._tasks.apply_plan(plan, now, sent)
+        return self._tours.start(tour, self._last(), now, sent)
 
 
 class AdaptiveMonitor:
@@ -200,6 +248,8 @@ class AdaptiveMonitor:
         self._ledger, self._tasks, self._tracker, self._records, self._counters = ledger, tasks, tracker, records, counters
         self._memo: dict[Any, Plan | None] = {}
         self._routes = RouteCache(world.graph)
+        self._tours = TourStarter(world, tasks, self._routes, speed=self.speed, turn_rate=self.turn_rate,
+                                   delay=rc.task_apply_delay_s)
         intake.legs = self.legs
 
     def on_alarm(self, now: float, live: Sequence[str]) -> list[Action]:
@@ -215,13 +265,13 @@ class AdaptiveMonitor:
                 self._records.add_transition(change, now)
         if not changes:
             return []
-        plan = _plan(self._ledger, self._tasks.table, self.legs, self.world, self.speed, self.turn_rate, live,
+        plan = _plan(self._ledger, self._tasks, self.legs, self.world, self.speed, self.turn_rate, live,
                      self._memo, self._routes)
         return self._carry_out(plan, now)
 
     def period(self, at: float, now: float, live: Sequence[str], sent: float | None = None) -> list[Action]:
         """One period at statistics time ``at`` (stamped ``now``, sent at ``sent``): record it, carry out its plan."""
-        step = adaptive_step(self._tracker, self._ledger, self._tasks.table, self.legs, at, world=self.world,
+        step = adaptive_step(self._tracker, self._ledger, self._tasks, self.legs, at, world=self.world,
                              speed=self.speed, turn_rate=self.turn_rate, live=live, memo=self._memo,
                              routes=self._routes)
         self._records.add_monitor(step.report.judgements, now)
@@ -233,4 +283,10 @@ class AdaptiveMonitor:
         if plan is None:
             return []
         self._counters[f"replan_{plan.family}"] += 1
-        return self._tasks.apply_plan(plan, now, sent)
+        if not plan.tour:
+            return self._tasks.apply_plan(plan, now, sent)
+        return self._tours.start(plan, self._last(), now, sent)  # from where the robots are (not where planned)
+
+    def _last(self) -> dict[str, tuple[int, float]]:
+        """robot -> (node, time) of its last report (the leg test's; time 0 before its first leg)."""
+        return {r: (legs.node, 0.0 if math.isnan(legs.t) else legs.t) for r, legs in self.legs.robots.items()}

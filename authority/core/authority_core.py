@@ -151,7 +151,7 @@ class AuthorityCore:
         self.reporters = self.intake.reporters
         self.adaptive = AdaptiveMonitor(self.world, scenario, self.ledger, self.tasks, self.tracker, self.records,
                                         self.counters, self.intake) if self.policy.judge == "legs" else None
-        self.scheduled = ScheduledPlan.of(self.world, scenario, self.tasks)  # map.blocks from a later time
+        self.scheduled = ScheduledPlan(self.world, scenario, self.tasks, self.records, self.intake)  # later, or a tour
         self.reporter = TrustReporter(self.robots, self.records, self.stamper)  # the dashboard's trust_report
         self.failed: dict[str, float] = self.failures.failed
         self.failovers: list[FailoverPlan] = self.failures.failovers
@@ -196,7 +196,7 @@ class AuthorityCore:
             time_scale: sim seconds per wall second (the resend interval is 0.2 wall s of it).
             now: the sim time of the announcement (negative when it precedes the epoch).
         """
-        return [self.announcer.announce(run_id, epoch_wall, time_scale, now)]
+        return [self.announcer.announce(run_id, epoch_wall, time_scale, now), *self.scheduled.start(0.0)]
 
     @property
     def run_start(self) -> RunStart | None:
@@ -278,7 +278,7 @@ class AuthorityCore:
         """Period ``closed.k``: evaluated, recorded and stamped at its end; sent (and resent from) ``sent``."""
         actions: list[Action] = []
         now = at = closed.end
-        actions.extend(self.scheduled.due(at, now, sent) if self.scheduled is not None else [])
+        actions.extend(self.scheduled.due(at, now, sent))
         if self.adaptive is not None:  # the leg test needs no start-up grace: see leg_evidence.py
             actions.extend(self.adaptive.period(at, now, self.active_robots(), sent))
         elif self.policy.central_observes and closed.k >= self.scenario.monitor.first_observed_period:

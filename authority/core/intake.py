@@ -25,7 +25,7 @@ from __future__ import annotations
 import logging
 import math
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING
 
 from trustpatrol.authority.core.records import RunRecords
@@ -92,6 +92,9 @@ class TrustIntake:
         self.reporters = ReporterCredibility()  # used iff local.reporter_weighting
         #: the ``adaptive`` strategy's leg test (``leg_evidence.LegEvidence``), told of every accepted visit
         self.legs: LegEvidence | None = None
+        #: told (robot, node) of every accepted visit in time order before the tracker records it (a shared tour's
+        #: node belongs, for M_k^r, to the robot that visits it: ``tasks.TaskBoard.tour_visit``)
+        self.before_visit: Callable[[str, int], None] | None = None
         #: the latest accepted visit time (statistics are evaluated at ``max(now, latest)``)
         self.latest = 0.0
 
@@ -141,6 +144,8 @@ class TrustIntake:
             return
         if msg.t < self._tracker.last_visit(msg.node):
             self._counters["late_visits"] += 1  # inserted in time order by the tracker (common/model/refresh.py)
+        elif self.before_visit is not None:
+            self.before_visit(msg.sender, msg.node)
         self._tracker.record_visit(msg.node, msg.sender, msg.t)
         self._records.add_visit(msg.t, msg.sender, msg.node)
         self.latest = max(self.latest, msg.t)

@@ -10,15 +10,20 @@ speeds and each slow robot's *anchor* (the node it stands at or drives to), the 
   where the helpers' detours are shortest), and its other nodes go to the fast robots by the fail-over's
   exact min-max search (``failover.plan_failover``: neighbours first, each helper's own loop kept); the
   other robots' nodes do not move. With several slow robots each keeps the same share size, in turn;
-* ``chain``: the chain partition of the whole map over every robot at its believed speed.
+* ``chain``: the chain partition of the whole map over every robot at its believed speed;
+* ``tour`` (``plans.tour_plan``), when the robots' positions are given: one closed tour over the fast
+  robots, spaced, every slow robot keeping the ``k`` nodes of its own nearest its anchor (``k`` = 1 ..
+  all; not 0: a robot left without nodes keeps its last k refresh samples in M_k^r for ever), or, for
+  the clairvoyant search only (``any_kept``), one node, any of its own (the tour over the others differs).
 
 The scores are steady-state: a slow robot's drive to the share it keeps is a transient and is not
 counted (counting it at the believed slow tail forced the share onto the node it happened to drive to:
 museum, r3 poor, seeds 1-3, 114.9 / 114.7 / 114.9 s against 98.4 / 95.8 / 95.9 s without).
 
-A single cyclic tour over the fast robots is not a candidate: the authority's owner table and the trust
-statistics need owners (``authority_core.py`` refuses a cyclic partition), and on maps where rooms are
-joined by corridors longer than a room's diagonal (the museum's l > h) the partition wins anyway.
+A tour needs no owner for its patrol, but the trust statistics do: the owner table gives each robot on
+the tour its arc of it (``plans.py``). On the museum the tour beats every owner-based plan once a robot
+is slow (bounds, r3 at the poor clip: tour over 7 robots 73.8 s, best room-preserving share 100.9 s),
+although with 8 good robots the partition wins (l > h).
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ from typing import TYPE_CHECKING
 
 from trustpatrol.authority.core.failover import failover_helpers, plan_failover
 from trustpatrol.common.model.partition import robot_sort_key
-from trustpatrol.common.model.plans import Plan, RouteCache, blocks_of, chain_plan, make_plan
+from trustpatrol.common.model.plans import Plan, RouteCache, blocks_of, chain_plan, make_plan, tour_plan
 
 if TYPE_CHECKING:
     from trustpatrol.common.model.graph import PatrolGraph
@@ -44,6 +49,8 @@ KEEP = "\x00keep"
 
 def _share(graph: PatrolGraph, nodes: Sequence[int], anchor: int | None, k: int) -> list[int]:
     """The ``k`` nodes of ``nodes`` nearest ``anchor`` (anchor first; ties by node id)."""
+    if not nodes:
+        return []
     if anchor is None or anchor not in nodes:
         anchor = min(nodes)
     return sorted(nodes, key=lambda v: (graph.distance(anchor, v), v))[:k]
@@ -95,10 +102,18 @@ def candidate_plans(
     anchors: Mapping[str, int | None],
     turn_rate: float,
     routes: RouteCache | None = None,
+    positions: Mapping[str, int] | None = None,
+    speed: float | None = None,
+    any_kept: bool = False,
 ) -> list[Plan]:
     """Every candidate of the module docstring, ``current`` first (ties in :func:`best_plan` keep it).
 
-    ``routes``: remembered routes of the map, best kept by the caller for the whole run.
+    ``routes``: remembered routes of the map, best kept by the caller for the whole run; ``positions``
+    (robot -> the node it starts from) and ``speed`` (nominal): given both, the ``tour`` candidates too;
+    ``any_kept``: also the tours where a slow robot keeps any one of its nodes, not only its anchor (the
+    clairvoyant search's: scored by simulation, which counts the slow robot's drive to it; the plans'
+    scores do not, and at the slow tail that drive cost the re-planner more than the shorter tour saved:
+    museum, seed 1, three periods at 181-241 s where the anchor's tour had 121 s).
     """
     routes = routes if routes is not None else RouteCache(graph)
     robots = sorted(robots, key=robot_sort_key)
@@ -114,6 +129,20 @@ def candidate_plans(
             plans.append(Plan(plan.family, plan.blocks, plan.expected_s, f"share 1 at node {node}"))
     if len(robots) <= len(graph.nodes):
         plans.append(chain_plan(graph, robots, speeds, turn_rate, routes))
+    if positions is not None and speed is not None:
+        for share in range(1, largest + 1):
+            kept = {slow: _share(graph, sorted(v for v, r in owners.items() if r == slow), anchors[slow], share)
+                    for slow in anchors}
+            tour = tour_plan(graph, robots, speeds, kept, positions, speed, turn_rate, routes)
+            if tour is not None:
+                plans.append(tour)
+        for slow in sorted(anchors, key=robot_sort_key) if any_kept else ():  # one node, any of its nodes
+            for node in sorted(v for v, r in owners.items() if r == slow and v != anchors[slow]):
+                kept = {s: _share(graph, sorted(v for v, r in owners.items() if r == s), anchors[s], 1) for s in anchors}
+                tour = tour_plan(graph, robots, speeds, {**kept, slow: [node]}, positions, speed, turn_rate, routes)
+                if tour is not None:
+                    plans.append(Plan(tour.family, tour.blocks, tour.expected_s, f"{tour.note}, {slow} keeps {node}",
+                                      tour.tour, tour.entries, tour.travel_s))
     return plans
 
 

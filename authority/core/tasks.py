@@ -32,7 +32,7 @@ from trustpatrol.authority.core.records import ReassignmentRow, RunRecords
 from trustpatrol.common.model.owners import OwnerTable
 from trustpatrol.common.model.partition import robot_sort_key
 from trustpatrol.common.wire.contract import Action, Send, Stamper
-from trustpatrol.common.wire.messages import Assignment, ReassignTask, ReturnAllTasks
+from trustpatrol.common.wire.messages import Assignment, ReassignTask, ReturnAllTasks, TourTask
 from trustpatrol.common.wire.reliable import Deduplicator, ReliableSender
 
 if TYPE_CHECKING:
@@ -80,6 +80,8 @@ class TaskBoard:
         self._counters = counters
         self._rejected = rejected
         self._released: dict[str, float] = {}  # former assistor -> time of its last release
+        #: the ``tour`` plan the robots follow (None: every robot patrols its own nodes)
+        self.tour: Plan | None = None
 
     # ------------------------------------------------------------------------------ the table
     def move(self, node: int, robot: str, now: float, reason: str) -> bool:
@@ -95,6 +97,17 @@ class TaskBoard:
         """The ``Assignment`` broadcast of the current table."""
         owners = sorted(self.table.view().items())
         return Send("assignment", self._stamper.make(Assignment, t=now, owners=owners, version=self.table.version))
+
+    def tour_visit(self, robot: str, node: int) -> None:
+        """Before a visit is recorded: on a shared tour the node is, for M_k^r, the visiting robot's.
+
+        A tour robot owns its arc in the table but visits its own nodes once a lap, so its window of k
+        owned visits would span laps and keep the refresh of the hand-over for that long; owned by whoever
+        last visited it, a node's samples enter the window of the robot that completed them, and its open
+        gap is charged to the robot that left it.
+        """
+        if self.tour is not None and robot in self.tour.entries:
+            self._tracker.assign(node, robot)
 
     def excused(self) -> frozenset[str]:
         """Former assistors still tainted by their assisting time (the others are forgotten)."""
@@ -137,22 +150,34 @@ class TaskBoard:
         logger.info("%s trusted again, original nodes returned (from %s)", robot, holders)
         return sends
 
-    def apply_plan(self, plan: Plan, now: float, sent: float | None = None) -> list[Action]:
+    def apply_plan(self, plan: Plan, now: float, sent: float | None = None, depart: float | None = None) -> list[Action]:
         """A whole new assignment (the ``adaptive`` re-planner): one ReassignTask per node that changes owner.
 
         Each goes to the node's old and new owner (stamped ``now``, sent at ``sent``, as :meth:`reassign`).
-        A robot holding another's original node becomes its assistor; one back to holding none is released.
+        A ``tour`` plan, and any plan that ends one, instead sends every robot of the plan one TourTask with
+        its whole route (the tour rotated to its entry, departing at ``depart`` + its offset; or its own
+        nodes). A robot holding another's original node becomes its assistor; one back to holding none is
+        released.
         """
         actions: list[Action] = []
         sent = now if sent is None else sent
+        whole = bool(plan.tour) or self.tour is not None
         for node, robot in sorted(plan.owners().items()):
             giver = self.table.owner(node)
             if giver == robot:
                 continue
-            msg = self._stamper.make(ReassignTask, t=now, node=node, from_robot=giver or robot, to_robot=robot,
-                                     reason="replan")
-            actions.extend(self._sender.track(Send("task", msg, to=r), sent) for r in dict.fromkeys((giver, robot)) if r)
+            if not whole:
+                msg = self._stamper.make(ReassignTask, t=now, node=node, from_robot=giver or robot, to_robot=robot,
+                                         reason="replan")
+                actions.extend(self._sender.track(Send("task", msg, to=r), sent)
+                               for r in dict.fromkeys((giver, robot)) if r)
             self.move(node, robot, now, "replan")
+        if whole:
+            actions.extend(self._tour_tasks(plan, now, sent, now if depart is None else depart))
+        if self.tour is not None:  # the tracker's owners followed the visits: back to the table's
+            for node, robot in self.table.view().items():
+                self._tracker.assign(node, robot)
+        self.tour = plan if plan.tour else None
         original = {v: r for r, nodes in self.table.original.items() for v in nodes}
         for helper in sorted(self._team, key=robot_sort_key):
             for assisted in sorted(self._ledger.assisting(helper), key=robot_sort_key):
@@ -162,6 +187,20 @@ class TaskBoard:
         for node, robot in self.table.view().items():
             if original[node] != robot:
                 self._ledger.add_assistor(robot, original[node])
+        return actions
+
+    def _tour_tasks(self, plan: Plan, now: float, sent: float, depart: float) -> list[Action]:
+        """One TourTask per robot of ``plan``: its place on the tour, or its own nodes."""
+        actions: list[Action] = []
+        for robot in sorted(plan.blocks, key=robot_sort_key):
+            own = list(plan.blocks[robot])
+            if robot in plan.entries:
+                i, offset = plan.entries[robot]
+                tour, leave = [*plan.tour[i:], *plan.tour[:i]], depart + offset
+            else:
+                tour, leave = [], 0.0
+            msg = self._stamper.make(TourTask, t=now, robot=robot, tour=tour, own=own, depart=leave)
+            actions.append(self._sender.track(Send("task", msg, to=robot), sent))
         return actions
 
     def hand_over(self, plan: FailoverPlan, now: float) -> list[Action]:

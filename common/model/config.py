@@ -72,6 +72,8 @@ class MapConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only
     blocks: dict[str, list[int]] = msgspec.field(default_factory=dict)
     blocks_from_s: NonNeg = 0.0  # when map.blocks take over: 0 = the run starts from them; later = the authority
     # moves the default partition's nodes to them at the first period end from then (the clairvoyant's onset)
+    tour_robots: list[str] = msgspec.field(default_factory=list)  # these robots share one spaced tour over their
+    # map.blocks nodes instead (the clairvoyant's tour candidate); it starts at the run start or blocks_from_s
 
 
 class RobotsConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
@@ -255,6 +257,9 @@ def _check(s: Scenario, source: str) -> None:
         if twice:
             fail(f"$.map.blocks.{rid}", f"nodes {twice} are given to more than one robot")
         placed.update(nodes)
+    for rid in mp.tour_robots:
+        if rid not in mp.blocks:
+            fail("$.map.tour_robots", f"{rid!r} has no map.blocks entry (a tour is over its robots' blocks)")
     if mp.kind == "file" and not mp.file:
         fail("$.map.file", "required when map.kind = 'file'")
     if mp.kind != "file" and mp.file:

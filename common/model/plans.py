@@ -13,7 +13,15 @@ room-preserving one, which needs the fail-over's exact search, in ``authority/co
 
 * ``current``: the assignment as it is;
 * ``chain``: the chain partition of the paper's ref. [7] (``partition.chain_partition``) with the robots'
-  believed speeds, so a slow robot's block shrinks with its speed (a single node costs nothing there).
+  believed speeds, so a slow robot's block shrinks with its speed (a single node costs nothing there);
+* ``tour`` (:func:`tour_plan`): one closed tour over every node the slow robots do not keep, shared by the
+  fast robots spaced evenly *in time* along it, the tour's bound ``T`` divided by their number ``n``. Each
+  fast robot gets an entry node and a departure offset: slot ``k`` is the tour time ``phase + k T / n``,
+  its entry the first node at or after it, its offset the difference (it waits that much longer, so the
+  spacing is exact); the phase (one per node) and which robot takes which slot (the robots keep their
+  cyclic order along the tour, every rotation tried) minimise the longest drive to an entry less its
+  offset (``Plan.travel_s``): the team departs together once the last robot can be there. The owner
+  table gives each fast robot its slot's arc of the tour (for the trust statistics); it patrols all of it.
 """
 
 from __future__ import annotations
@@ -21,7 +29,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from trustpatrol.common.model.partition import chain_partition, robot_sort_key
@@ -32,7 +40,8 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["Plan", "RouteCache", "blocks_of", "chain_plan", "expected_cycle", "leg_bound", "make_plan"]
+__all__ = ["Plan", "RouteCache", "blocks_of", "chain_plan", "expected_cycle", "free_at", "leg_bound", "make_plan",
+           "tour_plan"]
 
 #: Most routes a :class:`RouteCache` keeps (then it starts afresh).
 ROUTE_CACHE_SIZE = 200_000
@@ -91,12 +100,18 @@ class Plan:
         blocks: robot -> its nodes (sorted), every robot of the team (possibly with no node).
         expected_s: robot -> its expected cycle at its believed speed.
         note: what distinguishes it within its family (the slow robot's share, say).
+        tour: a ``tour`` plan's closed tour order (empty: every robot patrols its own block).
+        entries: a ``tour`` plan's robot -> (index of its entry node in ``tour``, departure offset, s).
+        travel_s: a ``tour`` plan's departure, after the decision, for every robot to be at its entry in time.
     """
 
     family: str
     blocks: Mapping[str, tuple[int, ...]]
     expected_s: Mapping[str, float]
     note: str = ""
+    tour: tuple[int, ...] = ()
+    entries: Mapping[str, tuple[int, float]] = field(default_factory=dict)
+    travel_s: float = 0.0
 
     @property
     def score(self) -> float:
@@ -129,3 +144,109 @@ def chain_plan(graph: PatrolGraph, robots: Sequence[str], speeds: Mapping[str, f
     """The chain partition over ``robots`` with their believed ``speeds`` (see the module docstring)."""
     partition = chain_partition(graph, sorted(robots, key=robot_sort_key), speeds)
     return make_plan(graph, "chain", dict(partition.blocks), speeds, turn_rate, routes=routes)
+
+
+def _tour_times(graph: PatrolGraph, order: Sequence[int], speed: float, turn_rate: float) -> list[float]:
+    """Time of each node's position along the closed ``order`` from its first node, then the whole lap.
+
+    Not the bound: the robots sharing a tour are spaced by these times, so each leg is timed as the robots
+    drive it in steady state (turn in place by the heading change at every waypoint of the shortest path,
+    then drive the edge's graph length at ``speed``: ``agents/core/kinematics.py``); the bound's pi per
+    turn would space them unevenly (museum: gaps of 64 to 76 s where 69 s was due).
+    """
+    walk = [order[0]]
+    marks = [0]  # index in walk of each tour node
+    for a, b in zip(order, (*order[1:], order[0])):
+        walk.extend(graph.path(a, b)[1:])
+        marks.append(len(walk) - 1)
+    points = [graph.position(v) for v in walk]
+    headings = [math.atan2(q[1] - p[1], q[0] - p[0]) for p, q in zip(points, points[1:])]
+    elapsed = [0.0]
+    for i, (a, b) in enumerate(zip(walk, walk[1:])):
+        turn = abs(math.remainder(headings[i] - headings[i - 1], 2.0 * math.pi))  # the lap closes: i - 1 wraps
+        elapsed.append(elapsed[-1] + turn / turn_rate + graph.edge_length(a, b) / speed)
+    return [elapsed[m] for m in marks]
+
+
+def free_at(graph: PatrolGraph, order: Sequence[int], last: int, t_last: float, at: float, speed: float,
+            turn_rate: float) -> tuple[int, float]:
+    """Where a robot that reported ``last`` at ``t_last`` on route ``order`` is free to turn away at ``at`` or later.
+
+    Legs are never cut short, so a route change effective at ``at`` takes effect at the end of the leg under
+    way then. Each leg takes between its straight drive (no turn) and its bound, so the robot is followed
+    along its route to the first node it cannot have reached by ``at`` even driving straight (a robot that
+    arrives exactly at ``at`` has already left again). Returns that node and the latest the robot is there,
+    in s after ``at`` (an empty route: where it is, at once).
+    """
+    if not order:
+        return last, 0.0
+    node, early, late = last, t_last, t_last
+    for _ in range(2 * len(order) + 1):
+        if early > at:
+            break
+        succ = order[(order.index(node) + 1) % len(order)] if node in order else min(
+            order, key=lambda v: (graph.distance(node, v), order.index(v)))
+        early += graph.distance(node, succ) / speed if succ != node else 2.0 * math.pi / turn_rate
+        late += leg_bound(graph, node, succ, speed, turn_rate)
+        node = succ
+    return node, max(0.0, late - at)
+
+
+def tour_plan(graph: PatrolGraph, robots: Sequence[str], speeds: Mapping[str, float], kept: Mapping[str, Sequence[int]],
+              positions: Mapping[str, int], speed: float, turn_rate: float, routes: RouteCache | None = None,
+              ready: Mapping[str, float] | None = None) -> Plan | None:
+    """The ``tour`` candidate (module docstring); None when the fast robots outnumber the tour's nodes.
+
+    Args:
+        graph: the patrol graph.
+        robots: the team.
+        speeds: every robot's believed speed (the slow robots' cycles over their kept nodes).
+        kept: slow robot -> the nodes it keeps (it is not on the tour); the other robots share the tour.
+        positions: robot -> the node it will start from (where it is, or the end of its leg under way).
+        speed: the fast robots' (nominal) speed.
+        turn_rate: the robots' turn rate (rad/s).
+        routes: remembered routes of the map.
+        ready: robot -> when it can leave ``positions[robot]``, in s after the plan takes effect (:func:`free_at`;
+            default 0); ``Plan.travel_s`` counts from that time too.
+    """
+    ready = ready or {}
+    fast = [r for r in sorted(robots, key=robot_sort_key) if r not in kept]
+    taken = {v for nodes in kept.values() for v in nodes}
+    nodes = [v for v in graph.nodes if v not in taken]
+    if not fast or len(nodes) < max(2, len(fast)):
+        return None
+    order = routes.order(nodes) if routes is not None else plan_route(graph, nodes).order
+    times = _tour_times(graph, order, speed, turn_rate)
+    lap, n, size = times[-1], len(fast), len(order)
+    gap = lap / n
+    index = {v: i for i, v in enumerate(order)}
+    fast.sort(key=lambda r: index.get(positions.get(r, order[0]), 0))
+    drive = {(r, i): ready.get(r, 0.0) + (0.0 if positions.get(r, order[i]) == order[i] else
+                                          leg_bound(graph, positions[r], order[i], speed, turn_rate))
+             for r in fast for i in range(size)}
+    best: tuple[float, list[tuple[int, float]], int] | None = None
+    for phase in range(size):
+        slots = []
+        for k in range(n):
+            at = (times[phase] + k * gap) % lap
+            i = next((j for j in range(size) if times[j] >= at - 1e-9), None)
+            slots.append((i, max(0.0, times[i] - at)) if i is not None else (0, lap - at))  # past the last: wrap
+        for q in range(n):
+            need = max(drive[fast[(k + q) % n], slots[k][0]] - slots[k][1] for k in range(n))
+            if best is None or need < best[0] - 1e-9:
+                best = (need, slots, q)
+    assert best is not None
+    need, slots, q = best
+    if len({i for i, _ in slots}) < n:
+        return None  # two robots would enter at one node: the tour is too short to space them
+    entries = {fast[(k + q) % n]: slots[k] for k in range(n)}
+    starts = sorted(i for i, _ in slots)
+    blocks: dict[str, tuple[int, ...]] = {r: tuple(sorted(kept.get(r, ()))) for r in robots}
+    for r, (i, _) in entries.items():
+        following = next((j for j in starts if j > i), starts[0] + size)
+        blocks[r] = tuple(sorted(order[j % size] for j in range(i, following)))
+    expected = {r: (gap if r in entries else expected_cycle(graph, blocks[r], speeds[r], turn_rate, routes))
+                for r in blocks}
+    ordered = {r: blocks[r] for r in sorted(blocks, key=robot_sort_key)}
+    note = f"{n} robots, lap {lap:.0f} s"
+    return Plan("tour", ordered, expected, note, tuple(order), entries, max(0.0, need))

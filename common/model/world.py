@@ -84,7 +84,8 @@ def build_world(scenario: Scenario) -> World:
     world = World.of(graph, partition, scenario)
     if cfg.blocks:
         _given_blocks(world, cfg.blocks)  # checked even when they take over later
-    return world if not cfg.blocks or cfg.blocks_from_s > 0.0 else _given_blocks(world, cfg.blocks)
+    later = cfg.blocks_from_s > 0.0 or bool(cfg.tour_robots)  # a tour is handed out by the authority
+    return world if not cfg.blocks or later else _given_blocks(world, cfg.blocks)
 
 
 def _given_blocks(world: World, blocks: dict[str, list[int]]) -> World:

@@ -28,8 +28,8 @@ from typing import Literal
 from trustpatrol.common.model.strategy import StrategyPolicy
 from trustpatrol.common.wire.messages import (
     Ack, AssistClaim, AssistGrant, Assignment, AssistingNeighbour, Heartbeat, JoinRequest, Message, Pose,
-    ReassignTask, ReturnAllTasks, RunStart, TrustAnswer, TrustObservation, TrustQuery, TrustReport, VisitReport,
-    Welcome,
+    ReassignTask, ReturnAllTasks, RunStart, TourTask, TrustAnswer, TrustObservation, TrustQuery, TrustReport,
+    VisitReport, Welcome,
 )
 
 Role = Literal["authority", "robot"]
@@ -111,9 +111,9 @@ CHANNELS: dict[str, Channel] = {c.name: c for c in (
     Channel("resend", (VisitReport, TrustObservation), directed=True, reliable=True, acked_by="receiver",
             publishers=_ROBOT, audience=("receiver",), addressed_to=_AUTHORITY,
             summary="a reliable broadcast again, to the authority only, until it acknowledges it"),
-    Channel("task", (ReassignTask, ReturnAllTasks), directed=True, reliable=True, acked_by="receiver",
+    Channel("task", (ReassignTask, ReturnAllTasks, TourTask), directed=True, reliable=True, acked_by="receiver",
             publishers=_ANY, audience=("receiver", "authority"), addressed_to=_ROBOT,
-            summary="a node moves to another robot"),
+            summary="a node moves to another robot, or a robot's whole route changes (a shared tour)"),
     Channel("assist", (AssistingNeighbour,), directed=True, reliable=True, acked_by="receiver",
             publishers=_ROBOT, audience=("receiver",), addressed_to=_AUTHORITY,
             summary="a robot tells the authority it assists"),

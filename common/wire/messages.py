@@ -28,7 +28,8 @@ import msgspec
 __all__ = [
     "ID_PATTERN", "RETIRED_TAGS", "Message", "VisitReport", "Heartbeat", "Ack", "TrustObservation", "TrustQuery",
     "TrustEntry", "TrustAnswer", "TrustReport", "TransitionEntry", "MoveEntry", "ReassignTask", "ReturnAllTasks",
-    "AssistingNeighbour", "AssistClaim", "AssistGrant", "Assignment", "RunStart", "Pose", "JoinRequest", "Welcome",
+    "TourTask", "AssistingNeighbour", "AssistClaim", "AssistGrant", "Assignment", "RunStart", "Pose", "JoinRequest",
+    "Welcome",
     "SEQ_STRIDE", "AnyMessage", "TAGS", "MessageDecodeError", "encode", "decode", "decode_as", "to_builtins",
 ]
 
@@ -164,6 +165,16 @@ class ReturnAllTasks(Message, tag="return_all"):
     nodes: list[NodeId]
 
 
+class TourTask(Message, tag="tour"):
+    """Robot ``robot``'s whole route. ``tour`` non-empty: a closed tour shared with others; drive to its first node,
+    leave it at ``depart`` and follow its order (``own``: its share of the owner table). Empty: patrol ``own``."""
+
+    robot: Id
+    tour: list[NodeId]
+    own: list[NodeId]
+    depart: SimTime = 0.0
+
+
 class AssistingNeighbour(Message, tag="assisting"):
     """The sender assists ``assisted`` by patrolling ``node`` (``active=False``: assistance ended)."""
 
@@ -275,23 +286,8 @@ class Welcome(Message, tag="welcome"):
 
 
 AnyMessage = Union[
-    VisitReport,
-    Heartbeat,
-    Ack,
-    TrustObservation,
-    TrustQuery,
-    TrustAnswer,
-    ReassignTask,
-    ReturnAllTasks,
-    AssistingNeighbour,
-    AssistClaim,
-    AssistGrant,
-    Assignment,
-    TrustReport,
-    RunStart,
-    Pose,
-    JoinRequest,
-    Welcome,
+    VisitReport, Heartbeat, Ack, TrustObservation, TrustQuery, TrustAnswer, ReassignTask, ReturnAllTasks, TourTask,
+    AssistingNeighbour, AssistClaim, AssistGrant, Assignment, TrustReport, RunStart, Pose, JoinRequest, Welcome,
 ]
 
 _TYPES: tuple[type[Message], ...] = AnyMessage.__args__  # type: ignore[attr-defined]
