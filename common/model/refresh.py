@@ -142,8 +142,8 @@ class RefreshTracker:
             OutOfOrderVisitError: ``t`` is earlier than the run start ``t0``.
             RefreshError: bad robot id or non-finite ``t``.
         """
-        node = self._node(node)
-        robot = _robot_id(robot)
+        node = node if type(node) is int and node in self._last else self._node(node)  # exact-type fast paths
+        robot = robot if type(robot) is str and robot else _robot_id(robot)
         t = _finite("visit time t", t)
         last = self._last[node]
         if t < self.t0:

@@ -4,7 +4,7 @@
 What every process does, in this order:
 
 1. parse ``--router``, ``--deployment``, ``--partition``, ``-v`` and the mutual-TLS options ``--tls`` /
-   ``--cert --key --ca`` (:func:`base_parser`, ``common/runtime/tls.py``; the process adds its own options)
+   ``--cert --key --ca`` (``common/runtime/options.py``, ``common/runtime/tls.py``; the process adds its own options)
    and log to stderr, each line tagged with the process's id (:func:`main`);
 2. open its MessageBus to the router (:func:`open_bus`, with mutual TLS when given);
 3. know its run: the authority reads its scenario file, a robot asks the authority to join (``join.py``);
@@ -39,33 +39,15 @@ from trustpatrol.common.model.faults import parse_faults
 from trustpatrol.common.model.world import World
 from trustpatrol.common.runtime.core_shell import CoreShell, Watcher, install_stop_signals
 from trustpatrol.common.runtime.message_bus import MessageBus
+from trustpatrol.common.runtime.parent_pipe import watch_parent
 from trustpatrol.common.runtime.timing import Bounds, Timing
-from trustpatrol.common.runtime.tls import add_tls_arguments, client_config, tls_from_args
+from trustpatrol.common.runtime.tls import client_config, tls_from_args
 from trustpatrol.common.wire import keys
 from trustpatrol.common.wire.loss import LossModel
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DEFAULT_DEPLOYMENT", "Setup", "base_parser", "main", "open_bus", "run_core"]
-
-#: The deployment a robot joins and an authority serves when ``--deployment`` is not given.
-DEFAULT_DEPLOYMENT = "default"
-
-
-def base_parser(prog: str, description: str, *, add_help: bool = True) -> argparse.ArgumentParser:
-    """A parser with the options every process takes; the process adds its own (``add_help=False``: a parent
-    parser of a ``trustpatrol`` sub-command)."""
-    parser = argparse.ArgumentParser(prog=prog, description=description, add_help=add_help)
-    parser.add_argument("--router", required=True, help="Zenoh endpoint of the router, e.g. tcp/127.0.0.1:7447")
-    parser.add_argument("--deployment", default=DEFAULT_DEPLOYMENT,
-                        help=f"the deployment's name: robots join the authority serving the same one (default "
-                             f"{DEFAULT_DEPLOYMENT!r}; one router may carry several)")
-    parser.add_argument("--partition", action="append", default=[], metavar="T+D",
-                        help="fault injection: drop everything this process sends and receives from sim time T "
-                             "for D sim s, as if cut off the router (repeatable; trustpatrol run --fault)")
-    parser.add_argument("-v", "--verbose", action="store_true", help="log at debug level")
-    add_tls_arguments(parser)
-    return parser
+__all__ = ["Setup", "main", "open_bus", "run_core"]
 
 
 @dataclass(frozen=True)
@@ -148,16 +130,29 @@ async def run_core(
     finally:
         await shell.aclose()
 
+
 def main(args: argparse.Namespace, *, me: str, label: str,
          run: Callable[[argparse.Namespace], Coroutine[Any, Any, int]]) -> int:
     """Set up logging for participant ``me``, run ``run(args)`` on a new event loop, return its exit code.
 
-    A ``ValueError`` becomes ``<label>: error: <message>`` on stderr and exit code 2.
+    A ``ValueError`` becomes ``<label>: error: <message>`` on stderr and exit code 2. Ctrl-C before the stop
+    signals are installed (connecting to the router; a robot's join, waiting for its authority) ends it with
+    ``<label>: interrupted`` and exit code 130, as a shell reports SIGINT; the bus is closed on the way out (the
+    main task is cancelled). Once the process runs, SIGINT stops it cleanly instead (``install_stop_signals``: its
+    files written, exit 0). A child of the launcher stops when the launcher dies (``parent_pipe.py``).
     """
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format=f"%(levelname)s {me} %(name)s: %(message)s", force=True)
+
+    async def watched() -> int:
+        watch_parent(label)
+        return await run(args)
+
     try:
-        return asyncio.run(run(args))
+        return asyncio.run(watched())
     except ValueError as err:
         print(f"{label}: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"{label}: interrupted", file=sys.stderr)
+        return 130

@@ -1,0 +1,74 @@
+"""The robot's push at the authority's period ends: resend what the closing window still waits for (pure).
+
+The authority closes period k once every robot's watermark is past ``k P`` (``authority/core/windows.py``),
+and a robot's watermark only counts once every visit before it has arrived. So at ``k P`` the report
+that matters is the robot's latest visit stamped up to ``k P`` (its promise passes ``k P``) and any earlier
+one still unacknowledged. Lost, it would wait for its retransmission timeout, which under load is many
+sim seconds (the measured round trip plus four deviations, backed off after each loss: measured here at
+30 % loss, 100x and a load average of 18, 5 to 66 sim s), and the window, and every decision stamped at
+its end, with it. At each period end the robot therefore sends its visit reports still unacknowledged
+and stamped up to that end again, and does so up to :data:`PUSHES` times, a round trip apart (twice the
+smoothed round-trip time, at least the retry policy's floor), until the authority has acknowledged them
+(:meth:`~common.wire.reliable.ReliableSender.hurry`; the regular timers go on beside it). At 30 % loss a
+report then misses its window's end by more than three round trips 1 time in 120.
+
+Bounded so that it cannot storm: only visit reports (nothing else gates a window), at most
+:data:`PUSHES` rounds per period end, and none while more than :data:`BACKLOG` of them are outstanding
+(an authority that is not keeping up, or cut off, is left to the backed-off timers). Without these
+bounds a lossy local run at 150x on a loaded machine pushed 4,000-13,000 copies per robot.
+"""
+
+from __future__ import annotations
+
+import math
+
+from trustpatrol.common.wire.contract import Send
+from trustpatrol.common.wire.messages import VisitReport
+from trustpatrol.common.wire.reliable import ReliableSender
+
+__all__ = ["BACKLOG", "PUSHES", "WindowPush"]
+
+#: Push rounds per period end at most.
+PUSHES = 3
+#: No push while more visit reports stamped up to the period end than this are outstanding.
+BACKLOG = 3
+
+
+class WindowPush:
+    """When the robot next pushes the reports a period window waits for, and the push."""
+
+    def __init__(self, period: float, duration_s: float, receiver: str) -> None:
+        """Pushes at ``k P`` (``k P <= duration_s``) to ``receiver``; none for a non-positive or non-finite P."""
+        self.period = float(period)
+        self.duration_s = float(duration_s)
+        self.receiver = receiver
+        self.end = 0.0  # the period end being pushed for (0: none yet)
+        self.rounds = 0  # push rounds made for it
+        self.at: float | None = self.period if math.isfinite(self.period) and 0 < self.period <= duration_s else None
+        self.pushes = 0
+
+    def next_time(self) -> float | None:
+        """When the next push is due (None: no period end left)."""
+        return self.at
+
+    def due(self, now: float, sender: ReliableSender) -> list[Send]:
+        """The copies to send at ``now`` (empty before the next push)."""
+        if self.at is None or now < self.at:
+            return []
+        end = min(math.floor(now / self.period + 1e-9) * self.period, self.duration_s)
+        if end > self.end:
+            self.end, self.rounds = end, 0
+        est = sender.estimator(self.receiver)
+        within = max(sender.policy.min_timeout, 2.0 * (est.srtt or 0.0))
+        waiting = sender.outstanding_to(self.receiver, stamped_until=self.end, kind=VisitReport)
+        out: list[Send] = []
+        if 0 < waiting <= BACKLOG:
+            out = sender.hurry(self.receiver, now, self.end, within, kind=VisitReport)
+            self.rounds += 1
+            self.pushes += len(out)
+        if 0 < waiting <= BACKLOG and self.rounds < PUSHES:
+            self.at = now + within
+        else:
+            following = (math.floor(self.end / self.period + 1e-9) + 1) * self.period
+            self.at = following if following <= self.duration_s else None
+        return out
