@@ -11,7 +11,9 @@ For every map and strategy, over seeds 1..N (paired by seed):
 * ``false``: good robots ever untrusted, summed over seeds.
 
 Maps: ``museum`` (r3 poor), ``museum-r3r6`` and ``museum-r3r1`` (two poor), the patrolling_sim maps
-``grid`` and ``example`` (4 robots, r2 poor), ``rooms`` (a generated 2 x 3 room grid, 6 robots, r2 poor).
+``grid`` and ``example`` (4 robots, r2 poor), ``rooms`` (a generated 2 x 3 room grid, 6 robots, r2 poor);
+not tuned to: ``diag`` (patrolling_sim's DIAG_labs, 27 nodes, 4 robots, r2 poor) and generated room grids
+of other sizes, ``rooms-RxC`` (one robot per room, r2 poor).
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ log = logging.getLogger(__name__)
 __all__ = ["MAPS", "main", "map_scenario", "measure", "table"]
 
 DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "patrolling_sim"
-MAPS = ("museum", "museum-r3r6", "museum-r3r1", "grid", "example", "rooms")
+MAPS = ("museum", "museum-r3r6", "museum-r3r1", "grid", "example", "rooms", "diag", "rooms-3x3", "rooms-1x4")
 STRATEGIES = ("naive", "central", "threshold", "adaptive", "clairvoyant", "all-perform")
 NOISE = {"robots.slowdown_rate_per_h": 4.0, "robots.slowdown_factor": 0.3, "robots.slowdown_duration_s": 120.0}
 
@@ -47,13 +49,15 @@ def map_scenario(name: str, folder: Path, **overrides: Any) -> Any:
     if name.startswith("museum-"):
         pair = name.split("-", 1)[1]
         return Scenario.museum(robots__poor=[pair[:2], pair[2:]], **overrides)
-    if name in ("grid", "example"):
-        return Scenario.from_graph(DATA / f"{name}.graph", robots=4, robots__poor=["r2"], **overrides)
-    if name == "rooms":
-        path = folder / "rooms_2x3.json"
-        room_grid(2, 3).save_json(path)
-        return Scenario.from_graph(path, robots=6, robots__poor=["r2"], **overrides)
-    raise ValueError(f"map: {name!r} is not one of {', '.join(MAPS)}")
+    if name in ("grid", "example", "diag"):
+        graph = {"diag": "DIAG_labs"}.get(name, name)
+        return Scenario.from_graph(DATA / f"{graph}.graph", robots=4, robots__poor=["r2"], **overrides)
+    if name == "rooms" or name.startswith("rooms-"):
+        rows, cols = (2, 3) if name == "rooms" else (int(n) for n in name.split("-", 1)[1].split("x"))
+        path = folder / f"rooms_{rows}x{cols}.json"
+        room_grid(rows, cols).save_json(path)
+        return Scenario.from_graph(path, robots=rows * cols, robots__poor=["r2"], **overrides)
+    raise ValueError(f"map: {name!r} is not one of {', '.join(MAPS)} (rooms-RxC: any R x C room grid)")
 
 
 def measure(scenario: Any, strategy: str, seed: int) -> dict[str, Any]:
