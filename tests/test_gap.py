@@ -100,3 +100,15 @@ def test_the_targets_table_takes_its_gaps_from_gap_closed() -> None:
     # a seed where all-perform is no better than naive has no G (as in summary.md), it does not make G NaN
     rows["all-perform"][0]["M"] = 200.0
     assert {r["strategy"]: r for r in targets.table(rows)}["central"]["G"] == pytest.approx(10 / 150)
+
+
+def test_the_targets_maps_include_diag_labs_and_room_grids_of_any_size(tmp_path) -> None:
+    from trustpatrol.common.model.world import build_world
+
+    diag = build_world(targets.map_scenario("diag", tmp_path))
+    assert len(diag.graph.nodes) == 27 and len(diag.robots) == 4  # patrolling_sim's DIAG_labs
+    grid = targets.map_scenario("rooms-3x3", tmp_path)
+    assert grid.robots.count == 9 and grid.robots.poor == ["r2"]
+    assert len(build_world(grid).graph.nodes) == 36  # four nodes a room
+    with pytest.raises(ValueError, match="rooms-RxC"):
+        targets.map_scenario("atlantis", tmp_path)
