@@ -135,3 +135,15 @@ def test_a_scheduled_tour_is_handed_out_at_the_run_start() -> None:
     assert set(run.authority.tasks.tour.entries) == set(tour)
     low, high = _even(run, 450.0)
     assert high < 1.1 * low
+
+
+def test_a_robot_on_a_tour_is_judged_by_its_tour_legs_not_its_arc(tmp_path) -> None:
+    from trustpatrol.deploy.inprocess import InProcessRun
+    from trustpatrol.experiments.targets import map_scenario
+
+    # a line of four rooms: the tour's legs reach far beyond each robot's arc of the owner table; judged by
+    # its arc, r4 looked stalled on its first long tour leg and was untrusted at 121 s
+    scenario = map_scenario("rooms-1x4", tmp_path, duration_s=600.0).replace(strategy="adaptive", seed=1)
+    run = InProcessRun(scenario).run()
+    assert run.authority.counters["replan_tour"] == 1
+    assert [t.robot for t in run.authority.records.transitions if not t.to_trusted] == ["r2"]

@@ -95,12 +95,12 @@ def adaptive_step(
     believed speeds and anchors it was computed from: a period in which none of them changed costs no search;
     ``routes`` (likewise kept) remembers the routes of the map the searches planned.
     """
-    owners = tasks.table
+    owners, routes = tasks.table, routes or RouteCache(world.graph)
     m, a = period_statistics(tracker, live, now, world.period)
     judgements: list[RobotJudgement] = []
     transitions: list[Transition] = []
     for r in live:
-        evidence.check_open(r, owners.nodes_of(r))
+        evidence.check_open(r, route_of(routes, tasks, r))  # a tour robot drives to nodes it does not own
         positive, negative = evidence.take(r)
         relieved = _relieved(owners, r)
         observation = NONE
@@ -112,8 +112,7 @@ def adaptive_step(
                     transitions.append(change)
         judgements.append(RobotJudgement(r, m[r], a[r], None, None, observation, relieved, ledger.is_trusted(r)))
     report = PeriodReport(t=now, judgements=tuple(judgements), transitions=tuple(transitions))
-    plan = _plan(ledger, tasks, evidence, world, speed, turn_rate, live, {} if memo is None else memo,
-                 routes or RouteCache(world.graph))
+    plan = _plan(ledger, tasks, evidence, world, speed, turn_rate, live, {} if memo is None else memo, routes)
     return AdaptiveStep(report, tuple(transitions), plan)
 
 
