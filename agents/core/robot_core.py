@@ -43,7 +43,7 @@ from trustpatrol.agents.core.local_view import owner_mirror
 from trustpatrol.agents.core.patrol import Patrol
 from trustpatrol.agents.core.performance import PerformanceModel, robot_index
 from trustpatrol.agents.core.poses import PoseSampler
-from trustpatrol.agents.core.tasks import RouteChange, TaskSchedule, task_changes
+from trustpatrol.agents.core.tasks import RouteChange, TaskSchedule, follow, task_changes
 from trustpatrol.agents.core.timeline import ARRIVAL, CHANGE, HEARTBEAT, MONITOR, next_event
 from trustpatrol.agents.core.watermark import WatermarkBeat
 from trustpatrol.agents.core.window_push import WindowPush
@@ -58,6 +58,7 @@ from trustpatrol.common.wire.messages import (
     ReassignTask,
     ReturnAllTasks,
     RunStart,
+    TourTask,
     TrustAnswer,
     VisitReport,
 )
@@ -86,6 +87,10 @@ def names_known(msg: Any, team: frozenset[str], nodes: frozenset[int]) -> bool:
             robots, named = [msg.from_robot, msg.to_robot], [msg.node]
         case ReturnAllTasks():
             robots, named = [msg.robot], list(msg.nodes)
+        case TourTask():
+            if len(set(msg.tour)) != len(msg.tour):
+                return False
+            robots, named = [msg.robot], [*msg.tour, *msg.own]
         case Assignment():  # a whole table: checked by C-level set operations, not a Python loop
             return (set(map(itemgetter(1), msg.owners)) <= team
                     and set(map(int, map(itemgetter(0), msg.owners))) <= nodes)
@@ -261,7 +266,7 @@ class RobotCore:
 
     # ------------------------------------------------------------------ handlers
 
-    def _ack(self, msg: RunStart | ReassignTask | ReturnAllTasks, now: float) -> tuple[list[Action], bool]:
+    def _ack(self, msg: RunStart | ReassignTask | ReturnAllTasks | TourTask, now: float) -> tuple[list[Action], bool]:
         """Acknowledge ``msg`` (every copy of it); True if this is its first copy."""
         ack = self.stamper.make(Ack, t=max(now, 0.0), of_sender=msg.sender, of_seq=msg.seq)
         return [Send("ack", ack, to=msg.sender)], self.dedup.first_time(msg.sender, msg.seq)
@@ -283,7 +288,7 @@ class RobotCore:
         self.patrol.start_leg(self.t_start, self.performance.leg_speed(self.t_start))
         return actions
 
-    def _on_task(self, msg: ReassignTask | ReturnAllTasks, now: float) -> list[Action]:
+    def _on_task(self, msg: ReassignTask | ReturnAllTasks | TourTask, now: float) -> list[Action]:
         actions, first = self._ack(msg, now)
         if not first:
             return actions
@@ -341,10 +346,10 @@ class RobotCore:
         for at, batch in self.tasks.batches(changes, now, self.started, read_at):
             self._apply_now(batch, at)
 
-    def _apply_now(self, changes: Iterable[tuple[Any, int]], now: float) -> None:
+    def _apply_now(self, changes: Iterable[tuple[Any, Any]], now: float) -> None:
         changed = False
-        for change, node in changes:
-            changed = self.patrol.apply(change, node, now) or changed
+        for change, item in changes:
+            changed = (follow(self.patrol, item, now) if change == "tour" else self.patrol.apply(change, item, now)) or changed
         if changed and self._running and self.patrol.leg is None and now <= self.duration:
             t = max(now, self.t_start)  # an idle robot whose route became non-empty leaves at once
             self.patrol.start_leg(t, self.performance.leg_speed(t))
@@ -365,6 +370,7 @@ def _counters(core: RobotCore) -> dict[str, float]:
 #: RobotCore.on_message's handler of each message type (any other type is not for a robot)
 _HANDLERS: dict[type, Callable[[RobotCore, Any, float], list[Action]]] = {
     RunStart: RobotCore._on_run_start, Ack: RobotCore._on_ack, ReassignTask: RobotCore._on_task,
-    ReturnAllTasks: RobotCore._on_task, Assignment: RobotCore._on_assignment, VisitReport: RobotCore._on_heard,
-    Heartbeat: RobotCore._on_heard, TrustAnswer: RobotCore._on_answer, AssistGrant: RobotCore._on_answer,
+    ReturnAllTasks: RobotCore._on_task, TourTask: RobotCore._on_task, Assignment: RobotCore._on_assignment,
+    VisitReport: RobotCore._on_heard, Heartbeat: RobotCore._on_heard, TrustAnswer: RobotCore._on_answer,
+    AssistGrant: RobotCore._on_answer,
 }
