@@ -15,11 +15,17 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/trustpatrol demo
 
-# The whole suite: everything in one process (unit, golden, figures), then the e2e tests (real processes over
-# Zenoh on loopback; a few minutes).
+# Parallel workers of pytest-xdist for the whole suite and the e2e tests. Tests that share a module fixture stay
+# in one worker; the e2e tests are queued first (they mostly wait on the sim clock), the in-process tests fill in
+# (tests/conftest.py). Two workers on 2 cores: two real-process runs at once (10 processes each, about 0.65 of a
+# core at 150x) leave the runs room to keep their time scale; a third at once would saturate the cores and
+# make the timing claims (crosscheck, liar, running max) depend on the scheduler. JOBS=1: one process, in order.
+JOBS ?= 2
+XDIST = $(if $(filter 1,$(JOBS)),,-n $(JOBS) --dist loadgroup --no-loadscope-reorder)
+
+# The whole suite: unit, golden, figures and the e2e tests (real processes over Zenoh on loopback), in one run.
 test: $(STAMP)
-	$(PY) -m pytest -q -m "not e2e"
-	$(PY) -m pytest -q -m e2e
+	$(PY) -m pytest -q $(XDIST)
 
 # The quick inner loop: no process, no Zenoh session, no whole-run goldens or figures (marks e2e and slow).
 unit: $(STAMP)
@@ -27,7 +33,7 @@ unit: $(STAMP)
 
 # Only the tests that start processes or open Zenoh sessions.
 e2e: $(STAMP)
-	$(PY) -m pytest -q -m e2e
+	$(PY) -m pytest -q -m e2e $(XDIST)
 
 bench: $(STAMP)
 	$(PY) -m bench.benchmark --out bench.json
