@@ -166,7 +166,8 @@ def check_claims(rows: Iterable[Mapping[str, Any]]) -> list[Claim]:
     else:
         claims.append(Claim("all-perform lowest", "not checked", "needs all-perform and another strategy"))
 
-    poor = [g for g in stats.values() if g.with_poor]
+    # the clairvoyant bound is told who is poor and judges nobody: not a detector
+    poor = [g for g in stats.values() if g.with_poor and not POLICIES[g.strategy].searched_plan]
     if poor:
         holds = all(g.detected == g.with_poor for g in poor)
         ev = "; ".join(f"{g.strategy} {g.detected}/{g.with_poor} runs (at {_pm(g.detection)} s)" for g in poor)
