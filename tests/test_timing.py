@@ -396,6 +396,8 @@ def test_strict_run_exits_3_after_one_warning_line_when_the_run_was_not_faithful
         return unfaithful
 
     monkeypatch.setattr(launcher, "execute_run", fake_run)
+    from trustpatrol.deploy import forked
+    monkeypatch.setattr(forked, "prestart", lambda *a, **k: None)  # the launcher is faked: no warm parent either
     args = ["run", "--robots", "2", "--poor", "", "--duration", "60", "--quiet"]
     assert cli.main([*args, "--out", str(tmp_path / "a")]) == 0  # without --strict: a warning only
     assert cli.main([*args, "--out", str(tmp_path / "b"), "--strict"]) == cli.EXIT_UNFAITHFUL == 3
