@@ -224,12 +224,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.dashboard is not None and args.driver != "zenoh":
         raise CliError("--dashboard watches real processes (zenoh driver); replay an in-process run with "
                        "'trustpatrol dashboard RUN_DIR'")
-    if args.driver == "zenoh" and not args.secure:
-        # the processes' warm parent imports while this command does (deploy/forked.py); not for a secure run,
-        # whose certificate folder the launcher checks first (a refused run starts nothing)
-        from trustpatrol.deploy.forked import prestart
-
-        prestart()
     from trustpatrol.common.model.world import build_world
     from trustpatrol.deploy.console_report import human_summary
     from trustpatrol.deploy.launcher import execute_run
@@ -241,6 +235,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     from trustpatrol.common.model.world import robot_ids
 
     parse_faults(args.fault, robot_ids(scenario.robots.count), scenario.duration_s, driver=args.driver)  # early
+    if args.driver == "zenoh" and not args.secure:
+        # the processes' warm parent imports while this command goes on (deploy/forked.py); only once the input
+        # is checked (bad input starts nothing) and not for a secure run, whose certificate folder the launcher
+        # checks first
+        from trustpatrol.deploy.forked import prestart
+
+        prestart()
     if args.time_scale == "auto" and args.driver == "zenoh":
         from trustpatrol.common.model.config import override
         from trustpatrol.deploy.autoscale import calibrate
