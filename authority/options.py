@@ -20,7 +20,8 @@ def parser(prog: str = "trustpatrol authority", *, add_help: bool = True) -> arg
     """The authority's command line: the common options and its own."""
     p = base_parser(prog, "the trustpatrol trust authority: serves one run to the robots that join it",
                      add_help=add_help)
-    p.add_argument("--scenario", required=True, help="the scenario: a TOML file or a run's scenario.json")
+    p.add_argument("--scenario", help="the scenario: a TOML file or a run's scenario.json (default: the shipped "
+                                      "museum, the paper's 8 robots: trustpatrol/common/model/scenarios/museum.toml)")
     p.add_argument("--out", required=True, help="the run folder the authority writes its files into")
     p.add_argument("--run-id", help="run id (namespaces every key; default: a new one, or the resumed log's)")
     p.add_argument("--strategy", choices=STRATEGY_NAMES, help="overrides the scenario's strategy")

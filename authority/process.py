@@ -1,7 +1,7 @@
 """The trust authority as its own OS process: the pure ``AuthorityCore`` inside a Zenoh shell
 (``common/runtime/process.py``).
 
-    trustpatrol authority --router tcp/base-station:7447 --scenario museum.toml --out runs/today \
+    trustpatrol authority --router tcp/base-station:7447 --out runs/today [--scenario museum.toml] \
         [--run-id ID] [--strategy NAME] [--deployment NAME] [--tls DIR]
 
 (``python -m trustpatrol.authority`` takes the same options.) It writes the effective scenario (``--strategy``
@@ -34,7 +34,7 @@ from trustpatrol.authority.core.joins import Joins
 from trustpatrol.authority.core.liveliness import Liveliness
 from trustpatrol.authority.options import ANNOUNCED, DB_NAME, parser
 from trustpatrol.authority.storage import AuthorityStore, DurableCore, replay
-from trustpatrol.common.model.config import override
+from trustpatrol.common.model.config import default_scenario_path, override
 from trustpatrol.common.model.world import build_world
 from trustpatrol.common.runtime import process, run_files
 from trustpatrol.common.runtime.core_shell import CoreShell
@@ -57,7 +57,7 @@ def _setup(args: argparse.Namespace) -> process.Setup:
     if run_id is None and args.resume:
         run_id = AuthorityStore.run_id_of(out / DB_NAME)
     run_id = keys.validate_id(run_id or f"run-{uuid.uuid4().hex[:10]}", "--run-id")
-    scenario = run_files.load_run_scenario(Path(args.scenario))
+    scenario = run_files.load_run_scenario(Path(args.scenario) if args.scenario else default_scenario_path())
     if args.strategy:
         scenario = override(scenario, {"strategy": args.strategy}, source="--strategy")
     world = build_world(scenario)
@@ -144,7 +144,8 @@ async def _run(args: argparse.Namespace, core: DurableCore, shell: CoreShell, li
         epoch = time.time() + args.lead
         shell.clock = SimClock(epoch, scenario.time_scale)
         liveliness.arm()
-        await shell.execute(core.announce(args.run_id, epoch, scenario.time_scale, shell.now()))
+        # the run's id: --run-id, or the one _setup picked (args.run_id is None then)
+        await shell.execute(core.announce(shell.run_id, epoch, scenario.time_scale, shell.now()))
         print(f"{ANNOUNCED} epoch={epoch!r} time_scale={scenario.time_scale!r}", flush=True)
     while not shell.stopping and await shell.step(until=scenario.duration_s):
         pass

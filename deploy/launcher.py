@@ -41,13 +41,15 @@ from trustpatrol.deploy import provenance, summary
 from trustpatrol.deploy.children import Child, free_port, spawn, stop, wait_ready
 from trustpatrol.deploy.errors import LaunchError
 from trustpatrol.deploy.fault_injection import partitions_of, play
+from trustpatrol.deploy.forked import SPAWN_ENV
 from trustpatrol.deploy.lifecycle import Timeline, run_start_of
 
 log = logging.getLogger(__name__)
 
 READY_TIMEOUT_S = 60.0
-#: Set to "1": the launcher spawns every child (``python -m ...``) instead of forking them from a warm parent.
-SPAWN_ENV = "TRUSTPATROL_SPAWN"
+#: The children forked from the warm parent (the router and a dashboard are spawned: the warm parent has not
+#: imported what they import).
+FORKED = ("trustpatrol.authority", "trustpatrol.agents")
 #: Child name and Zenoh login of the live dashboard (a read-only observer).
 DASHBOARD_ID = "dashboard"
 
@@ -157,13 +159,14 @@ class Launch:
             own = ["--config", str(self._security.router_config)] if name == ROUTER else [
                 "--tls", str(self._security.processes[name])]
             args = (*args, *own)
-        if self._forks is not None and name not in self.wrap:
+        if self._forks is not None and name not in self.wrap and module in FORKED:
             return self._forks.child(name, module, list(args), echo=self.echo, env=dict(self.env))
         argv = [*self.wrap.get(name, []), *self._python(module, *args)]
         return spawn(name, argv, echo=self.echo, env=dict(self.env))
 
     async def run(self) -> dict[str, Any]:
         timeline = Timeline(self.command_start) if self.command_start is not None else Timeline()
+        timeline.mark("launch")
         self._security = self._secure_files()  # before anything is written: a bad --secure DIR leaves no trace
         self.out.mkdir(parents=True, exist_ok=True)
         scenario_path = self.out / "scenario.json"
@@ -199,6 +202,7 @@ class Launch:
             await self._watch(authority, robots)
         finally:
             codes = await asyncio.gather(*(stop(c) for c in self.children.values()))
+            timeline.mark("stopped")
             for child, code in zip(self.children.values(), codes):
                 log.debug("%s exit code %s", child.name, code)
             if self._forks is not None:
@@ -369,9 +373,10 @@ def execute_run(scenario: Scenario, out: Path, *, driver: Driver = "zenoh", rout
     if driver not in DRIVERS:
         raise ValueError(f"driver: {driver!r} is not one of {', '.join(DRIVERS)}")
     planned = parse_faults(faults or [], robot_ids(scenario.robots.count), scenario.duration_s, driver=driver)
-    from trustpatrol.deploy.clairvoyant import with_searched_plan
+    if scenario.policy.searched_plan:  # imported only then: the search needs the authority's core (and scipy)
+        from trustpatrol.deploy.clairvoyant import with_searched_plan
 
-    scenario = with_searched_plan(scenario)  # the clairvoyant bound starts from its searched plan, in both drivers
+        scenario = with_searched_plan(scenario)  # the clairvoyant bound starts from its searched plan, in both drivers
     if driver == "inprocess":
         from trustpatrol.deploy.inprocess import InProcessRun
 

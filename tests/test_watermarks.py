@@ -247,6 +247,20 @@ def test_a_local_check_runs_after_the_allowed_lateness_without_watermarks() -> N
     assert mon.counters["checks_by_lateness"] == 1
 
 
+def test_a_local_monitor_counts_the_neighbour_visits_it_never_heard() -> None:
+    mon = monitor()
+    mon.start()
+    node = room_nodes(3)[1]
+    heard = lambda seq, index: mon.on_message(  # noqa: E731
+        VisitReport(sender="r3", seq=seq, t=10.0 * seq, node=node, index=index, watermark=10.0 * seq + 5.0),
+        10.0 * seq)
+    heard(1, 0)
+    heard(2, 3)  # visits 1 and 2 were lost on the way here
+    assert mon.counters["visits_missed"] == 2
+    heard(3, 1)  # one of them came after all (out of order)
+    assert mon.counters["visits_missed"] == 1 and mon.counters["visits_heard"] == 3
+
+
 # --- the push at the authority's period ends -------------------------------------------------------------
 
 def _visit(seq: int, t: float) -> Send:
@@ -271,8 +285,10 @@ def test_hurry_resends_only_what_is_stamped_by_the_end_and_not_just_sent_or_abou
 
 
 def test_the_push_repeats_a_few_round_trips_until_the_end_is_acknowledged_then_waits_for_the_next_end() -> None:
-    sender = ReliableSender(RetryPolicy(first_timeout=50.0, min_timeout=2.0, max_timeout=100.0))
+    sender = ReliableSender(RetryPolicy(first_timeout=50.0, min_timeout=40.0, max_timeout=100.0))
     push = WindowPush(60.0, 200.0, "authority")
+    sender.track(_visit(99, 0.0), 0.0, receiver="authority")
+    assert sender.acknowledge("authority", 99, 1.0)  # a round trip of 1 s: pushes 2 s apart
     assert push.next_time() == 60.0
     assert push.due(60.0, sender) == [] and push.next_time() == 120.0  # nothing outstanding
     sender.track(_visit(0, 110.0), 110.0, receiver="authority")
@@ -281,7 +297,7 @@ def test_the_push_repeats_a_few_round_trips_until_the_end_is_acknowledged_then_w
     sender.acknowledge("authority", 0, 123.0)
     assert push.due(124.0, sender) == [] and push.next_time() == 180.0 and push.pushes == 2
     sender.track(_visit(1, 170.0), 170.0, receiver="authority")
-    assert [len(push.due(t, sender)) for t in (180.0, 182.0, 184.0)] == [1, 1, 1]  # PUSHES rounds, then none
+    assert [len(push.due(t, sender)) for t in (180.0, 182.0, 184.0, 186.0, 188.0)] == [1] * 5  # PUSHES rounds
     assert push.next_time() is None  # 240 is past the run's end
     assert WindowPush(math.nan, 200.0, "authority").next_time() is None
 

@@ -213,15 +213,9 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """``trustpatrol run``: one run into an empty ``--out`` folder, then its human summary."""
-    from trustpatrol.common.model.world import build_world
-    from trustpatrol.deploy.console_report import human_summary
-    from trustpatrol.deploy.launcher import execute_run
-
     out = Path(args.out)
     if out.exists() and any(out.iterdir()):
         raise CliError(f"--out {out}: folder exists and is not empty")
-    scenario = scenario_from_args(args)
-    build_world(scenario)  # the map file and the partition too: a bad graph fails before anything is written
     if args.secure and args.driver != "zenoh":
         raise CliError("--secure needs the zenoh driver")
     if args.secure is True and args.router:
@@ -230,11 +224,24 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.dashboard is not None and args.driver != "zenoh":
         raise CliError("--dashboard watches real processes (zenoh driver); replay an in-process run with "
                        "'trustpatrol dashboard RUN_DIR'")
+    from trustpatrol.common.model.world import build_world
+    from trustpatrol.deploy.console_report import human_summary
+    from trustpatrol.deploy.launcher import execute_run
+
+    scenario = scenario_from_args(args)
+    build_world(scenario)  # the map file and the partition too: a bad graph fails before anything is written
     secure = args.secure if args.secure is True or args.secure is False else Path(args.secure)
     from trustpatrol.common.model.faults import parse_faults
     from trustpatrol.common.model.world import robot_ids
 
     parse_faults(args.fault, robot_ids(scenario.robots.count), scenario.duration_s, driver=args.driver)  # early
+    if args.driver == "zenoh" and not args.secure:
+        # the processes' warm parent imports while this command goes on (deploy/forked.py); only once the input
+        # is checked (bad input starts nothing) and not for a secure run, whose certificate folder the launcher
+        # checks first
+        from trustpatrol.deploy.forked import prestart
+
+        prestart()
     if args.time_scale == "auto" and args.driver == "zenoh":
         from trustpatrol.common.model.config import override
         from trustpatrol.deploy.autoscale import calibrate
@@ -270,10 +277,19 @@ def cmd_merge(args: argparse.Namespace) -> int:
     from trustpatrol.deploy.console_report import human_summary
     from trustpatrol.deploy.summary import merge_summary
 
+    from trustpatrol.common.runtime.run_files import load_run_scenario
+
     folder = Path(args.folder)
     if not (folder / "authority.json").exists():
         raise CliError(f"{folder}: no authority.json (is this a finished run folder?)")
-    summary = merge_summary(folder, {"driver": "external"})
+    import json
+
+    meta: dict[str, object] = {"driver": "external",
+                               "run_id": json.loads((folder / "authority.json").read_text()).get("run_id")}
+    if (folder / "scenario.json").exists():  # what the authority ran (its processes were started by hand)
+        scenario = load_run_scenario(folder / "scenario.json")
+        meta.update(seed=scenario.seed, duration_s=scenario.duration_s, time_scale=scenario.time_scale)
+    summary = merge_summary(folder, meta)
     print("\n".join(human_summary(summary)))
     return 0
 
@@ -314,7 +330,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Parse ``argv`` (default: the command line), run the sub-command and return the exit code."""
-    parser = build_parser()
+    try:
+        parser = build_parser()  # imports the sub-commands' options: seconds on a loaded machine
+    except KeyboardInterrupt:  # Ctrl-C right after starting: one line, as the processes' own (code 130)
+        print("trustpatrol: interrupted", file=sys.stderr)
+        return 130
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(levelname)s %(name)s: %(message)s")

@@ -19,32 +19,46 @@ import heapq
 import itertools
 import logging
 from collections.abc import Iterable
-from typing import NamedTuple
+from typing import Any, Literal, NamedTuple
 
-from trustpatrol.agents.core.patrol import Change
+from trustpatrol.agents.core.patrol import Change, Patrol
 from trustpatrol.common.model.route import Route
-from trustpatrol.common.wire.messages import ReassignTask, ReturnAllTasks
+from trustpatrol.common.wire.messages import ReassignTask, ReturnAllTasks, TourTask
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["RouteChange", "TaskSchedule", "task_changes"]
+__all__ = ["RouteChange", "TaskSchedule", "follow", "task_changes"]
 
 
 class RouteChange(NamedTuple):
-    """Add a node to my route or remove it, as decided at sim time ``decided``."""
+    """Add a node to my route or remove it, as decided at sim time ``decided``; ``("tour", a TourTask)``: a
+    whole new route (:func:`follow`), scheduled like any change."""
 
-    change: Change
-    node: int
+    change: Change | Literal["tour"]
+    node: Any
     decided: float
 
 
-def task_changes(msg: ReassignTask | ReturnAllTasks, me: str, route: Route) -> list[RouteChange] | None:
+def follow(patrol: Patrol, msg: TourTask, now: float) -> bool:
+    """Apply a TourTask to ``patrol``: a shared tour, or the robot's own nodes again (True: the route changed)."""
+    if msg.tour:
+        patrol.follow_tour(tuple(msg.tour), msg.depart, now)
+    else:
+        patrol.leave_tour(tuple(msg.own), now)
+    return True
+
+
+def task_changes(msg: ReassignTask | ReturnAllTasks | TourTask, me: str, route: Route) -> list[RouteChange] | None:
     """The changes to robot ``me``'s route that a task asks for; None if the task does not concern ``me``.
 
     A ReassignTask moves one node to or from me. A ReturnAllTasks naming me gives me back its nodes; one
-    naming another robot takes them from me if I hold any of them (a node I assisted with goes home).
+    naming another robot takes them from me if I hold any of them (a node I assisted with goes home). A
+    TourTask for me replaces my whole route (one ``("tour", msg)`` change).
     """
     match msg:
+        case TourTask(robot=robot, t=t):
+            if robot == me:
+                return [RouteChange("tour", msg, t)]
         case ReassignTask(node=node, from_robot=giver, to_robot=taker, t=t):
             if taker == me and giver != me:
                 return [RouteChange("add", node, t)]
@@ -63,7 +77,7 @@ class TaskSchedule:
 
     def __init__(self, apply_delay: float) -> None:
         self.apply_delay = float(apply_delay)
-        self._pending: list[tuple[float, int, Change, int]] = []  # (effective t, order, change, node)
+        self._pending: list[tuple[float, int, Any, Any]] = []  # (effective t, order, change, node or TourTask)
         self._order = itertools.count()
         #: changes of the running robot applied after their effective time (their message came late) and
         #: after the route was read since
@@ -82,7 +96,8 @@ class TaskSchedule:
         if not started or effective == now:
             return now
         if effective > now:
-            heapq.heappush(self._pending, (effective, next(self._order), change.change, int(change.node)))
+            node = change.node if change.change == "tour" else int(change.node)
+            heapq.heappush(self._pending, (effective, next(self._order), change.change, node))
             return None
         if read_at <= effective:
             self.late_unread += 1
@@ -92,11 +107,11 @@ class TaskSchedule:
         return now
 
     def batches(self, changes: Iterable[RouteChange], now: float, started: bool,
-                read_at: float) -> list[tuple[float, list[tuple[Change, int]]]]:
+                read_at: float) -> list[tuple[float, list[tuple[Any, Any]]]]:
         """The ``changes`` to apply now, as ``(time, [(change, node), ...])``: each late unread one alone at its
         effective time, then the due ones together at ``now`` (:meth:`apply_at`; the others are queued)."""
-        out: list[tuple[float, list[tuple[Change, int]]]] = []
-        due: list[tuple[Change, int]] = []
+        out: list[tuple[float, list[tuple[Any, Any]]]] = []
+        due: list[tuple[Any, Any]] = []
         for c in changes:
             at = self.apply_at(c, now, started, read_at)
             if at == now:
@@ -109,9 +124,9 @@ class TaskSchedule:
         """The effective time of the earliest queued change (None: nothing queued)."""
         return self._pending[0][0] if self._pending else None
 
-    def pop_due(self, t: float) -> list[tuple[Change, int]]:
-        """The queued ``(change, node)`` pairs effective at or before ``t``, in effective-time order."""
-        out: list[tuple[Change, int]] = []
+    def pop_due(self, t: float) -> list[tuple[Any, Any]]:
+        """The queued ``(change, node)`` pairs (``("tour", msg)``) effective at or before ``t``, in time order."""
+        out: list[tuple[Any, Any]] = []
         while self._pending and self._pending[0][0] <= t:
             _, _, change, node = heapq.heappop(self._pending)
             out.append((change, node))
