@@ -29,6 +29,7 @@ then end through their parent-death pipes.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import logging
 import os
@@ -109,6 +110,7 @@ def _run_child(request: dict[str, Any], out_fd: int, pipe_fd: int, keep: set[int
         os.environ.update(request.get("env", {}))
         logging.root.handlers.clear()  # the child configures its own logging, as a fresh interpreter would
         random.seed()  # not the server's state: every child draws its own
+        gc.freeze()  # the server's objects: never collected, never copied by a collection's writes
         module = request["module"]
         sys.argv = [module, *request["argv"]]
         loaded = sys.modules.get(module)
