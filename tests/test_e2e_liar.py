@@ -15,7 +15,7 @@ from trustpatrol.common.model.config import default_scenario_path, load_scenario
 from trustpatrol.deploy.launcher import launch
 
 DURATION_S = 2400.0
-TIME_SCALE = 200.0
+TIME_SCALE = 100.0  # a local run at 200x beside another e2e run fell behind its time scale (tau 0.80-0.85)
 
 
 def _run(tmp: Path, weighting: bool) -> dict:
@@ -42,5 +42,6 @@ def test_without_weighting_the_liar_alone_flips_its_neighbour(runs) -> None:
 def test_with_weighting_no_good_robot_is_flipped(runs) -> None:
     summary = runs[True]
     assert _became_untrusted(summary) == set()
-    assert summary["robots"]["r6"]["trusted"] and summary["robots"]["r6"]["tau"] > 0.9
+    assert summary["robots"]["r6"]["trusted"] and summary["robots"]["r6"]["tau"] > 0.9, (
+        summary["robots"]["r6"], summary.get("faithful_reason"), summary["messages"])
     assert all(p["exit_code"] == 0 for p in summary["processes"].values())
