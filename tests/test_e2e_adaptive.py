@@ -18,7 +18,7 @@ from trustpatrol.deploy.launcher import execute_run
 pytestmark = pytest.mark.e2e
 
 DURATION_S = 900.0
-TIME_SCALE = 100.0
+TIME_SCALE = 50.0  # at 100x beside another e2e run, its authority fell behind (lag p99 136 sim s, M 112.9 s)
 SEED = 1
 GOOD = [f"r{i}" for i in range(1, 9) if i != 3]
 
@@ -54,8 +54,10 @@ def test_adaptive_re_plans_r3_down_to_one_node(runs) -> None:
 
 def test_adaptive_and_clairvoyant_close_most_of_the_gap(runs) -> None:
     naive = runs["naive"]["running_max_mean_s"]  # about 150 s at 900 s, seed 1
-    assert runs["adaptive"]["running_max_mean_s"] < 0.75 * naive
-    assert runs["clairvoyant"]["running_max_mean_s"] < 0.75 * naive
+    for strategy in ("adaptive", "clairvoyant"):
+        summary = runs[strategy]
+        assert summary["running_max_mean_s"] < 0.75 * naive, (strategy, naive, summary["faithful_reason"],
+                                                              summary["messages"])
 
 
 def test_clairvoyant_processes_started_from_the_searched_plan(runs) -> None:
