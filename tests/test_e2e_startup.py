@@ -11,6 +11,7 @@ import json
 import os
 import queue
 import re
+import select
 import signal
 import subprocess
 import sys
@@ -113,6 +114,28 @@ def _wait_for_line(lines: queue.Queue[str | None], pattern: str, timeout: float)
     raise AssertionError(f"no line matching {pattern!r} within {timeout:g} s; last lines:\n" + "\n".join(seen[-15:]))
 
 
+def _wait_for_exits(pids: set[int], timeout: float) -> set[int]:
+    """Wait until every process of ``pids`` has ended (a pidfd turns readable then) or ``timeout`` passed; the
+    ones still running."""
+    fds: dict[int, int] = {}
+    for pid in pids:
+        try:
+            fds[os.pidfd_open(pid)] = pid
+        except ProcessLookupError:
+            pass  # already gone
+    deadline = time.monotonic() + timeout
+    try:
+        while fds and (left := deadline - time.monotonic()) > 0:
+            ready, _, _ = select.select(list(fds), [], [], left)
+            for fd in ready:
+                os.close(fd)
+                del fds[fd]
+        return {pid for pid in fds.values() if _alive(pid)}
+    finally:
+        for fd in fds:
+            os.close(fd)
+
+
 @pytest.mark.parametrize("launch", ["fork", "spawn"])
 def test_kill_9_of_the_launcher_leaves_no_process_behind(tmp_path, launch):
     """Every child ends through its parent-death pipe when the launcher is killed outright mid-run."""
@@ -131,9 +154,7 @@ def test_kill_9_of_the_launcher_leaves_no_process_behind(tmp_path, launch):
         assert len(children) >= (7 if launch == "fork" else 6), children
         launcher.kill()
         launcher.wait(10)
-        deadline = time.monotonic() + 30.0
-        while (left := {pid for pid in children if _alive(pid)}) and time.monotonic() < deadline:
-            time.sleep(0.1)  # polling the process table for a condition, with a deadline
+        left = _wait_for_exits(children, 30.0)
         assert not left, f"still running after the launcher's kill -9: {sorted(left)}"
     finally:
         launcher.kill()
