@@ -8,7 +8,9 @@ import networkx as nx
 import pytest
 from scipy.special import betainc
 
-from trustpatrol.authority.core.leg_evidence import LegEvidence, alarm_level, alarm_weight, drift_for
+from trustpatrol.authority.core.leg_evidence import (
+    LegEvidence, alarm_level, alarm_weight, drift_for, slowdown_chain,
+)
 from trustpatrol.authority.core.replan import best_plan, candidate_plans
 from trustpatrol.common.model.config import ConfigError, Scenario
 from trustpatrol.common.model.graph import PatrolGraph
@@ -51,11 +53,16 @@ def test_alarm_weight_is_the_fewest_negatives_that_untrust_after_one_positive() 
     assert n == 16.0
 
 
-def test_alarm_level_covers_one_known_slowdown() -> None:
+def test_alarm_level_covers_a_rare_chain_of_known_slowdowns() -> None:
     dwell = 2 * math.pi / 1.5
-    assert alarm_level(1.5, 16.0, 120.0, 0.3, 0.0) == pytest.approx(dwell)  # no noise: the margin, one dwell
-    # 0.7 x 120 s of lost driving + the leg started at its end, 16 s x (1/0.3 - 1), + the dwell
-    assert alarm_level(1.5, 16.0, 120.0, 0.3, 4.0) == pytest.approx(84.0 + 16.0 * (1 / 0.3 - 1) + dwell)
+    assert alarm_level(1.5, 120.0, 0.3, 0.0) == pytest.approx(dwell)  # no noise: the margin, one dwell
+    # 4 an hour of 120 s: the next onset comes within 120 s with q = 1 - exp(-4 x 120 / 3600) = 0.125, so
+    # k in a row come 4 q^(k-1) times an hour: 4, 0.5, 0.062, 0.0078, 0.00097 (k = 5, below 1e-3)
+    q = 1 - math.exp(-4 * 120 / 3600)
+    assert 4 * q**3 > 1e-3 >= 4 * q**4
+    assert slowdown_chain(4.0, 120.0) == 5
+    assert slowdown_chain(0.5, 60.0) < slowdown_chain(4.0, 120.0)  # rarer, shorter slowdowns: a shorter chain
+    assert alarm_level(1.5, 120.0, 0.3, 4.0) == pytest.approx(0.7 * 5 * 120.0 + dwell)  # 0.7 S lost per slowdown
 
 
 def _evidence(alarm_s: float = 10.0, drift: float = 0.5) -> LegEvidence:
@@ -133,6 +140,58 @@ def test_a_stalled_leg_alarms_before_it_ends_and_is_not_charged_twice() -> None:
     ev.on_visit("r1", 2, longest + 11.0)
     assert ev.take("r1") == (0.0, 0.0)
     assert ev.robots["r1"].cusum == pytest.approx(0.0, abs=1e-9)
+
+
+def _noisy(alarm_s: float = 1000.0) -> LegEvidence:
+    """r1 and r2 as in :func:`_evidence`, with known slowdowns at 0.3 of nominal speed."""
+    ev = LegEvidence(_line(4), {"r1": 0, "r2": 3}, speed=0.25, turn_rate=1.5, period=60.0, alarm_s=alarm_s,
+                     alarm_weight=16.0, window=3, drift=0.5, slowdown_factor=0.3)
+    ev.started("r1", 0.0)
+    ev.started("r2", 0.0)
+    return ev
+
+
+def test_a_leg_slower_than_any_known_slowdown_alarms_at_once() -> None:
+    ev = _noisy()
+    turn, dwell = math.pi / 1.5, 2 * math.pi / 1.5
+    slowed = turn + 10.0 / 0.3  # the 2.5 m leg driven at 0.3 x 0.25 m/s, with its turn
+    assert ev.beyond_slowdown(0, 1) == pytest.approx(slowed + dwell)
+    ev.on_visit("r1", 1, slowed + dwell - 0.1)  # a slowdown explains it: far from the CUSUM's level
+    assert ev.take("r1") == (0.0, 0.0)
+    t = slowed + dwell - 0.1
+    ev.on_visit("r1", 2, t + slowed + dwell + 0.1)  # no slowdown explains this one
+    assert ev.take("r1") == (0.0, 16.0)
+    assert ev.counters["legs_beyond_slowdown"] == 1
+    assert _evidence().beyond_slowdown(0, 1) == math.inf  # no slowdowns known: only the CUSUM judges
+
+
+def test_an_open_leg_beyond_any_slowdown_alarms_once() -> None:
+    ev = _noisy()
+    beyond = ev.beyond_slowdown(0, 2)  # r1 owns nodes 1 and 2: the longest slowed leg is the one to 2
+    ev.on_visit("r2", 3, beyond - 1.0)
+    ev.check_open("r1", [1, 2])
+    assert ev.take("r1") == (0.0, 0.0)
+    ev.on_visit("r2", 3, beyond + 1.0)
+    ev.check_open("r1", [1, 2])
+    assert ev.take("r1") == (0.0, 16.0)
+    ev.check_open("r1", [1, 2])
+    ev.on_visit("r1", 2, beyond + 30.0)  # the same leg ends: not charged a second time
+    assert ev.take("r1") == (0.0, 0.0)
+
+
+def test_the_alarm_level_grows_with_the_longest_leg_of_the_excursion() -> None:
+    """A slowdown's last leg costs (1/f - 1) E of *that* leg: a long transit leg after a re-plan raises the level."""
+    ev = _noisy(alarm_s=20.0)
+    line = _line(4)
+    short, long = leg_bound(line, 0, 1, 0.25, 1.5), leg_bound(line, 1, 3, 0.25, 1.5)
+    first = ev.beyond_slowdown(0, 1) - 0.1  # both legs as slow as a slowdown allows
+    second = ev.beyond_slowdown(1, 3) - 0.1
+    ev.on_visit("r1", 1, first)
+    ev.on_visit("r1", 3, first + second)
+    cusum = (first - 1.5 * short) + (second - 1.5 * long)
+    assert 20.0 + (1 / 0.3 - 1) * short < cusum < 20.0 + (1 / 0.3 - 1) * long  # over the short leg's level only
+    assert ev.take("r1") == (0.0, 0.0)
+    assert ev.robots["r1"].cusum == pytest.approx(cusum)
 
 
 def test_a_dwell_is_no_evidence_and_unknown_tail_counts_as_a_stall() -> None:

@@ -35,7 +35,7 @@ from trustpatrol.authority.core.central_monitor import (
     CENTRAL_OBSERVER, NEGATIVE, NONE, POSITIVE, PeriodReport, RobotJudgement, period_statistics,
 )
 from trustpatrol.authority.core.leg_evidence import (
-    LegEvidence, alarm_level, alarm_weight, drift_for, longest_leg,
+    LegEvidence, alarm_level, alarm_weight, drift_for, slowdown_factor,
 )
 from trustpatrol.authority.core.replan import best_plan, candidate_plans
 from trustpatrol.authority.core.tour_start import TourStarter, route_of
@@ -238,12 +238,12 @@ class AdaptiveMonitor:
         rc = scenario.robots
         self.speed, self.turn_rate, self.world = float(rc.speed), float(rc.turn_rate), world
         routes = {r: plan_route(world.graph, block).order for r, block in world.partition.blocks.items()}
-        level = alarm_level(self.turn_rate, longest_leg(world.graph, routes, self.speed, self.turn_rate),
-                            rc.slowdown_duration_s, rc.slowdown_factor, rc.slowdown_rate_per_h)
+        level = alarm_level(self.turn_rate, rc.slowdown_duration_s, rc.slowdown_factor, rc.slowdown_rate_per_h)
         self.legs = LegEvidence(world.graph, {r: order[0] for r, order in routes.items() if order}, speed=self.speed,
                                 turn_rate=self.turn_rate, period=world.period, alarm_s=level,
                                 alarm_weight=alarm_weight(ledger.params), window=scenario.monitor.window_visits,
-                                drift=drift_for(rc.slowdown_rate_per_h, rc.slowdown_duration_s))
+                                drift=drift_for(rc.slowdown_rate_per_h, rc.slowdown_duration_s),
+                                slowdown_factor=slowdown_factor(rc))
         self._ledger, self._tasks, self._tracker, self._records, self._counters = ledger, tasks, tracker, records, counters
         self._memo: dict[Any, Plan | None] = {}
         self._routes = RouteCache(world.graph)

@@ -14,17 +14,27 @@ looks slow. Here every robot is judged against its *own* expectation, leg by leg
   (T = 2E): a slower robot drifts up (the paper's poor robot takes 2.7 E per leg on average, its clipped
   slow tail included), a good one drifts down by E/2 per leg and so forgets a slowdown within minutes.
   Without known transient slowdowns a good robot has no excess to forget and the drift is 0
-  (:func:`drift_for`): every second past the bound is evidence. The alarm level is what one
-  known transient slowdown can cost (``robots.slowdown_*``: a slowdown of duration S at factor f costs
-  ``(1 - f) S`` plus the leg started at its very end, ``(1/f - 1) E_max``), plus a margin of one dwell
-  (a full turn in place, ``2 pi / turn_rate``: the largest manoeuvre of the kinematic model, for a
-  robot that turns around at a node). Visit stamps are leg arrival times computed by the robot's core,
-  so a real process's scheduling delays do not enter leg durations; the margin needs no more.
-  Persistence is what tells a poor robot from a transient slowdown: a slowdown alone can never reach
-  the alarm; a robot that stays slow reaches it after about ``alarm_s / (T/E - 1 - DRIFT)`` legs' worth
-  of bound (museum, noise on: the alarm is 126 s, reached by the paper's poor robot, at 2.7 E per leg on
-  average, after a median 5.1 P over seeds 1-20, at most 11.2 P; noise off: the margin alone, within one
-  or two slow legs, at most 1 P).
+  (:func:`drift_for`): every second past the bound is evidence, and the alarm level is a margin of one
+  dwell (a full turn in place, ``2 pi / turn_rate``: the largest manoeuvre of the kinematic model, for a
+  robot that turns around at a node): a slow robot alarms within one or two slow legs, at most 1 P on the
+  museum. Visit stamps are leg arrival times computed by the robot's core, so a real process's scheduling
+  delays do not enter leg durations; the margin needs no more.
+* With known transient slowdowns (``robots.slowdown_*``: duration S, factor f, Poisson onsets) a good
+  robot can look like a poor one, and the evidence weighs *magnitude* first and *persistence* second:
+  - Magnitude: a good robot, slowed or not, never drives slower than f x nominal, so a leg longer than
+    its bound's turns plus ``d / (f v)`` plus the dwell margin (:meth:`LegEvidence.beyond_slowdown`), or an
+    open leg already longer than that to every node the robot may drive to, is no slowdown's doing: it
+    alarms at once (``legs_beyond_slowdown``). The paper's poor robot draws a speed below 0.3 x nominal
+    for about 23 % of its legs (N(0.15, 0.10) m/s below 0.075), so on the museum this test alone detects it
+    within a median 2.5 P and at most 5.6 P (noise on, seeds 1-60), with no good robot untrusted.
+  - Persistence: the CUSUM stays, as the backstop for a robot that is persistently slow yet never slower
+    than a slowdown allows, with its alarm at the cost of a *chain* of slowdowns (each starting before the
+    previous one ended) rarer than :data:`CHAIN_RATE` per robot-hour (:func:`slowdown_chain`: 5 of 120 s
+    at 4 an hour), ``(1 - f) S`` each, plus the leg started at the chain's very end, ``(1/f - 1) E`` of the
+    longest leg of the excursion (a re-plan can give a robot a long transit leg), plus the dwell. A level
+    of one slowdown (126 s on the museum) untrusted good robots slowed two or three times in a row: beside
+    the magnitude test, a good robot in 3 of 20 museum runs and in 2 of 20 runs on a 2 x 3 room grid
+    (seeds 1-20); the chained level none in 60, and it changed no detection time there.
 * Evidence for the beta model (whose confidence test stays the decision rule): an alarm is one negative
   observation of weight ``alarm_weight`` (:func:`alarm_weight`: the fewest unit negatives that take a
   robot with one unit positive from the prior to untrusted, so an alarm against a fresh robot condemns it
@@ -55,7 +65,7 @@ import math
 from collections import Counter, deque
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from trustpatrol.common.model.plans import leg_bound
 from trustpatrol.common.model.trust import confidence, expected_trust
@@ -66,7 +76,14 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["DRIFT", "LegEvidence", "RobotLegs", "alarm_level", "alarm_weight", "drift_for", "longest_leg"]
+#: How rarely a chain of slowdowns may reach the CUSUM's alarm: per robot-hour (8 robots for 30 min: 0.4 %
+#: of runs). Choice: below the 1-in-20-runs scale at which the noise experiment (20 seeds) could see it.
+CHAIN_RATE = 1e-3
+
+__all__ = [
+    "CHAIN_RATE", "DRIFT", "LegEvidence", "RobotLegs", "alarm_level", "alarm_weight", "drift_for", "slowdown_chain",
+    "slowdown_factor",
+]
 
 
 def alarm_weight(params: TrustParams, limit: int = 10_000) -> float:
@@ -78,13 +95,27 @@ def alarm_weight(params: TrustParams, limit: int = 10_000) -> float:
     raise ValueError(f"leg_evidence.py: no negative count up to {limit} untrusts a robot under {params}")
 
 
-def alarm_level(turn_rate: float, longest_leg_s: float, slowdown_s: float, slowdown_factor: float,
-                slowdown_rate_per_h: float) -> float:
-    """The CUSUM's alarm level (s of excess): one known slowdown's worst cost plus one dwell of margin."""
+def alarm_level(turn_rate: float, slowdown_s: float, slowdown_factor: float, slowdown_rate_per_h: float) -> float:
+    """The CUSUM's alarm level (s of excess) before its leg term: a chain of known slowdowns plus one dwell.
+
+    The chain is :func:`slowdown_chain` slowdowns back to back, costing ``(1 - f) S`` each; the leg started at
+    the chain's very end, ``(1/f - 1) E``, is added per excursion by :class:`LegEvidence` (it knows E).
+    """
     margin = 2.0 * math.pi / turn_rate
     if slowdown_rate_per_h <= 0.0 or slowdown_s <= 0.0 or not 0.0 < slowdown_factor < 1.0:
         return margin
-    return (1.0 - slowdown_factor) * slowdown_s + (1.0 / slowdown_factor - 1.0) * longest_leg_s + margin
+    return (1.0 - slowdown_factor) * slowdown_chain(slowdown_rate_per_h, slowdown_s) * slowdown_s + margin
+
+
+def slowdown_chain(rate_per_h: float, slowdown_s: float, per_robot_hour: float = CHAIN_RATE) -> int:
+    """The fewest slowdowns k in a row (each starting before the previous one ended) that a robot meets less
+    often than ``per_robot_hour``: onsets are Poisson, so k in a row come ``rate q^(k-1)`` times an hour,
+    q = 1 - exp(-rate S) the chance that the next onset comes within S."""
+    q = 1.0 - math.exp(-rate_per_h * slowdown_s / 3600.0)
+    k = 1
+    while rate_per_h * q ** (k - 1) > per_robot_hour and k < 1000:
+        k += 1
+    return k
 
 
 def drift_for(slowdown_rate_per_h: float, slowdown_s: float) -> float:
@@ -92,11 +123,10 @@ def drift_for(slowdown_rate_per_h: float, slowdown_s: float) -> float:
     return DRIFT if slowdown_rate_per_h > 0.0 and slowdown_s > 0.0 else 0.0
 
 
-def longest_leg(graph: PatrolGraph, routes: Mapping[str, tuple[int, ...]], speed: float, turn_rate: float) -> float:
-    """The longest leg bound of ``routes`` (robot -> route order) at ``speed`` (a dwell when none has two nodes)."""
-    legs = [leg_bound(graph, a, b, speed, turn_rate)
-            for order in routes.values() if len(order) > 1 for a, b in zip(order, (*order[1:], order[0]))]
-    return max(legs, default=2.0 * math.pi / turn_rate)
+def slowdown_factor(robots: Any) -> float:
+    """The speed factor of the known transient slowdowns of ``robots`` (``RobotsConfig``); 1 when none are known."""
+    known = robots.slowdown_rate_per_h > 0.0 and robots.slowdown_duration_s > 0.0
+    return float(robots.slowdown_factor) if known else 1.0
 
 
 #: The CUSUM's reference value, in units of a leg's bound (see the module docstring).
@@ -117,13 +147,16 @@ class RobotLegs:
     alarms: int = 0
     speeds: deque[float] | None = None
     charged: float = 0.0  # excess of the open leg already charged by an alarm
+    beyond: bool = False  # the open leg already alarmed as slower than any known slowdown explains
+    longest: float = 0.0  # the longest leg bound of the CUSUM's current excursion (the alarm's leg term)
 
 
 class LegEvidence:
     """Leg-time evidence of every robot (see the module docstring)."""
 
     def __init__(self, graph: PatrolGraph, starts: Mapping[str, int], *, speed: float, turn_rate: float,
-                 period: float, alarm_s: float, alarm_weight: float, window: int, drift: float = 0.0) -> None:
+                 period: float, alarm_s: float, alarm_weight: float, window: int, drift: float = 0.0,
+                 slowdown_factor: float = 1.0) -> None:
         """Every robot starts at its start node at t = 0.
 
         Args:
@@ -132,14 +165,18 @@ class LegEvidence:
             speed: the nominal speed (m/s).
             turn_rate: the robots' turn rate (rad/s).
             period: P (s): an on-time leg of bound E weighs E / P.
-            alarm_s: the CUSUM's alarm level (:func:`alarm_level`).
+            alarm_s: the CUSUM's alarm level before its leg term (:func:`alarm_level`).
             alarm_weight: an alarm's negative weight (:func:`alarm_weight`).
             window: how many recent driving legs a robot's slow tail is taken over (k of M_k^r).
             drift: the CUSUM's reference value in units of a leg's bound (:func:`drift_for`).
+            slowdown_factor: the speed factor of the known transient slowdowns (1: none known); a leg slower
+                than a slowdown at this factor explains alarms at once (:meth:`beyond_slowdown`).
         """
         self.graph, self.speed, self.turn_rate = graph, float(speed), float(turn_rate)
         self.period, self.alarm_s, self.weight = float(period), float(alarm_s), float(alarm_weight)
-        self.window, self.drift = window, float(drift)
+        self.window, self.drift, self.factor = window, float(drift), float(slowdown_factor)
+        self.margin = 2.0 * math.pi / self.turn_rate
+        self.leg_term = 1.0 / self.factor - 1.0  # x the excursion's longest leg: the last leg of a slowdown
         self.robots = {r: RobotLegs(v, math.nan, speeds=deque(maxlen=window)) for r, v in starts.items()}
         self.counters: Counter[str] = Counter()
 
@@ -165,12 +202,27 @@ class LegEvidence:
         turns = bound - self.graph.distance(a, node) / self.speed
         legs.speeds.append(self.graph.distance(a, node) / max(duration - turns, 1e-9))  # type: ignore[union-attr]
         excess = duration - bound
+        legs.longest = max(legs.longest, bound)
         legs.cusum = max(0.0, legs.cusum + excess - self.drift * bound - legs.charged)
         legs.charged = 0.0
         if excess <= 1e-9 * bound and legs.cusum == 0.0:  # on time (up to rounding), and not under suspicion
             legs.positive += bound / self.period
-        if legs.cusum > self.alarm_s:
+        beyond = not legs.beyond and duration > self.beyond_slowdown(a, node)
+        legs.beyond = False
+        if beyond:
+            self.counters["legs_beyond_slowdown"] += 1
+        if legs.cusum > self.alarm_s + self.leg_term * legs.longest or beyond:
             self._alarm(robot, legs, t)
+        elif legs.cusum == 0.0:
+            legs.longest = 0.0
+
+    def beyond_slowdown(self, a: int, b: int) -> float:
+        """The longest leg a -> b a good robot can drive in a known slowdown, plus one dwell (inf: none known)."""
+        if self.factor >= 1.0:
+            return math.inf
+        bound = leg_bound(self.graph, a, b, self.speed, self.turn_rate)
+        driving = self.graph.distance(a, b) / self.speed
+        return bound - driving + driving / self.factor + self.margin
 
     def check_open(self, robot: str, nodes: Iterable[int]) -> None:
         """Count the open leg of ``robot``, which owns ``nodes`` (see the module docstring)."""
@@ -180,16 +232,21 @@ class LegEvidence:
             return
         now = max((other.t for r, other in self.robots.items() if r != robot and not math.isnan(other.t)),
                   default=legs.t)
-        longest = (1.0 + self.drift) * max(leg_bound(self.graph, legs.node, v, self.speed, self.turn_rate) for v in nodes)
-        pending = now - legs.t - longest - legs.charged
-        if pending > 0.0 and legs.cusum + pending > self.alarm_s:
+        bound = max(leg_bound(self.graph, legs.node, v, self.speed, self.turn_rate) for v in nodes)
+        pending = now - legs.t - (1.0 + self.drift) * bound - legs.charged
+        level = self.alarm_s + self.leg_term * max(legs.longest, bound)
+        if pending > 0.0 and legs.cusum + pending > level:
             legs.charged += pending
+            self._alarm(robot, legs, now)
+        elif not legs.beyond and now - legs.t > max(self.beyond_slowdown(legs.node, v) for v in nodes):
+            legs.beyond = True
+            self.counters["legs_beyond_slowdown"] += 1
             self._alarm(robot, legs, now)
 
     def _alarm(self, robot: str, legs: RobotLegs, t: float) -> None:
         legs.negative += self.weight
         legs.alarms += 1
-        legs.cusum = 0.0
+        legs.cusum, legs.longest = 0.0, 0.0
         self.counters["alarms"] += 1
         logger.info("%s: leg CUSUM alarm at t=%.1f (alarm %d)", robot, t, legs.alarms)
 
