@@ -17,6 +17,18 @@ calling it (a pure core changes only when called). Messages and asks in flight a
 instant, so two FIFO queues hold them (a heap keyed by sending order gave the same order, at a log-n
 push and pop per delivery). Robots are run with ``batch_poses``: nobody receives poses, so their 1 Hz
 samples are no timer events; the robots record the same samples when they next run.
+
+Acknowledgements are applied at once, not queued: when a core sends an ``Ack``, its receiver's
+``on_message`` gets it within the sender's event and the receiver's deadline is read again. The acks keep
+their semantics (every reliable message is still tracked, acknowledged and timed; duplicates and
+stale acks are still counted; a cut-off or dead robot still drops them) and the decisions and logs stay
+the same: an Ack changes only its receiver's reliable sender (the message leaves it and gives a round-trip
+sample, here always 0 as every delivery is instant) and answers nothing, and it is only applied earlier
+within the same instant's messages, never before the message it acknowledges was sent, and always
+before that instant's timers and asks, which are the only readers of what is still outstanding (window
+pushes, retransmissions). A message the receiver sends in between may start with the timeout after that
+sample rather than before it; that timer never runs out (its ack comes at the same instant), so only an
+idle wake-up can move. Queued, an ack cost a loop turn and a route lookup per reliable message.
 """
 
 from __future__ import annotations
@@ -37,6 +49,7 @@ from trustpatrol.common.model.world import World, build_world
 from trustpatrol.common.wire import channels
 from trustpatrol.common.wire.channels import AUTHORITY_ID
 from trustpatrol.common.wire.contract import Ask
+from trustpatrol.common.wire.messages import Ack
 from trustpatrol.deploy.inprocess_faults import FaultCore
 
 log = logging.getLogger(__name__)
@@ -78,6 +91,7 @@ class InProcessRun:
         self._deadline: dict[str, float | None] = {}  # each core's deadline as last read
         self.now = 0.0
         self.wall_s = 0.0
+        self.acks_at_once = self.acks_to_authority = 0  # delivered by _apply_ack
         self.fault_core = FaultCore.install(self, self.faults) if self.faults else None
 
     # -- message plumbing -------------------------------------------------------------------------
@@ -95,8 +109,21 @@ class InProcessRun:
             if route is None:  # who hears it depends on channel, sender and receiver only (the channel table)
                 route = routes[key] = self._route(*key)
             msg = action.msg
+            if type(msg) is Ack:  # applied at once, not queued (see the module docstring)
+                for receiver in route:
+                    self._apply_ack(receiver, msg)
+                continue
             for receiver in route:
                 post((receiver, msg))
+
+    def _apply_ack(self, receiver: str, ack: Ack) -> None:
+        """Deliver ``ack`` at once (an acknowledgement sends nothing) and re-read its receiver's deadline."""
+        self.acks_at_once += 1
+        if receiver == AUTHORITY_ID:
+            self.acks_to_authority += 1
+        if self.cores[receiver].on_message(ack, self.now):
+            raise RuntimeError(f"{receiver} answered an Ack: the in-process driver applies acks without replies")
+        self._reschedule(receiver)
 
     def _route(self, channel: str, sender: str, to: str | None) -> list[str]:
         """``channels.receivers`` of one (channel, sender, to), from who hears the channel worked out once.
@@ -177,7 +204,7 @@ class InProcessRun:
                     raise RuntimeError(f"no progress at sim time {now}: a core keeps asking for it")
             else:
                 last_t, same_t = now, 0
-        self.counters.update(delivered=delivered, to_authority=to_authority)
+        self.counters.update(delivered=delivered + self.acks_at_once, to_authority=to_authority + self.acks_to_authority)
         self.now = duration
         self.wall_s = time.perf_counter() - started
         return self
