@@ -246,6 +246,25 @@ def test_unreachable():
     assert pg.distance(0, 9) == math.inf
     with pytest.raises(ValueError, match="no path"):
         pg.path(0, 9)
+    with pytest.raises(ValueError, match="no path"):
+        pg.hops(0, 9)
+    with pytest.raises(KeyError, match="unknown node"):
+        pg.hops(0, 99)
+
+
+@pytest.mark.parametrize("path", [EXAMPLE, GRID], ids=["example", "grid"])
+def test_hops_count_the_edges_of_networkx_paths(path):
+    pg = PatrolGraph.load(path)
+    g = networkx.Graph()
+    g.add_weighted_edges_from((u, v, d["length"]) for u, v, d in pg.nx.edges(data=True))
+    for u in pg.nodes:
+        lengths = networkx.single_source_dijkstra_path_length(g, u)
+        for v in pg.nodes:
+            n = pg.hops(u, v)
+            assert n == pg.hops(u, v)  # remembered, the same
+            nx_path = networkx.dijkstra_path(g, u, v)  # the same tie rule (common/model/shortest.py)
+            assert n == len(nx_path) - 1
+            assert sum(g.edges[a, b]["weight"] for a, b in zip(nx_path, nx_path[1:])) == pytest.approx(lengths[v])
 
 
 def test_truncated_file(tmp_path):

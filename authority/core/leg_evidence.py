@@ -60,6 +60,7 @@ looks slow. Here every robot is judged against its *own* expectation, leg by leg
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 from collections import Counter, deque
@@ -179,6 +180,7 @@ class LegEvidence:
         self.leg_term = 1.0 / self.factor - 1.0  # x the excursion's longest leg: the last leg of a slowdown
         self.robots = {r: RobotLegs(v, math.nan, speeds=deque(maxlen=window)) for r, v in starts.items()}
         self.counters: Counter[str] = Counter()
+        self._bounds: dict[tuple[int, int], float] = {}
 
     def started(self, robot: str, t: float) -> None:
         """``robot`` acknowledged the RunStart at its time ``t``: its first leg starts then."""
@@ -198,7 +200,7 @@ class LegEvidence:
         legs.node, legs.t = node, t
         if a == node or math.isnan(duration):
             return  # a dwell: no evidence about driving; the first leg: its start time is the robot's own
-        bound = leg_bound(self.graph, a, node, self.speed, self.turn_rate)
+        bound = self.bound(a, node)
         turns = bound - self.graph.distance(a, node) / self.speed
         legs.speeds.append(self.graph.distance(a, node) / max(duration - turns, 1e-9))  # type: ignore[union-attr]
         excess = duration - bound
@@ -216,11 +218,18 @@ class LegEvidence:
         elif legs.cusum == 0.0:
             legs.longest = 0.0
 
+    def bound(self, a: int, b: int) -> float:
+        """``plans.leg_bound`` of a -> b at nominal speed, remembered per pair (periods ask for every node of a tour)."""
+        bound = self._bounds.get((a, b))
+        if bound is None:
+            bound = self._bounds[(a, b)] = leg_bound(self.graph, a, b, self.speed, self.turn_rate)
+        return bound
+
     def beyond_slowdown(self, a: int, b: int) -> float:
         """The longest leg a -> b a good robot can drive in a known slowdown, plus one dwell (inf: none known)."""
         if self.factor >= 1.0:
             return math.inf
-        bound = leg_bound(self.graph, a, b, self.speed, self.turn_rate)
+        bound = self.bound(a, b)
         driving = self.graph.distance(a, b) / self.speed
         return bound - driving + driving / self.factor + self.margin
 
@@ -232,7 +241,7 @@ class LegEvidence:
             return
         now = max((other.t for r, other in self.robots.items() if r != robot and not math.isnan(other.t)),
                   default=legs.t)
-        bound = max(leg_bound(self.graph, legs.node, v, self.speed, self.turn_rate) for v in nodes)
+        bound = max(map(self.bound, itertools.repeat(legs.node), nodes))
         pending = now - legs.t - (1.0 + self.drift) * bound - legs.charged
         level = self.alarm_s + self.leg_term * max(legs.longest, bound)
         if pending > 0.0 and legs.cusum + pending > level:

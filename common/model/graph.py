@@ -200,11 +200,11 @@ class PatrolGraph:
         import numpy
 
         nodes = list(nodes)
-        matrix = numpy.zeros((len(nodes), len(nodes)), dtype=float)
-        for i, u in enumerate(nodes):
-            for j, v in enumerate(nodes):
-                matrix[i, j] = self.distance(u, v)
-        return matrix
+        return numpy.array([[self.distance(u, v) for v in nodes] for u in nodes], dtype=float).reshape(len(nodes), len(nodes))
+
+    def hops(self, u: int, v: int) -> int:
+        """``len(path(u, v)) - 1``, the edges on the shortest path, remembered (raises as :meth:`path`)."""
+        return self._from(u).hops(v) if v in self._node_set else len(self.path(u, v)) - 1
 
     def summary(self) -> dict:
         """Counts and extent: ``nodes``, ``edges``, ``rooms``, ``total_length`` (m) and ``bbox``.

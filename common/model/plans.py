@@ -78,8 +78,7 @@ def leg_bound(graph: PatrolGraph, a: int, b: int, speed: float, turn_rate: float
     """
     if a == b:
         return 2.0 * math.pi / turn_rate
-    segments = len(graph.path(a, b)) - 1
-    return graph.distance(a, b) / speed + segments * math.pi / turn_rate
+    return graph.distance(a, b) / speed + graph.hops(a, b) * math.pi / turn_rate
 
 
 def expected_cycle(graph: PatrolGraph, nodes: Sequence[int], speed: float, turn_rate: float,

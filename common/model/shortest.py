@@ -23,7 +23,7 @@ __all__ = ["ResumableDijkstra"]
 class ResumableDijkstra:
     """Shortest paths from one source over an adjacency of ``node -> [(neighbour, length), ...]``."""
 
-    __slots__ = ("_adj", "_source", "dist", "_seen", "_parent", "_fringe", "_count")
+    __slots__ = ("_adj", "_source", "dist", "_seen", "_parent", "_fringe", "_count", "_hops")
 
     def __init__(self, adj: Mapping[int, Sequence[tuple[int, float]]], source: int) -> None:
         self._adj = adj
@@ -34,6 +34,7 @@ class ResumableDijkstra:
         self._parent: dict[int, int] = {}
         self._count = itertools.count()
         self._fringe: list[tuple[float, int, int]] = [(0, next(self._count), source)]
+        self._hops: dict[int, int] = {}
 
     def _settle(self, target: int) -> None:
         """Run until ``target`` is settled or nothing is left to settle."""
@@ -69,3 +70,17 @@ class ResumableDijkstra:
             path.append(self._parent[path[-1]])
         path.reverse()
         return path
+
+    def hops(self, target: int) -> int:
+        """Edges on the shortest path to ``target``, remembered (a leg's bound turns before each of them).
+
+        Raises:
+            ValueError: if ``target`` cannot be reached.
+        """
+        n = self._hops.get(target)
+        if n is None:
+            path = self.path(target)
+            if path is None:
+                raise ValueError(f"no path from node {self._source} to node {target}")
+            n = self._hops[target] = len(path) - 1
+        return n
