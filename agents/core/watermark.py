@@ -41,7 +41,9 @@ class WatermarkBeat:
 
     def report(self, t: float, node: int, index: int, leg: Leg | None) -> VisitReport:
         """The report of visit number ``index`` (0-based), of ``node`` at ``t``, once the next leg has started."""
-        msg = self._stamper.make(VisitReport, t=t, node=node, index=index, watermark=promise(leg, t))
+        stamper = self._stamper
+        msg = VisitReport(sender=stamper.sender, seq=stamper.take(), t=t, node=node, index=index,
+                          watermark=leg.arrival if leg is not None else promise(leg, t))
         self.sent(t, msg.watermark)
         return msg
 

@@ -107,7 +107,9 @@ class TrustIntake:
 
     def on_report(self, msg: ReliableReport, now: float) -> list[Action]:
         """One copy of a reliable report from a team robot: its Ack (or nothing), after processing it once."""
-        ack = Send("ack", self._stamper.make(Ack, t=now, of_sender=msg.sender, of_seq=msg.seq), to=msg.sender)
+        stamper = self._stamper
+        ack = Send("ack", Ack(sender=stamper.sender, seq=stamper.take(), t=now, of_sender=msg.sender, of_seq=msg.seq),
+                   to=msg.sender)
         if self._dedup.seen(msg.sender, msg.seq):
             self._dedup.first_time(msg.sender, msg.seq)  # counts the duplicate
             return [ack]

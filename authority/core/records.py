@@ -193,11 +193,17 @@ class RunRecords:
         A visit earlier than the node's latest logged visit is marked ``late``; a visit at exactly the same
         time as the latest one is not late (its refresh is 0).
         """
-        times = self._node_times.setdefault(node, [])
+        times = self._node_times.get(node)
+        if times is None:
+            times = self._node_times[node] = []
         late = bool(times) and t < times[-1]
-        i = bisect.bisect_right(times, t)
-        previous = times[i - 1] if i > 0 else self.t0
-        times.insert(i, t)
+        if late:
+            i = bisect.bisect_right(times, t)
+            previous = times[i - 1] if i > 0 else self.t0
+            times.insert(i, t)
+        else:  # in time order, the common case
+            previous = times[-1] if times else self.t0
+            times.append(t)
         row = VisitRow(t=t, robot=robot, node=node, refresh_s=t - previous, late=late)
         self.visits.append(row)
         return row

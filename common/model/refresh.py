@@ -144,7 +144,7 @@ class RefreshTracker:
         """
         node = node if type(node) is int and node in self._last else self._node(node)  # exact-type fast paths
         robot = robot if type(robot) is str and robot else _robot_id(robot)
-        t = _finite("visit time t", t)
+        t = t if type(t) is float and math.isfinite(t) else _finite("visit time t", t)
         last = self._last[node]
         if t < self.t0:
             raise OutOfOrderVisitError(f"{_WHERE}: visit of node {node} by {robot} at t={t!r} is earlier than the "
@@ -238,7 +238,8 @@ class RefreshTracker:
 
     def last_visit(self, node: int) -> float:
         """Time of the last visit to ``node`` (``t0`` if never visited)."""
-        return self._last[self._node(node)]
+        last = self._last.get(node) if type(node) is int else None  # exact-type fast path
+        return last if last is not None else self._last[self._node(node)]
 
     def open_gap(self, node: int, now: float) -> float:
         """The refresh ``node`` is accumulating: ``now - last_visit(node)``."""

@@ -53,11 +53,14 @@ class Watermarks:
         if entry is None:
             return
         if self.ordered and index >= entry.received:
-            entry.ahead.add(index)
-            while entry.received in entry.ahead:
-                entry.ahead.discard(entry.received)
-                entry.received += 1
-        self._offer(entry, index + 1, max(stamp, promise))
+            if index == entry.received and not entry.ahead:  # the next one, none overtook it: the common case
+                entry.received = index + 1
+            else:
+                entry.ahead.add(index)
+                while entry.received in entry.ahead:
+                    entry.ahead.discard(entry.received)
+                    entry.received += 1
+        self._offer(entry, index + 1, promise if promise > stamp else stamp)  # max(stamp, promise), inlined
 
     def heartbeat(self, source: str, visits: int, promise: float) -> None:
         """A heartbeat of ``source``: ``visits`` visits reported before it, then ``promise``."""
@@ -67,7 +70,8 @@ class Watermarks:
 
     def _offer(self, entry: _Source, needs: int, promise: float) -> None:
         if not self.ordered or needs <= entry.received:
-            entry.mark = max(entry.mark, promise)
+            if promise > entry.mark:
+                entry.mark = promise
         elif promise > entry.waiting.get(needs, entry.mark):
             entry.waiting[needs] = promise
         if entry.waiting:

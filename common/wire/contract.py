@@ -105,6 +105,12 @@ class Stamper:
         self._next += 1
         return msg
 
+    def take(self) -> int:
+        """The next sequence number, used up (a hot path builds its message itself: ``make``'s keywords cost ~0.5 us)."""
+        seq = self._next
+        self._next = seq + 1
+        return seq
+
     def skip(self, count: int = 1) -> None:
         """Use up ``count`` sequence numbers without building messages (samples no one receives)."""
         self._next += count

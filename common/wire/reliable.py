@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 from trustpatrol.common.wire import channels
 from trustpatrol.common.wire.contract import Send
@@ -80,13 +81,24 @@ class RetryPolicy:
 
 @dataclass(slots=True)
 class _Pending:
-    resend: Send  # what a retransmission sends: to the receiver whose acknowledgement is missing
+    action: Send  # the first transmission
+    via: str | None  # a broadcast's resend channel (None: a directed message, resent as it is)
+    receiver: str  # whose acknowledgement is missing
     sent: float  # time of the first transmission
     timeout: float  # the current wait before the next try
     due: float
     attempts: int = 1
     last: float = 0.0  # time of the latest transmission
     hurried: bool = False  # sent again by :meth:`ReliableSender.hurry` (no round-trip sample then)
+
+    @property
+    def msg(self) -> Any:
+        return self.action.msg
+
+    @property
+    def resend(self) -> Send:
+        """What a retransmission sends: to the receiver whose acknowledgement is missing (built when resent)."""
+        return self.action if self.via is None else Send(self.via, self.action.msg, to=self.receiver)
 
 
 @dataclass
@@ -121,19 +133,20 @@ class ReliableSender:
             ValueError: a broadcast without a receiver or without a resend channel, or a directed
                 message with another receiver than its own.
         """
+        via = None
         if action.to is not None:
             if receiver not in (None, action.to):
                 raise ValueError(f"a message to {action.to!r} is acknowledged by {action.to!r}, not {receiver!r}")
-            receiver, resend = action.to, action
+            receiver = action.to
         elif receiver is None:
             raise ValueError("a reliable broadcast needs a named receiver")
         else:
             via = channels.channel(action.channel).resend
             if not via:
                 raise ValueError(f"channel {action.channel!r} has no channel to resend on")
-            resend = Send(via, action.msg, to=receiver)
-        timeout = self.estimator(receiver).rto
-        self._pending[(receiver, action.msg.seq)] = _Pending(resend, now, timeout, now + timeout, last=now)
+        est = self._rto.get(receiver)
+        timeout = (est if est is not None else self.estimator(receiver)).rto
+        self._pending[(receiver, action.msg.seq)] = _Pending(action, via, receiver, now, timeout, now + timeout, last=now)
         self.first_sends += 1
         return action
 
@@ -172,7 +185,7 @@ class ReliableSender:
                 del self._pending[key]
                 self.given_up += 1
                 log.warning("gave up on %s seq %d to %s after %d tries",
-                            type(pending.resend.msg).__name__, key[1], key[0], pending.attempts)
+                            type(pending.msg).__name__, key[1], key[0], pending.attempts)
                 continue
             pending.attempts += 1
             pending.timeout = self.estimator(key[0]).back_off(pending.timeout)
@@ -190,7 +203,7 @@ class ReliableSender:
         ``retransmissions`` and ``hurried``."""
         out: list[Send] = []
         for (to, _), pending in self._pending.items():
-            msg = pending.resend.msg
+            msg = pending.action.msg
             if (to == receiver and msg.t <= stamped_until and (kind is None or isinstance(msg, kind))
                     and now - pending.last >= within and pending.due > now + within):
                 pending.last, pending.hurried = now, True
@@ -226,12 +239,12 @@ class ReliableSender:
         """Messages outstanding to ``receiver`` (only those stamped up to ``stamped_until``, of type ``kind``,
         if given)."""
         return sum(1 for (to, _), p in self._pending.items()
-                   if to == receiver and (stamped_until is None or p.resend.msg.t <= stamped_until)
-                   and (kind is None or isinstance(p.resend.msg, kind)))
+                   if to == receiver and (stamped_until is None or p.action.msg.t <= stamped_until)
+                   and (kind is None or isinstance(p.action.msg, kind)))
 
     def pending_actions(self) -> list[Send]:
         """Every unacknowledged message as it is resent, oldest first (for persistence and shutdown flushes)."""
-        return [p.resend for p in sorted(self._pending.values(), key=lambda p: p.resend.msg.seq)]
+        return [p.resend for p in sorted(self._pending.values(), key=lambda p: p.action.msg.seq)]
 
 
 class Deduplicator:
