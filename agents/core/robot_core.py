@@ -200,9 +200,11 @@ class RobotCore:
 
     def next_deadline(self) -> float | None:
         best = self.reliable.next_deadline()
-        if self.started and (push := self.push.next_time()) is not None:
-            best = push if best is None else min(best, push)
-        if self.started and not self.stopped:
+        if not self.started:
+            return best
+        if (push := self.push.next_time()) is not None and (best is None or push < best):
+            best = push
+        if not self.stopped:
             t, _, _ = next_event(self.patrol.leg, self.tasks, self.monitor, self.beat,
                                  None if self.poses.record_only else self.poses)
             t = self.duration if t is None or t > self.duration else t
@@ -212,8 +214,8 @@ class RobotCore:
 
     def on_timer(self, now: float) -> list[Action]:
         actions: list[Action] = []
-        if self._running:
-            actions += self._run_until(min(now, self.duration))
+        if self.started and not self.stopped:
+            actions = self._run_until(now if now < self.duration else self.duration)
             if now >= self.duration:
                 self.patrol.halt(self.duration)
                 self.stopped = True
@@ -309,10 +311,13 @@ class RobotCore:
         :func:`agents.core.timeline.next_event`)."""
         actions: list[Action] = []
         patrol, tasks, monitor, poses, beat = self.patrol, self.tasks, self.monitor, self.poses, self.beat
+        batch = poses.record_only  # the samples before each event are recorded in one go, not as events
         while True:
-            t, kind, bound = next_event(patrol.leg, tasks, monitor, beat, poses)
+            t, kind, bound = next_event(patrol.leg, tasks, monitor, beat, None if batch else poses)
             if t is None or t > until:
                 break
+            if batch:  # the samples due before t (t's own comes after the event: other events win a tie)
+                poses.record_before(t, patrol.leg, patrol.pose)
             if kind == ARRIVAL:
                 actions.append(self._arrive(t))
             elif kind == CHANGE:
@@ -325,6 +330,8 @@ class RobotCore:
                 actions.append(beat.beat(t, len(patrol.visit_log), patrol.leg))
             else:
                 actions += poses.due(t, until, bound, patrol.leg, patrol.pose)
+        if batch:
+            poses.record_before(until, patrol.leg, patrol.pose, inclusive=True)
         return actions
 
     def _arrive(self, t: float) -> Send:
