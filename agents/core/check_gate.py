@@ -59,7 +59,8 @@ class CheckGate:
         self.marks.visit(msg.sender, msg.index, msg.t, msg.watermark)
         expected = self._next.get(msg.sender, 0)
         if msg.index >= expected:
-            self._missing.update((msg.sender, i) for i in range(expected, msg.index))
+            if msg.index > expected:  # some were missed (a generator per heard visit cost ~0.4 us)
+                self._missing.update((msg.sender, i) for i in range(expected, msg.index))
             self._next[msg.sender] = msg.index + 1
         else:
             self._missing.discard((msg.sender, msg.index))

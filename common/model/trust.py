@@ -222,6 +222,7 @@ class TrustRecord:
         self._n = 0
         self._trusted = True
         self._ab: tuple[float, float] | None = None  # (alpha, beta) until the next observation
+        self._tau: tuple[tuple[float, float], float] | None = None  # ((alpha, beta), tau of them)
 
     def observe(
         self,
@@ -305,8 +306,11 @@ class TrustRecord:
 
     @property
     def tau(self) -> float:
-        """Trust value (eq. 1)."""
-        return expected_trust(*self._alpha_beta())
+        """Trust value (eq. 1), kept with the (alpha, beta) it is of (a reporter's credibility reads it per report)."""
+        ab = self._alpha_beta()
+        if self._tau is None or self._tau[0] is not ab:
+            self._tau = (ab, expected_trust(*ab))
+        return self._tau[1]
 
     @property
     def gamma(self) -> float:

@@ -261,6 +261,9 @@ class Deduplicator:
         above = self._above.get(sender)
         if above is None:  # not setdefault(sender, set()): that builds a set on every call
             above = self._above[sender] = set()
+        if seq == floor + 1 and not above:  # the next one in order: the common case
+            self._floor[sender] = seq
+            return True
         if seq <= floor or seq in above:
             self.duplicates += 1
             return False
