@@ -154,8 +154,7 @@ class LocalMonitor:
 
     def next_deadline(self) -> float | None:
         """The next check or query, or the lateness bound of a waiting check (None before :meth:`start`)."""
-        waiting = self.gate.waiting  # gate.deadline(), inlined: the driver asks after every heard visit
-        return earliest(self.clock.next_deadline(), waiting + self.gate.allowed_lateness_s if waiting is not None else None)
+        return earliest(self.clock.next_deadline(), self.gate.deadline())
 
     def on_timer(self, now: float) -> list[Action]:
         """Run the check (once its watermarks allow) and the query that are due at ``now`` (each at most once)."""

@@ -49,7 +49,7 @@ from trustpatrol.agents.core.watermark import WatermarkBeat
 from trustpatrol.agents.core.window_push import WindowPush
 from trustpatrol.common.model.strategy import POLICIES, poor_performers, policy_for
 from trustpatrol.common.model.world import World
-from trustpatrol.common.wire.contract import Action, Send, Stamper
+from trustpatrol.common.wire.contract import Action, Send, Stamper, earliest
 from trustpatrol.common.wire.messages import (
     Ack,
     AssistGrant,
@@ -194,22 +194,14 @@ class RobotCore:
 
     # ------------------------------------------------------------------ Core protocol
 
-    @property
-    def _running(self) -> bool:
-        return self.started and not self.stopped
-
     def next_deadline(self) -> float | None:
         best = self.reliable.next_deadline()
-        if not self.started:
-            return best
-        if (push := self.push.next_time()) is not None and (best is None or push < best):
-            best = push
-        if not self.stopped:
+        if self.started:
+            best = earliest(best, self.push.next_time())
+        if self.started and not self.stopped:
             t, _, _ = next_event(self.patrol.leg, self.tasks, self.monitor, self.beat,
                                  None if self.poses.record_only else self.poses)
-            t = self.duration if t is None or t > self.duration else t
-            if best is None or t < best:
-                best = t
+            best = earliest(best, self.duration if t is None or t > self.duration else t)
         return best
 
     def on_timer(self, now: float) -> list[Action]:
@@ -357,7 +349,7 @@ class RobotCore:
         changed = False
         for change, item in changes:
             changed = (follow(self.patrol, item, now) if change == "tour" else self.patrol.apply(change, item, now)) or changed
-        if changed and self._running and self.patrol.leg is None and now <= self.duration:
+        if changed and self.started and not self.stopped and self.patrol.leg is None and now <= self.duration:
             t = max(now, self.t_start)  # an idle robot whose route became non-empty leaves at once
             self.patrol.start_leg(t, self.performance.leg_speed(t))
 
