@@ -14,7 +14,7 @@ from trustpatrol.authority.core.leg_evidence import (
 from trustpatrol.authority.core.replan import best_plan, candidate_plans
 from trustpatrol.common.model.config import ConfigError, Scenario
 from trustpatrol.common.model.graph import PatrolGraph
-from trustpatrol.common.model.plans import RouteCache, expected_cycle, leg_bound
+from trustpatrol.common.model.plans import Plan, RouteCache, expected_cycle, leg_bound
 from trustpatrol.common.model.strategy import policy_for
 from trustpatrol.common.model.trust import TrustParams
 from trustpatrol.common.model.world import build_world
@@ -82,8 +82,8 @@ def test_the_first_leg_starts_at_the_run_start_acknowledgement() -> None:
                      alarm_weight=16.0, window=3)
     ev.on_visit("r1", 1, 500.0)  # no acknowledgement seen: the robot may have started late, not judged
     assert ev.take("r1") == (0.0, 0.0)
-    ev.on_visit("r1", 2, 600.0)  # the second leg is: 100 s for a 12 s leg
-    assert ev.take("r1") == (0.0, 16.0)
+    ev.on_visit("r1", 2, 600.0)  # the second leg is: 100 s for a 12 s leg, 8.8 levels of excess
+    assert ev.take("r1") == (0.0, pytest.approx(16.0 * (100.0 - 10.0 - math.pi / 1.5) / 10.0))
     ev.started("r2", 480.0)
     ev.started("r2", 499.0)  # a later copy's acknowledgement does not move the start
     ev.on_visit("r2", 1, 480.0 + 12.1)
@@ -111,8 +111,8 @@ def test_slow_legs_alarm_once_the_excess_passes_the_level() -> None:
     ev.on_visit("r1", 1, 1.5 * bound + 6.0)  # 6 s later than the bound plus the drift E/2: below the level
     assert ev.take("r1") == (0.0, 0.0)
     assert ev.robots["r1"].cusum == pytest.approx(6.0)
-    ev.on_visit("r1", 2, 3.0 * bound + 12.0)  # 6 s more: 12 > 10
-    assert ev.take("r1") == (0.0, 16.0)
+    ev.on_visit("r1", 2, 3.0 * bound + 12.0)  # 6 s more: 12 > 10, 1.2 levels
+    assert ev.take("r1") == (0.0, pytest.approx(16.0 * 1.2))
     assert ev.robots["r1"].cusum == 0.0
 
 
@@ -121,7 +121,7 @@ def test_without_known_noise_every_second_late_counts() -> None:
     bound = 10.0 + math.pi / 1.5
     ev.on_visit("r1", 1, bound + 6.0)
     ev.on_visit("r1", 2, 2 * bound + 12.0)  # 6 + 6 > 10: no drift to pull it down
-    assert ev.take("r1") == (0.0, 16.0)
+    assert ev.take("r1") == (0.0, pytest.approx(16.0 * 1.2))
     assert drift_for(4.0, 120.0) == 0.5
 
 
@@ -135,7 +135,7 @@ def test_a_stalled_leg_alarms_before_it_ends_and_is_not_charged_twice() -> None:
     assert ev.take("r1") == (0.0, 0.0)
     ev.on_visit("r2", 3, longest + 11.0)
     ev.check_open("r1", [1, 2])
-    assert ev.take("r1") == (0.0, 16.0)
+    assert ev.take("r1") == (0.0, pytest.approx(16.0 * 1.1))  # 11 s open past the bound: 1.1 levels
     # the leg ends at node 2 at that time: its 11 s of excess were charged already
     ev.on_visit("r1", 2, longest + 11.0)
     assert ev.take("r1") == (0.0, 0.0)
@@ -192,6 +192,31 @@ def test_the_alarm_level_grows_with_the_longest_leg_of_the_excursion() -> None:
     assert 20.0 + (1 / 0.3 - 1) * short < cusum < 20.0 + (1 / 0.3 - 1) * long  # over the short leg's level only
     assert ev.take("r1") == (0.0, 0.0)
     assert ev.robots["r1"].cusum == pytest.approx(cusum)
+
+
+def test_an_alarm_weighs_as_many_alarms_as_levels_of_excess() -> None:
+    """Without known noise any second past the bound is proof: a leg 3 levels late weighs 3 alarms, so a robot
+    with a history of on-time driving is untrusted as fast as a fresh one."""
+    ev = _evidence(alarm_s=10.0, drift=0.0)
+    bound = 10.0 + math.pi / 1.5
+    ev.on_visit("r1", 1, bound + 30.0)
+    assert ev.take("r1") == (0.0, pytest.approx(3 * 16.0))
+    ev.on_visit("r1", 2, 2 * bound + 30.0 + 10.5)  # just past the level: one alarm, never less
+    assert ev.take("r1") == (0.0, pytest.approx(16.0 * 10.5 / 10.0))
+
+
+def test_a_robot_just_untrusted_starts_its_slow_tail_afresh() -> None:
+    from trustpatrol.common.model.trust import Transition
+
+    ev = _evidence()
+    bound = 10.0 + math.pi / 1.5
+    for k, node in enumerate((1, 2, 3), 1):
+        ev.on_visit("r1", node, k * bound)  # three on-time legs: the window (3) is full, at nominal
+    assert ev.tail_speed("r1") == pytest.approx(0.25)
+    ev.judged(Transition("r1", True, 0.9, 0.9))  # re-trusted: nothing forgotten
+    assert ev.tail_speed("r1") == pytest.approx(0.25)
+    ev.judged(Transition("r1", False, 0.1, 0.95))  # the fast legs from before its onset say nothing of its tail
+    assert ev.tail_speed("r1") < 0.25 * 0.01
 
 
 def test_a_dwell_is_no_evidence_and_unknown_tail_counts_as_a_stall() -> None:
@@ -273,3 +298,19 @@ def test_blocks_from_a_later_time_take_over_at_the_first_period_end_from_then() 
     assert {(m.node, m.from_robot, m.to_robot) for m in moves} == {(v, "r3", "r2") for v in blocks["r2"][-3:]}
     assert all(m.t == pytest.approx(first_end) for m in moves)
     assert run.authority.nodes_of("r3") == blocks["r3"]
+
+
+def test_the_current_tour_scores_a_robot_off_it_at_its_tail_now() -> None:
+    """A tour planned while the slow robot's tail looked 0.14 m/s left it two nodes; its tail proves 0.03 m/s:
+    the current plan must show that, or no re-plan could ever beat it by the required gain."""
+    from trustpatrol.authority.core.adaptive_step import _current_tour
+
+    world = build_world(Scenario.museum())
+    others = [v for v in world.graph.nodes if v not in (8, 9)]
+    tour = Plan("tour", {"r1": tuple(others[:15]), "r2": tuple(others[15:]), "r3": (8, 9)},
+                {"r1": 60.0, "r2": 60.0, "r3": expected_cycle(world.graph, [8, 9], 0.14, 1.5)}, "tour",
+                tuple(others), {"r1": (0, 0.0), "r2": (15, 30.0)})
+    now = _current_tour(tour, ["r3"], ["r1", "r2", "r3"], world, {"r1": 0.25, "r2": 0.25, "r3": 0.03}, 1.5)
+    assert now.expected_s["r3"] == pytest.approx(expected_cycle(world.graph, [8, 9], 0.03, 1.5))
+    assert now.expected_s["r3"] > 4 * tour.expected_s["r3"]
+    assert now.expected_s["r1"] == 60.0  # the tour's own gaps are kept

@@ -39,7 +39,7 @@ from trustpatrol.authority.core.leg_evidence import (
 )
 from trustpatrol.authority.core.replan import best_plan, candidate_plans
 from trustpatrol.authority.core.tour_start import TourStarter, route_of
-from trustpatrol.common.model.plans import Plan, RouteCache, blocks_of, make_plan, tour_plan
+from trustpatrol.common.model.plans import Plan, RouteCache, blocks_of, expected_cycle, make_plan, tour_plan
 from trustpatrol.common.model.route import plan_route
 
 if TYPE_CHECKING:
@@ -110,6 +110,7 @@ def adaptive_step(
                 observation = NEGATIVE if not good else (observation if observation != NONE else POSITIVE)
                 if change is not None:
                     transitions.append(change)
+                    evidence.judged(change)
         judgements.append(RobotJudgement(r, m[r], a[r], None, None, observation, relieved, ledger.is_trusted(r)))
     report = PeriodReport(t=now, judgements=tuple(judgements), transitions=tuple(transitions))
     plan = _plan(ledger, tasks, evidence, world, speed, turn_rate, live, {} if memo is None else memo, routes)
@@ -155,7 +156,7 @@ def _plan(ledger: TrustLedger, tasks: TaskBoard, evidence: LegEvidence, world: W
     plans = candidate_plans(world.graph, table, live, speeds, anchors, turn_rate, routes,
                             positions={r: v for r, v in positions.items() if v is not None}, speed=speed)
     if tasks.tour is not None:
-        plans[0] = _current_tour(tasks.tour, slow, live)
+        plans[0] = _current_tour(tasks.tour, slow, live, world, speeds, turn_rate)
     current, best = plans[0], best_plan(plans)
     chosen = best if best.score < current.score * (1.0 - REPLAN_GAIN) else None
     if chosen is not None:
@@ -166,11 +167,17 @@ def _plan(ledger: TrustLedger, tasks: TaskBoard, evidence: LegEvidence, world: W
     return chosen
 
 
-def _current_tour(tour: Plan, slow: Sequence[str], live: Sequence[str]) -> Plan:
-    """The tour the robots follow, scored now: a slow robot (or a dead one) on it merges two gaps, 2 T / n."""
+def _current_tour(tour: Plan, slow: Sequence[str], live: Sequence[str], world: World, speeds: dict[str, float],
+                  turn_rate: float) -> Plan:
+    """The tour the robots follow, scored now: a slow robot (or a dead one) on it merges two gaps, 2 T / n; a
+    robot off the tour is scored on the nodes it keeps at its believed speed now (its tail may have proved
+    slower than when the tour was planned)."""
     spoilt = any(r in tour.entries for r in slow) or any(r not in live for r in tour.entries)
     gap = max((tour.expected_s[r] for r in tour.entries), default=0.0)
     expected = {r: (2.0 * gap if spoilt and r in tour.entries else e) for r, e in tour.expected_s.items()}
+    for r, nodes in tour.blocks.items():
+        if r not in tour.entries and r in speeds and nodes:
+            expected[r] = expected_cycle(world.graph, list(nodes), speeds[r], turn_rate)
     return Plan("current", tour.blocks, expected, "tour", tour.tour, tour.entries, tour.travel_s)
 
 
@@ -261,6 +268,7 @@ class AdaptiveMonitor:
             change = self._ledger.observe(r, False, weight=self.legs.take_negative(r), observer=CENTRAL_OBSERVER)
             if change is not None:
                 changes.append(change)
+                self.legs.judged(change)
                 self._records.add_transition(change, now)
         if not changes:
             return []

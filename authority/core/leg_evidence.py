@@ -35,11 +35,14 @@ looks slow. Here every robot is judged against its *own* expectation, leg by leg
     of one slowdown (126 s on the museum) untrusted good robots slowed two or three times in a row: beside
     the magnitude test, a good robot in 3 of 20 museum runs and in 2 of 20 runs on a 2 x 3 room grid
     (seeds 1-20); the chained level none in 60, and it changed no detection time there.
-* Evidence for the beta model (whose confidence test stays the decision rule): an alarm is one negative
-  observation of weight ``alarm_weight`` (:func:`alarm_weight`: the fewest unit negatives that take a
-  robot with one unit positive from the prior to untrusted, so an alarm against a fresh robot condemns it
-  and one against a robot with a history of on-time driving does not); an on-time leg is a positive of
-  weight ``E / P`` (one period of on-time driving weighs one positive, the paper's unit), but only while
+* Evidence for the beta model (whose confidence test stays the decision rule): an alarm is a negative
+  observation of ``alarm_weight`` (:func:`alarm_weight`: the fewest unit negatives that take a robot
+  with one unit positive from the prior to untrusted, so one alarm against a fresh robot condemns it)
+  times the CUSUM's levels of excess when it alarmed (at least 1): the evidence is weighted by how far
+  past the level it is. Without known noise the level is one dwell and any excess is proof, so a robot
+  slowed after 600 s of on-time driving (10 positives) is untrusted by its first slow leg, not by its
+  third alarm (museum, ``poor_onset_s = 600``, seeds 1-5: worst detection 2.95 -> 1.06 P). An on-time
+  leg is a positive of weight ``E / P`` (one period of on-time driving weighs one positive, the paper's unit), but only while
   the CUSUM is at 0: a robot under suspicion earns no credit, so the poor robot's occasional fast leg
   (its speed clipped at nominal, 16 % of its draws) does not buy it out of the first alarm, while a good
   robot's credit resumes as soon as it has driven off a slowdown.
@@ -72,7 +75,7 @@ from trustpatrol.common.model.trust import confidence, expected_trust
 
 if TYPE_CHECKING:
     from trustpatrol.common.model.graph import PatrolGraph
-    from trustpatrol.common.model.trust import TrustParams
+    from trustpatrol.common.model.trust import Transition, TrustParams
 
 logger = logging.getLogger(__name__)
 
@@ -211,8 +214,9 @@ class LegEvidence:
         legs.beyond = False
         if beyond:
             self.counters["legs_beyond_slowdown"] += 1
-        if legs.cusum > self.alarm_s + self.leg_term * legs.longest or beyond:
-            self._alarm(robot, legs, t)
+        level = self.alarm_s + self.leg_term * legs.longest
+        if legs.cusum > level or beyond:
+            self._alarm(robot, legs, t, legs.cusum / level)
         elif legs.cusum == 0.0:
             legs.longest = 0.0
 
@@ -237,14 +241,15 @@ class LegEvidence:
         level = self.alarm_s + self.leg_term * max(legs.longest, bound)
         if pending > 0.0 and legs.cusum + pending > level:
             legs.charged += pending
-            self._alarm(robot, legs, now)
+            self._alarm(robot, legs, now, (legs.cusum + pending) / level)
         elif not legs.beyond and now - legs.t > max(self.beyond_slowdown(legs.node, v) for v in nodes):
             legs.beyond = True
             self.counters["legs_beyond_slowdown"] += 1
             self._alarm(robot, legs, now)
 
-    def _alarm(self, robot: str, legs: RobotLegs, t: float) -> None:
-        legs.negative += self.weight
+    def _alarm(self, robot: str, legs: RobotLegs, t: float, excess: float = 1.0) -> None:
+        """An alarm: ``excess`` levels' worth of CUSUM (at least one) weighs that many alarms."""
+        legs.negative += self.weight * max(1.0, excess)
         legs.alarms += 1
         legs.cusum, legs.longest = 0.0, 0.0
         self.counters["alarms"] += 1
@@ -267,6 +272,12 @@ class LegEvidence:
         legs.positive = legs.negative = 0.0
         return out
 
+    def judged(self, change: Transition) -> None:
+        """A membership change: a robot just untrusted starts its slow tail afresh (:meth:`tail_speed`)."""
+        legs = self.robots.get(change.robot)
+        if legs is not None and not change.to_trusted and legs.speeds is not None:
+            legs.speeds.clear()
+
     def anchor(self, robot: str) -> int:
         """The node the robot last reported (where it is, or the start of the leg it drives)."""
         return self.robots[robot].node
@@ -275,7 +286,10 @@ class LegEvidence:
         """The robot's slow tail: the slowest of its last k driving legs' speeds, capped at nominal.
 
         Until k legs were seen the legs not seen yet count as stalls (:data:`STALL`): k is the window of
-        M_k^r, and a robot whose slowest of k legs is unknown cannot be given a loop it may not drive.
+        M_k^r, and a robot whose slowest of k legs is unknown cannot be given a loop it may not drive. The
+        window starts afresh when the robot is untrusted (:meth:`judged`): legs driven before its onset
+        said its tail was nominal (museum, onset 600: a tail of 0.14 m/s from one slow leg left r3 two
+        nodes, the team's max refresh 100-112 s against the bound's 70).
         """
         speeds = self.robots[robot].speeds
         assert speeds is not None
