@@ -8,8 +8,12 @@ nodes, the chain partition with speeds) for several believed poor speeds (the di
 minimum, its mean minus one sd, its mean: the slow tail decides M_k^r, but which tail is for the
 simulation to say), and scores each distinct candidate by *simulating* it: the in-process driver runs
 the scenario from that assignment (``map.blocks``) for the seeds :data:`SEARCH_SEEDS` (fixed, not the
-run's: the bound is one plan per scenario, as a static deployment would be), and the candidate with the
-lowest mean ``running_max_mean_s`` wins (ties: the first).
+run's: the bound is one plan per scenario, as a static deployment would be); the :data:`FINALISTS` best
+are simulated again over :data:`FINAL_SEEDS`, and the one with the lowest mean ``running_max_mean_s``
+there wins (ties: the first). The second round is against the winner's curse of three seeds: on
+patrolling_sim's cumberland map (66 nodes, 4 robots, r1 poor) the best of three seeds left the poor robot
+13 nodes, which its slow draws of seeds 4 and 5 made the bound worse than ``adaptive`` (811.6 s against
+755.0 s over seeds 1-5); a plan that keeps it one node is as good on seeds 1-3 and steady on all.
 
 Told the onset too (``robots.poor_onset_s``), the plan takes over at the first period end from the onset
 (``map.blocks_from_s``; the default partition until then): a plan from t = 0 would waste a poor robot
@@ -39,10 +43,14 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["SEARCH_SEEDS", "Candidate", "searched_plan", "with_searched_plan"]
+__all__ = ["FINALISTS", "FINAL_SEEDS", "SEARCH_SEEDS", "Candidate", "searched_plan", "with_searched_plan"]
 
 #: The seeds each candidate is simulated over (a sweep's first trials use the same).
 SEARCH_SEEDS = (1, 2, 3)
+#: How many of the best candidates over SEARCH_SEEDS are simulated again over FINAL_SEEDS.
+FINALISTS = 5
+#: The seeds of the second round: 10, the first 3 included (their runs are reused).
+FINAL_SEEDS = tuple(range(1, 11))
 
 
 #: A candidate: robot -> its nodes, and the robots that share one tour over theirs (``map.tour_robots``).
@@ -78,16 +86,16 @@ def _candidates(scenario: Scenario) -> list[Candidate]:
     return seen
 
 
-def _score(scenario: Scenario, candidate: Candidate) -> float:
-    """Mean ``running_max_mean_s`` of ``candidate`` over the search seeds (in-process runs)."""
+def _score(scenario: Scenario, candidate: Candidate, seeds: tuple[int, ...]) -> list[float]:
+    """``running_max_mean_s`` of ``candidate`` for each of ``seeds`` (in-process runs)."""
     from trustpatrol.deploy.inprocess import InProcessRun
 
     values = []
-    for seed in SEARCH_SEEDS:
+    for seed in seeds:
         run = InProcessRun(_with_blocks(scenario, candidate, seed=seed)).run()
         team = [row.running_max_s for row in run.authority.records.team]
         values.append(sum(team) / len(team) if team else float("inf"))
-    return sum(values) / len(values)
+    return values
 
 
 @lru_cache(maxsize=32)
@@ -95,11 +103,19 @@ def _search(encoded: bytes) -> str:
     from trustpatrol.common.model.config import Scenario
 
     scenario = msgspec.json.decode(encoded, type=Scenario)
-    scored = [(_score(scenario, c), i, c) for i, c in enumerate(_candidates(scenario))]
-    best = min(scored, key=lambda s: (s[0], s[1]))
-    logger.info("clairvoyant: %d candidates, best %.1f s (%s; partition as built: %.1f s)", len(scored), best[0],
-                "a tour" if best[2][1] else "owned blocks", scored[0][0])
+    first = [(_score(scenario, c, SEARCH_SEEDS), i, c) for i, c in enumerate(_candidates(scenario))]
+    finalists = sorted(first, key=lambda s: (_mean(s[0]), s[1]))[:FINALISTS]
+    more = tuple(seed for seed in FINAL_SEEDS if seed not in SEARCH_SEEDS)
+    final = [(_mean(values + _score(scenario, c, more)), i, c) for values, i, c in finalists]
+    best = min(final, key=lambda s: (s[0], s[1]))
+    logger.info("clairvoyant: %d candidates, best %.1f s over %d seeds (%s; partition as built: %.1f s over %d)",
+                len(first), best[0], len(FINAL_SEEDS), "a tour" if best[2][1] else "owned blocks",
+                _mean(first[0][0]), len(SEARCH_SEEDS))
     return msgspec.json.encode(best[2]).decode()
+
+
+def _mean(values: list[float]) -> float:
+    return sum(values) / len(values)
 
 
 def searched_plan(scenario: Scenario) -> Candidate:

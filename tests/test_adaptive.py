@@ -314,3 +314,28 @@ def test_the_current_tour_scores_a_robot_off_it_at_its_tail_now() -> None:
     assert now.expected_s["r3"] == pytest.approx(expected_cycle(world.graph, [8, 9], 0.03, 1.5))
     assert now.expected_s["r3"] > 4 * tour.expected_s["r3"]
     assert now.expected_s["r1"] == 60.0  # the tour's own gaps are kept
+
+
+def test_the_clairvoyant_search_picks_by_ten_seeds_among_the_best_of_three(monkeypatch) -> None:
+    """The winner's curse: a plan lucky on the first 3 seeds must not win over one better on 10."""
+    from trustpatrol.deploy import clairvoyant
+
+    lucky, steady, bad = ({"r1": [0]}, []), ({"r1": [1]}, []), ({"r1": [2]}, [])
+    per_seed = {0: [50.0] * 3 + [200.0] * 7, 1: [60.0] * 10, 2: [100.0] * 10}
+    monkeypatch.setattr(clairvoyant, "_candidates", lambda scenario: [bad, lucky, steady])
+    monkeypatch.setattr(clairvoyant, "FINALISTS", 2)
+    asked: list[tuple[int, tuple[int, ...]]] = []
+
+    def score(scenario, candidate, seeds):
+        asked.append((candidate[0]["r1"][0], seeds))
+        return [per_seed[candidate[0]["r1"][0]][s - 1] for s in seeds]
+
+    monkeypatch.setattr(clairvoyant, "_score", score)
+    clairvoyant._search.cache_clear()
+    try:
+        chosen = clairvoyant.searched_plan(Scenario.museum(strategy="clairvoyant"))
+    finally:
+        clairvoyant._search.cache_clear()
+    assert chosen == steady
+    assert (2, tuple(range(4, 11))) not in asked  # only the finalists run the second round
+    assert (0, tuple(range(4, 11))) in asked and (1, tuple(range(4, 11))) in asked

@@ -208,6 +208,19 @@ def test_load_grid_graph():
     assert networkx.is_connected(pg.nx)
 
 
+def test_load_an_older_graph_without_the_offset_lines(tmp_path):
+    """Older patrolling_sim maps (1r-5-map, cumberland) end the header at the resolution, then a blank line."""
+    older = "3\n100\n100\n0.5\n\n0\n10\n10\n1\n1\nE\n20\n\n1\n30\n10\n2\n0\nW\n20\n2\nN\n20\n\n2\n30\n30\n1\n1\nS\n20\n"
+    path = tmp_path / "older.graph"
+    path.write_text(older)
+    pg = PatrolGraph.load(path)
+    assert pg.position(0) == pytest.approx((5.0, 5.0)) and pg.position(2) == pytest.approx((15.0, 15.0))
+    assert pg.edge_length(1, 2) == pytest.approx(10.0)
+    newer = tmp_path / "newer.graph"
+    newer.write_text(older.replace("0.5\n\n", "0.5\n1\n2\n\n", 1))  # with an offset of (1, 2) m
+    assert PatrolGraph.load(newer).position(0) == pytest.approx((6.0, 7.0))
+
+
 @pytest.mark.parametrize("path", [EXAMPLE, GRID], ids=["example", "grid"])
 def test_patrolling_sim_to_json_round_trip(tmp_path, path):
     pg = PatrolGraph.load(path)

@@ -181,8 +181,10 @@ class PatrollingSimReader:
         resolution, res_line = self.number("resolution (m/px)")
         if resolution <= 0:
             raise self.error(res_line, f"resolution: {resolution} must be positive")
-        offset_x, _ = self.number("offset x")
-        offset_y, _ = self.number("offset y")
+        offset_x = offset_y = 0.0
+        if self.pos < len(self.tokens) and self.tokens[self.pos][1] <= res_line + 1:
+            offset_x, _ = self.number("offset x")  # newer maps; older ones (1r-5-map, cumberland) have none:
+            offset_y, _ = self.number("offset y")  # a blank line follows the resolution
 
         positions: dict[int, tuple[float, float]] = {}
         # (min(u,v), max(u,v)) -> [(cost px, line of the cost token, listing vertex)]
