@@ -24,7 +24,7 @@ from trustpatrol.deploy.inprocess import InProcessRun
 
 MANIFEST = Path(__file__).with_name("manifest.json")
 DATA = Path(__file__).resolve().parents[1] / "data" / "patrolling_sim"
-STRATEGIES = ("naive", "central", "local", "all-perform", "threshold")
+STRATEGIES = ("naive", "central", "local", "all-perform", "threshold", "adaptive")
 SEEDS = (1, 2, 3, 4, 5)
 NOISE = {"robots.slowdown_rate_per_h": 4.0, "robots.slowdown_factor": 0.3, "robots.slowdown_duration_s": 120.0}
 FILES = ("visits.csv", "trust.csv", "monitor.csv", "team.csv", "reassignments.csv", "transitions.csv")
@@ -37,7 +37,7 @@ def cases() -> dict[str, dict]:
         for seed in SEEDS:
             out[f"{strategy}-s{seed}"] = {"strategy": strategy, "seed": seed}
         out[f"{strategy}-noise-s1"] = {"strategy": strategy, "seed": 1, **NOISE}
-    for strategy in ("central", "local"):
+    for strategy in ("central", "local", "adaptive"):
         out[f"{strategy}-grid-s1"] = {"strategy": strategy, "seed": 1, "map.kind": "file",
                                       "map.file": str(DATA / "grid.graph"), "robots.count": 4,
                                       "robots.poor": ["r2"]}
