@@ -33,11 +33,14 @@ idle wake-up can move. Queued, an ack cost a loop turn and a route lookup per re
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import heapq
 import logging
 import os
 import time
 from collections import Counter, deque
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -157,6 +160,10 @@ class InProcessRun:
     # -- the loop ---------------------------------------------------------------------------------
     def run(self) -> InProcessRun:
         """Run from sim time 0 to ``scenario.duration_s``; returns self for chaining."""
+        with _young_heap_only():
+            return self._run()
+
+    def _run(self) -> InProcessRun:
         started = time.perf_counter()
         duration = self.scenario.duration_s
         self._dispatch(AUTHORITY_ID, self.authority.announce(self.run_id, 0.0, 1.0))
@@ -233,3 +240,21 @@ class InProcessRun:
         run_files.write_json(out / "summary.json", result)
         provenance.write(out, self.scenario, driver="inprocess")
         return result
+
+
+@contextlib.contextmanager
+def _young_heap_only() -> Iterator[None]:
+    """Collect only what the run allocates while it runs: the objects older than it (the imports, the world,
+    the cores) are frozen for its duration, unless someone else froze objects (a forked child keeps its own).
+
+    Measured on the museum: one full collection per run scanned every module's objects, 4 ms of a 50 ms
+    central run (11.6 ms of 156 for local); afterwards the older objects are collected as before.
+    """
+    if gc.get_freeze_count():
+        yield
+        return
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
