@@ -101,14 +101,11 @@ class PoseSampler:
         if first > until or (first == until and not inclusive):
             return  # the common case (the robot runs more often than it samples): nothing due
 
-        def due(k: int) -> bool:  # sample k is taken now (t_start + k dt is non-decreasing in k)
-            t = t_start + k * dt
-            return t < until or (inclusive and t == until)
-
+        # sample k is due if t_start + k dt (non-decreasing in k) is before until, or at it when inclusive
         k = max(k0 + 1, int((until - t_start) / dt))  # a guess, then stepped to the first sample not due
-        while due(k):
+        while (t := t_start + k * dt) < until or (inclusive and t == until):
             k += 1
-        while k - 1 > k0 and not due(k - 1):
+        while k - 1 > k0 and not ((t := t_start + (k - 1) * dt) < until or (inclusive and t == until)):
             k -= 1
         self._pending.append((t_start, k0, k, leg, rest))
         self.stamper.skip(k - k0)  # the sequence numbers the pose messages would take
