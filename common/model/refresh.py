@@ -261,7 +261,9 @@ class RefreshTracker:
         """M_k^r: max of the robot's window samples and the open gaps of its current nodes (0.0 if none)."""
         now = self._check_now(now)
         values = [sample for _, _, sample in self._windows.get(robot, ())]
-        values.extend(now - self._last[v] for v in self.nodes_of(robot))
+        owned = self._owned.get(robot)
+        if owned:  # the largest open gap is the one of the oldest last visit (rounding is monotonic)
+            values.append(now - min(map(self._last.__getitem__, owned)))
         return max(values, default=0.0)
 
     def team_running_max(self, now: float) -> float:
