@@ -238,8 +238,7 @@ class RefreshTracker:
 
     def last_visit(self, node: int) -> float:
         """Time of the last visit to ``node`` (``t0`` if never visited)."""
-        last = self._last.get(node) if type(node) is int else None  # exact-type fast path
-        return last if last is not None else self._last[self._node(node)]
+        return self._last[node] if type(node) is int and node in self._last else self._last[self._node(node)]
 
     def open_gap(self, node: int, now: float) -> float:
         """The refresh ``node`` is accumulating: ``now - last_visit(node)``."""
@@ -261,8 +260,7 @@ class RefreshTracker:
         """M_k^r: max of the robot's window samples and the open gaps of its current nodes (0.0 if none)."""
         now = self._check_now(now)
         values = [sample for _, _, sample in self._windows.get(robot, ())]
-        owned = self._owned.get(robot)
-        if owned:  # the largest open gap is the one of the oldest last visit (rounding is monotonic)
+        if owned := self._owned.get(robot):  # the largest open gap: the oldest last visit's (rounding is monotonic)
             values.append(now - min(map(self._last.__getitem__, owned)))
         return max(values, default=0.0)
 
