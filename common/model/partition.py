@@ -20,6 +20,7 @@ Expected refresh (the time between two visits of a node in steady state):
 
 from __future__ import annotations
 
+import functools
 import logging
 import re
 from collections.abc import Mapping, Sequence
@@ -203,22 +204,32 @@ def chain_partition(graph: PatrolGraph, robots: Sequence[str], speeds: Mapping[s
     _check_robots(robots, "chain_partition")
     _check_speeds(robots, speeds, "chain_partition")
     s = np.array([float(speeds[r]) for r in robots])
-    tour = list(plan_route(graph, graph.nodes).order)
+    tour, prefix = _chain_tour(graph)
     n, m = len(tour), len(robots)
     if n <= m:
         blocks = {r: ((tour[k],) if k < n else ()) for k, r in enumerate(robots)}
         return Partition("chain", blocks)
-    dist = np.asarray(graph.distance_matrix(tour), dtype=float)
-    idx = np.arange(n)
-    edges = dist[idx, (idx + 1) % n]  # edge i joins tour[i] and tour[i+1]
-    prefix = np.concatenate([[0.0], np.cumsum(np.concatenate([edges, edges]))])
-    starts, ends, values = _solve_chains(prefix, idx, n, s)
+    starts, ends, values = _solve_chains(prefix, np.arange(n), n, s)
     best = int(np.argmin(values))
     logger.debug("chain_partition: best cut before tour index %d, value %.6g", best, values[best])
     blocks = {
         r: tuple(tour[i % n] for i in range(int(starts[k, best]), int(ends[k, best]))) for k, r in enumerate(robots)
     }
     return Partition("chain", blocks)
+
+
+@functools.lru_cache(maxsize=8)
+def _chain_tour(graph: PatrolGraph) -> tuple[tuple[int, ...], np.ndarray]:
+    """The closed tour over every node and the positions along it twice round (read-only), per graph: the
+    ``adaptive`` re-planner asks for a chain partition with new speeds while its map stays the same."""
+    tour = tuple(plan_route(graph, graph.nodes).order)
+    n = len(tour)
+    dist = np.asarray(graph.distance_matrix(tour), dtype=float)
+    idx = np.arange(n)
+    edges = dist[idx, (idx + 1) % n]  # edge i joins tour[i] and tour[i+1]
+    prefix = np.concatenate([[0.0], np.cumsum(np.concatenate([edges, edges]))])
+    prefix.setflags(write=False)
+    return tour, prefix
 
 
 def cyclic_partition(graph: PatrolGraph, robots: Sequence[str]) -> Partition:
