@@ -107,6 +107,16 @@ async def test_pubsub_round_trip_of_typed_messages(router: str) -> None:
             await a.send(keys.visit(RUN, "r2"), sent[0])
 
 
+async def test_a_publication_carries_its_send_time(router: str) -> None:
+    async with Bus.open([router], name="a") as a, Bus.open([router], name="b") as b:
+        sub = b.subscribe(keys.all_from(RUN, "pose"))
+        assert await a.wait_for_subscribers(keys.pose(RUN, "r1"), T)
+        await a.publish(keys.pose(RUN, "r1"), b"\x02", sent=12.5)  # as the sample's attachment
+        await a.publish(keys.pose(RUN, "r1"), b"\x03")
+        assert [await sub.next(T), await sub.next(T)] == [Sample(keys.pose(RUN, "r1"), b"\x02", 12.5),
+                                                          Sample(keys.pose(RUN, "r1"), b"\x03")]
+
+
 async def test_raw_pubsub_and_subscription_close_ends_iteration(router: str) -> None:
     async with Bus.open([router], name="a") as a, Bus.open([router], name="b") as b:
         sub = b.subscribe(keys.all_from(RUN, "pose"))

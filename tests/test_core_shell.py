@@ -72,6 +72,7 @@ class FakeBus:
         self.counters: Counter[str] = Counter()
         self.subs: dict[str, Subscription[Any]] = {}
         self.published: list[tuple[str, bytes]] = []
+        self.sent: list[float | None] = []
         self.queryables: dict[str, Any] = {}
 
     def subscribe(self, key_expr: str, *, inbox: Inbox) -> Subscription[Sample]:
@@ -82,8 +83,9 @@ class FakeBus:
         self.subs[key_expr] = Subscription(key_expr, self.counters, lambda _s: None, inbox=inbox, bounded=False)
         return self.subs[key_expr]
 
-    async def publish(self, key: str, payload: bytes) -> None:
+    async def publish(self, key: str, payload: bytes, sent: float | None = None) -> None:
         self.published.append((key, payload))
+        self.sent.append(sent)
 
     def queryable(self, key_expr: str, handler: Any) -> None:
         self.queryables[key_expr] = handler

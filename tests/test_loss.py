@@ -99,7 +99,7 @@ class FakeBus:
         self.published: list[tuple[str, bytes]] = []
         self.counters = {"dropped": 0}
 
-    async def publish(self, key: str, payload: bytes) -> None:
+    async def publish(self, key: str, payload: bytes, sent: float | None = None) -> None:
         self.published.append((key, payload))
 
 

@@ -24,9 +24,10 @@ from trustpatrol.common.runtime.core_shell import CoreShell
 from trustpatrol.common.runtime.inbox import Inbox
 from trustpatrol.common.runtime.message_bus import MessageBus
 from trustpatrol.common.runtime.sim_clock import SimClock
-from trustpatrol.common.runtime.subscriptions import Sample, Subscription
+from trustpatrol.common.runtime.subscriptions import SENT, Sample, Subscription, sent_attachment
 from trustpatrol.common.runtime.timing import Bounds, LogHistogram, Timing, breaches
 from trustpatrol.common.wire import keys
+from trustpatrol.common.wire.contract import Send
 from trustpatrol.common.wire.messages import RunStart, VisitReport, encode
 from trustpatrol.deploy.summary import VIRTUAL_TIME, build_summary, faithful_warning, judge_timing
 from trustpatrol.experiments import stats
@@ -175,12 +176,13 @@ class FakeBus:
 
     def __init__(self) -> None:
         self.counters: Counter[str] = Counter()
+        self.sent: list[float | None] = []  # each publication's send time
 
     def subscribe(self, key_expr: str, *, inbox: Inbox) -> Subscription[Sample]:
         return Subscription(key_expr, self.counters, lambda _s: None, inbox=inbox)
 
-    async def publish(self, key: str, payload: bytes) -> None:
-        pass
+    async def publish(self, key: str, payload: bytes, sent: float | None = None) -> None:
+        self.sent.append(sent)
 
 
 class TimerCore:
@@ -247,6 +249,28 @@ async def test_the_shell_measures_timer_lateness_and_delivery_lag_once_the_clock
     assert report["lateness_samples"] == 1 and report["lateness_max_s"] == pytest.approx(2.5)
     assert report["lag_samples"] == 1 and report["lag_max_s"] == pytest.approx(3.5)
     assert report["late_messages"] == 1
+
+
+async def test_a_publication_s_lag_counts_from_its_send_time_and_the_shell_sends_its_own() -> None:
+    core = TimerCore(deadline=50.0)
+    bus = FakeBus()
+    shell = CoreShell(core, MessageBus(bus), RUN)  # type: ignore[arg-type]
+    shell.clock = SimClock(1000.0 - 0.1, 100.0, wall=Wall(1000.0))  # sim time 10
+    visits = shell.listen(keys.all_from(RUN, "visit"))
+    resent = VisitReport(sender="r2", seq=1, t=4.0, node=1)  # stamped 4, published at 9.5: 0.5 s on the way
+    visits._push(Sample(keys.visit(RUN, "r2"), encode(resent), 9.5))
+    visits._push(Sample(keys.visit(RUN, "r2"), encode(VisitReport(sender="r2", seq=2, t=7.0, node=1))))
+    assert await shell.drain_step(1.0) and await shell.drain_step(1.0)
+    assert shell.timing.lag.max == pytest.approx(3.0)  # the second: no send time, from its stamp
+    assert shell.timing.lag.percentile(50) == pytest.approx(0.5, rel=0.02) and shell.timing.late_messages == 1
+    await shell.execute([Send("visit", VisitReport(sender="r1", seq=0, t=1.0, node=1))])
+    assert bus.sent == [pytest.approx(10.0)]  # the sender's sim time at the put, not the stamp
+
+
+def test_a_send_time_attachment_is_read_back_and_a_foreign_one_ignored() -> None:
+    assert sent_attachment(SENT.pack(12.25)) == 12.25
+    assert sent_attachment(None) is None and sent_attachment(b"\x00\x01") is None
+    assert sent_attachment(SENT.pack(math.nan)) is None
 
 
 async def test_a_step_that_only_reaches_until_is_no_timer() -> None:

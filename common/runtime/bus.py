@@ -33,6 +33,7 @@ from zenoh.handlers import Callback
 
 from trustpatrol.common.runtime.inbox import Inbox
 from trustpatrol.common.runtime.subscriptions import (
+    SENT,
     BusClosed,
     LivelinessEvent,
     Queryable,
@@ -41,6 +42,7 @@ from trustpatrol.common.runtime.subscriptions import (
     Subscription,
     Token,
     handoff,
+    sent_attachment,
     undeclare,
 )
 from trustpatrol.common.runtime.zenoh_config import zenoh_config
@@ -161,13 +163,16 @@ class Bus:
         if self._closed:
             raise BusClosed(f"bus {self.name!r} is closed")
 
-    async def publish(self, key: str, payload: bytes) -> None:
+    async def publish(self, key: str, payload: bytes, sent: float | None = None) -> None:
         """Put ``payload`` on ``key``, reliable, congestion control BLOCK (a burst waits, it is not dropped).
 
         The put runs on the loop: it is a cheap enqueue, and blocks only while the transmission
-        queue is full (bounded by Zenoh's ``wait_before_close``, 5 s by default).
+        queue is full (bounded by Zenoh's ``wait_before_close``, 5 s by default). ``sent`` (the sender's
+        sim time now) travels as the sample's attachment (:func:`sent_attachment`): receivers measure
+        the delivery lag from it.
         """
         self._check_open()
+        attachment = None if sent is None else SENT.pack(sent)
         pub = self._publishers.get(key)
         if pub is None and len(self._publishers) < MAX_CACHED_PUBLISHERS:
             pub = self._session.declare_publisher(
@@ -175,9 +180,9 @@ class Bus:
             )
             self._publishers[key] = pub
         if pub is not None:
-            pub.put(payload)
+            pub.put(payload, attachment=attachment)
         else:
-            self._session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
+            self._session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK, attachment=attachment)
         self._counters["published"] += 1
 
     def subscribe(self, key_expr: str, *, maxsize: int = 10000, inbox: Inbox | None = None) -> Subscription[Sample]:
@@ -190,7 +195,7 @@ class Bus:
         loop = self._loop
 
         def on_sample(s: zenoh.Sample) -> None:  # Zenoh thread
-            handoff(loop, sub._push, Sample(str(s.key_expr), s.payload.to_bytes()))
+            handoff(loop, sub._push, Sample(str(s.key_expr), s.payload.to_bytes(), sent_attachment(s.attachment)))
 
         sub._zsub = self._session.declare_subscriber(key_expr, Callback(on_sample))
         self._subscriptions.add(sub)

@@ -20,6 +20,9 @@ make, every sample it would receive and every ask it would answer is dropped (``
 The shell also measures how well the loop kept the sim clock (``timing.py``): the lateness of every core
 timer it runs, and the delivery lag of every stamped message whose first copy reaches the core once the
 run's clock exists (publications, answers to asks, the asks it serves); ``counters["timing"]`` reports them.
+Every publication carries its send time (sim s, the sample's attachment: ``bus.py``), and a publication's
+lag is counted from it, not from its stamp: a period's messages are stamped at the period's end but sent
+when its window closes, a retransmission keeps its first stamp (``timing.py``).
 """
 
 from __future__ import annotations
@@ -164,11 +167,12 @@ class CoreShell:
         if actions and self.cut_off():
             self.partition_dropped += len(actions)
             return
+        sent = self.clock.now() if self.clock is not None else None
         for action in actions:
             if isinstance(action, Ask):
                 self._spawn(self._ask(action), f"ask {action.target}")
             else:
-                await self.mbus.send(key_for(self.run_id, action), action.msg)
+                await self.mbus.send(key_for(self.run_id, action), action.msg, sent)
 
     async def _ask(self, action: Ask) -> None:
         key = keys.authority_query(self.run_id, action.target)
@@ -270,7 +274,7 @@ class CoreShell:
                 return True
             msg = self.mbus.accept(item.key, item.payload)
             if msg is not None:
-                await self._feed(msg)
+                await self._feed(msg, item.sent)
         elif isinstance(item, LivelinessEvent):
             await self._feed_all(self._on_token(item))
         else:
@@ -291,16 +295,17 @@ class CoreShell:
         for item in inputs:
             await self._feed(item)
 
-    async def _feed(self, msg: Any) -> None:
-        self._arrived(msg)
+    async def _feed(self, msg: Any, sent: float | None = None) -> None:
+        self._arrived(msg, sent)
         if isinstance(msg, RunStart) and self.clock is None:
             self.clock = SimClock(msg.epoch_wall, msg.time_scale)
         await self.execute(self.core.on_message(msg, max(self.now(), 0.0)))
 
-    def _arrived(self, msg: Any) -> None:
-        """Measure the delivery lag of a stamped message's first copy (not before the run's clock exists)."""
+    def _arrived(self, msg: Any, sent: float | None = None) -> None:
+        """Measure the delivery lag of a stamped message's first copy (not before the run's clock exists):
+        from the time its sender published it (``sent``), or from its stamp when the sample did not say."""
         if isinstance(msg, Message) and self.timing.heard(msg.sender, msg.seq) and self.clock is not None:
-            self.timing.arrival(msg.t, self.clock.now())
+            self.timing.arrival(msg.t if sent is None else sent, self.clock.now())
 
     @property
     def counters(self) -> dict[str, Any]:

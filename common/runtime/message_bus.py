@@ -111,8 +111,8 @@ class MessageBus:
         async with Bus.open(connect, listen, mode=mode, name=name, config=config) as bus:
             yield cls(bus, loss=loss)
 
-    async def send(self, key: str, msg: Any) -> None:
-        """Encode ``msg`` and publish it on ``key``.
+    async def send(self, key: str, msg: Any, sent: float | None = None) -> None:
+        """Encode ``msg`` and publish it on ``key`` (``sent``: the sim time now, for the receivers' lag).
 
         Raises:
             ValueError: ``key`` is outside the scheme or names another sender than ``msg.sender``
@@ -125,7 +125,7 @@ class MessageBus:
             )
         if self.loss is not None and self.loss.drop(msg):
             return  # injected loss: counted in the loss model, never published
-        await self.bus.publish(key, encode(msg))
+        await self.bus.publish(key, encode(msg), sent)
         self._published += 1
 
     def subscribe(self, key_expr: str, *, maxsize: int = 10000) -> MessageSubscription:

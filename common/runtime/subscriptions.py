@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
+import struct
 from collections.abc import Awaitable, Callable, Coroutine
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
@@ -18,8 +20,8 @@ import zenoh
 
 from trustpatrol.common.runtime.inbox import BusClosed, Inbox
 
-__all__ = ["BusClosed", "LivelinessEvent", "Queryable", "Reply", "Sample", "Subscription", "Token", "handoff",
-           "undeclare"]
+__all__ = ["SENT", "BusClosed", "LivelinessEvent", "Queryable", "Reply", "Sample", "Subscription", "Token", "handoff",
+           "sent_attachment", "undeclare"]
 
 log = logging.getLogger(__name__)
 
@@ -28,10 +30,26 @@ T = TypeVar("T")
 
 @dataclass(frozen=True, slots=True)
 class Sample:
-    """A received publication."""
+    """A received publication; ``sent``: its sender's sim time when it published it (None: not stated)."""
 
     key: str
     payload: bytes
+    sent: float | None = None
+
+
+#: A sample's attachment: its sender's sim time at the put (little-endian float64).
+SENT = struct.Struct("<d")
+
+
+def sent_attachment(attachment: Any) -> float | None:
+    """The send time in a sample's attachment (a Zenoh ``ZBytes`` or bytes); None when absent or not one."""
+    if attachment is None:
+        return None
+    raw = attachment if isinstance(attachment, bytes) else attachment.to_bytes()
+    if len(raw) != SENT.size:
+        return None
+    sent = SENT.unpack(raw)[0]
+    return sent if math.isfinite(sent) else None
 
 
 @dataclass(frozen=True, slots=True)

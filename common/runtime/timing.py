@@ -5,9 +5,16 @@ at 100x. Two quantities say how far a process was from the virtual time the in-p
 
 * **timer lateness**: how late the loop ran a core timer, ``now`` at the ``on_timer`` call minus the
   deadline the core asked for (sim s);
-* **delivery lag**: when a message first reached the core, sim time minus its stamp ``msg.t`` (sim s),
-  for every accepted message with a stamp. A retransmission carries the original stamp, so when the
-  original was lost its lag includes the retransmission timeout (a run with injected loss shows it).
+* **delivery lag**: when a message first reached the core, sim time minus the time its sender published
+  it (sim s; the sample's send time, ``core_shell.py``; an ask and its answer: their stamp, which is
+  their send time), for every accepted message with a stamp: the transport and the scheduling of both
+  ends, nothing else. A stamp is not always a send time: a period's messages are stamped at its end
+  ``k P`` and sent when its window closes (after the robots' watermarks passed it), a visit is stamped
+  with the robot's arrival at the node and sent when the robot's timer ran (its lateness, counted
+  apart), a retransmission keeps its first stamp (the wait for its timeout is no delivery delay: the
+  event-time counts say what it cost). Measured from the stamp these read as lag that no transport
+  caused: 8-17 sim s at every robot for the adaptive re-plan's moves at 100x, stamped before the
+  authority's search ran.
   A copy of a message that already arrived (its (sender, seq) among the last :data:`RECENT_KEYS` the
   process heard) is not a delivery, the core drops it: it is counted in ``duplicate_arrivals`` instead.
 
