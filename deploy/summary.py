@@ -43,7 +43,8 @@ from trustpatrol.common.runtime.timing import Bounds, breaches
 
 #: ``faithful_reason`` of an in-process run.
 VIRTUAL_TIME = "virtual time"
-_WORST = ("lateness_p50_s", "lateness_p99_s", "lateness_max_s", "lag_p50_s", "lag_p99_s", "lag_max_s")
+_WORST = ("lateness_p50_s", "lateness_p99_s", "lateness_max_s", "lag_p50_s", "lag_p99_s", "lag_max_s", "step_p99_s",
+          "step_max_s")
 _SUMMED = ("lateness_samples", "lag_samples", "late_messages", "duplicate_arrivals", "windows_by_watermark",
            "windows_by_lateness", "late_data", "late_moves", "late_moves_unread")
 

@@ -267,6 +267,17 @@ async def test_a_publication_s_lag_counts_from_its_send_time_and_the_shell_sends
     assert bus.sent == [pytest.approx(10.0)]  # the sender's sim time at the put, not the stamp
 
 
+async def test_the_shell_counts_how_long_each_core_call_held_the_loop(monkeypatch: pytest.MonkeyPatch) -> None:
+    core = TimerCore(deadline=5.0)
+    shell = CoreShell(core, MessageBus(FakeBus()), RUN)  # type: ignore[arg-type]
+    shell.clock = SimClock(1000.0 - 0.1, 100.0, wall=Wall(1000.0))  # sim time 10: the timer is due
+    ticks = iter([3.0, 3.05])  # the timer call took 50 ms of wall time
+    monkeypatch.setattr("trustpatrol.common.runtime.core_shell.time.perf_counter", lambda: next(ticks))
+    assert await shell.step()
+    report = shell.counters["timing"]
+    assert report["step_max_s"] == pytest.approx(5.0) and report["step_p99_s"] == pytest.approx(5.0, rel=0.02)
+
+
 def test_a_send_time_attachment_is_read_back_and_a_foreign_one_ignored() -> None:
     assert sent_attachment(SENT.pack(12.25)) == 12.25
     assert sent_attachment(None) is None and sent_attachment(b"\x00\x01") is None

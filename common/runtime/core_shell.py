@@ -19,7 +19,8 @@ make, every sample it would receive and every ask it would answer is dropped (``
 
 The shell also measures how well the loop kept the sim clock (``timing.py``): the lateness of every core
 timer it runs, and the delivery lag of every stamped message whose first copy reaches the core once the
-run's clock exists (publications, answers to asks, the asks it serves); ``counters["timing"]`` reports them.
+run's clock exists (publications, answers to asks, the asks it serves), and how long each core call held
+the loop; ``counters["timing"]`` reports them.
 Every publication carries its send time (sim s, the sample's attachment: ``bus.py``), and a publication's
 lag is counted from it, not from its stamp: a period's messages are stamped at the period's end but sent
 when its window closes, a retransmission keeps its first stamp (``timing.py``).
@@ -154,7 +155,9 @@ class CoreShell:
                 self.partition_dropped += 1
                 return None
             self._arrived(msg)
+            began = time.perf_counter()
             answer, actions = self.core.on_ask(target, msg, max(self.now(), 0.0))
+            self._held(began)
             await self.execute(actions)
             return encode(answer) if answer is not None else None
 
@@ -226,7 +229,10 @@ class CoreShell:
                 return False
             if deadline is not None and due == deadline:
                 self.timing.timer(deadline, now)
-            await self.execute(self.core.on_timer(now))
+            began = time.perf_counter()
+            actions = self.core.on_timer(now)
+            self._held(began)
+            await self.execute(actions)
             return True
         return await self._handle(item)
 
@@ -299,7 +305,15 @@ class CoreShell:
         self._arrived(msg, sent)
         if isinstance(msg, RunStart) and self.clock is None:
             self.clock = SimClock(msg.epoch_wall, msg.time_scale)
-        await self.execute(self.core.on_message(msg, max(self.now(), 0.0)))
+        began = time.perf_counter()
+        actions = self.core.on_message(msg, max(self.now(), 0.0))
+        self._held(began)
+        await self.execute(actions)
+
+    def _held(self, began: float) -> None:
+        """Count how long a core call that began at ``began`` (``perf_counter``) held the loop, in sim s."""
+        if self.clock is not None:
+            self.timing.step((time.perf_counter() - began) * self.clock.time_scale)
 
     def _arrived(self, msg: Any, sent: float | None = None) -> None:
         """Measure the delivery lag of a stamped message's first copy (not before the run's clock exists):

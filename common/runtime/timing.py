@@ -18,7 +18,12 @@ at 100x. Two quantities say how far a process was from the virtual time the in-p
   A copy of a message that already arrived (its (sender, seq) among the last :data:`RECENT_KEYS` the
   process heard) is not a delivery, the core drops it: it is counted in ``duplicate_arrivals`` instead.
 
-Both are kept in a :class:`LogHistogram` (fixed log-spaced buckets, 1 % wide): memory is bounded by the
+* **core steps**: how long each call into the core (a message, a timer, an ask) held the loop, in sim s
+  (wall x scale): while the core computes, nothing else of the process runs, so a long step is lag for
+  every input queued behind it (the ``adaptive`` re-planner's first search, 88 ms of CPU in-process:
+  8.8 sim s at 100x). Telemetry (``step_p99_s``, ``step_max_s``), not judged: what it delays is.
+
+All three are kept in a :class:`LogHistogram` (fixed log-spaced buckets, 1 % wide): memory is bounded by the
 bucket count whatever the run's length, updates are O(1), and a percentile is reported as the upper edge
 of the bucket that holds it (capped by the exact maximum), so it is never below the true order statistic
 and at most 1 % above it (or :data:`FLOOR_S` above it, for values under the floor). The reported p99
@@ -228,6 +233,7 @@ class Timing:
         self.bounds = bounds or Bounds()
         self.lateness = LogHistogram()
         self.lag = LogHistogram()
+        self.steps = LogHistogram()
         self.late_messages = 0
         self.duplicate_arrivals = 0
         self._recent = RecentKeys()
@@ -235,6 +241,10 @@ class Timing:
     def timer(self, deadline: float, now: float) -> None:
         """The loop ran a core timer asked for ``deadline`` at sim time ``now``."""
         self.lateness.add(now - deadline)
+
+    def step(self, held: float) -> None:
+        """A core call held the loop for ``held`` sim s."""
+        self.steps.add(held)
 
     def heard(self, sender: str, seq: int) -> bool:
         """Remember message ``(sender, seq)``; False (counted) if it is a copy of one heard recently."""
@@ -258,6 +268,8 @@ class Timing:
             out[f"{name}_p99_s"] = hist.p99()
             out[f"{name}_max_s"] = hist.max if hist.count else None
             out[f"{name}_samples"] = hist.count
+        out["step_p99_s"] = self.steps.p99()
+        out["step_max_s"] = self.steps.max if self.steps.count else None
         out["late_messages"] = self.late_messages
         out["duplicate_arrivals"] = self.duplicate_arrivals
         out["allowed_p99_s"] = self.bounds.p99_s
