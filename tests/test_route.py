@@ -342,3 +342,25 @@ def test_add_remove_large_stay_valid_and_not_worse_than_insertion() -> None:
         assert new.order[0] == (order[0] if node != order[0] else q)
         route = new
     assert len(route) == 50 - 13
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_list_and_numpy_local_searches_give_the_same_tour(seed: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    from trustpatrol.common.model import route_search
+
+    rng = np.random.default_rng(seed)
+    points = rng.random((20 + 7 * seed, 2))
+    dist = np.sqrt(((points[:, None] - points[None]) ** 2).sum(-1))
+    if seed % 2:
+        dist = np.round(dist * 3) / 3  # many equal moves: the first best must win in both
+    start = rng.permutation(len(points))
+    monkeypatch.setattr(route_search, "LIST_LIMIT", 10**6)
+    lists = route_search.local_search(start, dist)
+    monkeypatch.setattr(route_search, "LIST_LIMIT", 0)
+    numpy = route_search.local_search(start, dist)
+    assert lists.tolist() == numpy.tolist() and sorted(lists.tolist()) == list(range(len(points)))
+    assert route_length_of(lists, dist) < route_length_of(start, dist)
+
+
+def route_length_of(tour: np.ndarray, dist: np.ndarray) -> float:
+    return float(sum(dist[a, b] for a, b in zip(tour, np.roll(tour, -1))))

@@ -247,6 +247,7 @@ class AdaptiveMonitor:
         self._ledger, self._tasks, self._tracker, self._records, self._counters = ledger, tasks, tracker, records, counters
         self._memo: dict[Any, Plan | None] = {}
         self._routes = RouteCache(world.graph)
+        self._routes.order(world.graph.nodes)  # the chain candidate's tour, planned before the run, not in its search
         self._tours = TourStarter(world, tasks, self._routes, speed=self.speed, turn_rate=self.turn_rate,
                                    delay=rc.task_apply_delay_s)
         intake.legs = self.legs

@@ -21,6 +21,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from trustpatrol.common.model.route_search import local_search as _local_search
+
 if TYPE_CHECKING:
     from trustpatrol.common.model.graph import PatrolGraph
 
@@ -32,8 +34,6 @@ EXACT_LIMIT = 12
 #: Largest node count whose heuristic start tour is Christofides; larger sets start from nearest neighbour
 #: (Christofides' minimum-weight matching grows quickly: about 1 s at 256 scattered points).
 CHRISTOFIDES_LIMIT = 300
-#: Safety bound on 2-opt / Or-opt rounds (each improving round shortens the tour by more than the tolerance).
-_MAX_ROUNDS = 10_000
 #: Routes planned so far, per (graph fingerprint, sorted nodes, start). Planning is deterministic, and a run
 #: (a sweep of runs on one map even more) plans the same node sets again and again: every robot's block at
 #: set-up by the world, the robot and the authority, every candidate of a reassignment, every route edit.
@@ -300,64 +300,3 @@ def _greedy(dist: np.ndarray) -> np.ndarray:
         tour.append(nxt)
         visited[nxt] = True
     return np.array(tour, dtype=int)
-
-
-def _local_search(tour: np.ndarray, dist: np.ndarray) -> np.ndarray:
-    """2-opt and Or-opt until neither improves the closed tour by more than a relative tolerance."""
-    tour = np.asarray(tour, dtype=int).copy()
-    if len(tour) < 4:
-        return tour
-    tol = 1e-12 * max(1.0, float(dist.max()))
-    for _ in range(_MAX_ROUNDS):
-        improved = _two_opt(tour, dist, tol)
-        improved = _or_opt(tour, dist, tol) or improved
-        if not improved:
-            return tour
-    logger.warning("local search stopped after %d rounds on %d nodes", _MAX_ROUNDS, len(tour))
-    return tour
-
-
-def _two_opt(tour: np.ndarray, dist: np.ndarray, tol: float) -> bool:
-    """One pass of best-partner 2-opt moves, in place; True if any move was applied."""
-    n = len(tour)
-    improved = False
-    for i in range(n - 2):
-        a, b = tour[i], tour[i + 1]
-        js = np.arange(i + 2, n if i > 0 else n - 1)
-        if len(js) == 0:
-            continue
-        c = tour[js]
-        d = tour[(js + 1) % n]
-        delta = dist[a, c] + dist[b, d] - dist[a, b] - dist[c, d]
-        k = int(np.argmin(delta))
-        if delta[k] < -tol:
-            j = int(js[k])
-            tour[i + 1 : j + 1] = tour[i + 1 : j + 1][::-1].copy()
-            improved = True
-    return improved
-
-
-def _or_opt(tour: np.ndarray, dist: np.ndarray, tol: float) -> bool:
-    """One pass of Or-opt (move a segment of 1-3 nodes elsewhere, either way round), in place."""
-    n = len(tour)
-    improved = False
-    for seg_len in (1, 2, 3):
-        if n < seg_len + 3:
-            break
-        for i in range(n):
-            rolled = np.roll(tour, -i)
-            seg, rest = rolled[:seg_len], rolled[seg_len:]
-            head, tail = seg[0], seg[-1]
-            gain = dist[rest[-1], head] + dist[tail, rest[0]] - dist[rest[-1], rest[0]]
-            a, b = rest[:-1], rest[1:]
-            base = dist[a, b]
-            fwd = dist[a, head] + dist[tail, b] - base
-            rev = dist[a, tail] + dist[head, b] - base
-            best_f, best_r = int(np.argmin(fwd)), int(np.argmin(rev))
-            use_rev = rev[best_r] < fwd[best_f]
-            p, extra = (best_r, rev[best_r]) if use_rev else (best_f, fwd[best_f])
-            if extra < gain - tol:
-                piece = seg[::-1] if use_rev else seg
-                tour[:] = np.concatenate([rest[: p + 1], piece, rest[p + 1 :]])
-                improved = True
-    return improved
