@@ -311,3 +311,42 @@ def test_the_push_leaves_a_backlog_and_other_messages_to_the_regular_timers() ->
     for seq in range(4):  # more than BACKLOG visit reports outstanding: the authority is not keeping up
         sender.track(_visit(seq, 100.0 + seq), 100.0 + seq, receiver="authority")
     assert push.due(120.0, sender) == [] and push.next_time() == 180.0
+
+
+# --- the hole an Ack names, and its repair ----------------------------------------------------------------
+
+def test_the_ack_of_a_visit_that_overtook_a_lost_one_names_the_lost_one() -> None:
+    core = authority()
+    node = room_nodes(1)[1]
+
+    def visit(index: int, now: float) -> Ack:
+        msg = Stamper("r1", index).make(VisitReport, t=10.0 * index, node=node, index=index, watermark=10.0 * index + 9)
+        return core.on_message(msg, now)[0].msg
+
+    acks = [visit(0, 1.0), visit(2, 21.0), visit(3, 31.0)]  # visit 1 was lost on the way
+    assert [a.hole for a in acks] == [0, 2, 2] and [a.of_seq for a in acks] == [0, 2, 3]
+    assert visit(1, 35.0).hole == 0 and visit(3, 36.0).hole == 0  # it came: nothing is missing any more
+
+
+def test_the_robot_resends_the_visit_an_ack_names_once_per_two_round_trips() -> None:
+    sender = ReliableSender(RetryPolicy(first_timeout=50.0, min_timeout=40.0, max_timeout=100.0))
+    push = WindowPush(60.0, 600.0, "authority")
+    sender.track(_visit(99, 0.0), 0.0, receiver="authority")
+    assert sender.acknowledge("authority", 99, 1.0)  # a round trip of 1 s: repairs 2 s apart at most
+    for seq in range(3):
+        sender.track(_visit(seq, 10.0 * seq), 10.0 * seq, receiver="authority")
+    assert [c.msg.seq for c in push.repair(1, 20.5, sender)] == [1] and push.repairs == 1
+    assert push.repair(1, 21.0, sender) == []  # resent half a second ago: still on its way
+    assert [c.msg.seq for c in push.repair(1, 22.5, sender)] == [1] and push.repair(7, 23.0, sender) == []
+    assert sender.next_deadline() == 40.0  # visit 0's timer is left as it was
+
+
+def test_a_robot_answers_an_ack_that_names_a_hole_with_the_visit() -> None:
+    core = RobotCore("r1", GRAPH, PARTITION, Scenario(duration_s=600.0),
+                     retry=RetryPolicy(first_timeout=50.0, min_timeout=40.0, max_timeout=100.0))
+    core.reliable.estimator("authority").sample(1.0)  # a round trip of 1 s
+    visit = Stamper("r1", 5).make(VisitReport, t=10.0, node=1, index=4, watermark=20.0)
+    core.reliable.track(Send("visit", visit), 10.0, receiver="authority")
+    ack = Stamper("authority", 7).make(Ack, t=20.0, of_sender="r1", of_seq=6, hole=5)
+    assert [(a.channel, a.to, a.msg.seq) for a in core.on_message(ack, 20.0)] == [("resend", "authority", 5)]
+    assert core.on_message(Stamper("r2", 7).make(Ack, t=25.0, of_sender="r1", of_seq=6, hole=5), 25.0) == []

@@ -231,9 +231,10 @@ class RobotCore:
     def _on_ack(self, msg: Ack, now: float) -> list[Action]:
         if msg.of_sender != self.robot_id:
             self._counts["ignored"] += 1
-        elif not self.reliable.acknowledge(msg.sender, msg.of_seq, now):
+            return []
+        if not self.reliable.acknowledge(msg.sender, msg.of_seq, now):
             self._counts["stale_acks"] += 1
-        return []
+        return self.push.repair(msg.hole - 1, now, self.reliable) if msg.hole and msg.sender == AUTHORITY else []
 
     def _on_assignment(self, msg: Assignment, now: float) -> list[Action]:
         if msg.version <= self.owner_table.version:
@@ -361,7 +362,8 @@ def _counters(core: RobotCore) -> dict[str, float]:
            "retransmissions": sender.retransmissions, "given_up": sender.given_up, **core._counts,
            "visits": len(core.patrol.visit_log), "outstanding": sender.outstanding, "late_moves": core.tasks.late,
            "late_moves_unread": core.tasks.late_unread, "heartbeats": core.beat.heartbeats,
-           "window_pushes": core.push.pushes, "rto_authority_s": sender.estimator(AUTHORITY).rto}
+           "window_pushes": core.push.pushes, "hole_repairs": core.push.repairs,
+           "rto_authority_s": sender.estimator(AUTHORITY).rto}
     if core.monitor is not None:
         out.update({f"monitor_{k}": v for k, v in core.monitor.counters.items()})
     return out

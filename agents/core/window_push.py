@@ -12,6 +12,14 @@ smoothed round-trip time, not the timeout with its four deviations and its floor
 (:meth:`~common.wire.reliable.ReliableSender.hurry`; the regular timers go on beside it). At 30 % loss a
 report then misses its window's end by more than five round trips 1 time in 1,400.
 
+A lost visit that is not the latest stamped up to a period end shows sooner: the authority's Ack of a
+later visit names the earliest one it lacks (``Ack.hole``), and :meth:`WindowPush.repair` resends that
+one at once, at most once per two round trips, like TCP's fast retransmit. Without it a visit lost at
+30 % loss three or four times in a row waited for its backed-off timers (capped at 200 sim s at 100x) and
+held every window until then (museum, central seed 23: r1's visit 28, stamped at 377 s, came at about
+880 s; ten periods closed by lateness), and the pushes were off while more than :data:`BACKLOG` reports,
+most of them delivered but their Acks lost, were outstanding.
+
 Bounded so that it cannot storm: only visit reports (nothing else gates a window), at most
 :data:`PUSHES` rounds per period end, and none while more than :data:`BACKLOG` of them are outstanding
 (an authority that is not keeping up, or cut off, is left to the backed-off timers). Without these
@@ -46,6 +54,7 @@ class WindowPush:
         self.rounds = 0  # push rounds made for it
         self.at: float | None = self.period if math.isfinite(self.period) and 0 < self.period <= duration_s else None
         self.pushes = 0
+        self.repairs = 0  # copies sent by :meth:`repair`
 
     def next_time(self) -> float | None:
         """When the next push is due (None: no period end left)."""
@@ -58,8 +67,7 @@ class WindowPush:
         end = min(math.floor(now / self.period + 1e-9) * self.period, self.duration_s)
         if end > self.end:
             self.end, self.rounds = end, 0
-        est = sender.estimator(self.receiver)
-        within = max(sender.policy.granularity, 2.0 * (est.srtt if est.srtt is not None else est.rto))
+        within = self._within(sender)
         waiting = sender.outstanding_to(self.receiver, stamped_until=self.end, kind=VisitReport)
         out: list[Send] = []
         if 0 < waiting <= BACKLOG:
@@ -72,3 +80,17 @@ class WindowPush:
             following = (math.floor(self.end / self.period + 1e-9) + 1) * self.period
             self.at = following if following <= self.duration_s else None
         return out
+
+    def repair(self, index: int, now: float, sender: ReliableSender) -> list[Send]:
+        """The copy of visit number ``index`` an Ack says the authority lacks (``Ack.hole`` - 1) while it holds
+        a later one, unless it went out within the last two round trips (then it is on its way)."""
+        within = self._within(sender)
+        out = sender.hurry_where(self.receiver, now, within,
+                                 lambda msg: type(msg) is VisitReport and msg.index == index)
+        self.repairs += len(out)
+        return out
+
+    def _within(self, sender: ReliableSender) -> float:
+        """Two smoothed round trips to the receiver (its timeout before the first sample), at least the granularity."""
+        est = sender.estimator(self.receiver)
+        return max(sender.policy.granularity, 2.0 * (est.srtt if est.srtt is not None else est.rto))

@@ -3,6 +3,9 @@
 VisitReport, TrustObservation and AssistingNeighbour are acknowledged on every copy and processed once
 per (sender, seq). Choices where the brief and the paper are silent:
 
+* The Ack of a visit names the sender's earliest visit still missing while a later one has arrived
+  (``Ack.hole``, from the watermarks): the robot resends that one at once (``agents/core/window_push.py``)
+  instead of at its backed-off timeout, since the period windows wait for it.
 * A copy is acknowledged also when it is rejected for its content (an unknown node, say): a retry could
   not succeed, so it is counted once and not retried. A visit more than ``future_tolerance_s`` ahead of
   ``now`` (a clock out of step) is not acknowledged, so that the robot sends it again later. (A sender
@@ -27,6 +30,8 @@ import math
 from collections import Counter
 from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING
+
+import msgspec
 
 from trustpatrol.authority.core.records import RunRecords
 from trustpatrol.authority.core.reputation import ReporterCredibility
@@ -110,7 +115,7 @@ class TrustIntake:
         ack = Send("ack", self._stamper.make(Ack, t=now, of_sender=msg.sender, of_seq=msg.seq), to=msg.sender)
         if self._dedup.seen(msg.sender, msg.seq):
             self._dedup.first_time(msg.sender, msg.seq)  # counts the duplicate
-            return [ack]
+            return [self._with_hole(ack, msg)]
         kind = type(msg)  # compared by identity: isinstance on a msgspec type costs ~1 us
         if kind is VisitReport and msg.t > now + self.future_tolerance_s:
             self._rejected["future_visit"] += 1  # not acknowledged: the robot sends it again later
@@ -128,7 +133,12 @@ class TrustIntake:
             self._on_observation(msg, now)
         elif kind is AssistingNeighbour:
             self._on_assisting(msg)
-        return [ack]
+        return [self._with_hole(ack, msg)]
+
+    def _with_hole(self, ack: Send, msg: ReliableReport) -> Send:
+        """A visit's Ack names the sender's earliest missing visit, if a later one is here (``Ack.hole``)."""
+        hole = self._marks.hole(msg.sender) if type(msg) is VisitReport else 0
+        return Send(ack.channel, msgspec.structs.replace(ack.msg, hole=hole), to=ack.to) if hole else ack
 
     def release(self, until: float | None) -> None:
         """Apply the held visits stamped at or before ``until`` (all for None): their window is open now."""

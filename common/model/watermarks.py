@@ -74,6 +74,11 @@ class Watermarks:
             for needs in [n for n in entry.waiting if n <= entry.received]:
                 entry.mark = max(entry.mark, entry.waiting.pop(needs))
 
+    def hole(self, source: str) -> int:
+        """1 + the index of the earliest visit of ``source`` missing while a later one has arrived (0: none)."""
+        entry = self._sources.get(source)
+        return entry.received + 1 if entry is not None and entry.ahead else 0
+
     def passed(self, t: float, sources: Iterable[str]) -> bool:
         """True if every one of ``sources`` has a watermark past ``t`` (its visits up to ``t`` all arrived)."""
         return all(self.mark(s) > t for s in sources)

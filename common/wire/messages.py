@@ -98,10 +98,12 @@ class Heartbeat(Message, tag="heartbeat"):
 
 
 class Ack(Message, tag="ack"):
-    """Acknowledges the message ``(of_sender, of_seq)``."""
+    """Acknowledges the message ``(of_sender, of_seq)``; ``hole``: 1 + the index of the acknowledged robot's
+    earliest visit the authority lacks while it holds a later one (0: none; ``agents/core/window_push.py``)."""
 
     of_sender: Id
     of_seq: Count
+    hole: Count = 0
 
 
 class TrustObservation(Message, tag="observation"):

@@ -14,7 +14,9 @@ dropped. All times are sim seconds, handed in by the caller.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 from trustpatrol.common.wire import channels
 from trustpatrol.common.wire.contract import Send
@@ -188,11 +190,15 @@ class ReliableSender:
         stamped up to ``stamped_until`` and not sent within the last ``within`` s nor due within the next
         (their regular timer is left as it is, and they give no round-trip sample); counted in
         ``retransmissions`` and ``hurried``."""
+        return self.hurry_where(receiver, now, within, lambda msg: msg.t <= stamped_until and (
+            kind is None or isinstance(msg, kind)))
+
+    def hurry_where(self, receiver: str, now: float, within: float, where: Callable[[Any], bool]) -> list[Send]:
+        """:meth:`hurry` for the outstanding messages to ``receiver`` whose message ``where`` accepts."""
         out: list[Send] = []
         for (to, _), pending in self._pending.items():
-            msg = pending.resend.msg
-            if (to == receiver and msg.t <= stamped_until and (kind is None or isinstance(msg, kind))
-                    and now - pending.last >= within and pending.due > now + within):
+            if (to == receiver and now - pending.last >= within and pending.due > now + within
+                    and where(pending.resend.msg)):
                 pending.last, pending.hurried = now, True
                 out.append(pending.resend)
         self.retransmissions += len(out)
