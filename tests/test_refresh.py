@@ -276,3 +276,19 @@ def test_late_visit_before_the_first_visit_and_in_order_afterwards() -> None:
     assert tr.max_refresh_overall(113.0) == 6.0
     with pytest.raises(OutOfOrderVisitError):
         tr.record_visit(5, "r1", 99.0)
+
+
+def test_a_robot_s_visits_that_arrive_out_of_order_keep_its_window_by_time() -> None:
+    def window_after(order: list[int]) -> float:
+        tr = RefreshTracker([1, 2, 3], t0=0.0, window_visits=2)
+        for node in (1, 2, 3):
+            tr.assign(node, "r1")
+        visits = [(1, 30.0), (2, 31.0), (3, 32.0)]  # samples 30, 31, 32: each in order for its node
+        for i in order:
+            tr.record_visit(*visits[i][:1], "r1", visits[i][1])
+        tr.record_visit(1, "r1", 40.0)  # sample 10: the window of 2 is now (3 at 32, 1 at 40)
+        return tr.running_max("r1", 40.0)
+
+    assert window_after([0, 1, 2]) == 32.0  # the open gap of node 2 is 9 s at 40
+    assert window_after([0, 2, 1]) == 32.0  # visit 2 came after visit 3: it still drops out first
+    assert window_after([2, 1, 0]) == 32.0

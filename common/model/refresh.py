@@ -15,7 +15,9 @@ Definitions used here (times are sim seconds; ``now`` is always an argument):
   overtaken by a later visit of another robot) is inserted in time order: it completes the sample
   ``t - previous visit`` and shortens the sample of the visit after it to ``next visit - t``; the robot
   windows keep their last k owned visits by time (a late visit older than all k is not in the window but
-  counts in the whole-run statistics). Ownership of a late visit is the node's owner when it is recorded.
+  counts in the whole-run statistics), also for a visit that is in order for its node but came after a
+  later visit of its robot (appended, it was evicted after that later one: museum, central seed 23 at
+  30 % loss, r3's M_k^r 159.4 s at 1267 s where the reference's window had dropped it, 97.7 s). Ownership of a late visit is the node's owner when it is recorded.
   ``M_k^R`` (``team_running_max``) is the maximum of ``M_k^r`` over the robots.
 * ``A_k^v`` (``node_average_refresh``, Fig. 3): for node v and a patrol period P, the mean of the
   values {refresh samples of v completed in the half-open window (now - P, now]} plus the open gap
@@ -166,7 +168,10 @@ class RefreshTracker:
             if window is None:
                 window = self._windows[robot] = deque(maxlen=self.window_visits)
                 self._robot_max[robot], self._robot_sum[robot], self._robot_n[robot] = 0.0, 0.0, 0
-            window.append((t, node, sample))
+            if window and window[-1][0] > t:  # in order for its node, not for its robot (it came after a later one)
+                self._insert_window(window, (t, node, sample))
+            else:
+                window.append((t, node, sample))
             if sample > self._robot_max[robot]:
                 self._robot_max[robot] = sample
             self._robot_sum[robot] += sample
@@ -196,10 +201,7 @@ class RefreshTracker:
             window = self._windows.get(robot)
             if window is None:
                 window = self._windows[robot] = deque(maxlen=self.window_visits)
-            entries = sorted([*window, (t, node, sample)], key=lambda e: e[0])  # stable: equal times keep order
-            if len(window) < self.window_visits or entries[0] != (t, node, sample):
-                window.clear()
-                window.extend(entries[-self.window_visits:])
+            self._insert_window(window, (t, node, sample))
             self._robot_sum[robot] = self._robot_sum.get(robot, 0.0) + sample
             self._robot_n[robot] = self._robot_n.get(robot, 0) + 1
         for r in {robot if owned else None, next_robot if next_owned else None} - {None}:
@@ -207,6 +209,13 @@ class RefreshTracker:
                                       zip(self._refresh[v], self._visitor[v]) if own and who == r), default=0.0)
         self._max_sample = max((max(x, default=0.0) for x in self._refresh.values()), default=0.0)
         return sample
+
+    def _insert_window(self, window: deque[tuple[float, int, float]], entry: tuple[float, int, float]) -> None:
+        """Put ``entry`` into a robot's window by time: the last k by time stay, whatever the arrival order."""
+        entries = sorted([*window, entry], key=lambda e: e[0])  # stable: equal times keep order
+        if len(window) < self.window_visits or entries[0] != entry:
+            window.clear()
+            window.extend(entries[-self.window_visits:])
 
     def assign(self, node: int, robot: str) -> None:
         """Make ``robot`` the owner of ``node`` (replacing any previous owner)."""
