@@ -231,3 +231,17 @@ def test_retries_back_off_from_the_measured_timeout_with_a_cap() -> None:
         deadlines.append(now)
         sender.due(now)
     assert deadlines == [11.0, 13.0, 17.0, 23.0]  # waits 1, 2, 4, then 6 (capped)
+
+
+def test_a_message_with_a_deadline_is_first_resent_well_before_it() -> None:
+    sender = ReliableSender(RetryPolicy(first_timeout=50.0, min_timeout=10.0, max_timeout=200.0))
+    sender.track(Send("task", FakeMsg("authority", 1, 0.0), to="r2"), 0.0, deadline=9.0)
+    assert sender.next_deadline() == 3.0  # no round trip measured: a third of the 9 s to its deadline
+    sender.track(Send("task", FakeMsg("authority", 2, 0.0), to="r3"), 0.0)
+    assert sender.acknowledge("r2", 1) and sender.next_deadline() == 50.0  # no deadline: the first timeout
+    sender.acknowledge("r3", 2)
+    sender.track(Send("task", FakeMsg("authority", 3, 10.0), to="r2"), 10.0)
+    sender.acknowledge("r2", 3, 10.5)  # a round trip of 0.5 s: the timeout is the floor, 10 s
+    sender.track(Send("task", FakeMsg("authority", 4, 100.0), to="r2"), 100.0, deadline=110.0)
+    assert sender.next_deadline() == pytest.approx(101.0)  # two round trips
+    assert [a.msg.seq for a in sender.due(101.0)] == [4] and sender.next_deadline() == pytest.approx(103.0)

@@ -110,7 +110,7 @@ class LocalMonitor:
             raise LocalMonitorError("local_monitor.py: partition: the local monitor needs single owners, got cyclic")
         world = world or World.of(graph, partition, scenario)
         self.robot_id = robot_id
-        self.scenario = scenario
+        self.scenario, self._apply_delay = scenario, scenario.robots.task_apply_delay_s
         self.stamper = stamper
         self.reliable = reliable
         self.neighbours: list[str] = list(world.neighbours.get(robot_id, []))
@@ -315,7 +315,7 @@ class LocalMonitor:
         task = self.stamper.make(ReassignTask, t=decided, node=v, from_robot=giver, to_robot=taker, reason=reason)
         note = self.stamper.make(AssistingNeighbour, t=decided, assisted=u, node=v, active=taking)
         return [
-            self.reliable.track(Send("task", task, to=u), now),
+            self.reliable.track(Send("task", task, to=u), now, deadline=decided + self._apply_delay),
             self.reliable.track(Send("assist", note, to=AUTHORITY), now),
         ]
 

@@ -137,7 +137,7 @@ class AuthorityCore:
         self.tasks = TaskBoard(
             partition.blocks, team=self._team, nodes=self._nodes, tracker=self.tracker, ledger=self.ledger,
             records=self.records, sender=self.sender, stamper=self.stamper, dedup=self.dedup,
-            counters=self.counters, rejected=self.rejected)
+            counters=self.counters, rejected=self.rejected, apply_delay=scenario.robots.task_apply_delay_s)
         self.failures = RobotFailures(
             self.robots, graph, self.policy, duration_s=scenario.duration_s, speed=self.speed, tasks=self.tasks,
             announcer=self.announcer, tracker=self.tracker, ledger=self.ledger, sender=self.sender,

@@ -63,9 +63,12 @@ class TaskBoard:
         dedup: Deduplicator,
         counters: Counter[str],
         rejected: Counter[str],
+        apply_delay: float = 0.0,
     ) -> None:
-        """The initial partition ``blocks`` becomes the owner table (and the tracker's ownership)."""
+        """The initial partition ``blocks`` becomes the owner table (and the tracker's ownership); a move's
+        messages are due at its stamp + ``apply_delay`` (``robots.task_apply_delay_s``): their retries hurry."""
         self.table = OwnerTable(blocks)
+        self._apply_delay = apply_delay
         for robot, block in blocks.items():
             for node in block:
                 tracker.assign(node, robot)
@@ -116,6 +119,10 @@ class TaskBoard:
                 del self._released[robot]
         return frozenset(self._released)
 
+    def _due(self, msg: ReassignTask | ReturnAllTasks | TourTask) -> float:
+        """When a move's message must have reached its robot: its effective time."""
+        return msg.t + self._apply_delay
+
     # ------------------------------------------------------------------------------ the authority's decisions
     def reassign(self, plan: ReassignPlan, now: float, sent: float | None = None) -> list[Action]:
         """Fig. 2 line 15: hand ``plan.choice``'s node to its helper, which becomes an assistor.
@@ -128,7 +135,8 @@ class TaskBoard:
         robot, g, v = plan.robot, plan.choice.helper, plan.choice.node
         msg = self._stamper.make(ReassignTask, t=now, node=v, from_robot=robot, to_robot=g, reason="untrusted")
         sent = now if sent is None else sent
-        sends: list[Action] = [self._sender.track(Send("task", msg, to=receiver), sent) for receiver in (robot, g)]
+        sends: list[Action] = [self._sender.track(Send("task", msg, to=receiver), sent, deadline=self._due(msg))
+                               for receiver in (robot, g)]
         self.move(v, g, now, "untrusted")
         self._ledger.add_assistor(g, robot)
         logger.info("node %d of untrusted %s reassigned to %s", v, robot, g)
@@ -141,7 +149,7 @@ class TaskBoard:
         holders = sorted({owners[v] for v in original if owners[v] != robot}, key=robot_sort_key)
         msg = self._stamper.make(ReturnAllTasks, t=now, robot=robot, nodes=list(original))
         sent = now if sent is None else sent
-        sends: list[Action] = [self._sender.track(Send("task", msg, to=receiver), sent)
+        sends: list[Action] = [self._sender.track(Send("task", msg, to=receiver), sent, deadline=self._due(msg))
                                for receiver in (robot, *holders)]
         for v in original:
             self.move(v, robot, now, "returned")
@@ -169,7 +177,7 @@ class TaskBoard:
             if not whole:
                 msg = self._stamper.make(ReassignTask, t=now, node=node, from_robot=giver or robot, to_robot=robot,
                                          reason="replan")
-                actions.extend(self._sender.track(Send("task", msg, to=r), sent)
+                actions.extend(self._sender.track(Send("task", msg, to=r), sent, deadline=self._due(msg))
                                for r in dict.fromkeys((giver, robot)) if r)
             self.move(node, robot, now, "replan")
         if whole:
@@ -200,7 +208,7 @@ class TaskBoard:
             else:
                 tour, leave = [], 0.0
             msg = self._stamper.make(TourTask, t=now, robot=robot, tour=tour, own=own, depart=leave)
-            actions.append(self._sender.track(Send("task", msg, to=robot), sent))
+            actions.append(self._sender.track(Send("task", msg, to=robot), sent, deadline=self._due(msg)))
         return actions
 
     def hand_over(self, plan: FailoverPlan, now: float) -> list[Action]:
@@ -209,7 +217,7 @@ class TaskBoard:
         for node, helper in plan.moves:
             msg = self._stamper.make(ReassignTask, t=now, node=node, from_robot=plan.robot, to_robot=helper,
                                      reason="failed")
-            actions.append(self._sender.track(Send("task", msg, to=helper), now))
+            actions.append(self._sender.track(Send("task", msg, to=helper), now, deadline=self._due(msg)))
             self.move(node, helper, now, "failed")
             self._ledger.add_assistor(helper, plan.robot)
         return actions

@@ -9,6 +9,12 @@ receiver that has not acknowledged it, on the directed channel the channel table
 (``channels.py``), not to every subscriber again. A receiver processes each (sender, seq) once and
 acknowledges every copy, so a lost acknowledgement only costs a duplicate that is recognised and
 dropped. All times are sim seconds, handed in by the caller.
+
+A message with a deadline (a node move: it takes effect at its stamp plus ``robots.task_apply_delay_s``,
+10 sim s) is first resent after two smoothed round trips, or a third of its time to the deadline while no
+round trip is measured, when that is sooner than the timeout with its four deviations and its floor (0.1
+wall s, 10 sim s at 100x; before a sample, the first timeout: 25 sim s; a lost move always came after its
+effective time), then backed off as any other. Moves are few, so the extra copies are too.
 """
 
 from __future__ import annotations
@@ -112,8 +118,10 @@ class ReliableSender:
     _pending: dict[tuple[str, int], _Pending] = field(default_factory=dict)
     _rto: dict[str, RtoEstimator] = field(default_factory=dict)
 
-    def track(self, action: Send, now: float, receiver: str | None = None) -> Send:
+    def track(self, action: Send, now: float, receiver: str | None = None, deadline: float | None = None) -> Send:
         """Remember ``action`` (being sent now) until ``receiver`` acknowledges it; returns ``action``.
+
+        ``deadline``: when it must have arrived, which hastens its first resend (see the module docstring).
 
         ``receiver`` defaults to the action's own receiver; a broadcast (a visit report, which the
         authority acknowledges) must name the one whose acknowledgement counts, and is resent to it
@@ -134,7 +142,11 @@ class ReliableSender:
             if not via:
                 raise ValueError(f"channel {action.channel!r} has no channel to resend on")
             resend = Send(via, action.msg, to=receiver)
-        timeout = self.estimator(receiver).rto
+        est = self.estimator(receiver)
+        timeout = est.rto
+        soon = None if deadline is None else 2.0 * est.srtt if est.srtt is not None else (deadline - now) / 3.0
+        if soon is not None and soon > 0.0:  # a deadline already past before a sample: the plain timeout
+            timeout = min(timeout, max(self.policy.granularity, soon))
         self._pending[(receiver, action.msg.seq)] = _Pending(resend, now, timeout, now + timeout, last=now)
         self.first_sends += 1
         return action
