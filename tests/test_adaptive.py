@@ -8,11 +8,13 @@ import networkx as nx
 import pytest
 from scipy.special import betainc
 
-from trustpatrol.authority.core.leg_evidence import LegEvidence, alarm_level, alarm_weight, drift_for
+from trustpatrol.authority.core.leg_evidence import (
+    LegEvidence, alarm_level, alarm_weight, drift_for, slowdown_chain,
+)
 from trustpatrol.authority.core.replan import best_plan, candidate_plans
 from trustpatrol.common.model.config import ConfigError, Scenario
 from trustpatrol.common.model.graph import PatrolGraph
-from trustpatrol.common.model.plans import RouteCache, expected_cycle, leg_bound
+from trustpatrol.common.model.plans import Plan, RouteCache, expected_cycle, leg_bound
 from trustpatrol.common.model.strategy import policy_for
 from trustpatrol.common.model.trust import TrustParams
 from trustpatrol.common.model.world import build_world
@@ -51,11 +53,16 @@ def test_alarm_weight_is_the_fewest_negatives_that_untrust_after_one_positive() 
     assert n == 16.0
 
 
-def test_alarm_level_covers_one_known_slowdown() -> None:
+def test_alarm_level_covers_a_rare_chain_of_known_slowdowns() -> None:
     dwell = 2 * math.pi / 1.5
-    assert alarm_level(1.5, 16.0, 120.0, 0.3, 0.0) == pytest.approx(dwell)  # no noise: the margin, one dwell
-    # 0.7 x 120 s of lost driving + the leg started at its end, 16 s x (1/0.3 - 1), + the dwell
-    assert alarm_level(1.5, 16.0, 120.0, 0.3, 4.0) == pytest.approx(84.0 + 16.0 * (1 / 0.3 - 1) + dwell)
+    assert alarm_level(1.5, 120.0, 0.3, 0.0) == pytest.approx(dwell)  # no noise: the margin, one dwell
+    # 4 an hour of 120 s: the next onset comes within 120 s with q = 1 - exp(-4 x 120 / 3600) = 0.125, so
+    # k in a row come 4 q^(k-1) times an hour: 4, 0.5, 0.062, 0.0078, 0.00097 (k = 5, below 1e-3)
+    q = 1 - math.exp(-4 * 120 / 3600)
+    assert 4 * q**3 > 1e-3 >= 4 * q**4
+    assert slowdown_chain(4.0, 120.0) == 5
+    assert slowdown_chain(0.5, 60.0) < slowdown_chain(4.0, 120.0)  # rarer, shorter slowdowns: a shorter chain
+    assert alarm_level(1.5, 120.0, 0.3, 4.0) == pytest.approx(0.7 * 5 * 120.0 + dwell)  # 0.7 S lost per slowdown
 
 
 def _evidence(alarm_s: float = 10.0, drift: float = 0.5) -> LegEvidence:
@@ -75,8 +82,8 @@ def test_the_first_leg_starts_at_the_run_start_acknowledgement() -> None:
                      alarm_weight=16.0, window=3)
     ev.on_visit("r1", 1, 500.0)  # no acknowledgement seen: the robot may have started late, not judged
     assert ev.take("r1") == (0.0, 0.0)
-    ev.on_visit("r1", 2, 600.0)  # the second leg is: 100 s for a 12 s leg
-    assert ev.take("r1") == (0.0, 16.0)
+    ev.on_visit("r1", 2, 600.0)  # the second leg is: 100 s for a 12 s leg, 8.8 levels of excess
+    assert ev.take("r1") == (0.0, pytest.approx(16.0 * (100.0 - 10.0 - math.pi / 1.5) / 10.0))
     ev.started("r2", 480.0)
     ev.started("r2", 499.0)  # a later copy's acknowledgement does not move the start
     ev.on_visit("r2", 1, 480.0 + 12.1)
@@ -104,8 +111,8 @@ def test_slow_legs_alarm_once_the_excess_passes_the_level() -> None:
     ev.on_visit("r1", 1, 1.5 * bound + 6.0)  # 6 s later than the bound plus the drift E/2: below the level
     assert ev.take("r1") == (0.0, 0.0)
     assert ev.robots["r1"].cusum == pytest.approx(6.0)
-    ev.on_visit("r1", 2, 3.0 * bound + 12.0)  # 6 s more: 12 > 10
-    assert ev.take("r1") == (0.0, 16.0)
+    ev.on_visit("r1", 2, 3.0 * bound + 12.0)  # 6 s more: 12 > 10, 1.2 levels
+    assert ev.take("r1") == (0.0, pytest.approx(16.0 * 1.2))
     assert ev.robots["r1"].cusum == 0.0
 
 
@@ -114,7 +121,7 @@ def test_without_known_noise_every_second_late_counts() -> None:
     bound = 10.0 + math.pi / 1.5
     ev.on_visit("r1", 1, bound + 6.0)
     ev.on_visit("r1", 2, 2 * bound + 12.0)  # 6 + 6 > 10: no drift to pull it down
-    assert ev.take("r1") == (0.0, 16.0)
+    assert ev.take("r1") == (0.0, pytest.approx(16.0 * 1.2))
     assert drift_for(4.0, 120.0) == 0.5
 
 
@@ -128,11 +135,88 @@ def test_a_stalled_leg_alarms_before_it_ends_and_is_not_charged_twice() -> None:
     assert ev.take("r1") == (0.0, 0.0)
     ev.on_visit("r2", 3, longest + 11.0)
     ev.check_open("r1", [1, 2])
-    assert ev.take("r1") == (0.0, 16.0)
+    assert ev.take("r1") == (0.0, pytest.approx(16.0 * 1.1))  # 11 s open past the bound: 1.1 levels
     # the leg ends at node 2 at that time: its 11 s of excess were charged already
     ev.on_visit("r1", 2, longest + 11.0)
     assert ev.take("r1") == (0.0, 0.0)
     assert ev.robots["r1"].cusum == pytest.approx(0.0, abs=1e-9)
+
+
+def _noisy(alarm_s: float = 1000.0) -> LegEvidence:
+    """r1 and r2 as in :func:`_evidence`, with known slowdowns at 0.3 of nominal speed."""
+    ev = LegEvidence(_line(4), {"r1": 0, "r2": 3}, speed=0.25, turn_rate=1.5, period=60.0, alarm_s=alarm_s,
+                     alarm_weight=16.0, window=3, drift=0.5, slowdown_factor=0.3)
+    ev.started("r1", 0.0)
+    ev.started("r2", 0.0)
+    return ev
+
+
+def test_a_leg_slower_than_any_known_slowdown_alarms_at_once() -> None:
+    ev = _noisy()
+    turn, dwell = math.pi / 1.5, 2 * math.pi / 1.5
+    slowed = turn + 10.0 / 0.3  # the 2.5 m leg driven at 0.3 x 0.25 m/s, with its turn
+    assert ev.beyond_slowdown(0, 1) == pytest.approx(slowed + dwell)
+    ev.on_visit("r1", 1, slowed + dwell - 0.1)  # a slowdown explains it: far from the CUSUM's level
+    assert ev.take("r1") == (0.0, 0.0)
+    t = slowed + dwell - 0.1
+    ev.on_visit("r1", 2, t + slowed + dwell + 0.1)  # no slowdown explains this one
+    assert ev.take("r1") == (0.0, 16.0)
+    assert ev.counters["legs_beyond_slowdown"] == 1
+    assert _evidence().beyond_slowdown(0, 1) == math.inf  # no slowdowns known: only the CUSUM judges
+
+
+def test_an_open_leg_beyond_any_slowdown_alarms_once() -> None:
+    ev = _noisy()
+    beyond = ev.beyond_slowdown(0, 2)  # r1 owns nodes 1 and 2: the longest slowed leg is the one to 2
+    ev.on_visit("r2", 3, beyond - 1.0)
+    ev.check_open("r1", [1, 2])
+    assert ev.take("r1") == (0.0, 0.0)
+    ev.on_visit("r2", 3, beyond + 1.0)
+    ev.check_open("r1", [1, 2])
+    assert ev.take("r1") == (0.0, 16.0)
+    ev.check_open("r1", [1, 2])
+    ev.on_visit("r1", 2, beyond + 30.0)  # the same leg ends: not charged a second time
+    assert ev.take("r1") == (0.0, 0.0)
+
+
+def test_the_alarm_level_grows_with_the_longest_leg_of_the_excursion() -> None:
+    """A slowdown's last leg costs (1/f - 1) E of *that* leg: a long transit leg after a re-plan raises the level."""
+    ev = _noisy(alarm_s=20.0)
+    line = _line(4)
+    short, long = leg_bound(line, 0, 1, 0.25, 1.5), leg_bound(line, 1, 3, 0.25, 1.5)
+    first = ev.beyond_slowdown(0, 1) - 0.1  # both legs as slow as a slowdown allows
+    second = ev.beyond_slowdown(1, 3) - 0.1
+    ev.on_visit("r1", 1, first)
+    ev.on_visit("r1", 3, first + second)
+    cusum = (first - 1.5 * short) + (second - 1.5 * long)
+    assert 20.0 + (1 / 0.3 - 1) * short < cusum < 20.0 + (1 / 0.3 - 1) * long  # over the short leg's level only
+    assert ev.take("r1") == (0.0, 0.0)
+    assert ev.robots["r1"].cusum == pytest.approx(cusum)
+
+
+def test_an_alarm_weighs_as_many_alarms_as_levels_of_excess() -> None:
+    """Without known noise any second past the bound is proof: a leg 3 levels late weighs 3 alarms, so a robot
+    with a history of on-time driving is untrusted as fast as a fresh one."""
+    ev = _evidence(alarm_s=10.0, drift=0.0)
+    bound = 10.0 + math.pi / 1.5
+    ev.on_visit("r1", 1, bound + 30.0)
+    assert ev.take("r1") == (0.0, pytest.approx(3 * 16.0))
+    ev.on_visit("r1", 2, 2 * bound + 30.0 + 10.5)  # just past the level: one alarm, never less
+    assert ev.take("r1") == (0.0, pytest.approx(16.0 * 10.5 / 10.0))
+
+
+def test_a_robot_just_untrusted_starts_its_slow_tail_afresh() -> None:
+    from trustpatrol.common.model.trust import Transition
+
+    ev = _evidence()
+    bound = 10.0 + math.pi / 1.5
+    for k, node in enumerate((1, 2, 3), 1):
+        ev.on_visit("r1", node, k * bound)  # three on-time legs: the window (3) is full, at nominal
+    assert ev.tail_speed("r1") == pytest.approx(0.25)
+    ev.judged(Transition("r1", True, 0.9, 0.9))  # re-trusted: nothing forgotten
+    assert ev.tail_speed("r1") == pytest.approx(0.25)
+    ev.judged(Transition("r1", False, 0.1, 0.95))  # the fast legs from before its onset say nothing of its tail
+    assert ev.tail_speed("r1") < 0.25 * 0.01
 
 
 def test_a_dwell_is_no_evidence_and_unknown_tail_counts_as_a_stall() -> None:
@@ -214,3 +298,44 @@ def test_blocks_from_a_later_time_take_over_at_the_first_period_end_from_then() 
     assert {(m.node, m.from_robot, m.to_robot) for m in moves} == {(v, "r3", "r2") for v in blocks["r2"][-3:]}
     assert all(m.t == pytest.approx(first_end) for m in moves)
     assert run.authority.nodes_of("r3") == blocks["r3"]
+
+
+def test_the_current_tour_scores_a_robot_off_it_at_its_tail_now() -> None:
+    """A tour planned while the slow robot's tail looked 0.14 m/s left it two nodes; its tail proves 0.03 m/s:
+    the current plan must show that, or no re-plan could ever beat it by the required gain."""
+    from trustpatrol.authority.core.adaptive_step import _current_tour
+
+    world = build_world(Scenario.museum())
+    others = [v for v in world.graph.nodes if v not in (8, 9)]
+    tour = Plan("tour", {"r1": tuple(others[:15]), "r2": tuple(others[15:]), "r3": (8, 9)},
+                {"r1": 60.0, "r2": 60.0, "r3": expected_cycle(world.graph, [8, 9], 0.14, 1.5)}, "tour",
+                tuple(others), {"r1": (0, 0.0), "r2": (15, 30.0)})
+    now = _current_tour(tour, ["r3"], ["r1", "r2", "r3"], world, {"r1": 0.25, "r2": 0.25, "r3": 0.03}, 1.5)
+    assert now.expected_s["r3"] == pytest.approx(expected_cycle(world.graph, [8, 9], 0.03, 1.5))
+    assert now.expected_s["r3"] > 4 * tour.expected_s["r3"]
+    assert now.expected_s["r1"] == 60.0  # the tour's own gaps are kept
+
+
+def test_the_clairvoyant_search_picks_by_ten_seeds_among_the_best_of_three(monkeypatch) -> None:
+    """The winner's curse: a plan lucky on the first 3 seeds must not win over one better on 10."""
+    from trustpatrol.deploy import clairvoyant
+
+    lucky, steady, bad = ({"r1": [0]}, []), ({"r1": [1]}, []), ({"r1": [2]}, [])
+    per_seed = {0: [50.0] * 3 + [200.0] * 7, 1: [60.0] * 10, 2: [100.0] * 10}
+    monkeypatch.setattr(clairvoyant, "_candidates", lambda scenario: [bad, lucky, steady])
+    monkeypatch.setattr(clairvoyant, "FINALISTS", 2)
+    asked: list[tuple[int, tuple[int, ...]]] = []
+
+    def score(scenario, candidate, seeds):
+        asked.append((candidate[0]["r1"][0], seeds))
+        return [per_seed[candidate[0]["r1"][0]][s - 1] for s in seeds]
+
+    monkeypatch.setattr(clairvoyant, "_score", score)
+    clairvoyant._search.cache_clear()
+    try:
+        chosen = clairvoyant.searched_plan(Scenario.museum(strategy="clairvoyant"))
+    finally:
+        clairvoyant._search.cache_clear()
+    assert chosen == steady
+    assert (2, tuple(range(4, 11))) not in asked  # only the finalists run the second round
+    assert (0, tuple(range(4, 11))) in asked and (1, tuple(range(4, 11))) in asked
