@@ -40,7 +40,9 @@ from bench.processes import run_processes
 
 #: Default time scale and sim duration of the multi-process run per team size.
 PROCESS_PLAN = {8: (300.0, 1800.0), 16: (100.0, 600.0), 32: (50.0, 400.0), 64: (20.0, 300.0)}
-SWEEP_SCALES = (200.0, 300.0, 450.0)
+#: Beyond 450x: a central museum run kept 600-645x with the event-time windows (load 3; 450x was the old cap,
+#: so the sweep could not say where the limit was). ``bench.load_experiment --sweep`` brackets it to 10 %.
+SWEEP_SCALES = (300.0, 450.0, 600.0, 800.0, 1000.0, 1200.0)
 
 
 # ---------------------------------------------------------------------------------------------- in-process

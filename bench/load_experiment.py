@@ -1,7 +1,7 @@
 """The load experiment of issue 11: are multi-process runs right under load, or do they say they are not?
 
     python -m bench.load_experiment [--repeats N] [--time-scale X] [--duration S] [--busy 2]
-                                    [--sweep 100,200,300,450,600,800] [--out DIR]
+                                    [--sweep 100,200,300,450,600,800] [--auto] [--out DIR]
 
 Part 1, per repetition: three 8-robot museum runs at the same time (central seed 21, local seed 22,
 central seed 23 with ``--loss 0.3``), each a real multi-process run (``trustpatrol run``: router,
@@ -14,7 +14,12 @@ late data and late moves, and the match; then how many matched and how many mism
 (``faithful: true`` but no match, the failure this experiment looks for).
 
 Part 2 (``--sweep``): one central museum run per scale, alone (no busy loops), and the highest scale at
-which the run was faithful and matched its reference.
+which the run was faithful and matched its reference. The listed scales are run in order up to the first
+that fails; while none failed the sweep goes on, each scale :data:`GROWTH` times the last, and between the
+highest kept and the lowest failed scale it bisects (geometric mean) until they are within
+:data:`RESOLUTION` (10 %), at most :data:`MAX_SWEEP` runs, so the maximum is bracketed, not cut off at the
+largest listed scale. ``--auto`` then asks ``--time-scale auto`` (``deploy/autoscale.py``) for the same run
+and prints whether its pick is within 10 % of the sweep's.
 """
 
 from __future__ import annotations
@@ -33,6 +38,11 @@ from trustpatrol.deploy.crosscheck import compare
 from trustpatrol.deploy.inprocess import InProcessRun
 
 RUNS = (("central", 21, 0.0), ("local", 22, 0.0), ("central", 23, 0.3))
+#: The sweep's run, and how it goes on past the listed scales.
+SWEEP_RUN = ("central", 21, 0.0)
+GROWTH = 1.5
+RESOLUTION = 1.1
+MAX_SWEEP = 14
 _BUSY = "while True: pass"
 
 
@@ -95,11 +105,12 @@ def print_table(rows: list[dict]) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.load_experiment", description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=1, help="repetitions of the three runs at once")
+    parser.add_argument("--repeats", type=int, default=1, help="repetitions of the three runs at once (0: sweep only)")
     parser.add_argument("--time-scale", type=float, default=100.0)
     parser.add_argument("--duration", type=float, default=1800.0, help="sim seconds per run")
     parser.add_argument("--busy", type=int, default=2, help="busy-loop processes beside the runs")
     parser.add_argument("--sweep", default="", help="comma-separated scales for part 2 ('' to skip)")
+    parser.add_argument("--auto", action="store_true", help="after the sweep: what --time-scale auto picks")
     parser.add_argument("--out", type=Path, default=None, help="keep the run folders here")
     args = parser.parse_args(argv)
     root = args.out or Path(tempfile.mkdtemp(prefix="load_experiment_"))
@@ -109,18 +120,52 @@ def main(argv: list[str] | None = None) -> int:
         started = time.monotonic()
         rows += together(RUNS, args.time_scale, args.duration, args.busy, root / f"rep{rep}", refs)
         print(f"repetition {rep + 1}/{args.repeats}: {time.monotonic() - started:.0f} wall s", file=sys.stderr)
-    print_table(rows)
-    silent = sum(1 for r in rows if r["faithful"] is True and not r["match"])
-    print(f"matched {sum(r['match'] for r in rows)} of {len(rows)}; silent mismatches (faithful but no match): "
-          f"{silent}")
+    if rows:
+        print_table(rows)
+        silent = sum(1 for r in rows if r["faithful"] is True and not r["match"])
+        print(f"matched {sum(r['match'] for r in rows)} of {len(rows)}; silent mismatches (faithful but no match): "
+              f"{silent}")
     if args.sweep:
-        scales = [float(x) for x in args.sweep.split(",")]
-        sweep = [together((("central", 21, 0.0),), scale, args.duration, 0, root / f"scale{scale:g}", refs)[0]
-                 for scale in scales]
-        print_table(sweep)
-        good = [r["scale"] for r in sweep if r["faithful"] and r["match"]]
-        print(f"highest faithful and matching scale: {max(good):g}x" if good else "no scale was faithful and matched")
+        highest = sweep(sorted(float(x) for x in args.sweep.split(",")), args.duration, root, refs)
+        if args.auto:
+            compare_auto(highest, args.duration, root)
     return 0
+
+
+def sweep(scales: list[float], duration: float, root: Path, refs: dict[tuple[str, int], dict[str, Any]]) -> float:
+    """Part 2 (module docstring): prints the table and the highest kept scale; returns it (0: none)."""
+    rows: list[dict] = []
+
+    def kept(scale: float) -> bool:
+        rows.append(together((SWEEP_RUN,), scale, duration, 0, root / f"scale{scale:g}", refs)[0])
+        return bool(rows[-1]["faithful"] and rows[-1]["match"])
+
+    good, bad = 0.0, float("inf")
+    for scale in scales:
+        if not kept(scale):
+            bad = scale
+            break
+        good = scale
+    while len(rows) < MAX_SWEEP and bad / max(good, 1e-9) > RESOLUTION and good:
+        scale = good * GROWTH if bad == float("inf") else (good * bad) ** 0.5
+        if kept(scale):
+            good = scale
+        else:
+            bad = scale
+    print_table(sorted(rows, key=lambda r: r["scale"]))
+    print(f"highest faithful and matching scale: {good:.0f}x (lowest that failed: {bad:.0f}x)" if good
+          else "no scale was faithful and matched")
+    return good
+
+
+def compare_auto(highest: float, duration: float, root: Path) -> None:
+    """What ``--time-scale auto`` picks for the sweep's run, against the sweep's highest scale."""
+    from trustpatrol.deploy.autoscale import calibrate
+
+    strategy, seed, _ = SWEEP_RUN
+    found = calibrate(Scenario.museum(strategy=strategy, seed=seed, duration_s=duration), work=root / "auto")
+    near = highest > 0 and abs(found.time_scale - highest) <= 0.1 * highest
+    print(f"--time-scale auto: {found.describe()}; {'within' if near else 'NOT within'} 10 % of {highest:.0f}x")
 
 
 if __name__ == "__main__":

@@ -1,7 +1,8 @@
 """``--time-scale auto``: find the highest time scale this machine keeps for a scenario, by short probe runs.
 
-A probe is the scenario itself (same map, team, strategy and seed) for :data:`PROBE_PERIODS` patrol periods,
-run as real processes at a candidate scale; its ``summary.json`` judges it (``faithful``, ``deploy/summary.py``).
+A probe is the scenario itself (same map, team, strategy and seed) for as much of its length as
+:data:`PROBE_WALL_S` of wall time holds at the candidate scale, at least :data:`PROBE_PERIODS` patrol
+periods, run as real processes at that scale; its ``summary.json`` judges it (``faithful``, ``deploy/summary.py``).
 The first candidate is :data:`START`; while every probe is faithful the next one is twice as fast. Until
 a probe is faithful, an unfaithful one proposes the next, lower
 candidate: the scale its summary says would have fitted (``fitting_time_scale``, half the candidate without
@@ -28,7 +29,8 @@ from trustpatrol.common.model.world import build_world
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["AUTO", "FLOOR", "MAX_PROBES", "PROBE_PERIODS", "START", "Calibration", "calibrate", "time_scale_arg"]
+__all__ = ["AUTO", "FLOOR", "MAX_PROBES", "PROBE_PERIODS", "PROBE_WALL_S", "START", "Calibration", "calibrate",
+           "time_scale_arg"]
 
 AUTO = "auto"
 #: The first candidate scale (sim s per wall s).
@@ -39,9 +41,13 @@ FLOOR = 10.0
 MAX_PROBES = 6
 #: The search ends when the lowest failed scale is within this factor of the highest kept one.
 RESOLUTION = 1.1
-#: A probe's length in patrol periods: the first period is the start-up, the others are closed by the
-#: authority on the robots' watermarks, so a probe exercises the whole event-time path.
+#: A probe's shortest length in patrol periods: the first period is the start-up, the others are closed by
+#: the authority on the robots' watermarks, so a probe exercises the whole event-time path.
 PROBE_PERIODS = 3
+#: A probe's longest run, wall seconds: the whole scenario where that fits. Three periods held no node move:
+#: the museum's central run moves its first at 12 P, and the move's 10 sim s to take effect are what a high
+#: scale misses first (12.5 ms at 800x): 3-period probes kept 951x where whole runs failed from 645x.
+PROBE_WALL_S = 4.0
 
 Runner = Callable[..., dict[str, Any]]
 
@@ -81,13 +87,14 @@ def calibrate(scenario: Scenario, *, runner: Runner | None = None, work: Path | 
     """
     if runner is None:
         from trustpatrol.deploy.launcher import execute_run as runner
-    probe_s = min(scenario.duration_s, PROBE_PERIODS * build_world(scenario).period)
+    periods = PROBE_PERIODS * build_world(scenario).period
     result = Calibration(FLOOR)
     kept, failed = 0.0, math.inf  # the highest scale a probe kept, the lowest one a probe did not
     with tempfile.TemporaryDirectory(prefix="trustpatrol-calibrate-") as tmp:
         root = work or Path(tmp)
         candidate = start
         for i in range(MAX_PROBES):
+            probe_s = min(scenario.duration_s, max(periods, PROBE_WALL_S * candidate))
             probe = override(scenario, {"time_scale": candidate, "duration_s": probe_s}, source="calibration")
             summary = runner(probe, root / f"probe{i + 1}-{candidate:g}x", driver="zenoh", echo=False, warn=False)
             faithful = summary.get("faithful")

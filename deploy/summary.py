@@ -44,7 +44,7 @@ from trustpatrol.common.runtime.timing import Bounds, breaches
 #: ``faithful_reason`` of an in-process run.
 VIRTUAL_TIME = "virtual time"
 _WORST = ("lateness_p50_s", "lateness_p99_s", "lateness_max_s", "lag_p50_s", "lag_p99_s", "lag_max_s", "step_p99_s",
-          "step_max_s")
+          "step_max_s", "window_close_max_s")
 _SUMMED = ("lateness_samples", "lag_samples", "late_messages", "duplicate_arrivals", "windows_by_watermark",
            "windows_by_lateness", "late_data", "late_moves", "late_moves_unread")
 
@@ -176,6 +176,7 @@ def _event_time(report: Mapping[str, Any] | None, counters: Mapping[str, Any]) -
         out["windows_by_watermark"] = int(counters.get("windows_closed_by_watermark", 0))
         out["windows_by_lateness"] = int(counters.get("windows_closed_by_lateness", 0))
         out["late_data"] = int(counters.get("visits_after_close", 0))
+        out["window_close_max_s"] = float(counters.get("window_close_max_s", 0.0))  # how long after its end
     if "late_moves" in counters:
         out["late_moves"] = int(counters["late_moves"])
         out["late_moves_unread"] = int(counters.get("late_moves_unread", 0))  # telemetry: as of their time

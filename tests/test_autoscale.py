@@ -10,7 +10,7 @@ import pytest
 
 from trustpatrol.common.model.config import Scenario
 from trustpatrol.common.model.world import build_world
-from trustpatrol.deploy.autoscale import FLOOR, MAX_PROBES, calibrate, time_scale_arg
+from trustpatrol.deploy.autoscale import FLOOR, MAX_PROBES, PROBE_WALL_S, calibrate, time_scale_arg
 
 
 class Machine:
@@ -44,8 +44,11 @@ def test_the_search_ends_within_ten_percent_of_the_highest_scale_the_machine_kee
     assert result.time_scale >= limit / 1.1
     probe = machine.probes[0]
     assert probe.time_scale == 800.0  # START
-    assert probe.duration_s == pytest.approx(3 * build_world(Scenario.museum()).period)
-    assert probe.strategy == "local" and probe.robots.count == 8  # the run itself, shorter
+    assert probe.duration_s == 1800.0  # the whole run: 2.25 wall s at 800x
+    assert probe.strategy == "local" and probe.robots.count == 8  # the run itself
+    three = 3 * build_world(Scenario.museum()).period  # a slower probe: what PROBE_WALL_S holds, 3 P at least
+    assert [p.duration_s for p in machine.probes] == [
+        pytest.approx(min(1800.0, max(three, PROBE_WALL_S * p.time_scale))) for p in machine.probes]
 
 
 def test_a_conservative_fitting_estimate_is_bisected_upwards() -> None:
