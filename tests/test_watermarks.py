@@ -86,7 +86,8 @@ def test_windows_close_by_watermark_or_after_the_allowed_lateness_in_order() -> 
     assert windows.next_deadline() == 43.0
     assert windows.due(43.0, lambda end: False) == [Closed(4, 40.0, True)]
     assert windows.end is None and windows.next_deadline() is None and not windows.holds(1e9)
-    assert counters == {"windows_closed_by_watermark": 2, "windows_closed_by_lateness": 2}
+    assert counters == {"windows_closed_by_watermark": 2, "windows_closed_by_lateness": 2,
+                        "window_close_max_s": 21.0}  # period 2 (end 20) closed at 41
 
 
 # --- the authority ---------------------------------------------------------------------------------------

@@ -270,7 +270,6 @@ class AuthorityCore:
     def _close_windows(self, now: float) -> list[Action]:  # each closed period, then the next one's held visits
         live, actions = self.active_robots(), []
         for closed in self.windows.due(now, lambda end: self.marks.passed(end, live)):
-            self.counters["window_close_max_s"] = max(self.counters["window_close_max_s"], now - closed.end)
             actions.extend(self._period(closed, now))
             self.intake.release(self.windows.end_of(closed.k + 1))
         return actions

@@ -12,7 +12,8 @@ The statistics of a closed window are evaluated at ``k P`` whatever the moment o
 messages are stamped ``k P``, so a node move still takes effect at ``k P + task_apply_delay_s``. Windows
 close in order, each once: a late timer closes every window that is due, none is skipped. A visit
 stamped after the open window's end is held back until that window has closed (``intake.py``); one
-stamped at or before the end of a closed window is late.
+stamped at or before the end of a closed window is late. The counters hold how each closed and
+``window_close_max_s``, the longest any took after its end (its moves have the rest of the apply delay).
 """
 
 from __future__ import annotations
@@ -92,6 +93,7 @@ class PeriodWindows:
                 self._waiting = True
                 break
             self._waiting = False
+            self.counters["window_close_max_s"] = max(self.counters["window_close_max_s"], now - end)
             self.closed = end
             self.k += 1
             self.end = self.end_of(self.k)

@@ -169,7 +169,7 @@ class RefreshTracker:
                 window = self._windows[robot] = deque(maxlen=self.window_visits)
                 self._robot_max[robot], self._robot_sum[robot], self._robot_n[robot] = 0.0, 0.0, 0
             if window and window[-1][0] > t:  # in order for its node, not for its robot (it came after a later one)
-                self._insert_window(window, (t, node, sample))
+                _insert_by_time(window, (t, node, sample))
             else:
                 window.append((t, node, sample))
             if sample > self._robot_max[robot]:
@@ -201,7 +201,7 @@ class RefreshTracker:
             window = self._windows.get(robot)
             if window is None:
                 window = self._windows[robot] = deque(maxlen=self.window_visits)
-            self._insert_window(window, (t, node, sample))
+            _insert_by_time(window, (t, node, sample))
             self._robot_sum[robot] = self._robot_sum.get(robot, 0.0) + sample
             self._robot_n[robot] = self._robot_n.get(robot, 0) + 1
         for r in {robot if owned else None, next_robot if next_owned else None} - {None}:
@@ -209,13 +209,6 @@ class RefreshTracker:
                                       zip(self._refresh[v], self._visitor[v]) if own and who == r), default=0.0)
         self._max_sample = max((max(x, default=0.0) for x in self._refresh.values()), default=0.0)
         return sample
-
-    def _insert_window(self, window: deque[tuple[float, int, float]], entry: tuple[float, int, float]) -> None:
-        """Put ``entry`` into a robot's window by time: the last k by time stay, whatever the arrival order."""
-        entries = sorted([*window, entry], key=lambda e: e[0])  # stable: equal times keep order
-        if len(window) < self.window_visits or entries[0] != entry:
-            window.clear()
-            window.extend(entries[-self.window_visits:])
 
     def assign(self, node: int, robot: str) -> None:
         """Make ``robot`` the owner of ``node`` (replacing any previous owner)."""
@@ -331,3 +324,10 @@ class RefreshTracker:
         gaps = [now - self._last[v] for v in self.nodes_of(robot)]
         return sum(gaps) / len(gaps) if gaps else math.nan
 
+
+def _insert_by_time(window: deque[tuple[float, int, float]], entry: tuple[float, int, float]) -> None:
+    """Put ``entry`` into a robot's window (a full deque keeps its length) so that the last k by time stay."""
+    entries = sorted([*window, entry], key=lambda e: e[0])  # stable: equal times keep order
+    if len(window) < (window.maxlen or len(entries)) or entries[0] != entry:
+        window.clear()
+        window.extend(entries[-(window.maxlen or len(entries)):])
