@@ -16,6 +16,7 @@ from trustpatrol.authority.core.windows import Closed, PeriodWindows
 from trustpatrol.common.model.config import Scenario
 from trustpatrol.common.model.museum import museum_graph, room_nodes
 from trustpatrol.common.model.partition import room_partition
+from trustpatrol.common.model.route import plan_route
 from trustpatrol.common.model.watermarks import HeldVisits, Watermarks
 from trustpatrol.common.wire.contract import Stamper
 from trustpatrol.common.wire.messages import (
@@ -351,3 +352,15 @@ def test_a_robot_answers_an_ack_that_names_a_hole_with_the_visit() -> None:
     ack = Stamper("authority", 7).make(Ack, t=20.0, of_sender="r1", of_seq=6, hole=5)
     assert [(a.channel, a.to, a.msg.seq) for a in core.on_message(ack, 20.0)] == [("resend", "authority", 5)]
     assert core.on_message(Stamper("r2", 7).make(Ack, t=25.0, of_sender="r1", of_seq=6, hole=5), 25.0) == []
+
+
+def test_an_adaptive_alarm_is_stamped_with_its_visit_s_time_not_its_arrival() -> None:
+    core = AuthorityCore(GRAPH, PARTITION, Scenario.museum(strategy="adaptive"))
+    start = core.announce("run", 0.0, 100.0)[0].msg
+    for robot in ROBOTS:
+        core.on_message(Stamper(robot, 0).make(Ack, t=0.0, of_sender="authority", of_seq=start.seq), 0.1)
+    first = plan_route(GRAPH, PARTITION.blocks["r3"]).order[1]
+    slow = Stamper("r3", 1).make(VisitReport, t=40.0, node=first, index=0, watermark=55.0)  # a 40 s first leg
+    tasks = [a.msg for a in core.on_message(slow, 43.0) if a.channel == "task"]  # it came 3 s late
+    assert [(row.t, row.robot, row.to_trusted) for row in core.records.transitions] == [(40.0, "r3", False)]
+    assert tasks and {m.t for m in tasks} == {40.0}  # they take effect at 50, as in the reference

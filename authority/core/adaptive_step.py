@@ -259,8 +259,9 @@ class AdaptiveMonitor:
                                    delay=rc.task_apply_delay_s)
         intake.legs = self.legs
 
-    def on_alarm(self, now: float, live: Sequence[str]) -> list[Action]:
-        """After a visit: an alarm is applied at once, and re-planned on if it untrusted its robot."""
+    def on_alarm(self, now: float, live: Sequence[str], sent: float | None = None) -> list[Action]:
+        """After a visit: an alarm is applied at once, and re-planned on if it untrusted its robot (stamped
+        ``now``, the visit's time; its messages sent at ``sent``, the arrival)."""
         alarmed = [r for r in self.legs.alarmed() if r in live]
         if not alarmed:
             return []
@@ -275,7 +276,7 @@ class AdaptiveMonitor:
             return []
         plan = _plan(self._ledger, self._tasks, self.legs, self.world, self.speed, self.turn_rate, live,
                      self._memo, self._routes)
-        return self._carry_out(plan, now)
+        return self._carry_out(plan, now, sent)
 
     def period(self, at: float, now: float, live: Sequence[str], sent: float | None = None) -> list[Action]:
         """One period at statistics time ``at`` (stamped ``now``, sent at ``sent``): record it, carry out its plan."""

@@ -230,7 +230,8 @@ class AuthorityCore:
             return []
         if kind is VisitReport or kind is Heartbeat:  # a watermark may close the window the timer found waiting
             actions = self.intake.on_watermarked(msg, now) + (self._close_windows(now) if self.windows.waiting else [])
-            return actions + (self.adaptive.on_alarm(now, self.active_robots()) if self.adaptive else [])
+            return actions + (self.adaptive.on_alarm(max(msg.t, self.windows.closed), self.active_robots(), now)
+                              if self.adaptive else [])  # an alarm is stamped with its visit's time
         if kind is TrustObservation or kind is AssistingNeighbour:
             return self.intake.on_report(msg, now)
         if kind is ReassignTask or kind is ReturnAllTasks:
@@ -263,8 +264,7 @@ class AuthorityCore:
     # ------------------------------------------------------------------------------ timer
     def on_timer(self, now: float) -> list[Action]:
         actions = self._close_windows(now)
-        actions.extend(self.sender.due(now))
-        actions.extend(self.announcer.due(now))
+        actions.extend([*self.sender.due(now), *self.announcer.due(now)])
         return actions
 
     def _close_windows(self, now: float) -> list[Action]:  # each closed period, then the next one's held visits
