@@ -236,6 +236,7 @@ async def test_the_shell_measures_timer_lateness_and_delivery_lag_once_the_clock
     assert await shell.drain_step(1.0)  # the RunStart that makes the clock is not measured either
     assert shell.clock is not None and shell.timing.lag.count == 0
     shell.clock = SimClock(start.epoch_wall, start.time_scale, wall=wall)  # the same clock on the hand-set wall
+    shell._deadline = (None, 0.0)  # what the RunStart's call saw on the real clock (years of sim time) is gone
     assert shell.now() == pytest.approx(7.5)
     assert await shell.step()  # the deadline (5.0) has passed: the timer runs 2.5 sim s late
     assert core.calls[-1] == ("timer", pytest.approx(7.5))
@@ -276,6 +277,19 @@ async def test_the_shell_counts_how_long_each_core_call_held_the_loop(monkeypatc
     assert await shell.step()
     report = shell.counters["timing"]
     assert report["step_max_s"] == pytest.approx(5.0) and report["step_p99_s"] == pytest.approx(5.0, rel=0.02)
+
+
+async def test_a_deadline_a_core_call_leaves_already_past_is_late_only_from_the_call_s_end() -> None:
+    core = TimerCore(deadline=50.0)
+    wall = Wall(1000.0)
+    shell = CoreShell(core, MessageBus(FakeBus()), RUN)  # type: ignore[arg-type]
+    shell.clock = SimClock(1000.0 - 0.1, 100.0, wall=wall)  # sim time 10
+    core.deadline = 8.0  # the call (a long search) ends at 12 with a resend due at 8
+    wall.now += 0.02
+    await shell._feed(VisitReport(sender="r2", seq=1, t=9.0, node=1))
+    wall.now += 0.01  # the loop runs the timer at 13: 1 s after the call, not 5 s after the deadline
+    assert await shell.step()
+    assert shell.timing.lateness.max == pytest.approx(1.0)
 
 
 def test_a_send_time_attachment_is_read_back_and_a_foreign_one_ignored() -> None:

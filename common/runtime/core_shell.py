@@ -18,7 +18,8 @@ while one of :attr:`CoreShell.partitions` holds, every publication the core woul
 make, every sample it would receive and every ask it would answer is dropped (``partition_dropped``).
 
 The shell also measures how well the loop kept the sim clock (``timing.py``): the lateness of every core
-timer it runs, and the delivery lag of every stamped message whose first copy reaches the core once the
+timer it runs (from its deadline, or, for a deadline already past when the core call that set it returned,
+from then: a long call, such as the adaptive re-plan's search, may set a move's first resend in the past), and the delivery lag of every stamped message whose first copy reaches the core once the
 run's clock exists (publications, answers to asks, the asks it serves), and how long each core call held
 the loop; ``counters["timing"]`` reports them.
 Every publication carries its send time (sim s, the sample's attachment: ``bus.py``), and a publication's
@@ -108,6 +109,7 @@ class CoreShell:
         self.ask_failures = 0
         self._tasks: set[asyncio.Task[Any]] = set()
         self.stopping = False
+        self._deadline: tuple[float | None, float] = (None, 0.0)  # a deadline already past when set, and when
         self.partitions: list[Any] = []  # common.model.faults.Fault windows cutting this process off
         self.partition_dropped = 0
 
@@ -228,7 +230,7 @@ class CoreShell:
             if until is not None and now >= until and (deadline is None or deadline > until):
                 return False
             if deadline is not None and due == deadline:
-                self.timing.timer(deadline, now)
+                self.timing.timer(self._deadline[1] if deadline == self._deadline[0] else deadline, now)
             began = time.perf_counter()
             actions = self.core.on_timer(now)
             self._held(began)
@@ -311,9 +313,13 @@ class CoreShell:
         await self.execute(actions)
 
     def _held(self, began: float) -> None:
-        """Count how long a core call that began at ``began`` (``perf_counter``) held the loop, in sim s."""
+        """Count how long a core call that began at ``began`` (``perf_counter``) held the loop, in sim s, and
+        remember a deadline it left already past (its timer's lateness counts from now)."""
         if self.clock is not None:
             self.timing.step((time.perf_counter() - began) * self.clock.time_scale)
+            deadline, now = self.core.next_deadline(), self.clock.now()
+            if deadline is not None and deadline < now and deadline != self._deadline[0]:
+                self._deadline = (deadline, now)
 
     def _arrived(self, msg: Any, sent: float | None = None) -> None:
         """Measure the delivery lag of a stamped message's first copy (not before the run's clock exists):
