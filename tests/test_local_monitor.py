@@ -101,8 +101,8 @@ def synthetic_visits(until: float) -> list[VisitReport]:
 
 
 def heard_until(monitor: LocalMonitor, t: float) -> None:
-    """Every neighbour's heartbeat: no visit of theirs stamped before ``t`` is still to come."""
-    for robot in monitor.neighbours:
+    """Every other robot's heartbeat: no visit of theirs stamped before ``t`` is still to come."""
+    for robot in monitor.gate.sources:
         monitor.on_message(Heartbeat(sender=robot, seq=10_000, t=1.0, visits=0, watermark=t), 1.0)
 
 
@@ -115,8 +115,12 @@ def brute_average(visits: list[VisitReport], node: int, now: float, period: floa
 
 def run_checks(monitor: LocalMonitor, visits: list[VisitReport],
                until: float) -> list[tuple[float, list[Any], list[Any]]]:
-    """Feed ``visits`` (each twice) and fire the monitor's deadlines up to ``until``: (t, actions, details)."""
+    """Feed ``visits`` (each twice) and fire the monitor's deadlines up to ``until``: (t, actions, details).
+
+    The robots that are not neighbours promise at once that they never visit (the checks wait for them too)."""
     monitor.start()
+    for robot in set(monitor.gate.sources) - set(monitor.neighbours):
+        monitor.on_message(Heartbeat(sender=robot, seq=10_000, t=1.0, visits=0, watermark=1e9), 1.0)
     checks: list[tuple[float, list[Any], list[Any]]] = []
     i = 0
     while (deadline := monitor.next_deadline()) is not None and deadline <= until:

@@ -217,15 +217,19 @@ def monitor() -> LocalMonitor:
     return LocalMonitor("r1", GRAPH, PARTITION, Scenario(strategy="local"), Stamper("r1"), ReliableSender())
 
 
-def test_a_local_check_waits_for_its_neighbours_and_ignores_visits_after_its_time() -> None:
+def test_a_local_check_waits_for_every_other_robot_and_ignores_visits_after_its_time() -> None:
     mon = monitor()
     mon.start()
     t_check = mon.clock.next_check
     assert mon.neighbours == ["r3", "r8"]
     node3, node8 = room_nodes(3)[1], room_nodes(8)[1]
+    for other in ("r2", "r4", "r6", "r7"):  # not neighbours, but any robot may visit a node r1 observes
+        mon.on_message(Stamper(other, 1).make(Heartbeat, t=t_check - 5.0, watermark=t_check + 30.0), t_check - 5.0)
     mon.on_message(VisitReport(sender="r3", seq=1, t=t_check - 10.0, node=node3, index=0, watermark=t_check + 30.0),
                    t_check - 10.0)
-    assert mon.on_timer(t_check) == [] and mon.gate.waiting == t_check  # r8 has promised nothing yet
+    assert mon.on_timer(t_check) == [] and mon.gate.waiting == t_check  # r5 and r8 have promised nothing yet
+    assert mon.on_message(Stamper("r5", 1).make(Heartbeat, t=t_check + 0.5, watermark=t_check + 20.0),
+                          t_check + 0.5) == [] and mon.gate.waiting == t_check  # r8 still has not
     assert mon.next_deadline() == pytest.approx(t_check + 5.0)
     after = VisitReport(sender="r8", seq=1, t=t_check + 1.0, node=node8, index=0, watermark=t_check + 20.0)
     actions = mon.on_message(after, t_check + 1.5)  # r8's watermark passes: the check runs, at its own time

@@ -1,11 +1,14 @@
 """Event time for a local monitor's check: it decides on the visits stamped up to its time (pure).
 
-A check due at sim time ``t`` (``local_clock.py``) runs once every neighbour's watermark is past ``t``
+A check due at sim time ``t`` (``local_clock.py``) runs once every other robot's watermark is past ``t``
 (``common/model/watermarks.py``, unordered: a local monitor only hears the broadcast, a visit lost there
 never comes), or at ``t + timing.allowed_lateness_s`` with what has arrived; it is evaluated at ``t``.
-Until then, a visit stamped after ``t`` (the robot's own or a neighbour's) is held back, so that it
-cannot count in the check; a neighbour's visit stamped at or before a check that has already run is
-late: it is recorded (for later checks) and counted. A neighbour's visit that never arrives (a broadcast
+Every robot, not only the neighbours: any robot may visit a node the monitor observes (a helper that took
+it over, a tour), and gated on its neighbours alone a monitor counted 1-5 such visits per run as late
+(museum, local seed 22, 100x, load 6: a check at 482.84 s, r7's visit stamped 482.26 s after it).
+Until then, a visit stamped after ``t`` (the robot's own or another's) is held back, so that it
+cannot count in the check; another robot's visit stamped at or before a check that has already run is
+late: it is recorded (for later checks) and counted. A visit that never arrives (a broadcast
 lost on the way to this monitor: only the authority gets resends) shows as a gap in the neighbour's
 visit numbers; those are counted too (``visits_missed``), so that a run whose checks missed visits does
 not pass for faithful.
@@ -24,15 +27,15 @@ __all__ = ["CheckGate"]
 
 
 class CheckGate:
-    """The watermarks of one monitor's neighbours, the check waiting for them and the visits held back."""
+    """The watermarks of the robots a monitor hears, the check waiting for them and the visits held back."""
 
-    def __init__(self, neighbours: Iterable[str], clock: LocalClock, allowed_lateness_s: float,
+    def __init__(self, sources: Iterable[str], clock: LocalClock, allowed_lateness_s: float,
                  counts: dict[str, int]) -> None:
-        """Gate the checks ``clock`` makes due, of a monitor of ``neighbours``; ``counts`` (the monitor's) gets
-        two counters."""
-        self.neighbours = tuple(neighbours)
+        """Gate the checks ``clock`` makes due on the watermarks of ``sources`` (every other robot); ``counts``
+        (the monitor's) gets two counters."""
+        self.sources = tuple(sorted(sources))
         self.clock = clock
-        self.marks = Watermarks(self.neighbours, ordered=False)
+        self.marks = Watermarks(self.sources, ordered=False)
         self.allowed_lateness_s = float(allowed_lateness_s)
         self.held = HeldVisits()
         #: the time of the check that is due and waiting for watermarks (None: none)
@@ -53,7 +56,7 @@ class CheckGate:
         return True
 
     def heard(self, msg: VisitReport) -> None:
-        """A neighbour's visit report (first copy): counted (``visits_heard``, and ``visits_after_check`` if its
+        """Another robot's visit report (first copy): counted (``visits_heard``, and ``visits_after_check`` if its
         check has already run) and its watermark taken."""
         self.counts["visits_heard"] += 1
         self.marks.visit(msg.sender, msg.index, msg.t, msg.watermark)
@@ -85,7 +88,7 @@ class CheckGate:
         t = self.waiting
         if t is None:
             return None
-        if not self.marks.passed(t, self.neighbours):
+        if not self.marks.passed(t, self.sources):
             if now < t + self.allowed_lateness_s:
                 return None
             self.counts["checks_by_lateness"] += 1

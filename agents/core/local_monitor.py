@@ -144,7 +144,7 @@ class LocalMonitor:
         self.counters: dict[str, int] = dict.fromkeys((
             "no_improving_node", "checks", "queries", "visits_heard", "visit_duplicates", "visits_rejected",
             "claims", "refused", "observations_sent"), 0)
-        self.gate = CheckGate(self.neighbours, self.clock, scenario.timing.allowed_lateness_s, self.counters)
+        self.gate = CheckGate(set(team) - {robot_id}, self.clock, scenario.timing.allowed_lateness_s, self.counters)
 
     # ------------------------------------------------------------------ timers (Fig. 3 line 2)
 
