@@ -18,7 +18,8 @@ which the run was faithful and matched its reference. The listed scales are run 
 that fails; while none failed the sweep goes on, each scale :data:`GROWTH` times the last, and between the
 highest kept and the lowest failed scale it bisects (geometric mean) until they are within
 :data:`RESOLUTION` (10 %), at most :data:`MAX_SWEEP` runs, so the maximum is bracketed, not cut off at the
-largest listed scale. ``--auto`` then asks ``--time-scale auto`` (``deploy/autoscale.py``) for the same run
+largest listed scale; the highest kept scale is run once more, and if that run fails the next lower one is
+reported. ``--auto`` then asks ``--time-scale auto`` (``deploy/autoscale.py``) for the same run
 and prints whether its pick is within 10 % of the sweep's.
 """
 
@@ -137,7 +138,7 @@ def sweep(scales: list[float], duration: float, root: Path, refs: dict[tuple[str
     rows: list[dict] = []
 
     def kept(scale: float) -> bool:
-        rows.append(together((SWEEP_RUN,), scale, duration, 0, root / f"scale{scale:g}", refs)[0])
+        rows.append(together((SWEEP_RUN,), scale, duration, 0, root / f"run{len(rows) + 1}-{scale:g}x", refs)[0])
         return bool(rows[-1]["faithful"] and rows[-1]["match"])
 
     good, bad = 0.0, float("inf")
@@ -152,6 +153,9 @@ def sweep(scales: list[float], duration: float, root: Path, refs: dict[tuple[str
             good = scale
         else:
             bad = scale
+    if good and not kept(good):  # a second run at the highest: near the limit a run passes by luck
+        bad, good = good, max((r["scale"] for r in rows if r["faithful"] and r["match"] and r["scale"] < good),
+                              default=0.0)
     print_table(sorted(rows, key=lambda r: r["scale"]))
     print(f"highest faithful and matching scale: {good:.0f}x (lowest that failed: {bad:.0f}x)" if good
           else "no scale was faithful and matched")

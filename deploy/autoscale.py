@@ -9,7 +9,10 @@ candidate: the scale its summary says would have fitted (``fitting_time_scale``,
 one), at most 90 % of the candidate and never below :data:`FLOOR`. That estimate is conservative (a loaded
 loop's delays are not all proportional to the scale), so once one probe kept its scale and another did
 not, the search bisects between them (geometric mean) until they are within :data:`RESOLUTION` (10 %) or
-:data:`MAX_PROBES` probes were made; the result is the highest scale a probe kept (the floor if none did). The
+:data:`MAX_PROBES` probes were made; the result is the highest scale a probe kept (the floor if none did),
+once a second probe at it keeps it too (near the limit a run keeps its scale or not by luck: central
+museum runs at 800x were faithful in 1 of 3, load 3); if that one fails, the scale counts as failed and
+the search goes on below it, for up to :data:`CONFIRMATIONS` such second probes. The
 run's own telemetry still judges whether it stayed faithful for its whole length (the load may change).
 """
 
@@ -29,16 +32,17 @@ from trustpatrol.common.model.world import build_world
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["AUTO", "FLOOR", "MAX_PROBES", "PROBE_PERIODS", "PROBE_WALL_S", "START", "Calibration", "calibrate",
-           "time_scale_arg"]
+__all__ = ["AUTO", "CONFIRMATIONS", "FLOOR", "MAX_PROBES", "PROBE_PERIODS", "PROBE_WALL_S", "START", "Calibration",
+           "calibrate", "time_scale_arg"]
 
 AUTO = "auto"
 #: The first candidate scale (sim s per wall s).
 START = 800.0
 #: The lowest scale the search proposes.
 FLOOR = 10.0
-#: Probes at most.
+#: Probes at most, and the second probes of a chosen scale on top of them.
 MAX_PROBES = 6
+CONFIRMATIONS = 2
 #: The search ends when the lowest failed scale is within this factor of the highest kept one.
 RESOLUTION = 1.1
 #: A probe's shortest length in patrol periods: the first period is the start-up, the others are closed by
@@ -92,22 +96,32 @@ def calibrate(scenario: Scenario, *, runner: Runner | None = None, work: Path | 
     kept, failed = 0.0, math.inf  # the highest scale a probe kept, the lowest one a probe did not
     with tempfile.TemporaryDirectory(prefix="trustpatrol-calibrate-") as tmp:
         root = work or Path(tmp)
-        candidate = start
-        for i in range(MAX_PROBES):
+
+        def probe(candidate: float) -> dict[str, Any]:
             probe_s = min(scenario.duration_s, max(periods, PROBE_WALL_S * candidate))
-            probe = override(scenario, {"time_scale": candidate, "duration_s": probe_s}, source="calibration")
-            summary = runner(probe, root / f"probe{i + 1}-{candidate:g}x", driver="zenoh", echo=False, warn=False)
-            faithful = summary.get("faithful")
-            result.probes.append((candidate, faithful, str(summary.get("faithful_reason", ""))))
-            logger.info("calibration probe at %gx: faithful %s (%s)", candidate, faithful,
+            run = override(scenario, {"time_scale": candidate, "duration_s": probe_s}, source="calibration")
+            out = root / f"probe{len(result.probes) + 1}-{candidate:g}x"
+            summary = runner(run, out, driver="zenoh", echo=False, warn=False)
+            result.probes.append((candidate, summary.get("faithful"), str(summary.get("faithful_reason", ""))))
+            logger.info("calibration probe at %gx: faithful %s (%s)", candidate, summary.get("faithful"),
                         summary.get("faithful_reason"))
+            return summary
+
+        candidate, confirmed = start, False
+        for _ in range(MAX_PROBES + CONFIRMATIONS):
+            summary = probe(candidate)
+            faithful = summary.get("faithful")
             if faithful:
-                kept = candidate
+                kept, confirmed = candidate, candidate == kept
+            elif candidate == kept:  # a second probe at the chosen scale failed: it was kept by luck
+                failed, kept = kept, max((s for s, ok, _ in result.probes if ok and s < kept), default=0.0)
             else:
                 failed = candidate
             if failed / max(kept, 1e-9) <= RESOLUTION or (not faithful and candidate <= FLOOR):
-                break
-            if kept and failed == math.inf:  # every probe kept its scale so far: try twice as fast
+                if confirmed or not kept:
+                    break
+                candidate = kept  # near the limit a scale passes by luck: probe the chosen one again
+            elif kept and failed == math.inf:  # every probe kept its scale so far: try twice as fast
                 candidate = 2.0 * kept
             elif kept:  # between a kept and a failed scale: halfway, on a log scale
                 candidate = math.sqrt(kept * failed)

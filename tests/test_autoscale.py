@@ -10,7 +10,7 @@ import pytest
 
 from trustpatrol.common.model.config import Scenario
 from trustpatrol.common.model.world import build_world
-from trustpatrol.deploy.autoscale import FLOOR, MAX_PROBES, PROBE_WALL_S, calibrate, time_scale_arg
+from trustpatrol.deploy.autoscale import CONFIRMATIONS, FLOOR, MAX_PROBES, PROBE_WALL_S, calibrate, time_scale_arg
 
 
 class Machine:
@@ -32,7 +32,8 @@ def check_search(machine: Machine, result: Any) -> None:
     """The chosen scale was kept by a probe, no probe above it was, and the search stayed within its bounds."""
     kept = [p.time_scale for p in machine.probes if p.time_scale <= machine.limit]
     assert result.time_scale == max(kept) <= machine.limit
-    assert len(machine.probes) <= MAX_PROBES
+    assert len(machine.probes) <= MAX_PROBES + CONFIRMATIONS  # the last one confirms the choice
+    assert machine.probes[-1].time_scale == result.time_scale or result.time_scale == FLOOR
     assert [ok for _, ok, _ in result.probes] == [p.time_scale <= machine.limit for p in machine.probes]
 
 
@@ -57,6 +58,29 @@ def test_a_conservative_fitting_estimate_is_bisected_upwards() -> None:
     scales = [p.time_scale for p in machine.probes]
     assert scales[:3] == [800.0, pytest.approx(333.0 * 0.95), pytest.approx((800.0 * 333.0 * 0.95) ** 0.5)]
     assert result.describe().startswith(f"time scale {result.time_scale:g}x (probes: 800x not faithful, 316.35x ok")
+
+
+class LuckyMachine(Machine):
+    """Keeps up to ``limit``, and up to ``lucky`` the first time it is asked for a scale."""
+
+    def __init__(self, limit: float, lucky: float) -> None:
+        super().__init__(limit)
+        self.lucky = lucky
+
+    def __call__(self, scenario: Scenario, out: Path, **kwargs: Any) -> dict[str, Any]:
+        again = any(p.time_scale == scenario.time_scale for p in self.probes)
+        ok = scenario.time_scale <= (self.limit if again else self.lucky)
+        self.probes.append(scenario)
+        return {"faithful": ok, "faithful_reason": "", "fitting_time_scale": None if ok else self.limit}
+
+
+def test_a_scale_kept_by_luck_is_not_chosen_when_its_second_probe_fails() -> None:
+    machine = LuckyMachine(limit=500.0, lucky=900.0)
+    result = calibrate(Scenario.museum(), runner=machine)
+    scales = [s for s, _, _ in result.probes]
+    assert scales[:2] == [800.0, 1600.0]  # 800x kept (by luck), 1600x not
+    assert [ok for s, ok, _ in result.probes if s == 800.0] == [True, False]  # its second probe failed
+    assert result.time_scale == 500.0 and len(scales) <= MAX_PROBES + CONFIRMATIONS  # then it searched below
 
 
 def test_a_machine_that_keeps_nothing_gets_the_floor() -> None:
