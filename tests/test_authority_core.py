@@ -31,6 +31,7 @@ from trustpatrol.common.wire.messages import (
     ReturnAllTasks,
     RunStart,
     TrustAnswer,
+    Observed,
     TrustObservation,
     TrustQuery,
     VisitReport,
@@ -450,6 +451,16 @@ def test_local_observations_assistor_negatives_ignored() -> None:
     assert c.ledger.record("r3").counts(observer="r1") == (0.0, 11.0)
     c.on_message(s2.make(AssistingNeighbour, t=20.0, assisted="r3", node=10, active=False), 20.0)
     assert c.ledger.assistors() == frozenset()
+
+
+def test_a_check_s_observations_in_one_message_count_as_each_alone_and_once() -> None:
+    c = core("local")
+    one = Stamper("r1").make(TrustObservation, t=2.0, subject="r2", positive=False,
+                             more=[Observed("r3", False, 0.5), Observed("r2", True, 0.25)])
+    assert len(acks(c.on_message(one, 2.0))) == 1 and len(acks(c.on_message(one, 3.0))) == 1  # a copy: acked only
+    assert (c.ledger.record("r2").alpha, c.ledger.record("r2").beta) == (1.25, 2.0)
+    assert (c.ledger.record("r3").alpha, c.ledger.record("r3").beta) == (1.0, 1.5)
+    assert c.counters["observations_received"] == 3 and [o.subject for o in one.each()] == ["r2", "r3", "r2"]
 
 
 def test_observations_outside_local_are_ignored() -> None:

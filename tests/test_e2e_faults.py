@@ -150,12 +150,12 @@ def test_a_killed_and_resumed_authority_loses_no_visit_or_observation_and_trust_
         sent[rid] = info["counters"].get("monitor_observations_sent", 0)
     with sqlite3.connect(tmp_path / "authority.db") as db:
         payloads = [row[0] for row in db.execute("SELECT payload FROM inputs WHERE kind = 'message'")]
-    logged = {}
+    logged: dict[str, dict[int, int]] = {}  # sender -> seq -> observations in it
     for payload in payloads:
         msg = decode(payload)
         if isinstance(msg, TrustObservation):
-            logged.setdefault(msg.sender, set()).add(msg.seq)
-    assert {r: len(logged.get(r, ())) for r in robots} == sent
+            logged.setdefault(msg.sender, {})[msg.seq] = len(msg.each())
+    assert {r: sum(logged.get(r, {}).values()) for r in robots} == sent
     assert sum(sent.values()) > 0
     # trust continues: evidence never shrinks across the restart, and the poor performer's tau keeps falling
     trust = read_csv(tmp_path / "trust.csv")

@@ -143,11 +143,11 @@ def test_observations_slow_neighbour_negative_normal_positive() -> None:
     differs_from_one_period = False
     for now, actions, details in checks:
         sends = [a for a in actions if isinstance(a, Send)]
-        assert all(a.channel == "observation" and a.to is None for a in sends)
-        assert len(sends) == 8  # 4 nodes of r3 and 4 of r8
+        assert len(sends) == 1 and sends[0].channel == "observation" and sends[0].to is None  # one per check
+        each = sends[0].msg.each()
+        assert len(each) == 8 and len(sends[0].msg.more) == 7  # 4 nodes of r3 and 4 of r8
         assert [d[0] for d in details] == room_nodes(3) + room_nodes(8)
-        for send, (node, owner, avg, expected, positive, weight) in zip(sends, details):
-            obs = send.msg
+        for obs, (node, owner, avg, expected, positive, weight) in zip(each, details):
             hand = brute_average(visits, node, now, WINDOW)
             assert isinstance(obs, TrustObservation) and obs.sender == "r1" and obs.t == now
             assert obs.subject == owner == ("r3" if node in room_nodes(3) else "r8")
@@ -159,7 +159,8 @@ def test_observations_slow_neighbour_negative_normal_positive() -> None:
     last = monitor.last_observations
     assert [o.positive for o in last if o.subject == "r3"] == [False] * 4
     assert [o.positive for o in last if o.subject == "r8"] == [True] * 4
-    assert monitor.reliable.outstanding_to("authority") == 8 * len(checks)
+    assert monitor.reliable.outstanding_to("authority") == len(checks)
+    assert monitor.counters["observations_sent"] == 8 * len(checks)
 
 
 def test_node_window_follows_the_config() -> None:
@@ -194,7 +195,7 @@ def test_observed_nodes_follow_the_assignment_table() -> None:
     monitor.start()
     heard_until(monitor, 3 * P)
     actions = monitor.on_timer(2 * P)
-    weights = sorted({(a.msg.subject, round(a.msg.weight, 12)) for a in actions if isinstance(a, Send)})
+    weights = sorted({(o.subject, round(o.weight, 12)) for a in actions if isinstance(a, Send) for o in a.msg.each()})
     assert weights == [("r3", round(1 / 3, 12)), ("r8", round(1 / 5, 12))]
 
 

@@ -233,7 +233,7 @@ def test_a_local_check_waits_for_every_other_robot_and_ignores_visits_after_its_
     assert mon.next_deadline() == pytest.approx(t_check + 5.0)
     after = VisitReport(sender="r8", seq=1, t=t_check + 1.0, node=node8, index=0, watermark=t_check + 20.0)
     actions = mon.on_message(after, t_check + 1.5)  # r8's watermark passes: the check runs, at its own time
-    assert mon.last_check == t_check and len(actions) == 8
+    assert mon.last_check == t_check and len(actions) == 1 and len(actions[0].msg.each()) == 8
     # the check saw r8's node unvisited since the start (its visit came after the check's time) ...
     r8 = [d for d in mon.last_details if d[0] == node8]
     assert r8[0][2] == pytest.approx(t_check)
@@ -249,7 +249,7 @@ def test_a_local_check_runs_after_the_allowed_lateness_without_watermarks() -> N
     mon.start()
     t_check = mon.clock.next_check
     assert mon.on_timer(t_check) == [] and mon.on_timer(t_check + 4.9) == []
-    assert len(mon.on_timer(t_check + 5.0)) == 8 and mon.last_check == t_check
+    assert len(mon.on_timer(t_check + 5.0)[0].msg.each()) == 8 and mon.last_check == t_check
     assert mon.counters["checks_by_lateness"] == 1
 
 

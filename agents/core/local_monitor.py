@@ -11,8 +11,9 @@ the central monitor's (the timers: :mod:`agents.core.local_clock`):
 
 1. the check: for each ``v`` in ``V_n^r``, ``A_k^v`` (:meth:`RefreshTracker.node_average_refresh` over the
    last ``local.node_window_periods`` x P, open gap included) is compared with ``E(MaxCycle)`` of v's
-   owner (:mod:`agents.core.node_choice`); each observation is a reliable ``TrustObservation`` to the
-   authority.
+   owner (:mod:`agents.core.node_choice`); the check's observations go to the authority in one reliable
+   ``TrustObservation`` (the others in its ``more``: one message per check, not per node, which made a
+   local run's authority take 3,450 inputs where a central one's takes 1,000).
 2. every ``P * local.query_period_factor`` (first just after the first check): ask the authority for the trust
    records of the neighbours. On the answer, first every robot I assist that is trusted again gets its
    node back; then ``u`` = the most untrusted neighbour. If I do not assist ``u`` yet: with
@@ -34,7 +35,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 from trustpatrol.agents.core.check_gate import CheckGate
@@ -53,6 +54,7 @@ from trustpatrol.common.wire.messages import (
     Assignment,
     AssistingNeighbour,
     Heartbeat,
+    Observed,
     ReassignTask,
     TrustAnswer,
     TrustEntry,
@@ -246,15 +248,10 @@ class LocalMonitor:
         self.last_check = now
         observations = local_step(self._step(now, observe=True)).observations
         self.last_details = [(o.node, o.owner, o.average, o.expected, o.positive, o.weight) for o in observations]
-        self.last_observations = []
-        actions: list[Action] = []
-        for o in observations:
-            obs = self.stamper.make(TrustObservation, t=now, subject=o.owner, positive=o.positive, weight=o.weight,
-                                    dimension="refresh")
-            actions.append(self.reliable.track(Send("observation", obs), now, receiver=AUTHORITY))
-            self.counters["observations_sent"] += 1
-            self.last_observations.append(obs)
-        return actions
+        self.counters["observations_sent"] += len(observations)
+        msg = one_message(self.stamper, now, observations)
+        self.last_observations = msg.each() if msg is not None else []
+        return [self.reliable.track(Send("observation", msg), now, receiver=AUTHORITY)] if msg is not None else []
 
     # ------------------------------------------------------------------ Fig. 3, lines 10-14: assist
 
@@ -323,3 +320,12 @@ class LocalMonitor:
         """The ``(change, node, decision time)`` changes to my route queued since the last call."""
         changes, self._route_changes = self._route_changes, []
         return changes
+
+
+def one_message(stamper: Stamper, now: float, observations: Sequence[Any]) -> TrustObservation | None:
+    """A check's observations as one TrustObservation: the first, the others in ``more`` (None without any)."""
+    if not observations:
+        return None
+    first, *rest = observations
+    return stamper.make(TrustObservation, t=now, subject=first.owner, positive=first.positive, weight=first.weight,
+                        dimension="refresh", more=[Observed(o.owner, o.positive, o.weight) for o in rest])

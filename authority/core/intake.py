@@ -130,7 +130,8 @@ class TrustIntake:
                     self._counters["visits_after_close"] += 1
                 self._on_visit(msg)
         elif kind is TrustObservation:
-            self._on_observation(msg, now)
+            for each in msg.each():  # a local monitor's check: one message, its observations in order
+                self._on_observation(each, now)
         elif kind is AssistingNeighbour:
             self._on_assisting(msg)
         return [self._with_hole(ack, msg)]

@@ -106,7 +106,7 @@ CHANNELS: dict[str, Channel] = {c.name: c for c in (
     Channel("pose", (Pose,), directed=False, reliable=False, acked_by="", publishers=_ROBOT,
             audience=(), summary="a robot's pose samples (for observers; no core listens)"),
     Channel("observation", (TrustObservation,), directed=False, reliable=True, acked_by="authority",
-            publishers=_ROBOT, audience=("authority",), summary="a local monitor's trust observation",
+            publishers=_ROBOT, audience=("authority",), summary="a local monitor's trust observations of one check",
             resend="resend"),
     Channel("resend", (VisitReport, TrustObservation), directed=True, reliable=True, acked_by="receiver",
             publishers=_ROBOT, audience=("receiver",), addressed_to=_AUTHORITY,

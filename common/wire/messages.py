@@ -18,18 +18,19 @@ negative node ids with :class:`MessageDecodeError`.
 
 from __future__ import annotations
 
-import re
 import sys
 from types import MappingProxyType
 from typing import Annotated, Any, Mapping, TypeVar, Union
 
 import msgspec
 
+from trustpatrol.common.wire.decode_errors import MessageDecodeError, classify
+
 __all__ = [
-    "ID_PATTERN", "RETIRED_TAGS", "Message", "VisitReport", "Heartbeat", "Ack", "TrustObservation", "TrustQuery",
-    "TrustEntry", "TrustAnswer", "TrustReport", "TransitionEntry", "MoveEntry", "ReassignTask", "ReturnAllTasks",
-    "TourTask", "AssistingNeighbour", "AssistClaim", "AssistGrant", "Assignment", "RunStart", "Pose", "JoinRequest",
-    "Welcome",
+    "ID_PATTERN", "RETIRED_TAGS", "Message", "VisitReport", "Heartbeat", "Ack", "Observed", "TrustObservation",
+    "TrustQuery", "TrustEntry", "TrustAnswer", "TrustReport", "TransitionEntry", "MoveEntry", "ReassignTask",
+    "ReturnAllTasks", "TourTask", "AssistingNeighbour", "AssistClaim", "AssistGrant", "Assignment", "RunStart", "Pose",
+    "JoinRequest", "Welcome",
     "SEQ_STRIDE", "AnyMessage", "TAGS", "MessageDecodeError", "encode", "decode", "decode_as", "to_builtins",
 ]
 
@@ -106,13 +107,29 @@ class Ack(Message, tag="ack"):
     hole: Count = 0
 
 
+class Observed(msgspec.Struct, frozen=True, forbid_unknown_fields=False):
+    """One more observation of a :class:`TrustObservation`'s check (its sender, time and dimension)."""
+
+    subject: Id
+    positive: bool
+    weight: PositiveFinite = 1.0
+
+
 class TrustObservation(Message, tag="observation"):
-    """One positive (alpha) or negative (beta) observation of ``subject`` for the trust model."""
+    """One positive (alpha) or negative (beta) observation of ``subject`` for the trust model; ``more``: the
+    same check's others, applied after it in order (one message per check, not one per observed node)."""
 
     subject: Id
     positive: bool
     weight: PositiveFinite = 1.0
     dimension: Annotated[str, msgspec.Meta(min_length=1, max_length=64)] = "refresh"
+    more: list[Observed] = []
+
+    def each(self) -> list[TrustObservation]:
+        """This observation and each of ``more``, alone (the same sender, seq, time and dimension), in order."""
+        return [msgspec.structs.replace(self, more=[]) if self.more else self,
+                *(msgspec.structs.replace(self, subject=m.subject, positive=m.positive, weight=m.weight, more=[])
+                  for m in self.more)]
 
 
 class TrustQuery(Message, tag="trust_query"):
@@ -314,40 +331,6 @@ _DECODER = msgspec.msgpack.Decoder(AnyMessage)
 M = TypeVar("M", bound=Message)
 
 
-class MessageDecodeError(ValueError):
-    """Bytes that are not a valid message.
-
-    Attributes:
-        reason: short machine-friendly cause: ``"not msgpack"``, ``"not a message"`` (valid msgpack but not
-            a map), ``"unknown type"`` (missing or unknown tag), ``"invalid field: <path>"`` or
-            ``"wrong type"`` (from :func:`decode_as`).
-        detail: the underlying decoder's message.
-    """
-
-    def __init__(self, reason: str, detail: str = "") -> None:
-        super().__init__(f"{reason} ({detail})" if detail else reason)
-        self.reason = reason
-        self.detail = detail
-
-
-_AT = re.compile(r"^(?P<body>.*?)(?: - at `\$(?P<path>[^`]*)`)?$", re.DOTALL)
-_MISSING = re.compile(r"^Object missing required field `(?P<field>[^`]*)`$")
-
-
-def _classify(err: msgspec.ValidationError) -> MessageDecodeError:
-    text = str(err)
-    m = _AT.match(text)
-    body, path = (m.group("body"), m.group("path") or "") if m else (text, "")
-    missing = _MISSING.match(body)
-    if missing:
-        path = f"{path}.{missing.group('field')}"
-    if path == ".type":
-        return MessageDecodeError("unknown type", text)
-    if not path:
-        return MessageDecodeError("not a message", text)
-    return MessageDecodeError(f"invalid field: {path.lstrip('.')}", text)
-
-
 def encode(msg: Message) -> bytes:
     """Encodes a message to MessagePack bytes (no validation: constraints are checked on decode)."""
     return _ENCODER.encode(msg)
@@ -369,7 +352,7 @@ def decode(data: bytes | bytearray | memoryview) -> AnyMessage:
     try:
         return _DECODER.decode(data)
     except msgspec.ValidationError as err:
-        raise _classify(err) from None
+        raise classify(err) from None
     except msgspec.DecodeError as err:
         raise MessageDecodeError("not msgpack", str(err)) from None
 
