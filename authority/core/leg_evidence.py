@@ -42,10 +42,10 @@ looks slow. Here every robot is judged against its *own* expectation, leg by leg
   past the level it is. Without known noise the level is one dwell and any excess is proof, so a robot
   slowed after 600 s of on-time driving (10 positives) is untrusted by its first slow leg, not by its
   third alarm (museum, ``poor_onset_s = 600``, seeds 1-5: worst detection 2.95 -> 1.06 P). An on-time
-  leg is a positive of weight ``E / P`` (one period of on-time driving weighs one positive, the paper's unit), but only while
-  the CUSUM is at 0: a robot under suspicion earns no credit, so the poor robot's occasional fast leg
-  (its speed clipped at nominal, 16 % of its draws) does not buy it out of the first alarm, while a good
-  robot's credit resumes as soon as it has driven off a slowdown.
+  leg is a positive of weight ``E / P`` (one period of on-time driving weighs one positive, the paper's
+  unit), but only while the CUSUM is at 0: a robot under suspicion earns no credit, so the poor robot's
+  occasional fast leg (its speed clipped at nominal, 16 % of its draws) does not buy it out of the first
+  alarm, while a good robot's credit resumes as soon as it has driven off a slowdown.
 * A robot that stalls on a leg reports nothing, so each period also counts the *open* leg: the time since
   its last visit beyond the longest bound of a leg to any node it owns is excess it has certainly
   incurred already (the open gap of a node, counted as Fig. 2's M_k^r counts it). The open leg is
