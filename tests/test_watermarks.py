@@ -16,6 +16,7 @@ from trustpatrol.authority.core.windows import Closed, PeriodWindows
 from trustpatrol.common.model.config import Scenario
 from trustpatrol.common.model.museum import museum_graph, room_nodes
 from trustpatrol.common.model.partition import room_partition
+from trustpatrol.common.model.route import plan_route
 from trustpatrol.common.model.watermarks import HeldVisits, Watermarks
 from trustpatrol.common.wire.contract import Stamper
 from trustpatrol.common.wire.messages import (
@@ -86,7 +87,8 @@ def test_windows_close_by_watermark_or_after_the_allowed_lateness_in_order() -> 
     assert windows.next_deadline() == 43.0
     assert windows.due(43.0, lambda end: False) == [Closed(4, 40.0, True)]
     assert windows.end is None and windows.next_deadline() is None and not windows.holds(1e9)
-    assert counters == {"windows_closed_by_watermark": 2, "windows_closed_by_lateness": 2}
+    assert counters == {"windows_closed_by_watermark": 2, "windows_closed_by_lateness": 2,
+                        "window_close_max_s": 21.0}  # period 2 (end 20) closed at 41
 
 
 # --- the authority ---------------------------------------------------------------------------------------
@@ -215,19 +217,23 @@ def monitor() -> LocalMonitor:
     return LocalMonitor("r1", GRAPH, PARTITION, Scenario(strategy="local"), Stamper("r1"), ReliableSender())
 
 
-def test_a_local_check_waits_for_its_neighbours_and_ignores_visits_after_its_time() -> None:
+def test_a_local_check_waits_for_every_other_robot_and_ignores_visits_after_its_time() -> None:
     mon = monitor()
     mon.start()
     t_check = mon.clock.next_check
     assert mon.neighbours == ["r3", "r8"]
     node3, node8 = room_nodes(3)[1], room_nodes(8)[1]
+    for other in ("r2", "r4", "r6", "r7"):  # not neighbours, but any robot may visit a node r1 observes
+        mon.on_message(Stamper(other, 1).make(Heartbeat, t=t_check - 5.0, watermark=t_check + 30.0), t_check - 5.0)
     mon.on_message(VisitReport(sender="r3", seq=1, t=t_check - 10.0, node=node3, index=0, watermark=t_check + 30.0),
                    t_check - 10.0)
-    assert mon.on_timer(t_check) == [] and mon.gate.waiting == t_check  # r8 has promised nothing yet
+    assert mon.on_timer(t_check) == [] and mon.gate.waiting == t_check  # r5 and r8 have promised nothing yet
+    assert mon.on_message(Stamper("r5", 1).make(Heartbeat, t=t_check + 0.5, watermark=t_check + 20.0),
+                          t_check + 0.5) == [] and mon.gate.waiting == t_check  # r8 still has not
     assert mon.next_deadline() == pytest.approx(t_check + 5.0)
     after = VisitReport(sender="r8", seq=1, t=t_check + 1.0, node=node8, index=0, watermark=t_check + 20.0)
     actions = mon.on_message(after, t_check + 1.5)  # r8's watermark passes: the check runs, at its own time
-    assert mon.last_check == t_check and len(actions) == 8
+    assert mon.last_check == t_check and len(actions) == 1 and len(actions[0].msg.each()) == 8
     # the check saw r8's node unvisited since the start (its visit came after the check's time) ...
     r8 = [d for d in mon.last_details if d[0] == node8]
     assert r8[0][2] == pytest.approx(t_check)
@@ -243,7 +249,7 @@ def test_a_local_check_runs_after_the_allowed_lateness_without_watermarks() -> N
     mon.start()
     t_check = mon.clock.next_check
     assert mon.on_timer(t_check) == [] and mon.on_timer(t_check + 4.9) == []
-    assert len(mon.on_timer(t_check + 5.0)) == 8 and mon.last_check == t_check
+    assert len(mon.on_timer(t_check + 5.0)[0].msg.each()) == 8 and mon.last_check == t_check
     assert mon.counters["checks_by_lateness"] == 1
 
 
@@ -311,3 +317,54 @@ def test_the_push_leaves_a_backlog_and_other_messages_to_the_regular_timers() ->
     for seq in range(4):  # more than BACKLOG visit reports outstanding: the authority is not keeping up
         sender.track(_visit(seq, 100.0 + seq), 100.0 + seq, receiver="authority")
     assert push.due(120.0, sender) == [] and push.next_time() == 180.0
+
+
+# --- the hole an Ack names, and its repair ----------------------------------------------------------------
+
+def test_the_ack_of_a_visit_that_overtook_a_lost_one_names_the_lost_one() -> None:
+    core = authority()
+    node = room_nodes(1)[1]
+
+    def visit(index: int, now: float) -> Ack:
+        msg = Stamper("r1", index).make(VisitReport, t=10.0 * index, node=node, index=index, watermark=10.0 * index + 9)
+        return core.on_message(msg, now)[0].msg
+
+    acks = [visit(0, 1.0), visit(2, 21.0), visit(3, 31.0)]  # visit 1 was lost on the way
+    assert [a.hole for a in acks] == [0, 2, 2] and [a.of_seq for a in acks] == [0, 2, 3]
+    assert visit(1, 35.0).hole == 0 and visit(3, 36.0).hole == 0  # it came: nothing is missing any more
+
+
+def test_the_robot_resends_the_visit_an_ack_names_once_per_two_round_trips() -> None:
+    sender = ReliableSender(RetryPolicy(first_timeout=50.0, min_timeout=40.0, max_timeout=100.0))
+    push = WindowPush(60.0, 600.0, "authority")
+    sender.track(_visit(99, 0.0), 0.0, receiver="authority")
+    assert sender.acknowledge("authority", 99, 1.0)  # a round trip of 1 s: repairs 2 s apart at most
+    for seq in range(3):
+        sender.track(_visit(seq, 10.0 * seq), 10.0 * seq, receiver="authority")
+    assert [c.msg.seq for c in push.repair(1, 20.5, sender)] == [1] and push.repairs == 1
+    assert push.repair(1, 21.0, sender) == []  # resent half a second ago: still on its way
+    assert [c.msg.seq for c in push.repair(1, 22.5, sender)] == [1] and push.repair(7, 23.0, sender) == []
+    assert sender.next_deadline() == 40.0  # visit 0's timer is left as it was
+
+
+def test_a_robot_answers_an_ack_that_names_a_hole_with_the_visit() -> None:
+    core = RobotCore("r1", GRAPH, PARTITION, Scenario(duration_s=600.0),
+                     retry=RetryPolicy(first_timeout=50.0, min_timeout=40.0, max_timeout=100.0))
+    core.reliable.estimator("authority").sample(1.0)  # a round trip of 1 s
+    visit = Stamper("r1", 5).make(VisitReport, t=10.0, node=1, index=4, watermark=20.0)
+    core.reliable.track(Send("visit", visit), 10.0, receiver="authority")
+    ack = Stamper("authority", 7).make(Ack, t=20.0, of_sender="r1", of_seq=6, hole=5)
+    assert [(a.channel, a.to, a.msg.seq) for a in core.on_message(ack, 20.0)] == [("resend", "authority", 5)]
+    assert core.on_message(Stamper("r2", 7).make(Ack, t=25.0, of_sender="r1", of_seq=6, hole=5), 25.0) == []
+
+
+def test_an_adaptive_alarm_is_stamped_with_its_visit_s_time_not_its_arrival() -> None:
+    core = AuthorityCore(GRAPH, PARTITION, Scenario.museum(strategy="adaptive"))
+    start = core.announce("run", 0.0, 100.0)[0].msg
+    for robot in ROBOTS:
+        core.on_message(Stamper(robot, 0).make(Ack, t=0.0, of_sender="authority", of_seq=start.seq), 0.1)
+    first = plan_route(GRAPH, PARTITION.blocks["r3"]).order[1]
+    slow = Stamper("r3", 1).make(VisitReport, t=40.0, node=first, index=0, watermark=55.0)  # a 40 s first leg
+    tasks = [a.msg for a in core.on_message(slow, 43.0) if a.channel == "task"]  # it came 3 s late
+    assert [(row.t, row.robot, row.to_trusted) for row in core.records.transitions] == [(40.0, "r3", False)]
+    assert tasks and {m.t for m in tasks} == {40.0}  # they take effect at 50, as in the reference

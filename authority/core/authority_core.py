@@ -137,7 +137,7 @@ class AuthorityCore:
         self.tasks = TaskBoard(
             partition.blocks, team=self._team, nodes=self._nodes, tracker=self.tracker, ledger=self.ledger,
             records=self.records, sender=self.sender, stamper=self.stamper, dedup=self.dedup,
-            counters=self.counters, rejected=self.rejected)
+            counters=self.counters, rejected=self.rejected, apply_delay=scenario.robots.task_apply_delay_s)
         self.failures = RobotFailures(
             self.robots, graph, self.policy, duration_s=scenario.duration_s, speed=self.speed, tasks=self.tasks,
             announcer=self.announcer, tracker=self.tracker, ledger=self.ledger, sender=self.sender,
@@ -230,7 +230,8 @@ class AuthorityCore:
             return []
         if kind is VisitReport or kind is Heartbeat:  # a watermark may close the window the timer found waiting
             actions = self.intake.on_watermarked(msg, now) + (self._close_windows(now) if self.windows.waiting else [])
-            return actions + (self.adaptive.on_alarm(now, self.active_robots()) if self.adaptive else [])
+            return actions + (self.adaptive.on_alarm(max(msg.t, self.windows.closed), self.active_robots(), now)
+                              if self.adaptive else [])  # an alarm is stamped with its visit's time
         if kind is TrustObservation or kind is AssistingNeighbour:
             return self.intake.on_report(msg, now)
         if kind is ReassignTask or kind is ReturnAllTasks:
@@ -263,8 +264,7 @@ class AuthorityCore:
     # ------------------------------------------------------------------------------ timer
     def on_timer(self, now: float) -> list[Action]:
         actions = self._close_windows(now)
-        actions.extend(self.sender.due(now))
-        actions.extend(self.announcer.due(now))
+        actions.extend([*self.sender.due(now), *self.announcer.due(now)])
         return actions
 
     def _close_windows(self, now: float) -> list[Action]:  # each closed period, then the next one's held visits

@@ -18,8 +18,13 @@ while one of :attr:`CoreShell.partitions` holds, every publication the core woul
 make, every sample it would receive and every ask it would answer is dropped (``partition_dropped``).
 
 The shell also measures how well the loop kept the sim clock (``timing.py``): the lateness of every core
-timer it runs, and the delivery lag of every stamped message whose first copy reaches the core once the
-run's clock exists (publications, answers to asks, the asks it serves); ``counters["timing"]`` reports them.
+timer it runs (from its deadline, or, for a deadline already past when the core call that set it returned,
+from then: a long call, such as the adaptive re-plan's search, may set a move's first resend in the past), and the delivery lag of every stamped message whose first copy reaches the core once the
+run's clock exists (publications, answers to asks, the asks it serves), and how long each core call held
+the loop; ``counters["timing"]`` reports them.
+Every publication carries its send time (sim s, the sample's attachment: ``bus.py``), and a publication's
+lag is counted from it, not from its stamp: a period's messages are stamped at the period's end but sent
+when its window closes, a retransmission keeps its first stamp (``timing.py``).
 """
 
 from __future__ import annotations
@@ -104,6 +109,7 @@ class CoreShell:
         self.ask_failures = 0
         self._tasks: set[asyncio.Task[Any]] = set()
         self.stopping = False
+        self._deadline: tuple[float | None, float] = (None, 0.0)  # a deadline already past when set, and when
         self.partitions: list[Any] = []  # common.model.faults.Fault windows cutting this process off
         self.partition_dropped = 0
 
@@ -151,7 +157,9 @@ class CoreShell:
                 self.partition_dropped += 1
                 return None
             self._arrived(msg)
+            began = time.perf_counter()
             answer, actions = self.core.on_ask(target, msg, max(self.now(), 0.0))
+            self._held(began)
             await self.execute(actions)
             return encode(answer) if answer is not None else None
 
@@ -164,11 +172,12 @@ class CoreShell:
         if actions and self.cut_off():
             self.partition_dropped += len(actions)
             return
+        sent = self.clock.now() if self.clock is not None else None
         for action in actions:
             if isinstance(action, Ask):
                 self._spawn(self._ask(action), f"ask {action.target}")
             else:
-                await self.mbus.send(key_for(self.run_id, action), action.msg)
+                await self.mbus.send(key_for(self.run_id, action), action.msg, sent)
 
     async def _ask(self, action: Ask) -> None:
         key = keys.authority_query(self.run_id, action.target)
@@ -221,8 +230,11 @@ class CoreShell:
             if until is not None and now >= until and (deadline is None or deadline > until):
                 return False
             if deadline is not None and due == deadline:
-                self.timing.timer(deadline, now)
-            await self.execute(self.core.on_timer(now))
+                self.timing.timer(self._deadline[1] if deadline == self._deadline[0] else deadline, now)
+            began = time.perf_counter()
+            actions = self.core.on_timer(now)
+            self._held(began)
+            await self.execute(actions)
             return True
         return await self._handle(item)
 
@@ -270,7 +282,7 @@ class CoreShell:
                 return True
             msg = self.mbus.accept(item.key, item.payload)
             if msg is not None:
-                await self._feed(msg)
+                await self._feed(msg, item.sent)
         elif isinstance(item, LivelinessEvent):
             await self._feed_all(self._on_token(item))
         else:
@@ -291,16 +303,29 @@ class CoreShell:
         for item in inputs:
             await self._feed(item)
 
-    async def _feed(self, msg: Any) -> None:
-        self._arrived(msg)
+    async def _feed(self, msg: Any, sent: float | None = None) -> None:
+        self._arrived(msg, sent)
         if isinstance(msg, RunStart) and self.clock is None:
             self.clock = SimClock(msg.epoch_wall, msg.time_scale)
-        await self.execute(self.core.on_message(msg, max(self.now(), 0.0)))
+        began = time.perf_counter()
+        actions = self.core.on_message(msg, max(self.now(), 0.0))
+        self._held(began)
+        await self.execute(actions)
 
-    def _arrived(self, msg: Any) -> None:
-        """Measure the delivery lag of a stamped message's first copy (not before the run's clock exists)."""
+    def _held(self, began: float) -> None:
+        """Count how long a core call that began at ``began`` (``perf_counter``) held the loop, in sim s, and
+        remember a deadline it left already past (its timer's lateness counts from now)."""
+        if self.clock is not None:
+            self.timing.step((time.perf_counter() - began) * self.clock.time_scale)
+            deadline, now = self.core.next_deadline(), self.clock.now()
+            if deadline is not None and deadline < now and deadline != self._deadline[0]:
+                self._deadline = (deadline, now)
+
+    def _arrived(self, msg: Any, sent: float | None = None) -> None:
+        """Measure the delivery lag of a stamped message's first copy (not before the run's clock exists):
+        from the time its sender published it (``sent``), or from its stamp when the sample did not say."""
         if isinstance(msg, Message) and self.timing.heard(msg.sender, msg.seq) and self.clock is not None:
-            self.timing.arrival(msg.t, self.clock.now())
+            self.timing.arrival(msg.t if sent is None else sent, self.clock.now())
 
     @property
     def counters(self) -> dict[str, Any]:
