@@ -19,7 +19,9 @@ push and pop per delivery). Robots are run with ``batch_poses``: nobody receives
 samples are no timer events; the robots record the same samples when they next run.
 
 Acknowledgements are applied at once, not queued: when a core sends an ``Ack``, its receiver's
-``on_message`` gets it within the sender's event and the receiver's deadline is read again. The acks keep
+``on_message`` gets it within the sender's event and the receiver's deadline is read again (an Ack that
+names a hole in the robot's visits, which makes the robot resend at once, is queued as any message; holes
+come only from faults, in-process). The acks keep
 their semantics (every reliable message is still tracked, acknowledged and timed; duplicates and
 stale acks are still counted; a cut-off or dead robot still drops them) and the decisions and logs stay
 the same: an Ack changes only its receiver's reliable sender (the message leaves it and gives a round-trip
@@ -112,7 +114,7 @@ class InProcessRun:
             if route is None:  # who hears it depends on channel, sender and receiver only (the channel table)
                 route = routes[key] = self._route(*key)
             msg = action.msg
-            if type(msg) is Ack:  # applied at once, not queued (see the module docstring)
+            if type(msg) is Ack and not msg.hole:  # applied at once, not queued (see the module docstring)
                 for receiver in route:
                     self._apply_ack(receiver, msg)
                 continue
@@ -120,12 +122,13 @@ class InProcessRun:
                 post((receiver, msg))
 
     def _apply_ack(self, receiver: str, ack: Ack) -> None:
-        """Deliver ``ack`` at once (an acknowledgement sends nothing) and re-read its receiver's deadline."""
+        """Deliver ``ack`` at once and re-read its receiver's deadline (what it sends, none today, goes out now)."""
         self.acks_at_once += 1
         if receiver == AUTHORITY_ID:
             self.acks_to_authority += 1
-        if self.cores[receiver].on_message(ack, self.now):
-            raise RuntimeError(f"{receiver} answered an Ack: the in-process driver applies acks without replies")
+        more = self.cores[receiver].on_message(ack, self.now)
+        if more:
+            self._dispatch(receiver, more)
         self._reschedule(receiver)
 
     def _route(self, channel: str, sender: str, to: str | None) -> list[str]:
