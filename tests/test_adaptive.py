@@ -219,6 +219,16 @@ def test_a_robot_just_untrusted_starts_its_slow_tail_afresh() -> None:
     assert ev.tail_speed("r1") < 0.25 * 0.01
 
 
+def test_an_open_leg_is_counted_only_up_to_its_robot_s_watermark() -> None:
+    """Between periods a visit may still be on its way: the open leg ends at what the robot promised."""
+    ev = _evidence(alarm_s=10.0)
+    ev.on_visit("r2", 3, 500.0)  # another robot's stamp: r1 looks 500 s into a leg
+    ev.check_open("r1", [1, 2], until=20.0)  # but every visit of r1 before 20 s has arrived, no more is known
+    assert ev.take("r1") == (0.0, 0.0)
+    ev.check_open("r1", [1, 2], until=200.0)  # its watermark says it was still driving at 200 s: a stall
+    assert ev.take("r1")[1] > 0.0
+
+
 def test_a_dwell_is_no_evidence_and_unknown_tail_counts_as_a_stall() -> None:
     ev = _evidence()
     for k in range(1, 20):

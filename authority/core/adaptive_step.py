@@ -253,6 +253,8 @@ class AdaptiveMonitor:
                                 slowdown_factor=slowdown_factor(rc))
         self._ledger, self._tasks, self._tracker, self._records, self._counters = ledger, tasks, tracker, records, counters
         self._memo: dict[Any, Plan | None] = {}
+        self._open_checked = 0.0  # the visit time the open legs were last checked at (on_alarm)
+        self._intake = intake
         self._routes = RouteCache(world.graph)
         self._routes.order(world.graph.nodes)  # the chain candidate's tour, planned before the run, not in its search
         self._tours = TourStarter(world, tasks, self._routes, speed=self.speed, turn_rate=self.turn_rate,
@@ -261,7 +263,14 @@ class AdaptiveMonitor:
 
     def on_alarm(self, now: float, live: Sequence[str], sent: float | None = None) -> list[Action]:
         """After a visit: an alarm is applied at once, and re-planned on if it untrusted its robot (stamped
-        ``now``, the visit's time; its messages sent at ``sent``, the arrival)."""
+        ``now``, the visit's time; its messages sent at ``sent``, the arrival). Every dwell's time (one full
+        turn) the open legs are checked too, not only at the period's end: on a map whose period is minutes
+        long a robot stalled from the start went unjudged until its first visit (example.graph, P 454 s).
+        Each only up to its robot's watermark: a visit still on its way must not look like a stall."""
+        if now - self._open_checked >= self.legs.margin:
+            self._open_checked = now
+            for r in live:
+                self.legs.check_open(r, route_of(self._routes, self._tasks, r), self._intake.watermark(r))
         alarmed = [r for r in self.legs.alarmed() if r in live]
         if not alarmed:
             return []

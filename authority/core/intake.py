@@ -141,6 +141,10 @@ class TrustIntake:
         hole = self._marks.hole(msg.sender) if type(msg) is VisitReport else 0
         return Send(ack.channel, msgspec.structs.replace(ack.msg, hole=hole), to=ack.to) if hole else ack
 
+    def watermark(self, robot: str) -> float:
+        """Every visit of ``robot`` stamped before this sim time has arrived (``common/model/watermarks.py``)."""
+        return self._marks.mark(robot)
+
     def release(self, until: float | None) -> None:
         """Apply the held visits stamped at or before ``until`` (all for None): their window is open now."""
         for msg in self.held.release(until):

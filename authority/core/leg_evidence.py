@@ -46,11 +46,13 @@ looks slow. Here every robot is judged against its *own* expectation, leg by leg
   unit), but only while the CUSUM is at 0: a robot under suspicion earns no credit, so the poor robot's
   occasional fast leg (its speed clipped at nominal, 16 % of its draws) does not buy it out of the first
   alarm, while a good robot's credit resumes as soon as it has driven off a slowdown.
-* A robot that stalls on a leg reports nothing, so each period also counts the *open* leg: the time since
+* A robot that stalls on a leg reports nothing, so each period (and between periods, every dwell's time of
+  visits, ``adaptive_step.AdaptiveMonitor.on_alarm``) also counts the *open* leg: the time since
   its last visit beyond the longest bound of a leg to any node it owns is excess it has certainly
   incurred already (the open gap of a node, counted as Fig. 2's M_k^r counts it). The open leg is
   measured up to the latest visit stamp of the *other* robots, not to the authority's clock: in event
-  time, so a run whose reports arrive late (a loaded machine) does not make every robot look stalled.
+  time, so a run whose reports arrive late (a loaded machine) does not make every robot look stalled;
+  between periods also no further than the robot's own watermark (its visits before it have all arrived).
   What an alarm charged of an open leg is not charged again when the leg ends.
 * A robot's first leg starts when the robot heard the RunStart (a real process may start seconds late):
   its acknowledgement of the RunStart carries that stamp (:meth:`LegEvidence.started`; the first one
@@ -228,14 +230,16 @@ class LegEvidence:
         driving = self.graph.distance(a, b) / self.speed
         return bound - driving + driving / self.factor + self.margin
 
-    def check_open(self, robot: str, nodes: Iterable[int]) -> None:
-        """Count the open leg of ``robot``, which owns ``nodes`` (see the module docstring)."""
+    def check_open(self, robot: str, nodes: Iterable[int], until: float = math.inf) -> None:
+        """Count the open leg of ``robot``, which owns ``nodes``, up to ``until`` at most (see the module
+        docstring; between periods: the robot's watermark, before which every visit of it has arrived)."""
         legs = self.robots.get(robot)
         nodes = list(nodes)
         if legs is None or not nodes or math.isnan(legs.t):
             return
         now = max((other.t for r, other in self.robots.items() if r != robot and not math.isnan(other.t)),
                   default=legs.t)
+        now = min(now, until)
         bound = max(leg_bound(self.graph, legs.node, v, self.speed, self.turn_rate) for v in nodes)
         pending = now - legs.t - (1.0 + self.drift) * bound - legs.charged
         level = self.alarm_s + self.leg_term * max(legs.longest, bound)
