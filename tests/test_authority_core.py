@@ -533,18 +533,19 @@ def test_run_start_needs_a_positive_time_scale() -> None:
 def test_unacknowledged_tasks_are_retransmitted() -> None:
     c = core()
     sim = Sim(c, dict(CYCLES), ack_tasks=False)
-    end = 12 * c.period + 31.0  # tick 1 is the start-up grace, ticks 2..12 the 11 negatives; 4 copies by +30 s
+    end = 12 * c.period + 31.0  # tick 1 is the start-up grace, ticks 2..12 the 11 negatives; 7 copies by +30 s
     sim.run_until(end)
     (t0, first), (_, second) = sim.task_sends(ReassignTask)[:2]
     assert t0 == pytest.approx(12 * c.period)
     again = [(t, a.to) for t, a in sim.task_sends(ReassignTask)[2:]]
-    # RetryPolicy defaults: waits of 2, 4, 8, 16 s before the next copy, to each receiver
-    want = sorted((t0 + dt, to) for dt in (2.0, 6.0, 14.0, 30.0) for to in ("r3", "r2"))
+    # RetryPolicy defaults: a move is resent every 2 s (its first timeout, under a third of the 10 s to its
+    # effective time) until that time, then after waits of 4, 8, 16 s, to each receiver
+    want = sorted((t0 + dt, to) for dt in (2.0, 4.0, 6.0, 8.0, 10.0, 14.0, 22.0) for to in ("r3", "r2"))
     assert sorted(again) == [(pytest.approx(t), to) for t, to in want]
-    assert c.sender.retransmissions == 8
+    assert c.sender.retransmissions == 14
     c.on_message(Stamper("r3").make(Ack, t=end, of_sender="authority", of_seq=first.msg.seq), end)
     assert c.sender.outstanding_to("r3") == 0 and c.sender.outstanding_to("r2") == 1
-    assert c.summary(end)["counters"]["retransmissions"] == 8
+    assert c.summary(end)["counters"]["retransmissions"] == 14
 
 
 def test_own_echoes_and_unreliable_traffic_are_ignored() -> None:

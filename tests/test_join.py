@@ -128,9 +128,13 @@ def test_tasks_outstanding_to_a_previous_life_are_forgotten_at_the_rejoin_which_
     handed = _tasks_to(core.on_robot_lost("r4", 30.0), "r6")  # r6 takes two of r4's nodes ...
     assert len(handed) == 2
     due = core.sender.next_deadline()
-    assert _tasks_to(core.on_timer(due), "r6") == handed  # ... and dies unacknowledged: they are resent
-    backed_off = core.sender.estimator("r6").rto
-    assert backed_off > core.sender.policy.first_timeout
+    assert _tasks_to(core.on_timer(due), "r6") == handed  # ... and dies unacknowledged: they are resent,
+    for _ in range(20):  # without back-off until their effective time, then backed off
+        if core.sender.estimator("r6").rto > core.sender.policy.first_timeout:
+            break
+        due = core.sender.next_deadline()
+        core.on_timer(due)
+    assert core.sender.estimator("r6").rto > core.sender.policy.first_timeout
     welcome = ask_join(core, "r6", due + 1.0)  # it restarts before its loss was noticed
     assert {node for _, node in handed} <= set(welcome.nodes)  # the Welcome carries those tasks
     assert all(seq < welcome.seq for seq, _ in handed)  # so the new life counts them as seen

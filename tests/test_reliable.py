@@ -244,4 +244,20 @@ def test_a_message_with_a_deadline_is_first_resent_well_before_it() -> None:
     sender.acknowledge("r2", 3, 10.5)  # a round trip of 0.5 s: the timeout is the floor, 10 s
     sender.track(Send("task", FakeMsg("authority", 4, 100.0), to="r2"), 100.0, deadline=110.0)
     assert sender.next_deadline() == pytest.approx(101.0)  # two round trips
-    assert [a.msg.seq for a in sender.due(101.0)] == [4] and sender.next_deadline() == pytest.approx(103.0)
+    assert [a.msg.seq for a in sender.due(101.0)] == [4] and sender.next_deadline() == pytest.approx(102.0)  # no back-off
+    sender.acknowledge("r2", 4)
+
+
+def test_a_message_with_a_deadline_is_tried_three_times_before_it_however_long_the_round_trip() -> None:
+    sender = ReliableSender(RetryPolicy(first_timeout=50.0, min_timeout=1.0, max_timeout=200.0))
+    sender.track(Send("task", FakeMsg("authority", 1, 0.0), to="r2"), 0.0)
+    sender.acknowledge("r2", 1, 6.0)  # a loaded machine: a round trip of 6 s, two of them longer than 10 s
+    sender.track(Send("task", FakeMsg("authority", 2, 100.0), to="r2"), 100.0, deadline=110.0)
+    times = []
+    while (due := sender.next_deadline()) is not None and due < 140.0:
+        times.append(round(due, 6))
+        sender.due(due)
+    third = 10.0 / 3.0
+    assert times[:3] == [round(100.0 + k * third, 6) for k in (1, 2, 3)]  # every third of the time to 110
+    gaps = [b - a for a, b in zip(times[2:], times[3:])]
+    assert gaps[-1] > 2 * third and gaps == sorted(gaps)  # past its deadline it is backed off as any other

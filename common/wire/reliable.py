@@ -11,10 +11,13 @@ acknowledges every copy, so a lost acknowledgement only costs a duplicate that i
 dropped. All times are sim seconds, handed in by the caller.
 
 A message with a deadline (a node move: it takes effect at its stamp plus ``robots.task_apply_delay_s``,
-10 sim s) is first resent after two smoothed round trips, or a third of its time to the deadline while no
-round trip is measured, when that is sooner than the timeout with its four deviations and its floor (0.1
-wall s, 10 sim s at 100x; before a sample, the first timeout: 25 sim s; a lost move always came after its
-effective time), then backed off as any other. Moves are few, so the extra copies are too.
+10 sim s) is resent every two smoothed round trips, but at least three times before its deadline (every
+third of its time to it), when that is sooner than the timeout with its four deviations and its floor
+(0.1 wall s, 10 sim s at 100x; before a sample, the first timeout: 25 sim s; a lost move always came
+after its effective time), and not backed off until its deadline has passed, then as any other. Under
+load the round trip grows: two of them came to the whole 10 s, one copy was all a move had before its
+deadline, and at 30 % loss 5 of 10 lossy load-experiment runs had a late move. Moves are few, so the
+extra copies are too.
 """
 
 from __future__ import annotations
@@ -95,6 +98,7 @@ class _Pending:
     attempts: int = 1
     last: float = 0.0  # time of the latest transmission
     hurried: bool = False  # sent again by :meth:`ReliableSender.hurry` (no round-trip sample then)
+    deadline: float = float("-inf")  # when it must have arrived: resent without back-off until then
 
 
 @dataclass
@@ -144,10 +148,14 @@ class ReliableSender:
             resend = Send(via, action.msg, to=receiver)
         est = self.estimator(receiver)
         timeout = est.rto
-        soon = None if deadline is None else 2.0 * est.srtt if est.srtt is not None else (deadline - now) / 3.0
-        if soon is not None and soon > 0.0:  # a deadline already past before a sample: the plain timeout
+        if deadline is not None and deadline > now:  # a deadline already past: the plain timeout
+            third = (deadline - now) / 3.0
+            soon = min(2.0 * est.srtt, third) if est.srtt is not None else third
             timeout = min(timeout, max(self.policy.granularity, soon))
-        self._pending[(receiver, action.msg.seq)] = _Pending(resend, now, timeout, now + timeout, last=now)
+        pending = _Pending(resend, now, timeout, now + timeout, last=now)
+        if deadline is not None:
+            pending.deadline = deadline
+        self._pending[(receiver, action.msg.seq)] = pending
         self.first_sends += 1
         return action
 
@@ -189,7 +197,8 @@ class ReliableSender:
                             type(pending.resend.msg).__name__, key[1], key[0], pending.attempts)
                 continue
             pending.attempts += 1
-            pending.timeout = self.estimator(key[0]).back_off(pending.timeout)
+            if now >= pending.deadline:
+                pending.timeout = self.estimator(key[0]).back_off(pending.timeout)
             pending.due = now + pending.timeout
             pending.last = now
             self.retransmissions += 1
