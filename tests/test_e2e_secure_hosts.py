@@ -238,7 +238,14 @@ def test_a_robot_host_rebooted_mid_run_rejoins_over_mutual_tls_and_is_counted_on
     returned = [r for r in authority["reassignments"] if r["reason"] == "returned"]  # its token back: RobotBack
     assert sorted((r["node"], r["from"]) for r in returned) == sorted((r["node"], r["to"]) for r in failed)
     assert all(r["to"] == "r2" and r["t"] > max(f["t"] for f in failed) for r in returned)
-    assert sorted(authority["robots"]["r2"]["nodes"]) == sorted(authority["robots"]["r2"]["original_nodes"])
+    expected = set(authority["robots"]["r2"]["original_nodes"])  # its own nodes, and what trust moved since
+    for move in sorted((r for r in authority["reassignments"] if r["reason"] not in ("failed", "returned")),
+                       key=lambda r: r["t"]):  # central moves the poor r3's nodes to a neighbour, r2 or another
+        if move["to"] == "r2":
+            expected.add(move["node"])
+        elif move["from"] == "r2":
+            expected.discard(move["node"])
+    assert sorted(authority["robots"]["r2"]["nodes"]) == sorted(expected)
     print(f"\nr2's host rebooted ({REBOOT}): killed at sim {played['killed_at_s']:.0f} s, ready again at sim "
           f"{played['back_at_s']:.0f} s; {first} + {second} visits recorded once each; {len(failed)} nodes "
           f"failed over and returned; {authority['joins']['r2']} joins of r2; the run took {wall:.1f} wall s")
