@@ -214,7 +214,8 @@ class InProcessRun:
                     raise RuntimeError(f"no progress at sim time {now}: a core keeps asking for it")
             else:
                 last_t, same_t = now, 0
-        self.counters.update(delivered=delivered + self.acks_at_once, to_authority=to_authority + self.acks_to_authority)
+        self.counters.update(delivered=delivered + self.acks_at_once,
+                             to_authority=to_authority + self.acks_to_authority)
         self.now = duration
         self.wall_s = time.perf_counter() - started
         return self

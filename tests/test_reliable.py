@@ -244,7 +244,8 @@ def test_a_message_with_a_deadline_is_first_resent_well_before_it() -> None:
     sender.acknowledge("r2", 3, 10.5)  # a round trip of 0.5 s: the timeout is the floor, 10 s
     sender.track(Send("task", FakeMsg("authority", 4, 100.0), to="r2"), 100.0, deadline=110.0)
     assert sender.next_deadline() == pytest.approx(101.0)  # two round trips
-    assert [a.msg.seq for a in sender.due(101.0)] == [4] and sender.next_deadline() == pytest.approx(102.0)  # no back-off
+    assert [a.msg.seq for a in sender.due(101.0)] == [4]
+    assert sender.next_deadline() == pytest.approx(102.0)  # before its deadline: no back-off
     sender.acknowledge("r2", 4)
 
 

@@ -225,7 +225,8 @@ class LegEvidence:
             legs.longest = 0.0
 
     def bound(self, a: int, b: int) -> float:
-        """``plans.leg_bound`` of a -> b at nominal speed, remembered per pair (periods ask for every node of a tour)."""
+        """``plans.leg_bound`` of a -> b at nominal speed, remembered per pair (periods ask for every node of a
+        tour)."""
         bound = self._bounds.get((a, b))
         if bound is None:
             bound = self._bounds[(a, b)] = leg_bound(self.graph, a, b, self.speed, self.turn_rate)

@@ -200,7 +200,8 @@ class PatrolGraph:
         import numpy
 
         nodes = list(nodes)
-        return numpy.array([[self.distance(u, v) for v in nodes] for u in nodes], dtype=float).reshape(len(nodes), len(nodes))
+        rows = [[self.distance(u, v) for v in nodes] for u in nodes]
+        return numpy.array(rows, dtype=float).reshape(len(nodes), len(nodes))  # (0, 0) for no node
 
     def hops(self, u: int, v: int) -> int:
         """``len(path(u, v)) - 1``, the edges on the shortest path, remembered (raises as :meth:`path`)."""

@@ -17,7 +17,8 @@ Definitions used here (times are sim seconds; ``now`` is always an argument):
   windows keep their last k owned visits by time (a late visit older than all k is not in the window but
   counts in the whole-run statistics), also for a visit that is in order for its node but came after a
   later visit of its robot (appended, it was evicted after that later one: museum, central seed 23 at
-  30 % loss, r3's M_k^r 159.4 s at 1267 s where the reference's window had dropped it, 97.7 s). Ownership of a late visit is the node's owner when it is recorded.
+  30 % loss, r3's M_k^r 159.4 s at 1267 s where the reference's window had dropped it, 97.7 s).
+  Ownership of a late visit is the node's owner when it is recorded.
   ``M_k^R`` (``team_running_max``) is the maximum of ``M_k^r`` over the robots.
 * ``A_k^v`` (``node_average_refresh``, Fig. 3): for node v and a patrol period P, the mean of the
   values {refresh samples of v completed in the half-open window (now - P, now]} plus the open gap

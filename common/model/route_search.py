@@ -93,6 +93,8 @@ def _or_opt_lists(tour: list[int], dist: list[list[float]], tol: float) -> bool:
                 tour[:] = rest[: p + 1] + (seg[::-1] if use_rev else seg) + rest[p + 1 :]
                 improved = True
     return improved
+
+
 def _two_opt(tour: np.ndarray, dist: np.ndarray, tol: float) -> bool:
     """One pass of best-partner 2-opt moves, in place; True if any move was applied."""
     n = len(tour)

@@ -19,9 +19,10 @@ make, every sample it would receive and every ask it would answer is dropped (``
 
 The shell also measures how well the loop kept the sim clock (``timing.py``): the lateness of every core
 timer it runs (from its deadline, or, for a deadline already past when the core call that set it returned,
-from then: a long call, such as the adaptive re-plan's search, may set a move's first resend in the past), and the delivery lag of every stamped message whose first copy reaches the core once the
-run's clock exists (publications, answers to asks, the asks it serves), and how long each core call held
-the loop; ``counters["timing"]`` reports them.
+from then: a long call, such as the adaptive re-plan's search, may set a move's first resend in the past),
+and the delivery lag of every stamped message whose first copy reaches the core once the run's clock
+exists (publications, answers to asks, the asks it serves), and how long each core call held the loop;
+``counters["timing"]`` reports them.
 Every publication carries its send time (sim s, the sample's attachment: ``bus.py``), and a publication's
 lag is counted from it, not from its stamp: a period's messages are stamped at the period's end but sent
 when its window closes, a retransmission keeps its first stamp (``timing.py``).

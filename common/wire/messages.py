@@ -108,7 +108,7 @@ class Ack(Message, tag="ack"):
 
 
 class Observed(msgspec.Struct, frozen=True, forbid_unknown_fields=False):
-    """One more observation of a :class:`TrustObservation`'s check (its sender, time and dimension)."""
+    """One more observation of a :class:`TrustObservation`'s check (sender, time and dimension: the parent's)."""
 
     subject: Id
     positive: bool

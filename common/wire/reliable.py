@@ -16,7 +16,7 @@ third of its time to it), when that is sooner than the timeout with its four dev
 (0.1 wall s, 10 sim s at 100x; before a sample, the first timeout: 25 sim s; a lost move always came
 after its effective time), and not backed off until its deadline has passed, then as any other. Under
 load the round trip grows: two of them came to the whole 10 s, one copy was all a move had before its
-deadline, and at 30 % loss 5 of 10 lossy load-experiment runs had a late move. Moves are few, so the
+deadline, and at 30 % loss 6 of 10 lossy load-experiment runs had a late move. Moves are few, so the
 extra copies are too.
 """
 
@@ -157,18 +157,15 @@ class ReliableSender:
             via = channels.channel(action.channel).resend
             if not via:
                 raise ValueError(f"channel {action.channel!r} has no channel to resend on")
-        est = self._rto.get(receiver)
-        if est is None:
-            est = self.estimator(receiver)
+        est = self.estimator(receiver)
         timeout = est.rto
         if deadline is not None and deadline > now:  # a deadline already past: the plain timeout
             third = (deadline - now) / 3.0
             soon = min(2.0 * est.srtt, third) if est.srtt is not None else third
             timeout = min(timeout, max(self.policy.granularity, soon))
-        pending = _Pending(action, via, receiver, now, timeout, now + timeout, last=now)
-        if deadline is not None:
-            pending.deadline = deadline
-        self._pending[(receiver, action.msg.seq)] = pending
+        self._pending[(receiver, action.msg.seq)] = _Pending(
+            action, via, receiver, now, timeout, now + timeout, last=now,
+            deadline=float("-inf") if deadline is None else deadline)
         self.first_sends += 1
         return action
 
