@@ -65,7 +65,6 @@ looks slow. Here every robot is judged against its *own* expectation, leg by leg
 
 from __future__ import annotations
 
-import itertools
 import logging
 import math
 from collections import Counter, deque
@@ -186,12 +185,15 @@ class LegEvidence:
         self.robots = {r: RobotLegs(v, math.nan, speeds=deque(maxlen=window)) for r, v in starts.items()}
         self.counters: Counter[str] = Counter()
         self._bounds: dict[tuple[int, int], float] = {}
+        self._open: dict[tuple[int, tuple[int, ...]], tuple[float, float]] = {}  # (a, nodes) -> _open_bounds
+        self._top: list[tuple[float, str]] | None = None  # the two latest (t, robot) of _latest_other; None: stale
 
     def started(self, robot: str, t: float) -> None:
         """``robot`` acknowledged the RunStart at its time ``t``: its first leg starts then."""
         legs = self.robots.get(robot)
         if legs is not None and math.isnan(legs.t) and math.isfinite(t):
             legs.t = max(0.0, float(t))
+            self._top = None
 
     def on_visit(self, robot: str, node: int, t: float) -> None:
         """An accepted visit report: close the robot's leg and test it."""
@@ -203,6 +205,7 @@ class LegEvidence:
             return
         a, duration = legs.node, t - legs.t
         legs.node, legs.t = node, t
+        self._top = None
         if a == node or math.isnan(duration):
             return  # a dwell: no evidence about driving; the first leg: its start time is the robot's own
         bound = self.bound(a, node)
@@ -244,22 +247,43 @@ class LegEvidence:
         """Count the open leg of ``robot``, which owns ``nodes``, up to ``until`` at most (see the module
         docstring; between periods: the robot's watermark, before which every visit of it has arrived)."""
         legs = self.robots.get(robot)
-        nodes = list(nodes)
+        nodes = nodes if type(nodes) is tuple else tuple(nodes)
         if legs is None or not nodes or math.isnan(legs.t):
             return
-        now = max((other.t for r, other in self.robots.items() if r != robot and not math.isnan(other.t)),
-                  default=legs.t)
-        now = min(now, until)
-        bound = max(map(self.bound, itertools.repeat(legs.node), nodes))
+        now = min(self._latest_other(robot, legs.t), until)
+        bound, beyond = self._open_bounds(legs.node, nodes)
         pending = now - legs.t - (1.0 + self.drift) * bound - legs.charged
         level = self.alarm_s + self.leg_term * max(legs.longest, bound)
         if pending > 0.0 and legs.cusum + pending > level:
             legs.charged += pending
             self._alarm(robot, legs, now, (legs.cusum + pending) / level)
-        elif not legs.beyond and now - legs.t > max(self.beyond_slowdown(legs.node, v) for v in nodes):
+        elif not legs.beyond and now - legs.t > beyond:
             legs.beyond = True
             self.counters["legs_beyond_slowdown"] += 1
             self._alarm(robot, legs, now)
+
+    def _latest_other(self, robot: str, default: float) -> float:
+        """The latest last-visit time of the robots other than ``robot`` (``default``: none has one yet).
+
+        The two latest are found once per change of any robot's time, not once per robot checked (that
+        was quadratic in the team: 30 % of an adaptive museum run's CPU went to open-leg checks)."""
+        top = self._top
+        if top is None:
+            ranked = sorted(((legs.t, r) for r, legs in self.robots.items() if not math.isnan(legs.t)), reverse=True)
+            top = self._top = ranked[:2]
+        if not top or (top[0][1] == robot and len(top) == 1):
+            return default
+        return top[1][0] if top[0][1] == robot else top[0][0]
+
+    def _open_bounds(self, a: int, nodes: tuple[int, ...]) -> tuple[float, float]:
+        """The longest leg bound and slowdown limit (:meth:`beyond_slowdown`) from ``a`` to any of ``nodes``,
+        remembered per (a, nodes): a route changes at re-plans only."""
+        key = (a, nodes)
+        found = self._open.get(key)
+        if found is None:
+            found = self._open[key] = (max(self.bound(a, v) for v in nodes),
+                                       max(self.beyond_slowdown(a, v) for v in nodes))
+        return found
 
     def _alarm(self, robot: str, legs: RobotLegs, t: float, excess: float = 1.0) -> None:
         """An alarm: ``excess`` levels' worth of CUSUM (at least one) weighs that many alarms."""
