@@ -47,14 +47,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from trustpatrol.agents.core.robot_core import RobotCore
+from trustpatrol.agents.core.robot_core import RobotCore, hear_visit
 from trustpatrol.authority.core.authority_core import AuthorityCore
 from trustpatrol.common.model.config import Scenario
 from trustpatrol.common.model.world import World, build_world
 from trustpatrol.common.wire import channels
 from trustpatrol.common.wire.channels import AUTHORITY_ID
 from trustpatrol.common.wire.contract import Ask
-from trustpatrol.common.wire.messages import Ack
+from trustpatrol.common.wire.messages import Ack, VisitReport
 from trustpatrol.deploy.inprocess_faults import FaultCore
 
 log = logging.getLogger(__name__)
@@ -174,7 +174,7 @@ class InProcessRun:
             self._reschedule(core_id)
         messages, asks, cores = self._messages, self._asks, self.cores
         timers, deadlines, rank = self._timers, self._deadline, self._rank
-        pop, push = heapq.heappop, heapq.heappush
+        pop, push, hear = heapq.heappop, heapq.heappush, hear_visit
         delivered = to_authority = 0
         last_t, same_t = -1.0, 0
         while True:
@@ -184,9 +184,17 @@ class InProcessRun:
             now = self.now  # every message and ask in flight is due now (a stale deadline may be earlier)
             if messages and (due is None or due >= now):
                 core_id, msg = messages.popleft()
+                delivered += 1
                 if core_id == AUTHORITY_ID:
                     to_authority += 1
-                delivered += 1
+                elif type(msg) is VisitReport and type(cores[core_id]) is RobotCore:  # None: its deadline stayed
+                    actions = hear(cores[core_id], msg, now)
+                    if actions is None:
+                        continue
+                    if actions:
+                        self._dispatch(core_id, actions)
+                    self._reschedule(core_id)
+                    continue
                 actions = cores[core_id].on_message(msg, now)
             elif asks and (due is None or due > now):
                 core_id = AUTHORITY_ID

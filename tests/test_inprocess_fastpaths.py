@@ -1,10 +1,16 @@
-"""The in-process driver's shortcuts: acknowledgements applied at once, and collections of the run's own objects."""
+"""The in-process driver's shortcuts: acknowledgements applied at once, heard visits without a deadline re-read, and
+collections of the run's own objects."""
 
 from __future__ import annotations
 
 import gc
 
+import pytest
+
+from trustpatrol.agents.core.robot_core import hear_visit
 from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+from trustpatrol.common.wire.messages import VisitReport
+from trustpatrol.deploy import inprocess
 from trustpatrol.deploy.inprocess import InProcessRun
 
 
@@ -42,3 +48,49 @@ def test_a_caller_s_frozen_objects_stay_frozen() -> None:
         assert gc.get_freeze_count() > frozen // 2  # not unfrozen (a few frozen objects may be freed meanwhile)
     finally:
         gc.unfreeze()
+
+
+
+def test_a_heard_visit_that_returns_none_leaves_the_robot_s_deadline_as_it_was(monkeypatch: pytest.MonkeyPatch) -> None:
+    fast = slow = 0
+
+    def hear(robot, msg, now):  # type: ignore[no-untyped-def]
+        nonlocal fast, slow
+        before = robot.next_deadline()
+        actions = hear_visit(robot, msg, now)
+        if actions is None:
+            fast += 1
+            assert robot.next_deadline() == before
+        else:
+            slow += 1
+        return actions
+
+    monkeypatch.setattr(inprocess, "hear_visit", hear)
+    run = _short("local").run()
+    heard = sum(r.monitor.counters["visits_heard"] for r in run.robots.values())  # type: ignore[union-attr]
+    assert fast + slow == heard  # every heard visit went through hear_visit
+    assert fast > heard // 2  # most take the fast path (those that let a waiting check run do not)
+
+
+def test_the_fast_path_of_heard_visits_gives_the_same_run_as_on_message(monkeypatch: pytest.MonkeyPatch) -> None:
+    fast = _short("local").run()
+    monkeypatch.setattr(inprocess, "hear_visit", lambda robot, msg, now: robot.on_message(msg, now))
+    slow = _short("local").run()
+    assert [r.visit_log for r in fast.robots.values()] == [r.visit_log for r in slow.robots.values()]
+    assert [r.counters for r in fast.robots.values()] == [r.counters for r in slow.robots.values()]
+    assert [r.trajectory for r in fast.robots.values()] == [r.trajectory for r in slow.robots.values()]
+    assert fast.authority.records.visits == slow.authority.records.visits
+
+
+def test_a_heard_visit_takes_the_full_path_while_a_check_waits_for_watermarks() -> None:
+    run = _short("local")
+    robot, node = run.robots["r1"], run.robots["r2"].nodes[0]
+    monitor = robot.monitor
+    assert monitor is not None
+    visit = VisitReport(sender="r2", seq=1, t=5.0, node=node, index=0, watermark=5.0)
+    assert hear_visit(robot, visit, 5.0) is None and monitor.counters["visits_heard"] == 1  # no check waits: fast
+    monitor.gate.waiting = 5.0  # a check due at 5 s waits for the others' watermarks, until its lateness is over
+    late = 5.0 + monitor.gate.allowed_lateness_s + 1.0
+    later = VisitReport(sender="r2", seq=2, t=late, node=node, index=1, watermark=late)
+    assert hear_visit(robot, later, late) is not None  # the driver re-reads the deadline: the check ran
+    assert monitor.counters["checks"] == 1 and monitor.gate.waiting is None

@@ -66,7 +66,7 @@ from trustpatrol.common.wire.reliable import Deduplicator, ReliableSender, Retry
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["RobotCore", "RobotCoreError", "names_known"]
+__all__ = ["RobotCore", "RobotCoreError", "hear_visit", "names_known"]
 
 AUTHORITY = "authority"
 
@@ -353,6 +353,19 @@ class RobotCore:
         if changed and self.started and not self.stopped and self.patrol.leg is None and now <= self.duration:
             t = max(now, self.t_start)  # an idle robot whose route became non-empty leaves at once
             self.patrol.start_leg(t, self.performance.leg_speed(t))
+
+
+def hear_visit(core: RobotCore, msg: VisitReport, now: float) -> list[Action] | None:
+    """``core.on_message(msg, now)`` of a VisitReport, for a driver that re-reads ``core.next_deadline()`` only
+    when this returns a list: None when only the local monitor's records changed, as no check waits or is due
+    (``CheckGate.idle``: most heard visits; the check and route changes that on_message would then look for)."""
+    monitor = core.monitor
+    if monitor is None or msg.sender == core.robot_id or not monitor.gate.idle(now):
+        return core.on_message(msg, now)
+    if core.poses.record_only and core.started and not core.stopped:
+        core.poses.record_before(now if now <= core.duration else core.duration, core.patrol.leg, core.patrol.pose)
+    monitor.on_visit(msg, now)
+    return None
 
 
 def _counters(core: RobotCore) -> dict[str, float]:
