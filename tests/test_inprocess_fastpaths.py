@@ -7,7 +7,7 @@ import gc
 
 import pytest
 
-from trustpatrol.agents.core.robot_core import hear_visit
+from trustpatrol.agents.core.robot_core import RobotCore, hear_visit
 from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
 from trustpatrol.common.wire.messages import VisitReport
 from trustpatrol.deploy import inprocess
@@ -94,3 +94,22 @@ def test_a_heard_visit_takes_the_full_path_while_a_check_waits_for_watermarks() 
     later = VisitReport(sender="r2", seq=2, t=late, node=node, index=1, watermark=late)
     assert hear_visit(robot, later, late) is not None  # the driver re-reads the deadline: the check ran
     assert monitor.counters["checks"] == 1 and monitor.gate.waiting is None
+
+
+@pytest.mark.parametrize("strategy", ["central", "local", "adaptive"])
+def test_the_robot_s_remembered_next_event_is_the_one_it_would_compute(strategy: str,
+                                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    compared = 0
+
+    def checked(robot: RobotCore) -> float | None:
+        nonlocal compared
+        remembered = next_deadline(robot)
+        robot._next_t = False  # forget it: computed afresh
+        assert next_deadline(robot) == remembered
+        compared += 1
+        return remembered
+
+    next_deadline = RobotCore.next_deadline
+    monkeypatch.setattr(RobotCore, "next_deadline", checked)
+    run = _short(strategy).run()
+    assert compared > sum(len(r.visit_log) for r in run.robots.values())

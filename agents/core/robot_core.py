@@ -146,10 +146,10 @@ class RobotCore:
         self.push = WindowPush(world.period if world is not None else math.nan, scenario.duration_s, AUTHORITY)
         self.owner_table = owner_mirror(
             partition.blocks, world.initial_owners if world is not None and world.partition is partition else None)
-        self.started = False
-        self.stopped = False
+        self.started = self.stopped = False
         self.t_start = 0.0
         self._monitor_ran = 0.0  # the latest local-monitor step (it reads the route)
+        self._next_t: float | None | bool = False  # next_event's t as _run_until left it (False: not known)
         self.duration = float(scenario.duration_s)
         # ignored: tasks and acks not for me; rejected: messages naming a node or robot not in this run
         self._counts = dict.fromkeys(("ignored", "rejected", "stale_acks"), 0)
@@ -162,12 +162,8 @@ class RobotCore:
                                         owners=self.owner_table)
 
     # ------------------------------------------------------------------ what others read
-
-    @property
-    def node_id(self) -> str:
-        return self.robot_id
-
     # read-only aliases of the components' state (drivers, result writers and tests read them here)
+    node_id = _alias("robot_id")
     nodes = _alias("patrol", "route", "order", doc="The robot's current nodes in route order.")
     route = _alias("patrol", "route")
     pose = _alias("patrol", "pose", doc="Where the robot stands (at its last arrival while a leg is under way).")
@@ -186,7 +182,7 @@ class RobotCore:
 
     @batch_poses.setter
     def batch_poses(self, value: bool) -> None:
-        self.poses.record_only = bool(value)
+        self.poses.record_only, self._next_t = bool(value), False
 
     @property
     def counters(self) -> dict[str, float]:  # counts, and the timeout towards the authority (sim s)
@@ -199,8 +195,10 @@ class RobotCore:
         if self.started:
             best = earliest(best, self.push.next_time())
         if self.started and not self.stopped:
-            t, _, _ = next_event(self.patrol.leg, self.tasks, self.monitor, self.beat,
-                                 None if self.poses.record_only else self.poses)
+            t = self._next_t
+            if t is False:  # not known: a message came since _run_until
+                t = self._next_t = next_event(self.patrol.leg, self.tasks, self.monitor, self.beat,
+                                              None if self.poses.record_only else self.poses)[0]
             best = earliest(best, self.duration if t is None or t > self.duration else t)
         return best
 
@@ -220,6 +218,8 @@ class RobotCore:
         if self.poses.record_only and self.started and not self.stopped:
             self.poses.record_before(now if now <= self.duration else self.duration, self.patrol.leg, self.patrol.pose)
         handler = _HANDLERS.get(type(msg))  # by exact type: a class pattern costs ~1 us per msgspec type tried
+        if handler is not RobotCore._on_ack:  # an Ack changes none of next_event's inputs
+            self._next_t = False
         return handler(self, msg, now) if handler is not None else []
 
     def _on_ack(self, msg: Ack, now: float) -> list[Action]:
@@ -308,6 +308,7 @@ class RobotCore:
         while True:
             t, kind, bound = next_event(patrol.leg, tasks, monitor, beat, None if batch else poses)
             if t is None or t > until:
+                self._next_t = t  # what next_deadline asks next (on_timer changes none of its inputs after this)
                 break
             if batch:  # the samples due before t (t's own comes after the event: other events win a tie)
                 poses.record_before(t, patrol.leg, patrol.pose)
