@@ -1,7 +1,7 @@
 """The load experiment of issue 11: are multi-process runs right under load, or do they say they are not?
 
     python -m bench.load_experiment [--repeats N] [--time-scale X] [--duration S] [--busy 2]
-                                    [--sweep 100,200,300,450,600,800] [--auto] [--out DIR]
+                                    [--sweep 100,200,300,450,600,800] [--sweep-busy N] [--auto] [--out DIR]
 
 Part 1, per repetition: three 8-robot museum runs at the same time (central seed 21, local seed 22,
 central seed 23 with ``--loss 0.3``), each a real multi-process run (``trustpatrol run``: router,
@@ -13,7 +13,8 @@ the reference's. The table gives per run: time scale, ``faithful``, the run's wo
 late data and late moves, and the match; then how many matched and how many mismatched silently
 (``faithful: true`` but no match, the failure this experiment looks for).
 
-Part 2 (``--sweep``): one central museum run per scale, alone (no busy loops), and the highest scale at
+Part 2 (``--sweep``): one central museum run per scale, alone (beside ``--sweep-busy`` busy loops, none by
+default: the idle figure), and the highest scale at
 which the run was faithful and matched its reference. The listed scales are run in order up to the first
 that fails; while none failed the sweep goes on, each scale :data:`GROWTH` times the last, and between the
 highest kept and the lowest failed scale it bisects (geometric mean) until they are within
@@ -31,6 +32,8 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -74,11 +77,22 @@ def row(name: str, scale: float, summary: dict[str, Any] | None, ref: dict[str, 
             "why": "; ".join(why) or (summary.get("faithful_reason") if summary.get("faithful") is False else "")}
 
 
+@contextmanager
+def busy_loops(count: int) -> Iterator[None]:
+    """``count`` busy-loop processes (one core each) for the duration of the block."""
+    loops = [subprocess.Popen([sys.executable, "-c", _BUSY]) for _ in range(count)]
+    try:
+        yield
+    finally:
+        for loop in loops:
+            loop.kill()
+            loop.wait()
+
+
 def together(runs: tuple, scale: float, duration: float, busy: int, root: Path,
              refs: dict[tuple[str, int], dict[str, Any]]) -> list[dict]:
     """The runs at the same time beside ``busy`` busy loops; their rows."""
-    loops = [subprocess.Popen([sys.executable, "-c", _BUSY]) for _ in range(busy)]
-    try:
+    with busy_loops(busy):
         procs = [(r, root / f"{r[0]}-s{r[1]}-loss{r[2]:g}", None) for r in runs]
         procs = [(r, out, launch(*r, scale, duration, out)) for r, out, _ in procs]
         rows = []
@@ -89,10 +103,6 @@ def together(runs: tuple, scale: float, duration: float, busy: int, root: Path,
             summary = json.loads(path.read_text()) if path.exists() else None
             rows.append(row(name, scale, summary, refs[(strategy, seed)], (err or "").strip()[-200:]))
         return rows
-    finally:
-        for loop in loops:
-            loop.kill()
-            loop.wait()
 
 
 def print_table(rows: list[dict]) -> None:
@@ -111,6 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=1800.0, help="sim seconds per run")
     parser.add_argument("--busy", type=int, default=2, help="busy-loop processes beside the runs")
     parser.add_argument("--sweep", default="", help="comma-separated scales for part 2 ('' to skip)")
+    parser.add_argument("--sweep-busy", type=int, default=0, help="busy-loop processes beside the sweep's runs")
     parser.add_argument("--auto", action="store_true", help="after the sweep: what --time-scale auto picks")
     parser.add_argument("--out", type=Path, default=None, help="keep the run folders here")
     args = parser.parse_args(argv)
@@ -127,18 +138,20 @@ def main(argv: list[str] | None = None) -> int:
         print(f"matched {sum(r['match'] for r in rows)} of {len(rows)}; silent mismatches (faithful but no match): "
               f"{silent}")
     if args.sweep:
-        highest = sweep(sorted(float(x) for x in args.sweep.split(",")), args.duration, root, refs)
+        highest = sweep(sorted(float(x) for x in args.sweep.split(",")), args.duration, root, refs,
+                        busy=args.sweep_busy)
         if args.auto:
-            compare_auto(highest, args.duration, root)
+            compare_auto(highest, args.duration, root, busy=args.sweep_busy)
     return 0
 
 
-def sweep(scales: list[float], duration: float, root: Path, refs: dict[tuple[str, int], dict[str, Any]]) -> float:
+def sweep(scales: list[float], duration: float, root: Path, refs: dict[tuple[str, int], dict[str, Any]],
+          busy: int = 0) -> float:
     """Part 2 (module docstring): prints the table and the highest kept scale; returns it (0: none)."""
     rows: list[dict] = []
 
     def kept(scale: float) -> bool:
-        rows.append(together((SWEEP_RUN,), scale, duration, 0, root / f"run{len(rows) + 1}-{scale:g}x", refs)[0])
+        rows.append(together((SWEEP_RUN,), scale, duration, busy, root / f"run{len(rows) + 1}-{scale:g}x", refs)[0])
         return bool(rows[-1]["faithful"] and rows[-1]["match"])
 
     good, bad = 0.0, float("inf")
@@ -162,12 +175,13 @@ def sweep(scales: list[float], duration: float, root: Path, refs: dict[tuple[str
     return good
 
 
-def compare_auto(highest: float, duration: float, root: Path) -> None:
-    """What ``--time-scale auto`` picks for the sweep's run, against the sweep's highest scale."""
+def compare_auto(highest: float, duration: float, root: Path, busy: int = 0) -> None:
+    """What ``--time-scale auto`` picks for the sweep's run (beside ``busy`` busy loops), against the sweep's."""
     from trustpatrol.deploy.autoscale import calibrate
 
     strategy, seed, _ = SWEEP_RUN
-    found = calibrate(Scenario.museum(strategy=strategy, seed=seed, duration_s=duration), work=root / "auto")
+    with busy_loops(busy):
+        found = calibrate(Scenario.museum(strategy=strategy, seed=seed, duration_s=duration), work=root / "auto")
     near = highest > 0 and abs(found.time_scale - highest) <= 0.1 * highest
     print(f"--time-scale auto: {found.describe()}; {'within' if near else 'NOT within'} 10 % of {highest:.0f}x")
 
