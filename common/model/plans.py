@@ -26,6 +26,7 @@ room-preserving one, which needs the fail-over's exact search, in ``authority/co
 
 from __future__ import annotations
 
+import bisect
 import logging
 import math
 from collections.abc import Iterable, Mapping, Sequence
@@ -228,10 +229,10 @@ def tour_plan(graph: PatrolGraph, robots: Sequence[str], speeds: Mapping[str, fl
         slots = []
         for k in range(n):
             at = (times[phase] + k * gap) % lap
-            i = next((j for j in range(size) if times[j] >= at - 1e-9), None)
-            slots.append((i, max(0.0, times[i] - at)) if i is not None else (0, lap - at))  # past the last: wrap
+            i = bisect.bisect_left(times, at - 1e-9, 0, size)  # the first node at or after it (times ascend)
+            slots.append((i, max(0.0, times[i] - at)) if i < size else (0, lap - at))  # past the last: wrap
         for q in range(n):
-            need = max(drive[fast[(k + q) % n], slots[k][0]] - slots[k][1] for k in range(n))
+            need = max([drive[fast[(k + q) % n], i] - wait for k, (i, wait) in enumerate(slots)])
             if best is None or need < best[0] - 1e-9:
                 best = (need, slots, q)
     assert best is not None
