@@ -79,6 +79,7 @@ def test_the_fast_path_of_heard_visits_gives_the_same_run_as_on_message(monkeypa
     assert [r.visit_log for r in fast.robots.values()] == [r.visit_log for r in slow.robots.values()]
     assert [r.counters for r in fast.robots.values()] == [r.counters for r in slow.robots.values()]
     assert [r.trajectory for r in fast.robots.values()] == [r.trajectory for r in slow.robots.values()]
+    assert fast.published == slow.published  # the pose samples the fast path left to the next event included
     assert fast.authority.records.visits == slow.authority.records.visits
 
 

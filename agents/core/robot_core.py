@@ -359,12 +359,11 @@ class RobotCore:
 def hear_visit(core: RobotCore, msg: VisitReport, now: float) -> list[Action] | None:
     """``core.on_message(msg, now)`` of a VisitReport, for a driver that re-reads ``core.next_deadline()`` only
     when this returns a list: None when only the local monitor's records changed, as no check waits or is due
-    (``CheckGate.idle``: most heard visits; the check and route changes that on_message would then look for)."""
+    (``CheckGate.idle``: most heard visits; the check and route changes that on_message would then look for).
+    The pose samples due are left to the robot's next event: this stamps nothing and leaves the leg as it is."""
     monitor = core.monitor
     if monitor is None or msg.sender == core.robot_id or not monitor.gate.idle(now):
         return core.on_message(msg, now)
-    if core.poses.record_only and core.started and not core.stopped:
-        core.poses.record_before(now if now <= core.duration else core.duration, core.patrol.leg, core.patrol.pose)
     monitor.on_visit(msg, now)
     return None
 
