@@ -349,3 +349,27 @@ def test_the_clairvoyant_search_picks_by_ten_seeds_among_the_best_of_three(monke
     assert chosen == steady
     assert (2, tuple(range(4, 11))) not in asked  # only the finalists run the second round
     assert (0, tuple(range(4, 11))) in asked and (1, tuple(range(4, 11))) in asked
+
+
+
+def test_the_open_leg_s_clock_is_the_latest_visit_of_the_other_robots() -> None:
+    import random
+
+    from trustpatrol.authority.core.leg_evidence import LegEvidence
+
+    rng = random.Random(7)
+    graph = _line(3)
+    robots = [f"r{i}" for i in range(1, 6)]
+    legs = LegEvidence(graph, dict.fromkeys(robots, 0), speed=0.3, turn_rate=1.0, period=60.0, alarm_s=10.0,
+                       alarm_weight=1.0, window=5)
+    assert legs._latest_other("r1", -1.0) == -1.0  # nobody has a time yet
+    for step in range(300):
+        robot = rng.choice(robots)
+        t = legs.robots[robot].t
+        if math.isnan(t) and step % 3:
+            legs.started(robot, rng.choice([0.0, 1.0]))  # the RunStart's acknowledgement: ties at the start
+        else:
+            legs.on_visit(robot, rng.choice([0, 1, 2]), (0.0 if math.isnan(t) else t) + rng.choice([0.0, 1.0, 2.5]))
+        for r in robots:
+            others = [x.t for o, x in legs.robots.items() if o != r and not math.isnan(x.t)]
+            assert legs._latest_other(r, -1.0) == max(others, default=-1.0)

@@ -186,14 +186,14 @@ class LegEvidence:
         self.counters: Counter[str] = Counter()
         self._bounds: dict[tuple[int, int], float] = {}
         self._open: dict[tuple[int, tuple[int, ...]], tuple[float, float]] = {}  # (a, nodes) -> _open_bounds
-        self._top: list[tuple[float, str]] | None = None  # the two latest (t, robot) of _latest_other; None: stale
+        self._top: list[tuple[float, str]] = []  # (t, robot) of the latest last visit and the runner-up's
 
     def started(self, robot: str, t: float) -> None:
         """``robot`` acknowledged the RunStart at its time ``t``: its first leg starts then."""
         legs = self.robots.get(robot)
         if legs is not None and math.isnan(legs.t) and math.isfinite(t):
             legs.t = max(0.0, float(t))
-            self._top = None
+            self._raised(robot, legs.t)
 
     def on_visit(self, robot: str, node: int, t: float) -> None:
         """An accepted visit report: close the robot's leg and test it."""
@@ -205,7 +205,7 @@ class LegEvidence:
             return
         a, duration = legs.node, t - legs.t
         legs.node, legs.t = node, t
-        self._top = None
+        self._raised(robot, t)
         if a == node or math.isnan(duration):
             return  # a dwell: no evidence about driving; the first leg: its start time is the robot's own
         bound = self.bound(a, node)
@@ -263,17 +263,23 @@ class LegEvidence:
             self._alarm(robot, legs, now)
 
     def _latest_other(self, robot: str, default: float) -> float:
-        """The latest last-visit time of the robots other than ``robot`` (``default``: none has one yet).
-
-        The two latest are found once per change of any robot's time, not once per robot checked (that
-        was quadratic in the team: 30 % of an adaptive museum run's CPU went to open-leg checks)."""
+        """The latest last-visit time of the robots other than ``robot`` (``default``: none has one yet)."""
         top = self._top
-        if top is None:
-            ranked = sorted(((legs.t, r) for r, legs in self.robots.items() if not math.isnan(legs.t)), reverse=True)
-            top = self._top = ranked[:2]
-        if not top or (top[0][1] == robot and len(top) == 1):
-            return default
-        return top[1][0] if top[0][1] == robot else top[0][0]
+        if top and top[0][1] != robot:
+            return top[0][0]
+        return top[1][0] if len(top) > 1 else default
+
+    def _raised(self, robot: str, t: float) -> None:
+        """``robot``'s last visit time rose to ``t`` (it never falls): the two latest kept for :meth:`_latest_other`,
+        not found by a scan of the team per robot checked (that was quadratic in the team: 30 % of an adaptive
+        museum run's CPU went to open-leg checks)."""
+        top = self._top
+        if top and top[0][1] == robot:
+            top[0] = (t, robot)
+        elif not top or t >= top[0][0]:
+            top[:] = [(t, robot), *top[:1]]
+        elif len(top) < 2 or t >= top[1][0]:  # a rise of the runner-up too
+            top[1:] = [(t, robot)]
 
     def _open_bounds(self, a: int, nodes: tuple[int, ...]) -> tuple[float, float]:
         """The longest leg bound and slowdown limit (:meth:`beyond_slowdown`) from ``a`` to any of ``nodes``,
