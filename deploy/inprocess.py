@@ -19,7 +19,8 @@ push and pop per delivery). Robots are run with ``batch_poses``: nobody receives
 samples are no timer events; the robots record the same samples when they next run.
 
 Acknowledgements are applied at once, not queued: when a core sends an ``Ack``, its receiver's
-``on_message`` gets it within the sender's event and the receiver's deadline is read again (an Ack that
+``on_message`` (a robot's: ``take_ack``, which leaves the pose samples due to its next event) gets it within
+the sender's event and the receiver's deadline is read again (an Ack that
 names a hole in the robot's visits, which makes the robot resend at once, is queued as any message; holes
 come only from faults, in-process). The acks keep
 their semantics (every reliable message is still tracked, acknowledged and timed; duplicates and
@@ -47,7 +48,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from trustpatrol.agents.core.robot_core import RobotCore, hear_visit
+from trustpatrol.agents.core.robot_core import RobotCore, hear_visit, take_ack
 from trustpatrol.authority.core.authority_core import AuthorityCore
 from trustpatrol.common.model.config import Scenario
 from trustpatrol.common.model.world import World, build_world
@@ -126,7 +127,8 @@ class InProcessRun:
         self.acks_at_once += 1
         if receiver == AUTHORITY_ID:
             self.acks_to_authority += 1
-        more = self.cores[receiver].on_message(ack, self.now)
+        core = self.cores[receiver]
+        more = take_ack(core, ack, self.now) if type(core) is RobotCore else core.on_message(ack, self.now)
         if more:
             self._dispatch(receiver, more)
         self._reschedule(receiver)

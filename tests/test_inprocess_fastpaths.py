@@ -72,9 +72,10 @@ def test_a_heard_visit_that_returns_none_leaves_the_robot_s_deadline_as_it_was(m
     assert fast > heard // 2  # most take the fast path (those that let a waiting check run do not)
 
 
-def test_the_fast_path_of_heard_visits_gives_the_same_run_as_on_message(monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.mark.parametrize("shortcut", ["hear_visit", "take_ack"])
+def test_the_robots_fast_paths_give_the_same_run_as_on_message(shortcut: str, monkeypatch: pytest.MonkeyPatch) -> None:
     fast = _short("local").run()
-    monkeypatch.setattr(inprocess, "hear_visit", lambda robot, msg, now: robot.on_message(msg, now))
+    monkeypatch.setattr(inprocess, shortcut, lambda robot, msg, now: robot.on_message(msg, now))
     slow = _short("local").run()
     assert [r.visit_log for r in fast.robots.values()] == [r.visit_log for r in slow.robots.values()]
     assert [r.counters for r in fast.robots.values()] == [r.counters for r in slow.robots.values()]

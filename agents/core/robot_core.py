@@ -66,7 +66,7 @@ from trustpatrol.common.wire.reliable import Deduplicator, ReliableSender, Retry
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["RobotCore", "RobotCoreError", "hear_visit", "names_known"]
+__all__ = ["RobotCore", "RobotCoreError", "hear_visit", "names_known", "take_ack"]
 
 AUTHORITY = "authority"
 
@@ -366,6 +366,12 @@ def hear_visit(core: RobotCore, msg: VisitReport, now: float) -> list[Action] | 
         return core.on_message(msg, now)
     monitor.on_visit(msg, now)
     return None
+
+
+def take_ack(core: RobotCore, ack: Ack, now: float) -> list[Action]:
+    """``core.on_message(ack, now)`` of an Ack without a hole, for a driver that applies acks at once: the pose
+    samples due are left to the robot's next event (an Ack stamps nothing and leaves the leg)."""
+    return core._on_ack(ack, now)
 
 
 def _counters(core: RobotCore) -> dict[str, float]:
