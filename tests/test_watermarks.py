@@ -10,7 +10,7 @@ import pytest
 
 from trustpatrol.agents.core.local_monitor import LocalMonitor
 from trustpatrol.agents.core.robot_core import RobotCore
-from trustpatrol.agents.core.window_push import WindowPush
+from trustpatrol.agents.core.window_push import PUSHES, WindowPush
 from trustpatrol.authority.core.authority_core import AuthorityCore
 from trustpatrol.authority.core.windows import Closed, PeriodWindows
 from trustpatrol.common.model.config import Scenario
@@ -308,15 +308,28 @@ def test_the_push_repeats_a_few_round_trips_until_the_end_is_acknowledged_then_w
     assert WindowPush(math.nan, 200.0, "authority").next_time() is None
 
 
-def test_the_push_leaves_a_backlog_and_other_messages_to_the_regular_timers() -> None:
+def test_the_push_sends_the_latest_few_of_a_backlog_and_leaves_other_messages_to_the_regular_timers() -> None:
     sender = ReliableSender(RetryPolicy(first_timeout=50.0, min_timeout=2.0, max_timeout=100.0))
-    push = WindowPush(60.0, 600.0, "authority")
+    push = WindowPush(60.0, 600.0, "authority", lateness_s=60.0)
     other = Send("observation", Stamper("r1", 100).make(TrustObservation, t=50.0, subject="r2", positive=False))
     sender.track(other, 50.0, receiver="authority")
     assert push.due(60.0, sender) == []  # not a visit report: it gates no window
-    for seq in range(4):  # more than BACKLOG visit reports outstanding: the authority is not keeping up
+    for seq in range(5):  # more than BACKLOG visit reports outstanding (some delivered, their Acks lost)
         sender.track(_visit(seq, 100.0 + seq), 100.0 + seq, receiver="authority")
-    assert push.due(120.0, sender) == [] and push.next_time() == 180.0
+    sender.track(_visit(5, 121.0), 121.0, receiver="authority")  # stamped after the end
+    assert sorted(c.msg.seq for c in push.due(120.0, sender)) == [2, 3, 4]  # the latest BACKLOG up to the end
+
+
+def test_push_rounds_fit_in_the_allowed_lateness_before_the_first_round_trip_sample() -> None:
+    sender = ReliableSender(RetryPolicy(first_timeout=100.0, min_timeout=2.0, max_timeout=200.0))
+    push = WindowPush(60.0, 600.0, "authority", lateness_s=60.0)
+    sender.track(_visit(0, 50.0), 50.0, receiver="authority")  # no sample yet: the timeout is 100 s
+    times = [60.0]
+    for _ in range(PUSHES):
+        assert len(push.due(times[-1], sender)) == 1
+        times.append(push.next_time())
+    assert times[PUSHES - 1] < 120.0  # every round before the window closes by lateness (at 120)
+    assert times[1] - times[0] == 10.0  # 60 s / (PUSHES + 1), not twice the 100 s timeout
 
 
 # --- the hole an Ack names, and its repair ----------------------------------------------------------------

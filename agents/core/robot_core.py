@@ -143,7 +143,8 @@ class RobotCore:
         self.tasks = TaskSchedule(rc.task_apply_delay_s)
         self.poses = PoseSampler(rc.pose_rate_hz, self.stamper)
         self.beat = WatermarkBeat(scenario.timing.heartbeat_interval_s, self.stamper)
-        self.push = WindowPush(world.period if world is not None else math.nan, scenario.duration_s, AUTHORITY)
+        self.push = WindowPush(world.period if world is not None else math.nan, scenario.duration_s, AUTHORITY,
+                               scenario.timing.central_lateness_s)
         self.owner_table = owner_mirror(
             partition.blocks, world.initial_owners if world is not None and world.partition is partition else None)
         self.started = False

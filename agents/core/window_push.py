@@ -21,9 +21,18 @@ held every window until then (museum, central seed 23: r1's visit 28, stamped at
 most of them delivered but their Acks lost, were outstanding.
 
 Bounded so that it cannot storm: only visit reports (nothing else gates a window), at most
-:data:`PUSHES` rounds per period end, and none while more than :data:`BACKLOG` of them are outstanding
-(an authority that is not keeping up, or cut off, is left to the backed-off timers). Without these
-bounds a lossy local run at 150x on a loaded machine pushed 4,000-13,000 copies per robot.
+:data:`PUSHES` rounds per period end, and at most :data:`BACKLOG` copies per round, the latest reports
+stamped up to the end (they carry the watermark past it; an earlier one still missing is named by the
+Ack of a later one and repaired). Without these bounds a lossy local run at 150x on a loaded machine
+pushed 4,000-13,000 copies per robot. With more than :data:`BACKLOG` outstanding there used to be no push
+at all, and that is when a window is at risk: under 30 % loss, delivered reports whose Acks were lost
+count too (museum, central seed 23, load 3: r5 had 4 outstanding at 1508.88 s; its visits 111 and 112
+came 60-100 s late and the period closed by lateness, twice in one run).
+
+The rounds are a round trip apart but :data:`PUSHES` of them fit in the window's allowed lateness
+(``timing.central_lateness_s``): before the first round-trip sample the spacing was twice the
+timeout, backed off, 100 sim s at 100x (r3's visit 2 of the same runs, stamped 106 s: one round before
+its window closed by lateness, in every repetition).
 """
 
 from __future__ import annotations
@@ -45,9 +54,11 @@ BACKLOG = 3
 class WindowPush:
     """When the robot next pushes the reports a period window waits for, and the push."""
 
-    def __init__(self, period: float, duration_s: float, receiver: str) -> None:
-        """Pushes at ``k P`` (``k P <= duration_s``) to ``receiver``; none for a non-positive or non-finite P."""
+    def __init__(self, period: float, duration_s: float, receiver: str, lateness_s: float = math.inf) -> None:
+        """Pushes at ``k P`` (``k P <= duration_s``) to ``receiver``, all rounds within ``lateness_s`` of the end;
+        none for a non-positive or non-finite P."""
         self.period = float(period)
+        self.spacing_cap = float(lateness_s) / (PUSHES + 1)
         self.duration_s = float(duration_s)
         self.receiver = receiver
         self.end = 0.0  # the period end being pushed for (0: none yet)
@@ -70,11 +81,12 @@ class WindowPush:
         within = self._within(sender)
         waiting = sender.outstanding_to(self.receiver, stamped_until=self.end, kind=VisitReport)
         out: list[Send] = []
-        if 0 < waiting <= BACKLOG:
-            out = sender.hurry(self.receiver, now, self.end, within, kind=VisitReport)
+        if waiting:
+            latest = sender.latest_outstanding(self.receiver, self.end, BACKLOG, kind=VisitReport)
+            out = sender.hurry_where(self.receiver, now, within, lambda msg: msg.seq in latest)
             self.rounds += 1
             self.pushes += len(out)
-        if 0 < waiting <= BACKLOG and self.rounds < PUSHES:
+        if waiting and self.rounds < PUSHES:
             self.at = now + within
         else:
             following = (math.floor(self.end / self.period + 1e-9) + 1) * self.period
@@ -91,6 +103,8 @@ class WindowPush:
         return out
 
     def _within(self, sender: ReliableSender) -> float:
-        """Two smoothed round trips to the receiver (its timeout before the first sample), at least the granularity."""
+        """Two smoothed round trips to the receiver (its timeout before the first sample), at most the spacing
+        that fits every round in the allowed lateness, at least the granularity."""
         est = sender.estimator(self.receiver)
-        return max(sender.policy.granularity, 2.0 * (est.srtt if est.srtt is not None else est.rto))
+        trips = 2.0 * (est.srtt if est.srtt is not None else est.rto)
+        return max(sender.policy.granularity, min(trips, self.spacing_cap))

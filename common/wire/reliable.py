@@ -266,6 +266,14 @@ class ReliableSender:
                    if to == receiver and (stamped_until is None or p.action.msg.t <= stamped_until)
                    and (kind is None or isinstance(p.action.msg, kind)))
 
+    def latest_outstanding(self, receiver: str, stamped_until: float, count: int, kind: type | None = None) -> set[int]:
+        """The seqs of the ``count`` latest-stamped messages (of type ``kind``) outstanding to ``receiver``,
+        stamped up to ``stamped_until``."""
+        found = sorted(((p.action.msg.t, seq) for (to, seq), p in self._pending.items()
+                        if to == receiver and p.action.msg.t <= stamped_until
+                        and (kind is None or isinstance(p.action.msg, kind))), reverse=True)
+        return {seq for _, seq in found[:count]}
+
     def pending_actions(self) -> list[Send]:
         """Every unacknowledged message as it is resent, oldest first (for persistence and shutdown flushes)."""
         return [p.resend for p in sorted(self._pending.values(), key=lambda p: p.action.msg.seq)]
