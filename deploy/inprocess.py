@@ -53,7 +53,7 @@ from trustpatrol.common.model.config import Scenario
 from trustpatrol.common.model.world import World, build_world
 from trustpatrol.common.wire import channels
 from trustpatrol.common.wire.channels import AUTHORITY_ID
-from trustpatrol.common.wire.contract import Ask
+from trustpatrol.common.wire.contract import DEFERRED, Ask, Send
 from trustpatrol.common.wire.messages import Ack
 from trustpatrol.deploy.inprocess_faults import FaultCore
 
@@ -104,9 +104,12 @@ class InProcessRun:
         """Queue the messages and asks ``sender`` just sent, for delivery at the current instant."""
         routes, post = self._routes, self._messages.append
         for action in actions:
-            if isinstance(action, Ask):  # answered after this instant's messages and timers (see _ask)
-                self.counters["asks"] += 1
-                self._asks.append((sender, action))
+            if not isinstance(action, Send):
+                if isinstance(action, Ask):  # answered after this instant's messages and timers (see _ask)
+                    self.counters["asks"] += 1
+                    self._asks.append((sender, action))
+                else:  # a Reply: the answer to an ask the authority had deferred
+                    post((action.to, action.msg))
                 continue
             self.counters["published"] += 1
             key = (action.channel, action.msg.sender, action.to)
@@ -148,7 +151,9 @@ class InProcessRun:
     def _ask(self, asker: str, action: Ask, now: float) -> list[Any]:
         """The authority answers ``action``; the answer goes back to ``asker``, other actions are returned."""
         answer, more = self.authority.on_ask(action.target, action.msg, now)
-        if answer is not None:
+        if answer is DEFERRED:
+            self.counters["asks_deferred"] += 1
+        elif answer is not None:
             self._messages.append((asker, answer))
         return more
 

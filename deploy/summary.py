@@ -164,7 +164,8 @@ def build_summary(authority: Mapping[str, Any], robots: Mapping[str, Mapping[str
 def _event_time(report: Mapping[str, Any] | None, counters: Mapping[str, Any]) -> dict[str, Any] | None:
     """A process's timing report with its core's event-time counts (``timing.EVENT_COUNTS``) added.
 
-    The authority's: periods closed by watermark and by lateness, visits after their window (``late_data``);
+    The authority's: periods closed by watermark and by lateness, visits after their window and trust queries
+    and assist claims answered by lateness (``late_data``);
     a robot's: node moves after their effective time (``late_moves``; ``late_moves_unread``, telemetry, those
     that came before the route was read and so applied as of their effective time), and its local monitor's checks
     closed by lateness and visits heard after their check or never heard (``late_data``).
@@ -175,7 +176,8 @@ def _event_time(report: Mapping[str, Any] | None, counters: Mapping[str, Any]) -
     if "windows_closed_by_watermark" in counters or "visits_after_close" in counters:
         out["windows_by_watermark"] = int(counters.get("windows_closed_by_watermark", 0))
         out["windows_by_lateness"] = int(counters.get("windows_closed_by_lateness", 0))
-        out["late_data"] = int(counters.get("visits_after_close", 0))
+        out["late_data"] = int(counters.get("visits_after_close", 0)) + int(  # and asks answered by lateness
+            counters.get("queries_by_lateness", 0)) + int(counters.get("claims_by_lateness", 0))
         out["window_close_max_s"] = float(counters.get("window_close_max_s", 0.0))  # how long after its end
     if "late_moves" in counters:
         out["late_moves"] = int(counters["late_moves"])

@@ -435,8 +435,9 @@ def test_best_node_matches_brute_force(me: str, loop: float) -> None:
     expected = best_brute(me, visits, now)
     assert expected == HAND_BEST[loop][me]
     acts = monitor.on_message(answer(entry("r3", 0.1, False)), now)
-    if expected is None:
-        assert acts == [] and monitor.pending_claims == {} and monitor.decisions == []
+    if expected is None:  # the decline only, so that a later claimant need not wait for a claim from me
+        assert [(a.target, a.msg.assisted, a.msg.declined) for a in acts] == [("assist", "r3", True)]
+        assert monitor.pending_claims == {} and monitor.decisions == []
         assert monitor.counters["claims"] == 0 and monitor.counters["no_improving_node"] == 1
         assert monitor.reliable.outstanding == 0 and monitor.pop_route_changes() == []
     else:
@@ -461,7 +462,7 @@ def test_best_speed_estimate_uses_the_node_window() -> None:
         for visit in visits:
             monitor.on_message(visit, visit.t)
         acts = monitor.on_message(answer(entry("r3", 0.1, False)), now)
-        assert [a.msg.node for a in acts] == ([] if expected is None else [expected])
+        assert [a.msg.node for a in acts if not a.msg.declined] == ([] if expected is None else [expected])
 
 
 def test_best_acts_at_once_without_coordination() -> None:

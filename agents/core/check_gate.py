@@ -7,7 +7,8 @@ Every robot, not only the neighbours: any robot may visit a node the monitor obs
 it over, a tour), and gated on its neighbours alone a monitor counted 1-5 such visits per run as late
 (museum, local seed 22, 100x, load 6: a check at 482.84 s, r7's visit stamped 482.26 s after it).
 Until then, a visit stamped after ``t`` (the robot's own or another's) is held back, so that it
-cannot count in the check; another robot's visit stamped at or before a check that has already run is
+cannot count in the check (and so is one stamped after a trust query until its answer is in:
+``local_monitor.py`` chooses the node to take as of the query); another robot's visit stamped at or before a check that has already run is
 late: it is recorded (for later checks) and counted. A visit that never arrives (a broadcast
 lost on the way to this monitor: only the authority gets resends) shows as a gap in the neighbour's
 visit numbers; those are counted too (``visits_missed``), so that a run whose checks missed visits does
@@ -42,14 +43,20 @@ class CheckGate:
         self.waiting: float | None = None
         #: the time of the latest check that ran
         self.last = 0.0
+        #: the stamp of the trust query whose answer is awaited (None: none): the step on the answer judges the
+        #: visits stamped up to it, so later ones are held back until then (the monitor sets and clears it)
+        self.query_at: float | None = None
         self.counts = counts
         counts.update(checks_by_lateness=0, visits_after_check=0, visits_missed=0)
         self._next: dict[str, int] = {}  # per neighbour: the visit number after the highest heard
         self._missing: set[tuple[str, int]] = set()
 
     def held_back(self, visit: Any, t: float) -> bool:
-        """Hold ``visit`` (stamped ``t``) if it comes after the check that is waiting or due next; True if held."""
+        """Hold ``visit`` (stamped ``t``) if it comes after the check that is waiting or due next, or after the
+        trust query whose answer is awaited; True if held."""
         horizon = self.waiting if self.waiting is not None else self.clock.next_check
+        if self.query_at is not None and (horizon is None or self.query_at < horizon):
+            horizon = self.query_at
         if horizon is None or t <= horizon:
             return False
         self.held.hold(t, visit)
@@ -96,6 +103,16 @@ class CheckGate:
         self.waiting, self.last = None, t
         return t
 
+    def expire_query(self, now: float) -> list[Any]:
+        """Stop waiting for a query's answer once the next check is due at ``now`` (the visits stamped up to that
+        check must count in it); returns the visits that were held only for the answer."""
+        check = self.waiting if self.waiting is not None else self.clock.next_check
+        if self.query_at is None or check is None or now < check:
+            return []
+        self.query_at = None
+        return self.held.release(check)
+
     def release(self) -> list[Any]:
-        """The held visits stamped up to the next check (all if there is none), in stamp order."""
-        return self.held.release(self.clock.next_check)
+        """The held visits stamped up to the check that is waiting or due next (all if there is none), in stamp
+        order."""
+        return self.held.release(self.waiting if self.waiting is not None else self.clock.next_check)

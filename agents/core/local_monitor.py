@@ -145,7 +145,7 @@ class LocalMonitor:
         self.decisions: list[tuple[float, str, str, int]] = []
         self.counters: dict[str, int] = dict.fromkeys((
             "no_improving_node", "checks", "queries", "visits_heard", "visit_duplicates", "visits_rejected",
-            "claims", "refused", "observations_sent"), 0)
+            "claims", "refused", "declines", "observations_sent"), 0)
         self.gate = CheckGate(set(team) - {robot_id}, self.clock, scenario.timing.allowed_lateness_s, self.counters)
 
     # ------------------------------------------------------------------ timers (Fig. 3 line 2)
@@ -161,8 +161,8 @@ class LocalMonitor:
     def on_timer(self, now: float) -> list[Action]:
         """Run the check (once its watermarks allow) and the query that are due at ``now`` (each at most once)."""
         actions = self._run_check(now)
-        if self.clock.query_due(now):
-            actions += self.query(now)
+        if (due := self.clock.query_due(now)) is not None:
+            actions += self.query(due)
         return actions
 
     # ------------------------------------------------------------------ what I know
@@ -179,25 +179,20 @@ class LocalMonitor:
         """E(MaxCycle) of an owner of ``nodes``."""
         return self.costs.expected_cycle(nodes)
 
-    def _step(self, at: float, *, observe: bool = False, trust: dict[str, TrustEntry] | None = None) -> StepInput:
-        return StepInput(
-            view=self.view(), neighbours=tuple(self.neighbours), tracker=self.tracker, at=at,
-            window=self.node_window, costs=self.costs, observe=observe, trust=trust,
-            assisting=dict(self.assisting), claimed=frozenset(self.pending_claims),
-            node_choice=self.scenario.local.node_choice, fallback_nodes=self.initial_nodes,
-            liar=self.robot_id in self.scenario.robots.liars,
-        )
-
     # ------------------------------------------------------------------ inputs
 
     def _run_check(self, now: float) -> list[Action]:
         """The waiting check, if its watermarks passed or its lateness is over; then the visits it held."""
+        self._feed(self.gate.expire_query(now))  # an answer that never came holds nothing past the next check
         if (t := self.gate.ready(now)) is None:
             return []
         actions = self.check(t)  # evaluated at the check's own time, whenever it runs
-        for visit in self.gate.release():
-            self.record_visit(*visit)
+        self._feed(self.gate.release())
         return actions
+
+    def _feed(self, visits: Iterable[tuple[str, int, float]]) -> None:
+        for visit in visits:
+            self.record_visit(*visit)
 
     def record_visit(self, robot: str, node: int, t: float) -> bool:
         """Feed one visit (mine, or a heard one) to the tracker, or hold it for after the next check; False if rejected."""
@@ -246,7 +241,7 @@ class LocalMonitor:
         """The period's check: one observation per neighbouring node, sent reliably to the authority."""
         self.counters["checks"] += 1
         self.last_check = now
-        observations = local_step(self._step(now, observe=True)).observations
+        observations = local_step(_step_input(self, now, observe=True)).observations
         self.last_details = [(o.node, o.owner, o.average, o.expected, o.positive, o.weight) for o in observations]
         self.counters["observations_sent"] += len(observations)
         msg = one_message(self.stamper, now, observations)
@@ -255,32 +250,40 @@ class LocalMonitor:
 
     # ------------------------------------------------------------------ Fig. 3, lines 10-14: assist
 
-    def query(self, now: float) -> list[Action]:
-        """Ask the authority for the neighbours' trust records; forgets claims that were never answered."""
+    def query(self, at: float) -> list[Action]:
+        """Ask the authority for the neighbours' trust records as of ``at`` (the query's scheduled time); forgets
+        claims that were never answered. Until the answer, visits stamped after ``at`` are held back."""
         self.counters["queries"] += 1
         self.pending_claims.clear()
-        self._query_t = now
-        return [Ask("trust", self.stamper.make(TrustQuery, t=now, subjects=list(self.neighbours)))]
+        self._query_t = at
+        self.gate.query_at = at
+        return [Ask("trust", self.stamper.make(TrustQuery, t=at, subjects=list(self.neighbours)))]
 
     def on_trust_answer(self, msg: TrustAnswer, now: float) -> list[Action]:
         """Give back nodes of robots trusted again, then assist (or claim) the most untrusted neighbour."""
-        # judged as at the query (not at the answer, which comes a network delay later): the same choice in
-        # every driver and at every time scale, unless a visit was heard in between
+        # judged as at the query (not at the answer, which comes a network delay later), on the visits stamped
+        # up to it (the later ones were held back): the same choice in every driver and at every time scale
         at = max(self._query_t, self._latest_visit) if self._query_t is not None else now
-        decision = local_step(self._step(at, trust={e.robot: e for e in msg.entries}))
+        decision = local_step(_step_input(self, at, trust={e.robot: e for e in msg.entries}))
+        self.gate.query_at = None
+        self._feed(self.gate.release())
         actions: list[Action] = []
         for u in decision.give_back:
             actions += self._move(u, self.assisting.pop(u), now, taking=False)
         if decision.declined:
             self.counters["no_improving_node"] += 1
+        decided = self._query_t if self._query_t is not None else now  # a claim is stamped with its query's time
         if decision.assist is None:
+            if decision.target is not None and self.coordination == "first":  # a later claimant need not wait
+                self.counters["declines"] += 1
+                actions.append(_claim(self.stamper, decided, decision.target, 0, declined=True))
             return actions
         u, v = decision.assist
         if self.coordination == "first":
             self.pending_claims[u] = v
             self.counters["claims"] += 1
             self.decisions.append((now, "claim", u, v))
-            actions.append(Ask("assist", self.stamper.make(AssistClaim, t=now, assisted=u, node=v)))
+            actions.append(_claim(self.stamper, decided, u, v))
         else:
             actions += self._move(u, v, now, taking=True)
         return actions
@@ -288,6 +291,8 @@ class LocalMonitor:
     def on_grant(self, msg: AssistGrant, now: float) -> list[Action]:
         """Act on a granted claim (even one answered after its query period); a refusal changes nothing."""
         u = msg.assisted
+        if not msg.granted and u not in self.pending_claims:
+            return []  # the answer to a decline, or a refusal after the next query: nothing to undo
         self.pending_claims.pop(u, None)
         if not msg.granted:
             self.counters["refused"] += 1
@@ -320,6 +325,22 @@ class LocalMonitor:
         """The ``(change, node, decision time)`` changes to my route queued since the last call."""
         changes, self._route_changes = self._route_changes, []
         return changes
+
+
+def _step_input(m: LocalMonitor, at: float, *, observe: bool = False,
+                trust: dict[str, TrustEntry] | None = None) -> StepInput:
+    """What monitor ``m`` knows, as the input of one :func:`local_step` at ``at``."""
+    return StepInput(
+        view=m.view(), neighbours=tuple(m.neighbours), tracker=m.tracker, at=at, window=m.node_window,
+        costs=m.costs, observe=observe, trust=trust, assisting=dict(m.assisting), claimed=frozenset(m.pending_claims),
+        node_choice=m.scenario.local.node_choice, fallback_nodes=m.initial_nodes,
+        liar=m.robot_id in m.scenario.robots.liars,
+    )
+
+
+def _claim(stamper: Stamper, at: float, u: str, node: int, *, declined: bool = False) -> Ask:
+    """The assist claim (or decline) for ``u`` that follows the query stamped ``at``."""
+    return Ask("assist", stamper.make(AssistClaim, t=at, assisted=u, node=node, declined=declined))
 
 
 def one_message(stamper: Stamper, now: float, observations: Sequence[Any]) -> TrustObservation | None:

@@ -102,12 +102,14 @@ class StepDecision:
         give_back: assisted robots trusted again, natural order: each gets its node back.
         assist: lines 11-13: (u, the node of u to take), or None.
         declined: ``best`` node choice found no node that lowers the max refresh.
+        target: u, the neighbour lines 11-13 were about (None: none, or one I assist or have claimed already).
     """
 
     observations: tuple[Observation, ...] = ()
     give_back: tuple[str, ...] = ()
     assist: tuple[str, int] | None = None
     declined: bool = False
+    target: str | None = None
 
 
 def local_step(s: StepInput) -> StepDecision:
@@ -151,4 +153,4 @@ def local_step(s: StepInput) -> StepDecision:
         v = best_node(s.costs, candidates, measure_from, view.nodes_of(u), refresh)
         declined = v is None
     # 11: if (u) then 12: SendReassignTaskMessage(u) 13: SendAssistingMessage(u)
-    return StepDecision(tuple(observations), give_back, None if v is None else (u, v), declined)
+    return StepDecision(tuple(observations), give_back, None if v is None else (u, v), declined, u)

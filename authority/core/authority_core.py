@@ -14,7 +14,7 @@ The components, each with the protocol choices it implements in its docstring:
 * ``central_step.central_step``: the central monitor's period (Fig. 2), on each window closed by
   ``windows.PeriodWindows`` from the robots' watermarks (``common/model/watermarks.py``);
 * ``robot_loss.RobotFailures``: robots found dead and the fail-over of their nodes (``failover.py``);
-* ``asks``: trust queries and assist claims;
+* ``ask_order.AskDesk``: trust queries and assist claims (``asks``), in event time where local monitors ask;
 * ``records``: the run's rows and its summary.
 
 The dispatcher's own choices: a sender that is not a team robot is refused (no Ack, so a robot retries
@@ -36,7 +36,8 @@ from collections import Counter
 from typing import TYPE_CHECKING, Any
 
 from trustpatrol.authority.core.announcer import RunAnnouncer
-from trustpatrol.authority.core.asks import TrustReporter, assist_grant, trust_answer
+from trustpatrol.authority.core.ask_order import AskDesk
+from trustpatrol.authority.core.asks import TrustReporter
 from trustpatrol.authority.core.central_monitor import ReassignPlan
 from trustpatrol.authority.core.adaptive_step import AdaptiveMonitor, ScheduledPlan
 from trustpatrol.authority.core.central_step import Decision, central_step, judge_trusted
@@ -153,6 +154,9 @@ class AuthorityCore:
                                         self.counters, self.intake) if self.policy.judge == "legs" else None
         self.scheduled = ScheduledPlan(self.world, scenario, self.tasks, self.records, self.intake)  # later, or a tour
         self.reporter = TrustReporter(self.robots, self.records, self.stamper)  # the dashboard's trust_report
+        self.desk = AskDesk(self.world, scenario, event_time=self.policy.local_monitor, ledger=self.ledger,
+                            owners=self.tasks.table, nodes=self._nodes, live=self.active_robots, stamper=self.stamper,
+                            counters=self.counters, rejected=self.rejected)
         self.failed: dict[str, float] = self.failures.failed
         self.failovers: list[FailoverPlan] = self.failures.failovers
 
@@ -184,7 +188,7 @@ class AuthorityCore:
 
     def next_deadline(self) -> float | None:
         windows, sender = self.windows.next_deadline(), self.sender.next_deadline()
-        return earliest(earliest(windows, sender), self.announcer.next_deadline())
+        return earliest(earliest(earliest(windows, sender), self.announcer.next_deadline()), self.desk.next_deadline())
 
     # ------------------------------------------------------------------------------ run start
     def announce(self, run_id: str, epoch_wall: float, time_scale: float, now: float = 0.0) -> list[Action]:
@@ -232,7 +236,9 @@ class AuthorityCore:
             actions = self.intake.on_watermarked(msg, now) + (self._close_windows(now) if self.windows.waiting else [])
             return actions + (self.adaptive.on_alarm(max(msg.t, self.windows.closed), self.active_robots(), now)
                               if self.adaptive else [])  # an alarm is stamped with its visit's time
-        if kind is TrustObservation or kind is AssistingNeighbour:
+        if kind is TrustObservation:  # a check's observations: a query waiting for them may be answered
+            return self.intake.on_report(msg, now) + self.desk.observed(sender, msg.t, now)
+        if kind is AssistingNeighbour:
             return self.intake.on_report(msg, now)
         if kind is ReassignTask or kind is ReturnAllTasks:
             return self.tasks.on_heard(msg, now)
@@ -240,16 +246,11 @@ class AuthorityCore:
         return []
 
     def on_ask(self, target: str, msg: Any, now: float) -> tuple[Any | None, list[Action]]:
-        """Answer a request: trust -> TrustAnswer, assist -> AssistGrant, join -> Welcome (after ``Joins.open``)."""
+        """Answer a request: trust -> TrustAnswer, assist -> AssistGrant (either may be ``DEFERRED``: ``ask_order.py``),
+        join -> Welcome (after ``Joins.open``)."""
         match target, msg:
             case "join", JoinRequest() if self.joins is not None: return self.joins.answer(msg, now), []
-            case "trust", TrustQuery():
-                return trust_answer(msg, now, robots=self.robots, ledger=self.ledger, owners=self.tasks.table,
-                                    stamper=self.stamper, rejected=self.rejected), []
-            case "assist", AssistClaim():
-                return assist_grant(msg, now, team=self._team, nodes=self._nodes, ledger=self.ledger,
-                                    coordination=self.scenario.local.coordination, stamper=self.stamper,
-                                    counters=self.counters, rejected=self.rejected), []
+            case ("trust", TrustQuery()) | ("assist", AssistClaim()): return self.desk.ask(target, msg, now)
         self.rejected["wrong_ask"] += 1
         return None, []
 
@@ -264,7 +265,7 @@ class AuthorityCore:
     # ------------------------------------------------------------------------------ timer
     def on_timer(self, now: float) -> list[Action]:
         actions = self._close_windows(now)
-        actions.extend([*self.sender.due(now), *self.announcer.due(now)])
+        actions.extend([*self.sender.due(now), *self.announcer.due(now), *self.desk.due(now)])
         return actions
 
     def _close_windows(self, now: float) -> list[Action]:  # each closed period, then the next one's held visits

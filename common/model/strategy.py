@@ -62,11 +62,12 @@ class StrategyPolicy:
 
     @property
     def decides_on_arrival(self) -> bool:
-        """Some decision still depends on when a message arrives, not only on its stamp: a local monitor's
-        trust queries and assist claims are answered as the authority stands when they arrive, and the leg
-        test raises its alarms on the visit that arrives (``common/runtime/timing.py`` judges such runs on
-        timer lateness and delivery lag as well)."""
-        return self.local_monitor or self.judge == "legs"
+        """Some decision still depends on when a message arrives, not only on its stamp: the leg test raises
+        its alarms on the visit that arrives, planned from the other robots' reports that have arrived
+        (``common/runtime/timing.py`` judges such runs on timer lateness and delivery lag as well). Local
+        monitors do not: their checks wait for watermarks, and the authority answers their trust queries and
+        assist claims as of their stamps (``authority/core/ask_order.py``)."""
+        return self.judge == "legs"
 
     @property
     def robots_hear_visits(self) -> bool:

@@ -43,7 +43,7 @@ from trustpatrol.common.runtime.message_bus import SENDER_MISMATCH, MessageBus
 from trustpatrol.common.runtime.sim_clock import SimClock
 from trustpatrol.common.runtime.timing import Timing
 from trustpatrol.common.wire import keys
-from trustpatrol.common.wire.contract import Ask, Send
+from trustpatrol.common.wire.contract import DEFERRED, Ask, Reply, Send
 from trustpatrol.common.wire.messages import Message, MessageDecodeError, RunStart, decode, encode
 
 log = logging.getLogger(__name__)
@@ -109,6 +109,7 @@ class CoreShell:
         self.ask_timeout = ask_timeout
         self.ask_failures = 0
         self._tasks: set[asyncio.Task[Any]] = set()
+        self._replies: dict[tuple[str, int], asyncio.Future[Any]] = {}  # deferred asks: (asker, seq) -> its answer
         self.stopping = False
         self._deadline: tuple[float | None, float] = (None, 0.0)  # a deadline already past when set, and when
         self.partitions: list[Any] = []  # common.model.faults.Fault windows cutting this process off
@@ -161,10 +162,26 @@ class CoreShell:
             began = time.perf_counter()
             answer, actions = self.core.on_ask(target, msg, max(self.now(), 0.0))
             self._held(began)
-            await self.execute(actions)
+            if answer is DEFERRED:  # a Reply among the actions of a later core call answers it
+                answer = await self._deferred(msg, actions)
+            else:
+                await self.execute(actions)
             return encode(answer) if answer is not None else None
 
         self.mbus.bus.queryable(key_expr, handler)
+
+    async def _deferred(self, msg: Any, actions: list[Any]) -> Any:
+        """Wait (at most the ask timeout) for the core's :class:`Reply` to ``msg``; None if none came."""
+        key = (msg.sender, msg.seq)
+        waiter = self._replies[key] = asyncio.get_running_loop().create_future()
+        try:
+            await self.execute(actions)
+            return await asyncio.wait_for(waiter, self.ask_timeout)
+        except asyncio.TimeoutError:
+            log.debug("no answer to %s's ask %d within %.1f s", *key, self.ask_timeout)
+            return None
+        finally:
+            self._replies.pop(key, None)
 
     # -- outputs ---------------------------------------------------------------------------------
     async def execute(self, actions: list[Any]) -> None:
@@ -177,6 +194,9 @@ class CoreShell:
         for action in actions:
             if isinstance(action, Ask):
                 self._spawn(self._ask(action), f"ask {action.target}")
+            elif isinstance(action, Reply):
+                if (waiter := self._replies.get((action.to, action.of_seq))) is not None and not waiter.done():
+                    waiter.set_result(action.msg)
             else:
                 await self.mbus.send(key_for(self.run_id, action), action.msg, sent)
 

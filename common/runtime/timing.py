@@ -56,7 +56,7 @@ these counts to each process's report (``deploy/summary.py``), and then
   in-process reference's);
 * the delivery lag's p99 is judged against what the run's windows wait instead of 1 sim s: the
   scenario's ``timing.allowed_lateness_s`` when its strategy still decides on arrival
-  (``StrategyPolicy.decides_on_arrival``: local monitors' queries and claims, the leg test's alarms),
+  (``StrategyPolicy.decides_on_arrival``: the leg test's alarms),
   else ``timing.central_lateness_s`` (the authority's period windows: every input there is retransmitted
   until acknowledged, and what came too late is counted); its maximum is not judged at all: a message
   that came too late for its window or its move is counted as such (a retransmission after an injected
@@ -307,7 +307,7 @@ def _s(seconds: float) -> str:
 
 
 #: The event-time counts a report may hold (added by the summary), each a breach when > 0.
-EVENT_COUNTS = {"late_data": "late data (visits after their window closed)",
+EVENT_COUNTS = {"late_data": "late data (visits after their window closed, asks answered by lateness)",
                 "late_moves": "late moves (node moves after their effective time)"}
 
 

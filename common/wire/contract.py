@@ -7,11 +7,12 @@ A core (a robot, the authority) is a plain object driven by three calls, each gi
 - ``next_deadline()``: the earliest sim time at which it wants ``on_timer`` (None: no timer).
 
 Each call returns a list of actions: ``Send`` (publish a message on a channel, to one receiver or to
-all) or ``Ask`` (a request/response the driver carries out; the answer comes back through
-``on_message``). The cores never see key expressions, sockets, event loops or clocks: the Zenoh shell
-maps channels to keys (``keys.py``), the in-process driver delivers them in memory. Both validate against
-the channel table (``channels.py``): a ``Send`` names a channel of it, a receiver exactly when the channel
-is directed and then one of a role the channel may be addressed to; an ``Ask`` names one of its asks.
+all), ``Ask`` (a request/response the driver carries out; the answer comes back through
+``on_message``) or ``Reply`` (the authority's answer to an ask it had deferred). The cores never see
+key expressions, sockets, event loops or clocks: the Zenoh shell maps channels to keys (``keys.py``),
+the in-process driver delivers them in memory. Both validate against the channel table (``channels.py``):
+a ``Send`` names a channel of it, a receiver exactly when the channel is directed and then one of a role
+the channel may be addressed to; an ``Ask`` names one of its asks.
 """
 
 from __future__ import annotations
@@ -64,7 +65,28 @@ class Ask:
             raise ValueError(f"unknown ask target {self.target!r}")
 
 
-Action = Send | Ask
+@dataclass(frozen=True, slots=True)
+class Reply:
+    """The answer ``msg`` to the ask ``(to, of_seq)`` that the core's ``on_ask`` had deferred (:data:`DEFERRED`)."""
+
+    to: str
+    of_seq: int
+    msg: Any
+
+
+class Deferred:
+    """The type of :data:`DEFERRED`."""
+
+    __slots__ = ()
+
+    def __repr__(self) -> str:
+        return "DEFERRED"
+
+
+#: What ``on_ask`` returns for an ask it answers later, with a :class:`Reply` among the actions of a later call.
+DEFERRED = Deferred()
+
+Action = Send | Ask | Reply
 
 
 def earliest(a: float | None, b: float | None) -> float | None:

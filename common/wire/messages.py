@@ -203,10 +203,13 @@ class AssistingNeighbour(Message, tag="assisting"):
 
 
 class AssistClaim(Message, tag="assist_claim"):
-    """The sender asks the authority for the right to assist ``assisted`` at ``node`` (local coordination)."""
+    """The sender asks the authority for the right to assist ``assisted`` at ``node`` (local coordination);
+    stamped with the time of the trust query it follows. ``declined``: the sender's answer made ``assisted`` its
+    choice but it takes no node (no claim: a later claimant need not wait for one; ``node`` is then 0)."""
 
     assisted: Id
     node: NodeId
+    declined: bool = False
 
 
 class AssistGrant(Message, tag="assist_grant"):
