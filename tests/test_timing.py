@@ -143,10 +143,12 @@ def test_copies_of_recent_messages_are_counted_not_measured_and_memory_stays_bou
 
 def test_bounds_follow_the_scenarios_node_move_delay() -> None:
     # task_apply_delay_s 10, timing.allowed_lateness_s 5 (local checks), timing.central_lateness_s 60 (periods)
-    # central decides nothing on arrival: its timer lateness is telemetry; local's queries and claims are not
+    # central and local decide nothing on arrival (local's queries and claims are answered as of their stamps):
+    # their timer lateness is telemetry; the adaptive strategy's leg alarms are not
     assert Bounds.for_scenario(Scenario.museum()) == Bounds(p99_s=1.0, max_s=5.0, lag_p99_s=60.0, timer=False)
-    assert Bounds.for_scenario(Scenario.museum(strategy="local")) == Bounds(p99_s=1.0, max_s=5.0, lag_p99_s=5.0)
-    assert Bounds.for_scenario(Scenario.museum(strategy="local", timing__allowed_lateness_s=0.5)).lag_p99_s == 1.0
+    assert Bounds.for_scenario(Scenario.museum(strategy="local")) == Bounds.for_scenario(Scenario.museum())
+    assert Bounds.for_scenario(Scenario.museum(strategy="adaptive")) == Bounds(p99_s=1.0, max_s=5.0, lag_p99_s=5.0)
+    assert Bounds.for_scenario(Scenario.museum(strategy="adaptive", timing__allowed_lateness_s=0.5)).lag_p99_s == 1.0
     assert Bounds.for_scenario(Scenario.museum(timing__central_lateness_s=20.0)).lag_p99_s == 20.0
     assert Bounds.for_scenario(Scenario.museum(robots__task_apply_delay_s=30.0)).max_s == 15.0
     assert Bounds.for_scenario(Scenario.museum(robots__task_apply_delay_s=0.0)).max_s == 1.0  # never below p99
