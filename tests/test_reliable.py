@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import pytest
 
 from trustpatrol.common.wire.contract import Ask, Send, Stamper
-from trustpatrol.common.wire.reliable import Deduplicator, ReliableSender, RetryPolicy
+from trustpatrol.common.wire.reliable import DEADLINE_COPIES, Deduplicator, ReliableSender, RetryPolicy
 from trustpatrol.common.wire.rto import RtoEstimator
 
 
@@ -236,7 +236,7 @@ def test_retries_back_off_from_the_measured_timeout_with_a_cap() -> None:
 def test_a_message_with_a_deadline_is_first_resent_well_before_it() -> None:
     sender = ReliableSender(RetryPolicy(first_timeout=50.0, min_timeout=10.0, max_timeout=200.0))
     sender.track(Send("task", FakeMsg("authority", 1, 0.0), to="r2"), 0.0, deadline=9.0)
-    assert sender.next_deadline() == 3.0  # no round trip measured: a third of the 9 s to its deadline
+    assert sender.next_deadline() == pytest.approx(1.8)  # no round trip measured: a fifth of the 9 s to its deadline
     sender.track(Send("task", FakeMsg("authority", 2, 0.0), to="r3"), 0.0)
     assert sender.acknowledge("r2", 1) and sender.next_deadline() == 50.0  # no deadline: the first timeout
     sender.acknowledge("r3", 2)
@@ -249,7 +249,7 @@ def test_a_message_with_a_deadline_is_first_resent_well_before_it() -> None:
     sender.acknowledge("r2", 4)
 
 
-def test_a_message_with_a_deadline_is_tried_three_times_before_it_however_long_the_round_trip() -> None:
+def test_a_message_with_a_deadline_is_tried_five_times_before_it_however_long_the_round_trip() -> None:
     sender = ReliableSender(RetryPolicy(first_timeout=50.0, min_timeout=1.0, max_timeout=200.0))
     sender.track(Send("task", FakeMsg("authority", 1, 0.0), to="r2"), 0.0)
     sender.acknowledge("r2", 1, 6.0)  # a loaded machine: a round trip of 6 s, two of them longer than 10 s
@@ -258,7 +258,7 @@ def test_a_message_with_a_deadline_is_tried_three_times_before_it_however_long_t
     while (due := sender.next_deadline()) is not None and due < 140.0:
         times.append(round(due, 6))
         sender.due(due)
-    third = 10.0 / 3.0
-    assert times[:3] == [round(100.0 + k * third, 6) for k in (1, 2, 3)]  # every third of the time to 110
-    gaps = [b - a for a, b in zip(times[2:], times[3:])]
-    assert gaps[-1] > 2 * third and gaps == sorted(gaps)  # past its deadline it is backed off as any other
+    fifth = 10.0 / DEADLINE_COPIES
+    assert times[:5] == [round(100.0 + k * fifth, 6) for k in (1, 2, 3, 4, 5)]  # every fifth of the time to 110
+    gaps = [b - a for a, b in zip(times[4:], times[5:])]
+    assert gaps[-1] > 2 * fifth and gaps == sorted(gaps)  # past its deadline it is backed off as any other

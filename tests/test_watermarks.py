@@ -320,6 +320,24 @@ def test_the_push_sends_the_latest_few_of_a_backlog_and_leaves_other_messages_to
     assert sorted(c.msg.seq for c in push.due(120.0, sender)) == [2, 3, 4]  # the latest BACKLOG up to the end
 
 
+def test_over_a_lossy_link_the_report_that_crosses_a_period_end_goes_out_twice() -> None:
+    sender = ReliableSender(RetryPolicy(first_timeout=5.0, min_timeout=2.0, max_timeout=100.0))
+    push = WindowPush(60.0, 600.0, "authority", lateness_s=60.0)
+
+    def visit(seq: int, t: float, watermark: float) -> tuple[VisitReport, Send]:
+        msg = Stamper("r1", seq).make(VisitReport, t=t, node=1, index=seq, watermark=watermark)
+        return msg, sender.track(Send("visit", msg), t, receiver="authority")
+
+    report, _ = visit(0, 55.0, 66.0)
+    assert push.second_copy(report, 55.0, sender) == []  # a clean link so far: one copy
+    sender.due(60.0)  # a timeout ran out: the link loses messages
+    report, _ = visit(1, 56.0, 67.0)  # its leg crosses 60: the window of period 1 waits for it
+    copies = push.second_copy(report, 56.0, sender)
+    assert [(c.channel, c.msg.seq) for c in copies] == [("resend", 1)] and push.copies == 1
+    report, _ = visit(2, 67.0, 80.0)  # within period 2, its leg ends before 120
+    assert push.second_copy(report, 67.0, sender) == []
+
+
 def test_push_rounds_fit_in_the_allowed_lateness_before_the_first_round_trip_sample() -> None:
     sender = ReliableSender(RetryPolicy(first_timeout=100.0, min_timeout=2.0, max_timeout=200.0))
     push = WindowPush(60.0, 600.0, "authority", lateness_s=60.0)

@@ -313,7 +313,7 @@ class RobotCore:
             if batch:  # the samples due before t (t's own comes after the event: other events win a tie)
                 poses.record_before(t, patrol.leg, patrol.pose)
             if kind == ARRIVAL:
-                actions.append(self._arrive(t))
+                actions += self._arrive(t)
             elif kind == CHANGE:
                 self._apply_now(tasks.pop_due(t), t)
             elif kind == MONITOR:
@@ -328,14 +328,14 @@ class RobotCore:
             poses.record_before(until, patrol.leg, patrol.pose, inclusive=True)
         return actions
 
-    def _arrive(self, t: float) -> Send:
+    def _arrive(self, t: float) -> list[Send]:
         node = self.patrol.arrive(t)
-        if self.monitor is not None:
-            self.monitor.record_visit(self.robot_id, node, t)
+        if self.monitor is not None: self.monitor.record_visit(self.robot_id, node, t)
         self.performance.after_visit(t)
         self.patrol.start_leg(t, self.performance.leg_speed(t))
         report = self.beat.report(t, node, len(self.patrol.visit_log) - 1, self.patrol.leg)
-        return self.reliable.track(Send("visit", report), t, receiver=AUTHORITY)
+        sent = self.reliable.track(Send("visit", report), t, receiver=AUTHORITY)
+        return [sent, *self.push.second_copy(report, t, self.reliable)] if self.reliable.retransmissions else [sent]
 
     # ------------------------------------------------------------------ route changes
 
@@ -362,7 +362,7 @@ def _counters(core: RobotCore) -> dict[str, float]:
            "retransmissions": sender.retransmissions, "given_up": sender.given_up, **core._counts,
            "visits": len(core.patrol.visit_log), "outstanding": sender.outstanding, "late_moves": core.tasks.late,
            "late_moves_unread": core.tasks.late_unread, "heartbeats": core.beat.heartbeats,
-           "window_pushes": core.push.pushes, "hole_repairs": core.push.repairs,
+           "window_pushes": core.push.pushes, "hole_repairs": core.push.repairs, "second_copies": core.push.copies,
            "rto_authority_s": sender.estimator(AUTHORITY).rto}
     if core.monitor is not None:
         out.update({f"monitor_{k}": v for k, v in core.monitor.counters.items()})

@@ -29,6 +29,12 @@ at all, and that is when a window is at risk: under 30 % loss, delivered reports
 count too (museum, central seed 23, load 3: r5 had 4 outstanding at 1508.88 s; its visits 111 and 112
 came 60-100 s late and the period closed by lateness, twice in one run).
 
+Over a lossy link (the sender has had to resend before) the report whose leg crosses a period end goes
+out twice at once (:meth:`WindowPush.second_copy`): lost once, it held its window for at least the
+spacing of the push rounds, often 10-20 sim s under load, and a node move decided there (effective 10 s
+after the end) came after its time (museum, central seed 23, 30 % loss, load 10: r7's visit 1.5 s before
+the end of period 12 came 16.6 s after it, and r3's reassignment with it).
+
 The rounds are a round trip apart but :data:`PUSHES` of them fit in the window's allowed lateness
 (``timing.central_lateness_s``): before the first round-trip sample the spacing was twice the
 timeout, backed off, 100 sim s at 100x (r3's visit 2 of the same runs, stamped 106 s: one round before
@@ -66,6 +72,7 @@ class WindowPush:
         self.at: float | None = self.period if math.isfinite(self.period) and 0 < self.period <= duration_s else None
         self.pushes = 0
         self.repairs = 0  # copies sent by :meth:`repair`
+        self.copies = 0  # copies sent by :meth:`second_copy`
 
     def next_time(self) -> float | None:
         """When the next push is due (None: no period end left)."""
@@ -91,6 +98,19 @@ class WindowPush:
         else:
             following = (math.floor(self.end / self.period + 1e-9) + 1) * self.period
             self.at = following if following <= self.duration_s else None
+        return out
+
+    def second_copy(self, report: VisitReport, now: float, sender: ReliableSender) -> list[Send]:
+        """A copy, at once, of the visit report just tracked if its leg crosses a period end (its watermark
+        carries the robot past that end: the window waits for exactly this report) and this sender has had to
+        resend before (a lossy link; none on a clean one)."""
+        if not sender.retransmissions or self.at is None:
+            return []
+        end = math.ceil(report.t / self.period - 1e-9) * self.period
+        if not (report.t <= end < report.watermark and end <= self.duration_s):
+            return []
+        out = sender.hurry_where(self.receiver, now, 0.0, lambda msg: msg is report)
+        self.copies += len(out)
         return out
 
     def repair(self, index: int, now: float, sender: ReliableSender) -> list[Send]:

@@ -11,13 +11,14 @@ acknowledges every copy, so a lost acknowledgement only costs a duplicate that i
 dropped. All times are sim seconds, handed in by the caller.
 
 A message with a deadline (a node move: it takes effect at its stamp plus ``robots.task_apply_delay_s``,
-10 sim s) is resent every two smoothed round trips, but at least three times before its deadline (every
-third of its time to it), when that is sooner than the timeout with its four deviations and its floor
+10 sim s) is resent every two smoothed round trips, but at least :data:`DEADLINE_COPIES` (5) times before its
+deadline (every fifth of its time to it), when that is sooner than the timeout with its four deviations and its floor
 (0.1 wall s, 10 sim s at 100x; before a sample, the first timeout: 25 sim s; a lost move always came
 after its effective time), and not backed off until its deadline has passed, then as any other. Under
 load the round trip grows: two of them came to the whole 10 s, one copy was all a move had before its
-deadline, and at 30 % loss 6 of 10 lossy load-experiment runs had a late move. Moves are few, so the
-extra copies are too.
+deadline, and at 30 % loss 6 of 10 lossy load-experiment runs had a late move; with three copies a move
+was still lost on all of them 1 time in 37 (0.3^3), with five 1 in 410. Moves are few, so the extra copies
+are too.
 """
 
 from __future__ import annotations
@@ -32,6 +33,9 @@ from trustpatrol.common.wire.contract import Send
 from trustpatrol.common.wire.rto import RtoEstimator
 
 log = logging.getLogger(__name__)
+
+#: A message with a deadline is sent at least this many times before it (the first send included).
+DEADLINE_COPIES = 5
 
 
 @dataclass(frozen=True, slots=True)
@@ -160,8 +164,8 @@ class ReliableSender:
         est = self.estimator(receiver)
         timeout = est.rto
         if deadline is not None and deadline > now:  # a deadline already past: the plain timeout
-            third = (deadline - now) / 3.0
-            soon = min(2.0 * est.srtt, third) if est.srtt is not None else third
+            share = (deadline - now) / DEADLINE_COPIES
+            soon = min(2.0 * est.srtt, share) if est.srtt is not None else share
             timeout = min(timeout, max(self.policy.granularity, soon))
         self._pending[(receiver, action.msg.seq)] = _Pending(
             action, via, receiver, now, timeout, now + timeout, last=now,
