@@ -303,7 +303,7 @@ def test_the_push_repeats_a_few_round_trips_until_the_end_is_acknowledged_then_w
     sender.acknowledge("authority", 0, 123.0)
     assert push.due(124.0, sender) == [] and push.next_time() == 180.0 and push.pushes == 2
     sender.track(_visit(1, 170.0), 170.0, receiver="authority")
-    assert [len(push.due(t, sender)) for t in (180.0, 182.0, 184.0, 186.0, 188.0)] == [1] * 5  # PUSHES rounds
+    assert [len(push.due(180.0 + 2 * k, sender)) for k in range(PUSHES)] == [1] * PUSHES  # PUSHES rounds
     assert push.next_time() is None  # 240 is past the run's end
     assert WindowPush(math.nan, 200.0, "authority").next_time() is None
 
@@ -347,7 +347,7 @@ def test_push_rounds_fit_in_the_allowed_lateness_before_the_first_round_trip_sam
         assert len(push.due(times[-1], sender)) == 1
         times.append(push.next_time())
     assert times[PUSHES - 1] < 120.0  # every round before the window closes by lateness (at 120)
-    assert times[1] - times[0] == 10.0  # 60 s / (PUSHES + 1), not twice the 100 s timeout
+    assert times[1] - times[0] == pytest.approx(60.0 / (PUSHES + 1))  # not twice the 100 s timeout
 
 
 # --- the hole an Ack names, and its repair ----------------------------------------------------------------

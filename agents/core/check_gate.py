@@ -8,8 +8,8 @@ it over, a tour), and gated on its neighbours alone a monitor counted 1-5 such v
 (museum, local seed 22, 100x, load 6: a check at 482.84 s, r7's visit stamped 482.26 s after it).
 Until then, a visit stamped after ``t`` (the robot's own or another's) is held back, so that it
 cannot count in the check (and so is one stamped after a trust query until its answer is in:
-``local_monitor.py`` chooses the node to take as of the query); another robot's visit stamped at or before a check that has already run is
-late: it is recorded (for later checks) and counted. A visit that never arrives (a broadcast
+``local_monitor.py`` chooses the node to take as of the query); another robot's visit stamped at or
+before a check that has already run is late: it is recorded (for later checks) and counted. A visit that never arrives (a broadcast
 lost on the way to this monitor: only the authority gets resends) shows as a gap in the neighbour's
 visit numbers; those are counted too (``visits_missed``), so that a run whose checks missed visits does
 not pass for faithful.

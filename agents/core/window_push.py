@@ -38,7 +38,9 @@ the end of period 12 came 16.6 s after it, and r3's reassignment with it).
 The rounds are a round trip apart but :data:`PUSHES` of them fit in the window's allowed lateness
 (``timing.central_lateness_s``): before the first round-trip sample the spacing was twice the
 timeout, backed off, 100 sim s at 100x (r3's visit 2 of the same runs, stamped 106 s: one round before
-its window closed by lateness, in every repetition).
+its window closed by lateness, in every repetition). With 5 rounds and the round trip of a loaded
+machine (the rounds then 10 s apart, the cap), a report and its copies were still lost 1 time in 1,000,
+one lossy run in 5 (r4's visit 11 of central seed 23, load 9: first copy 105 s after its stamp): 10 rounds.
 """
 
 from __future__ import annotations
@@ -51,8 +53,9 @@ from trustpatrol.common.wire.reliable import ReliableSender
 
 __all__ = ["BACKLOG", "PUSHES", "WindowPush"]
 
-#: Push rounds per period end at most.
-PUSHES = 5
+#: Push rounds per period end at most (5 left a visit lost once 1 time in 1,400 to its timers; under load, with
+#: rounds the 10 s of the spacing cap apart, a lost one came after its window 1 time in 5 lossy runs).
+PUSHES = 10
 #: No push while more visit reports stamped up to the period end than this are outstanding.
 BACKLOG = 3
 

@@ -232,7 +232,8 @@ class ReliableSender:
         """:meth:`hurry` for the outstanding messages to ``receiver`` whose message ``where`` accepts."""
         out: list[Send] = []
         for (to, _), pending in self._pending.items():
-            if (to == receiver and now - pending.last >= within and pending.due > now + within
+            # a copy sent ``within`` ago is due again (a round scheduled then is not lost to a rounding error)
+            if (to == receiver and now - pending.last + 1e-9 >= within and pending.due > now + within
                     and where(pending.action.msg)):
                 pending.last, pending.hurried = now, True
                 out.append(pending.resend)
