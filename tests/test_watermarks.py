@@ -10,7 +10,7 @@ import pytest
 
 from trustpatrol.agents.core.local_monitor import LocalMonitor
 from trustpatrol.agents.core.robot_core import RobotCore
-from trustpatrol.agents.core.window_push import WindowPush
+from trustpatrol.agents.core.window_push import PUSHES, WindowPush
 from trustpatrol.authority.core.authority_core import AuthorityCore
 from trustpatrol.authority.core.windows import Closed, PeriodWindows
 from trustpatrol.common.model.config import Scenario
@@ -303,20 +303,51 @@ def test_the_push_repeats_a_few_round_trips_until_the_end_is_acknowledged_then_w
     sender.acknowledge("authority", 0, 123.0)
     assert push.due(124.0, sender) == [] and push.next_time() == 180.0 and push.pushes == 2
     sender.track(_visit(1, 170.0), 170.0, receiver="authority")
-    assert [len(push.due(t, sender)) for t in (180.0, 182.0, 184.0, 186.0, 188.0)] == [1] * 5  # PUSHES rounds
+    assert [len(push.due(180.0 + 2 * k, sender)) for k in range(PUSHES)] == [1] * PUSHES  # PUSHES rounds
     assert push.next_time() is None  # 240 is past the run's end
     assert WindowPush(math.nan, 200.0, "authority").next_time() is None
 
 
-def test_the_push_leaves_a_backlog_and_other_messages_to_the_regular_timers() -> None:
+def test_the_push_sends_the_latest_few_of_a_backlog_and_leaves_other_messages_to_the_regular_timers() -> None:
     sender = ReliableSender(RetryPolicy(first_timeout=50.0, min_timeout=2.0, max_timeout=100.0))
-    push = WindowPush(60.0, 600.0, "authority")
+    push = WindowPush(60.0, 600.0, "authority", lateness_s=60.0)
     other = Send("observation", Stamper("r1", 100).make(TrustObservation, t=50.0, subject="r2", positive=False))
     sender.track(other, 50.0, receiver="authority")
     assert push.due(60.0, sender) == []  # not a visit report: it gates no window
-    for seq in range(4):  # more than BACKLOG visit reports outstanding: the authority is not keeping up
+    for seq in range(5):  # more than BACKLOG visit reports outstanding (some delivered, their Acks lost)
         sender.track(_visit(seq, 100.0 + seq), 100.0 + seq, receiver="authority")
-    assert push.due(120.0, sender) == [] and push.next_time() == 180.0
+    sender.track(_visit(5, 121.0), 121.0, receiver="authority")  # stamped after the end
+    assert sorted(c.msg.seq for c in push.due(120.0, sender)) == [2, 3, 4]  # the latest BACKLOG up to the end
+
+
+def test_over_a_lossy_link_the_report_that_crosses_a_period_end_goes_out_twice() -> None:
+    sender = ReliableSender(RetryPolicy(first_timeout=5.0, min_timeout=2.0, max_timeout=100.0))
+    push = WindowPush(60.0, 600.0, "authority", lateness_s=60.0)
+
+    def visit(seq: int, t: float, watermark: float) -> tuple[VisitReport, Send]:
+        msg = Stamper("r1", seq).make(VisitReport, t=t, node=1, index=seq, watermark=watermark)
+        return msg, sender.track(Send("visit", msg), t, receiver="authority")
+
+    report, _ = visit(0, 55.0, 66.0)
+    assert push.second_copy(report, 55.0, sender) == []  # a clean link so far: one copy
+    sender.due(60.0)  # a timeout ran out: the link loses messages
+    report, _ = visit(1, 56.0, 67.0)  # its leg crosses 60: the window of period 1 waits for it
+    copies = push.second_copy(report, 56.0, sender)
+    assert [(c.channel, c.msg.seq) for c in copies] == [("resend", 1)] and push.copies == 1
+    report, _ = visit(2, 67.0, 80.0)  # within period 2, its leg ends before 120
+    assert push.second_copy(report, 67.0, sender) == []
+
+
+def test_push_rounds_fit_in_the_allowed_lateness_before_the_first_round_trip_sample() -> None:
+    sender = ReliableSender(RetryPolicy(first_timeout=100.0, min_timeout=2.0, max_timeout=200.0))
+    push = WindowPush(60.0, 600.0, "authority", lateness_s=60.0)
+    sender.track(_visit(0, 50.0), 50.0, receiver="authority")  # no sample yet: the timeout is 100 s
+    times = [60.0]
+    for _ in range(PUSHES):
+        assert len(push.due(times[-1], sender)) == 1
+        times.append(push.next_time())
+    assert times[PUSHES - 1] < 120.0  # every round before the window closes by lateness (at 120)
+    assert times[1] - times[0] == pytest.approx(60.0 / (PUSHES + 1))  # not twice the 100 s timeout
 
 
 # --- the hole an Ack names, and its repair ----------------------------------------------------------------

@@ -11,13 +11,14 @@ acknowledges every copy, so a lost acknowledgement only costs a duplicate that i
 dropped. All times are sim seconds, handed in by the caller.
 
 A message with a deadline (a node move: it takes effect at its stamp plus ``robots.task_apply_delay_s``,
-10 sim s) is resent every two smoothed round trips, but at least three times before its deadline (every
-third of its time to it), when that is sooner than the timeout with its four deviations and its floor
+10 sim s) is resent every two smoothed round trips, but at least :data:`DEADLINE_COPIES` (5) times before its
+deadline (every fifth of its time to it), when that is sooner than the timeout with its four deviations and its floor
 (0.1 wall s, 10 sim s at 100x; before a sample, the first timeout: 25 sim s; a lost move always came
 after its effective time), and not backed off until its deadline has passed, then as any other. Under
 load the round trip grows: two of them came to the whole 10 s, one copy was all a move had before its
-deadline, and at 30 % loss 6 of 10 lossy load-experiment runs had a late move. Moves are few, so the
-extra copies are too.
+deadline, and at 30 % loss 6 of 10 lossy load-experiment runs had a late move; with three copies a move
+was still lost on all of them 1 time in 37 (0.3^3), with five 1 in 410. Moves are few, so the extra copies
+are too.
 """
 
 from __future__ import annotations
@@ -32,6 +33,9 @@ from trustpatrol.common.wire.contract import Send
 from trustpatrol.common.wire.rto import RtoEstimator
 
 log = logging.getLogger(__name__)
+
+#: A message with a deadline is sent at least this many times before it (the first send included).
+DEADLINE_COPIES = 5
 
 
 @dataclass(frozen=True, slots=True)
@@ -160,8 +164,8 @@ class ReliableSender:
         est = self.estimator(receiver)
         timeout = est.rto
         if deadline is not None and deadline > now:  # a deadline already past: the plain timeout
-            third = (deadline - now) / 3.0
-            soon = min(2.0 * est.srtt, third) if est.srtt is not None else third
+            share = (deadline - now) / DEADLINE_COPIES
+            soon = min(2.0 * est.srtt, share) if est.srtt is not None else share
             timeout = min(timeout, max(self.policy.granularity, soon))
         self._pending[(receiver, action.msg.seq)] = _Pending(
             action, via, receiver, now, timeout, now + timeout, last=now,
@@ -228,7 +232,8 @@ class ReliableSender:
         """:meth:`hurry` for the outstanding messages to ``receiver`` whose message ``where`` accepts."""
         out: list[Send] = []
         for (to, _), pending in self._pending.items():
-            if (to == receiver and now - pending.last >= within and pending.due > now + within
+            # a copy sent ``within`` ago is due again (a round scheduled then is not lost to a rounding error)
+            if (to == receiver and now - pending.last + 1e-9 >= within and pending.due > now + within
                     and where(pending.action.msg)):
                 pending.last, pending.hurried = now, True
                 out.append(pending.resend)
@@ -265,6 +270,14 @@ class ReliableSender:
         return sum(1 for (to, _), p in self._pending.items()
                    if to == receiver and (stamped_until is None or p.action.msg.t <= stamped_until)
                    and (kind is None or isinstance(p.action.msg, kind)))
+
+    def latest_outstanding(self, receiver: str, stamped_until: float, count: int, kind: type | None = None) -> set[int]:
+        """The seqs of the ``count`` latest-stamped messages (of type ``kind``) outstanding to ``receiver``,
+        stamped up to ``stamped_until``."""
+        found = sorted(((p.action.msg.t, seq) for (to, seq), p in self._pending.items()
+                        if to == receiver and p.action.msg.t <= stamped_until
+                        and (kind is None or isinstance(p.action.msg, kind))), reverse=True)
+        return {seq for _, seq in found[:count]}
 
     def pending_actions(self) -> list[Send]:
         """Every unacknowledged message as it is resent, oldest first (for persistence and shutdown flushes)."""
