@@ -10,7 +10,10 @@ authority, r1, r2, ...; messages they send at t are delivered before the next ti
 asks (trust queries, assist claims) sent at t, in sending order. A query thus sees every observation sent at the
 same instant, also by robots whose checks come later in the order: in the real processes the robots'
 simultaneous checks run in parallel and the authority answers a query only after the burst of
-publications ahead of it (a query is a round trip through the router, a publication one way).
+publications ahead of it (a query is a round trip through the router, a publication one way). The
+Zenoh authority answers local monitors' asks as of their stamps, which is this order
+(``authority/core/ask_order.py``); an ask it defers is answered by a ``Reply`` delivered as a message
+(here every ask finds its conditions met at its instant: none is deferred, ``counters["asks_deferred"]``).
 
 The event loop keeps the cores' deadlines in a heap and re-reads a core's ``next_deadline()`` only after
 calling it (a pure core changes only when called). Messages and asks in flight are all due at the current
