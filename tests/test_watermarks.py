@@ -335,7 +335,7 @@ def test_over_a_lossy_link_the_report_that_crosses_a_period_end_goes_out_twice()
     copies = push.second_copy(report, 56.0, sender)
     assert [(c.channel, c.msg.seq) for c in copies] == [("resend", 1)] and push.copies == 1
     report, _ = visit(2, 67.0, 80.0)  # within period 2, its leg ends before 120
-    assert push.second_copy(report, 67.0, sender) == []
+    assert push.second_copy(report, 67.0, sender) == [] and push.crossed(report, sender) is None
 
 
 def test_push_rounds_fit_in_the_allowed_lateness_before_the_first_round_trip_sample() -> None:

@@ -33,7 +33,10 @@ Over a lossy link (the sender has had to resend before) the report whose leg cro
 out twice at once (:meth:`WindowPush.second_copy`): lost once, it held its window for at least the
 spacing of the push rounds, often 10-20 sim s under load, and a node move decided there (effective 10 s
 after the end) came after its time (museum, central seed 23, 30 % loss, load 10: r7's visit 1.5 s before
-the end of period 12 came 16.6 s after it, and r3's reassignment with it).
+the end of period 12 came 16.6 s after it, and r3's reassignment with it). Tried and dropped: resending
+that report without back-off until the end, as a node move is until its effective time (for a report
+lost long before the end, whose timers back off meanwhile): with the in-process round trip of 0 its
+resends came every 0.01 s and a partition used up their attempts (tests/test_faults.py).
 
 The rounds are a round trip apart but :data:`PUSHES` of them fit in the window's allowed lateness
 (``timing.central_lateness_s``): before the first round-trip sample the spacing was twice the
@@ -103,14 +106,17 @@ class WindowPush:
             self.at = following if following <= self.duration_s else None
         return out
 
-    def second_copy(self, report: VisitReport, now: float, sender: ReliableSender) -> list[Send]:
-        """A copy, at once, of the visit report just tracked if its leg crosses a period end (its watermark
-        carries the robot past that end: the window waits for exactly this report) and this sender has had to
-        resend before (a lossy link; none on a clean one)."""
+    def crossed(self, report: VisitReport, sender: ReliableSender) -> float | None:
+        """The period end the leg of ``report`` crosses (its watermark carries the robot past that end: the window
+        waits for exactly this report) if this sender has had to resend before (a lossy link), else None."""
         if not sender.retransmissions or self.at is None:
-            return []
+            return None
         end = math.ceil(report.t / self.period - 1e-9) * self.period
-        if not (report.t <= end < report.watermark and end <= self.duration_s):
+        return end if report.t <= end < report.watermark and end <= self.duration_s else None
+
+    def second_copy(self, report: VisitReport, now: float, sender: ReliableSender) -> list[Send]:
+        """A copy, at once, of the visit report just tracked if its leg :meth:`crossed` a period end."""
+        if self.crossed(report, sender) is None:
             return []
         out = sender.hurry_where(self.receiver, now, 0.0, lambda msg: msg is report)
         self.copies += len(out)
