@@ -35,6 +35,10 @@ before that instant's timers and asks, which are the only readers of what is sti
 pushes, retransmissions). A message the receiver sends in between may start with the timeout after that
 sample rather than before it; that timer never runs out (its ack comes at the same instant), so only an
 idle wake-up can move. Queued, an ack cost a loop turn and a route lookup per reliable message.
+
+A visit report heard by a robot goes to ``robot_core.hear_visit``: when no check of its local monitor waits
+or is due, only the monitor's records change, and the robot's deadline is not read again (local: 6,902 of
+the run's 10,295 deadline reads were after heard visits).
 """
 
 from __future__ import annotations
