@@ -44,7 +44,7 @@ from trustpatrol.common.runtime.timing import Bounds, breaches
 #: ``faithful_reason`` of an in-process run.
 VIRTUAL_TIME = "virtual time"
 _WORST = ("lateness_p50_s", "lateness_p99_s", "lateness_max_s", "lag_p50_s", "lag_p99_s", "lag_max_s", "step_p99_s",
-          "step_max_s", "window_close_max_s")
+          "step_max_s", "window_close_max_s", "late_moves_max_s")
 _SUMMED = ("lateness_samples", "lag_samples", "late_messages", "duplicate_arrivals", "windows_by_watermark",
            "windows_by_lateness", "late_data", "late_moves", "late_moves_unread")
 
@@ -182,6 +182,9 @@ def _event_time(report: Mapping[str, Any] | None, counters: Mapping[str, Any]) -
     if "late_moves" in counters:
         out["late_moves"] = int(counters["late_moves"])
         out["late_moves_unread"] = int(counters.get("late_moves_unread", 0))  # telemetry: as of their time
+        for key in ("late_moves_max_s", "move_apply_delay_s"):  # how late: the fitting scale
+            if key in counters:
+                out[key] = float(counters[key])
         if "monitor_checks_by_lateness" in counters:
             out["windows_by_lateness"] = int(counters["monitor_checks_by_lateness"])
             out["late_data"] = int(counters.get("monitor_visits_after_check", 0)) + int(

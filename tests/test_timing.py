@@ -365,6 +365,18 @@ def test_event_time_counts_judge_a_run_and_replace_the_lag_maximum() -> None:
     assert verdict["timing"]["run"]["late_data"] == 3 and verdict["fitting_time_scale"] == 50.0
 
 
+def test_a_late_move_proposes_the_scale_its_lateness_fitted() -> None:
+    # a move with 10 sim s to take effect that came 2.5 s after that had 1.25 times the lag it had room for
+    ok = _report(lag_p99=3.0, lag_max=25.0, allowed_lag_p99_s=5.0, late_data=0, late_moves=0)
+    late = {**ok, "late_moves": 1, "late_moves_max_s": 2.5, "move_apply_delay_s": 10.0}
+    (breach,) = breaches(late)
+    assert breach.ratio == pytest.approx(1.25)
+    verdict = judge_timing({"authority": ok, "r1": late}, time_scale=800.0)
+    assert verdict["faithful"] is False and verdict["fitting_time_scale"] == 640.0
+    # without the lateness reported, a count still halves the scale
+    assert judge_timing({"r1": {**ok, "late_moves": 1}}, time_scale=800.0)["fitting_time_scale"] == 400.0
+
+
 def test_timer_lateness_and_lag_are_telemetry_where_no_decision_waits_on_arrival() -> None:
     slow = _report(lateness_p99=3.0, lateness_max=9.0, lag_p99=80.0, late_data=0, late_moves=0)
     assert sorted(b.what for b in breaches(slow)) == ["delivery lag", "timer lateness", "timer lateness"]

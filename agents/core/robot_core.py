@@ -361,7 +361,8 @@ def _counters(core: RobotCore) -> dict[str, float]:
     out = {"duplicates_ignored": core.dedup.duplicates, "first_sends": sender.first_sends,
            "retransmissions": sender.retransmissions, "given_up": sender.given_up, **core._counts,
            "visits": len(core.patrol.visit_log), "outstanding": sender.outstanding, "late_moves": core.tasks.late,
-           "late_moves_unread": core.tasks.late_unread, "heartbeats": core.beat.heartbeats,
+           "late_moves_unread": core.tasks.late_unread, "late_moves_max_s": core.tasks.late_max_s,
+           "move_apply_delay_s": core.tasks.apply_delay, "heartbeats": core.beat.heartbeats,
            "window_pushes": core.push.pushes, "hole_repairs": core.push.repairs, "second_copies": core.push.copies,
            "rto_authority_s": sender.estimator(AUTHORITY).rto}
     if core.monitor is not None:

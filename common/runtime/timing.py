@@ -78,7 +78,7 @@ from typing import Any
 from trustpatrol.common.model.config import Scenario
 
 __all__ = ["ALLOWED_P99_S", "EVENT_COUNTS", "FLOOR_S", "RECENT_KEYS", "Bounds", "Breach", "LogHistogram",
-           "RecentKeys", "Timing", "breaches"]
+           "RecentKeys", "Timing", "breaches", "late_move_ratio"]
 
 #: The p99 bound of timer lateness and delivery lag (sim s), and the lag above which a message is late.
 ALLOWED_P99_S = 1.0
@@ -287,12 +287,15 @@ class Breach:
     statistic: str  # "p99", "max" or "count"
     observed: float
     allowed: float
+    #: a count's ratio where its report says how far over it was (late moves), else None (2)
+    count_ratio: float | None = None
 
     @property
     def ratio(self) -> float:
-        """How many times over the bound (> 1; 2 for a count, which has no bound to scale by)."""
+        """How many times over the bound (> 1; for a count the lag its worst case had over the lag it had
+        room for, where known (late moves: :func:`late_move_ratio`), else 2)."""
         if self.statistic == "count":
-            return 2.0
+            return self.count_ratio if self.count_ratio and self.count_ratio > 1.0 else 2.0
         return self.observed / self.allowed if self.allowed > 0 else math.inf
 
     def describe(self) -> str:
@@ -309,6 +312,17 @@ def _s(seconds: float) -> str:
 #: The event-time counts a report may hold (added by the summary), each a breach when > 0.
 EVENT_COUNTS = {"late_data": "late data (visits after their window closed, asks answered by lateness)",
                 "late_moves": "late moves (node moves after their effective time)"}
+
+
+def late_move_ratio(report: Mapping[str, Any]) -> float | None:
+    """How many times too slow the latest node move was: it had ``move_apply_delay_s`` from its decision to
+    its effective time and came ``late_moves_max_s`` after that, so its lag was (delay + late) / delay times
+    what fitted (the robot may have had longer: the move counts as late once the route was read after the
+    effective time, so this overestimates, and a time scale divided by it fits). None where unreported."""
+    delay, late = report.get("move_apply_delay_s"), report.get("late_moves_max_s")
+    if not delay or late is None or delay <= 0:
+        return None
+    return (float(delay) + float(late)) / float(delay)
 
 
 def breaches(report: Mapping[str, Any]) -> list[Breach]:
@@ -330,6 +344,6 @@ def breaches(report: Mapping[str, Any]) -> list[Breach]:
             observed = report.get(f"{name}_{statistic}_s")
             if observed is not None and observed > allowed:
                 found.append(Breach(what, statistic, float(observed), allowed))
-    found += [Breach(what, "count", float(report[key]), 0.0) for key, what in EVENT_COUNTS.items()
-              if report.get(key)]
+    found += [Breach(what, "count", float(report[key]), 0.0, late_move_ratio(report) if key == "late_moves" else None)
+              for key, what in EVENT_COUNTS.items() if report.get(key)]
     return sorted(found, key=lambda b: b.ratio, reverse=True)
