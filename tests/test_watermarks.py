@@ -350,6 +350,18 @@ def test_push_rounds_fit_in_the_allowed_lateness_before_the_first_round_trip_sam
     assert times[1] - times[0] == pytest.approx(60.0 / (PUSHES + 1))  # not twice the 100 s timeout
 
 
+def test_push_rounds_are_never_closer_than_one_round_trip() -> None:
+    # a loaded receiver's round trip past the spacing that fits the rounds in the lateness: the rounds follow
+    # the round trip (copies sooner would resend what is only on its way, and delay the Acks further)
+    sender = ReliableSender(RetryPolicy(first_timeout=100.0, min_timeout=2.0, max_timeout=200.0))
+    sender.estimator("authority").sample(30.0)  # the cap is 60 / (PUSHES + 1), under 6 s
+    push = WindowPush(60.0, 600.0, "authority", lateness_s=60.0)
+    sender.track(_visit(0, 20.0), 20.0, receiver="authority")
+    assert len(push.due(60.0, sender)) == 1
+    assert push.next_time() - 60.0 == pytest.approx(30.0)
+    assert push.due(80.0, sender) == []  # not yet due
+
+
 # --- the hole an Ack names, and its repair ----------------------------------------------------------------
 
 def test_the_ack_of_a_visit_that_overtook_a_lost_one_names_the_lost_one() -> None:

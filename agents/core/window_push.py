@@ -133,7 +133,15 @@ class WindowPush:
 
     def _within(self, sender: ReliableSender) -> float:
         """Two smoothed round trips to the receiver (its timeout before the first sample), at most the spacing
-        that fits every round in the allowed lateness, at least the granularity."""
+        that fits every round in the allowed lateness but never under one smoothed round trip, at least the
+        granularity.
+
+        The floor is what keeps the pushes from storming: a copy sent sooner than a round trip after the last
+        one resends what is only on its way, and each copy delays the Acks further. Capped at the spacing alone,
+        a central museum run at 900x (8 robots, idle machine) pushed copies every 5.5 sim s (6 ms wall) while
+        the loaded authority's round trip grew past them: 4,000-7,000 duplicate arrivals and a delivery lag of
+        800-1,500 sim s, against 22-42 duplicates without the pushes' copies of the latest reports."""
         est = sender.estimator(self.receiver)
-        trips = 2.0 * (est.srtt if est.srtt is not None else est.rto)
-        return max(sender.policy.granularity, min(trips, self.spacing_cap))
+        if est.srtt is None:
+            return max(sender.policy.granularity, min(2.0 * est.rto, self.spacing_cap))
+        return max(sender.policy.granularity, est.srtt, min(2.0 * est.srtt, self.spacing_cap))
