@@ -3,7 +3,10 @@
 A probe is the scenario itself (same map, team, strategy and seed) for as much of its length as
 :data:`PROBE_WALL_S` of wall time holds at the candidate scale, at least :data:`PROBE_PERIODS` patrol
 periods, run as real processes at that scale; its ``summary.json`` judges it (``faithful``, ``deploy/summary.py``).
-The first candidate is :data:`START`; while every probe is faithful the next one is twice as fast. Until
+The first candidate is :data:`START`; while every probe is faithful the next one is twice as fast, but no
+faster than the kept probe's ``headroom_time_scale`` (the scale at which its slowest node move would just
+have come in time, had its wall lag stayed the same: ``deploy/summary.py``), which is probed next when it is
+lower than a failed scale (a probe kept by luck near the limit says it has no room left). Until
 a probe is faithful, an unfaithful one proposes the next, lower
 candidate: the scale its summary says would have fitted (``fitting_time_scale``, half the candidate without
 one), at most 90 % of the candidate and never below :data:`FLOOR`. That estimate is conservative (a loaded
@@ -107,22 +110,28 @@ def calibrate(scenario: Scenario, *, runner: Runner | None = None, work: Path | 
                         summary.get("faithful_reason"))
             return summary
 
+        headroom: dict[float, float] = {}  # a kept scale -> where its slowest node move would have come late
         candidate, confirmed = start, False
         for _ in range(MAX_PROBES + CONFIRMATIONS):
             summary = probe(candidate)
             faithful = summary.get("faithful")
             if faithful:
                 kept, confirmed = candidate, candidate == kept
+                room = float(summary.get("headroom_time_scale") or math.inf)
+                headroom[kept] = min(headroom.get(kept, math.inf), max(room, kept))
             elif candidate == kept:  # a second probe at the chosen scale failed: it was kept by luck
                 failed, kept = kept, max((s for s, ok, _ in result.probes if ok and s < kept), default=0.0)
             else:
                 failed = candidate
-            if failed / max(kept, 1e-9) <= RESOLUTION or (not faithful and candidate <= FLOOR):
+            upper = min(failed, headroom.get(kept, math.inf))  # no probe above a kept one's headroom
+            if upper / max(kept, 1e-9) <= RESOLUTION or (not faithful and candidate <= FLOOR):
                 if confirmed or not kept:
                     break
                 candidate = kept  # near the limit a scale passes by luck: probe the chosen one again
-            elif kept and failed == math.inf:  # every probe kept its scale so far: try twice as fast
+            elif kept and upper == math.inf:  # every probe kept its scale so far: try twice as fast
                 candidate = 2.0 * kept
+            elif kept and upper < failed:  # the kept probe's headroom: where it says the limit is
+                candidate = upper
             elif kept:  # between a kept and a failed scale: halfway, on a log scale
                 candidate = math.sqrt(kept * failed)
             else:

@@ -16,7 +16,11 @@ Timing fidelity (``common/runtime/timing.py``): every process of the Zenoh drive
 and delivery lag in its bus counters (``timing``); the summary lists them under ``timing`` (per process, and
 the run's worst of each) and judges the run: ``faithful`` is true when every process kept the bounds,
 false with ``faithful_reason`` naming the worst breach otherwise, and ``fitting_time_scale`` is a time scale
-that would have fitted (the run's own when it did). Sim-time lateness is wall delay x time scale, so the
+that would have fitted (the run's own when it did); ``headroom_time_scale``, of a faithful run with node
+moves, is the scale at which its slowest move would just have come in time had its wall lag stayed the same
+(its scale / the largest share of its room a move used, ``move_room_used``: its lag from decision to arrival
+over the time from its decision to the first read of the route at or after its effective time; an upper
+estimate: a faster run loads the machine more; ``--time-scale auto`` probes no higher). Sim-time lateness is wall delay x time scale, so the
 scale that fits is the run's scale x allowed / observed for the worst breach, rounded down to two
 significant digits (conservative: an overloaded loop's wall delays also shrink at a lower scale). The
 in-process driver keeps virtual time: its runs are faithful by construction.
@@ -44,7 +48,8 @@ from trustpatrol.common.runtime.timing import Bounds, breaches
 #: ``faithful_reason`` of an in-process run.
 VIRTUAL_TIME = "virtual time"
 _WORST = ("lateness_p50_s", "lateness_p99_s", "lateness_max_s", "lag_p50_s", "lag_p99_s", "lag_max_s", "step_p99_s",
-          "step_max_s", "window_close_max_s", "late_moves_max_s")
+          "step_max_s", "window_close_max_s", "late_moves_max_s",
+          "move_room_used")
 _SUMMED = ("lateness_samples", "lag_samples", "late_messages", "duplicate_arrivals", "windows_by_watermark",
            "windows_by_lateness", "late_data", "late_moves", "late_moves_unread")
 
@@ -145,6 +150,7 @@ def build_summary(authority: Mapping[str, Any], robots: Mapping[str, Mapping[str
         "faithful": timing["faithful"],
         "faithful_reason": timing["faithful_reason"],
         "fitting_time_scale": timing["fitting_time_scale"],
+        "headroom_time_scale": timing.get("headroom_time_scale"),
         "max_refresh_s": authority["max_refresh_s"],
         "running_max_mean_s": authority.get("running_max_mean_s"),
         "running_max_std_s": authority.get("running_max_std_s"),
@@ -182,7 +188,7 @@ def _event_time(report: Mapping[str, Any] | None, counters: Mapping[str, Any]) -
     if "late_moves" in counters:
         out["late_moves"] = int(counters["late_moves"])
         out["late_moves_unread"] = int(counters.get("late_moves_unread", 0))  # telemetry: as of their time
-        for key in ("late_moves_max_s", "move_apply_delay_s"):  # how late: the fitting scale
+        for key in ("late_moves_max_s", "move_room_used", "move_apply_delay_s"):  # the fitting scale
             if key in counters:
                 out[key] = float(counters[key])
         if "monitor_checks_by_lateness" in counters:
@@ -223,12 +229,22 @@ def judge_timing(reports: Mapping[str, Mapping[str, Any] | None], *, time_scale:
                       f"{bounds.get('allowed_lag_p99_s', p99):g} sim s of delivery lag; no late data, no late move")
             if not bounds.get("arrival_judged", True):
                 reason = "every decision on stamps: no late data, no late move"
-        return {"timing": section, "faithful": True, "fitting_time_scale": time_scale, "faithful_reason": reason}
+        return {"timing": section, "faithful": True, "fitting_time_scale": time_scale, "faithful_reason": reason,
+                "headroom_time_scale": _headroom(processes.values(), time_scale)}
     name, worst = max(found, key=lambda item: item[1].ratio)
     out_of_bounds = len({n for n, _ in found})
     reason = f"{name}: {worst.describe()} ({out_of_bounds} of {len(processes)} processes out of bounds)"
     fitting = _round_down(time_scale / worst.ratio) if time_scale else None
     return {"timing": section, "faithful": False, "faithful_reason": reason, "fitting_time_scale": fitting}
+
+
+def _headroom(reports: Iterable[Mapping[str, Any]], time_scale: float | None) -> float | None:
+    """The scale at which the slowest node move of a faithful run would just have come in time (None: no move,
+    or no scale): see the module docstring."""
+    used = [float(r["move_room_used"]) for r in reports if r.get("move_room_used")]
+    if not time_scale or not used:
+        return None
+    return _round_down(time_scale / max(used))
 
 
 def _worst(reports: Iterable[Mapping[str, Any]]) -> dict[str, Any]:

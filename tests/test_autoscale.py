@@ -83,6 +83,41 @@ def test_a_scale_kept_by_luck_is_not_chosen_when_its_second_probe_fails() -> Non
     assert result.time_scale == 500.0 and len(scales) <= MAX_PROBES + CONFIRMATIONS  # then it searched below
 
 
+class RoomyMachine(LuckyMachine):
+    """A LuckyMachine whose kept probes say how much faster their slowest node move would have allowed:
+    ``headroom`` times the limit (the luck above it included)."""
+
+    def __init__(self, limit: float, lucky: float, headroom: float) -> None:
+        super().__init__(limit, lucky)
+        self.headroom = headroom
+
+    def __call__(self, scenario: Scenario, out: Path, **kwargs: Any) -> dict[str, Any]:
+        summary = super().__call__(scenario, out, **kwargs)
+        if summary["faithful"]:
+            summary["headroom_time_scale"] = max(self.limit, scenario.time_scale) * self.headroom
+        return summary
+
+
+def test_no_probe_goes_past_a_kept_probe_s_headroom() -> None:
+    machine = RoomyMachine(limit=1000.0, lucky=1000.0, headroom=1.05)
+    result = calibrate(Scenario.museum(), runner=machine)
+    scales = [s for s, _, _ in result.probes]
+    assert scales[:2] == [800.0, 1050.0]  # not twice 800x: its moves had room for 1050x
+    check_search(machine, result)
+    assert result.time_scale >= 1000.0 / 1.1
+
+
+def test_a_scale_kept_by_luck_and_without_headroom_is_probed_again_at_once() -> None:
+    # 800x kept by luck, its slowest move just in time: no probe above it, its second probe fails, and the
+    # search goes on below within the probes it has
+    machine = RoomyMachine(limit=600.0, lucky=850.0, headroom=1.01)
+    result = calibrate(Scenario.museum(), runner=machine)
+    scales = [s for s, _, _ in result.probes]
+    assert scales[:2] == [800.0, 800.0]
+    assert result.time_scale >= 600.0 / 1.1 and result.time_scale <= 600.0
+    assert len(scales) <= MAX_PROBES + CONFIRMATIONS
+
+
 def test_a_machine_that_keeps_nothing_gets_the_floor() -> None:
     machine = Machine(1.0)
     result = calibrate(Scenario.museum(), runner=machine)

@@ -373,6 +373,11 @@ def test_a_late_move_proposes_the_scale_its_lateness_fitted() -> None:
     assert breach.ratio == pytest.approx(1.25)
     verdict = judge_timing({"authority": ok, "r1": late}, time_scale=800.0)
     assert verdict["faithful"] is False and verdict["fitting_time_scale"] == 640.0
+    # a faithful run's slowest move says how much faster it could have gone: 60 % of its room at 400x: 660x
+    roomy = {**ok, "move_room_used": 0.6, "move_apply_delay_s": 10.0}
+    verdict = judge_timing({"authority": ok, "r1": roomy, "r2": {**roomy, "move_room_used": 0.2}}, time_scale=400.0)
+    assert verdict["faithful"] is True and verdict["headroom_time_scale"] == 660.0
+    assert judge_timing({"r1": ok}, time_scale=400.0)["headroom_time_scale"] is None  # no move: no estimate
     # without the lateness reported, a count still halves the scale
     assert judge_timing({"r1": {**ok, "late_moves": 1}}, time_scale=800.0)["fitting_time_scale"] == 400.0
 

@@ -10,6 +10,7 @@ import pytest
 
 from trustpatrol.agents.core.local_monitor import LocalMonitor
 from trustpatrol.agents.core.robot_core import RobotCore
+from trustpatrol.agents.core.tasks import RouteChange, TaskSchedule
 from trustpatrol.agents.core.window_push import PUSHES, WindowPush
 from trustpatrol.authority.core.authority_core import AuthorityCore
 from trustpatrol.authority.core.windows import Closed, PeriodWindows
@@ -192,11 +193,25 @@ def test_a_move_that_arrives_after_its_effective_time_is_counted_late() -> None:
     drive(core, 50.0)
     on_time = ReassignTask(sender="authority", seq=5, t=45.0, node=8, from_robot="r3", to_robot="r1")
     core.on_message(on_time, 50.0)  # takes effect at 55
-    assert core.counters["late_moves"] == 0
+    assert core.counters["late_moves"] == 0 and 0.0 < core.counters["move_room_used"] <= 0.5  # 5 s of >= 10
     late = ReassignTask(sender="authority", seq=6, t=30.0, node=9, from_robot="r3", to_robot="r1")
     core.on_message(late, 50.0)  # should have taken effect at 40
     assert core.counters["late_moves"] == 1 and core.tasks.late_max_s == pytest.approx(10.0)
+    assert core.counters["move_room_used"] <= 0.5  # a late move uses no room: it is counted late
     assert any(40.0 < t <= 50.0 for t, _ in core.visit_log)  # it arrived since 40: the route was read without it
+
+
+def test_a_move_in_time_says_how_much_of_its_room_it_used() -> None:
+    # the room: from the decision to the first read of the route at or after the effective time, at least
+    # the apply delay (10 s); the lag: from the decision to the arrival
+    tasks = TaskSchedule(10.0)
+    assert tasks.apply_at(RouteChange("add", 3, 45.0), 50.0, True, 48.0, next_read=52.0) is None  # read before 55
+    assert tasks.room_used == pytest.approx(0.5)  # 5 s of 10
+    # after its effective time (40) but before the next read (at 60): applied as of 40, 15 s of 30 used
+    assert tasks.apply_at(RouteChange("add", 4, 30.0), 45.0, True, 35.0, next_read=60.0) == 40.0
+    assert tasks.room_used == pytest.approx(0.5) and tasks.late == 0
+    assert tasks.apply_at(RouteChange("add", 5, 44.0), 52.0, True, 50.0, next_read=56.0) is None  # 8 of 12
+    assert tasks.room_used == pytest.approx(8.0 / 12.0)
 
 
 def test_a_late_move_that_nothing_read_yet_applies_as_of_its_effective_time() -> None:

@@ -344,7 +344,8 @@ class RobotCore:
         since, ``tasks.py``); queue the others until their effective time."""
         log = self.patrol.visit_log
         read_at = now if self.patrol.leg is None else max(log[-1][0] if log else self.t_start, self._monitor_ran)
-        for at, batch in self.tasks.batches(changes, now, self.started, read_at):
+        leg = self.patrol.leg
+        for at, batch in self.tasks.batches(changes, now, self.started, read_at, leg.arrival if leg else None):
             self._apply_now(batch, at)
 
     def _apply_now(self, changes: Iterable[tuple[Any, Any]], now: float) -> None:
@@ -380,6 +381,7 @@ def _counters(core: RobotCore) -> dict[str, float]:
            "retransmissions": sender.retransmissions, "given_up": sender.given_up, **core._counts,
            "visits": len(core.patrol.visit_log), "outstanding": sender.outstanding, "late_moves": core.tasks.late,
            "late_moves_unread": core.tasks.late_unread, "late_moves_max_s": core.tasks.late_max_s,
+           "move_room_used": core.tasks.room_used,
            "move_apply_delay_s": core.tasks.apply_delay, "heartbeats": core.beat.heartbeats,
            "window_pushes": core.push.pushes, "hole_repairs": core.push.repairs, "second_copies": core.push.copies,
            "rto_authority_s": sender.estimator(AUTHORITY).rto}

@@ -86,15 +86,24 @@ class TaskSchedule:
         self.late_unread = 0
         #: the largest such delay (sim s)
         self.late_max_s = 0.0
+        #: the largest share of its room a change that came in time used: its lag (decision to arrival) over
+        #: the time from its decision to the first read of the route at or after its effective time (at least
+        #: ``apply_delay``): how much faster the run could have gone (``deploy/summary.py``)
+        self.room_used = 0.0
 
-    def apply_at(self, change: RouteChange, now: float, started: bool, read_at: float) -> float | None:
+    def apply_at(self, change: RouteChange, now: float, started: bool, read_at: float,
+                 next_read: float | None = None) -> float | None:
         """When ``change`` applies: its effective time if that is past and the route was last read (``read_at``,
         the robot's latest arrival or monitor step; ``now`` for an idle robot, which would have left at once)
         before it, else ``now`` if it is due or the run has not started; None if it is queued until its
-        effective time."""
+        effective time. ``next_read``: when the route is read next (the current leg's arrival), for
+        :attr:`room_used`."""
         effective = change.decided + self.apply_delay
         if not started or effective == now:
             return now
+        if effective > now or read_at <= effective:  # in time: how much of its room did it use?
+            room = next_read - change.decided if next_read is not None and next_read >= effective else 0.0
+            self.room_used = max(self.room_used, (now - change.decided) / max(self.apply_delay, room, 1e-9))
         if effective > now:
             node = change.node if change.change == "tour" else int(change.node)
             heapq.heappush(self._pending, (effective, next(self._order), change.change, node))
@@ -106,14 +115,14 @@ class TaskSchedule:
         self.late_max_s = max(self.late_max_s, now - effective)
         return now
 
-    def batches(self, changes: Iterable[RouteChange], now: float, started: bool,
-                read_at: float) -> list[tuple[float, list[tuple[Any, Any]]]]:
+    def batches(self, changes: Iterable[RouteChange], now: float, started: bool, read_at: float,
+                next_read: float | None = None) -> list[tuple[float, list[tuple[Any, Any]]]]:
         """The ``changes`` to apply now, as ``(time, [(change, node), ...])``: each late unread one alone at its
         effective time, then the due ones together at ``now`` (:meth:`apply_at`; the others are queued)."""
         out: list[tuple[float, list[tuple[Any, Any]]]] = []
         due: list[tuple[Any, Any]] = []
         for c in changes:
-            at = self.apply_at(c, now, started, read_at)
+            at = self.apply_at(c, now, started, read_at, next_read)
             if at == now:
                 due.append((c.change, c.node))
             elif at is not None:

@@ -315,10 +315,10 @@ EVENT_COUNTS = {"late_data": "late data (visits after their window closed, asks 
 
 
 def late_move_ratio(report: Mapping[str, Any]) -> float | None:
-    """How many times too slow the latest node move was: it had ``move_apply_delay_s`` from its decision to
-    its effective time and came ``late_moves_max_s`` after that, so its lag was (delay + late) / delay times
-    what fitted (the robot may have had longer: the move counts as late once the route was read after the
-    effective time, so this overestimates, and a time scale divided by it fits). None where unreported."""
+    """How many times too slow the latest late node move was: it had ``move_apply_delay_s`` from its decision
+    to its effective time and came ``late_moves_max_s`` after that, so its lag was (delay + late) / delay
+    times what fitted (the robot may have had longer: the move counts as late once the route was read after
+    the effective time, so this overestimates, and a time scale divided by it fits). None where unreported."""
     delay, late = report.get("move_apply_delay_s"), report.get("late_moves_max_s")
     if not delay or late is None or delay <= 0:
         return None
