@@ -342,10 +342,9 @@ class RobotCore:
     def _apply(self, changes: Iterable[RouteChange], now: float) -> None:
         """Apply each change that is due at ``now`` (as of its effective time if nothing has read the route
         since, ``tasks.py``); queue the others until their effective time."""
-        log = self.patrol.visit_log
-        read_at = now if self.patrol.leg is None else max(log[-1][0] if log else self.t_start, self._monitor_ran)
-        leg = self.patrol.leg
-        for at, batch in self.tasks.batches(changes, now, self.started, read_at, leg.arrival if leg else None):
+        log, leg = self.patrol.visit_log, self.patrol.leg  # the leg's arrival: the route's next read
+        read_at = now if leg is None else max(log[-1][0] if log else self.t_start, self._monitor_ran)
+        for at, batch in self.tasks.batches(changes, now, self.started, read_at, None if leg is None else leg.arrival):
             self._apply_now(batch, at)
 
     def _apply_now(self, changes: Iterable[tuple[Any, Any]], now: float) -> None:
