@@ -9,9 +9,10 @@ authority, one process per robot), beside ``--busy`` busy-loop processes. Each i
 in-process reference of its scenario (no loss: the reference is what the run should have been): it
 *matches* when ``deploy/crosscheck.py`` finds no difference: the same trust transitions and
 reassignments in the same patrol periods (``floor(t / P)``), and ``running_max_mean_s`` within 1 % of
-the reference's. The table gives per run: time scale, ``faithful``, the run's worst delivery-lag p99 (sim s), periods closed by lateness,
-late data and late moves, and the match; then how many matched and how many mismatched silently
-(``faithful: true`` but no match, the failure this experiment looks for).
+the reference's. The table gives per run: time scale, ``faithful``, the run's worst timer-lateness p99 and
+delivery-lag p99 (sim s), periods closed by lateness, late data and late moves, and the match; then how many
+matched and how many mismatched silently (``faithful: true`` but no match, the failure this experiment
+looks for).
 
 Part 2 (``--sweep``): one central museum run per scale, alone (beside ``--sweep-busy`` busy loops, none by
 default: the idle figure), and the highest scale at
@@ -72,6 +73,7 @@ def row(name: str, scale: float, summary: dict[str, Any] | None, ref: dict[str, 
     timing = (summary.get("timing") or {}).get("run") or {}
     why = compare(ref, summary)
     return {"run": name, "scale": scale, "faithful": summary.get("faithful"), "lag_p99_s": timing.get("lag_p99_s"),
+            "lateness_p99_s": timing.get("lateness_p99_s"),
             "by_lateness": timing.get("windows_by_lateness"), "late_data": timing.get("late_data"),
             "late_moves": timing.get("late_moves"), "match": not why,
             "why": "; ".join(why) or (summary.get("faithful_reason") if summary.get("faithful") is False else "")}
@@ -106,10 +108,11 @@ def together(runs: tuple, scale: float, duration: float, busy: int, root: Path,
 
 
 def print_table(rows: list[dict]) -> None:
-    print(f"{'run':<22} {'scale':>6} {'faithful':>8} {'lag p99':>8} {'by late':>7} {'late d':>6} {'late mv':>7} match")
+    print(f"{'run':<22} {'scale':>6} {'faithful':>8} {'late p99':>8} {'lag p99':>8} {'by late':>7} {'late d':>6} "
+          f"{'late mv':>7} match")
     for r in rows:
-        lag = f"{r['lag_p99_s']:.2f}" if r["lag_p99_s"] is not None else "-"
-        print(f"{r['run']:<22} {r['scale']:>6g} {str(r['faithful']):>8} {lag:>8} {str(r['by_lateness']):>7} "
+        late, lag = (f"{r[k]:.2f}" if r[k] is not None else "-" for k in ("lateness_p99_s", "lag_p99_s"))
+        print(f"{r['run']:<22} {r['scale']:>6g} {str(r['faithful']):>8} {late:>8} {lag:>8} {str(r['by_lateness']):>7} "
               f"{str(r['late_data']):>6} {str(r['late_moves']):>7} {'yes' if r['match'] else 'NO'}"
               + (f"  ({r['why']})" if r["why"] else ""))
 
