@@ -20,10 +20,10 @@ that would have fitted (the run's own when it did); ``headroom_time_scale``, of 
 moves, is the scale at which its slowest move would just have come in time had its wall lag stayed the same
 (its scale / the largest share of its room a move used, ``move_room_used``: its lag from decision to arrival
 over the time from its decision to the first read of the route at or after its effective time; an upper
-estimate: a faster run loads the machine more; ``--time-scale auto`` probes no higher). Sim-time lateness is wall delay x time scale, so the
-scale that fits is the run's scale x allowed / observed for the worst breach, rounded down to two
-significant digits (conservative: an overloaded loop's wall delays also shrink at a lower scale). The
-in-process driver keeps virtual time: its runs are faithful by construction.
+estimate: a faster run loads the machine more; ``--time-scale auto`` probes no higher). Sim-time lateness
+is wall delay x time scale, so the scale that fits is the run's scale x allowed / observed for the worst
+breach, rounded down to two significant digits (conservative: an overloaded loop's wall delays also shrink
+at a lower scale). The in-process driver keeps virtual time: its runs are faithful by construction.
 
 Node idleness (``idleness``): the patrolling_sim metrics of ``common/model/idleness.py`` computed from the
 authority's visit log (``visits.csv``, the same visits ``running_max_mean_s`` comes from, so the two views of
@@ -48,8 +48,7 @@ from trustpatrol.common.runtime.timing import Bounds, breaches
 #: ``faithful_reason`` of an in-process run.
 VIRTUAL_TIME = "virtual time"
 _WORST = ("lateness_p50_s", "lateness_p99_s", "lateness_max_s", "lag_p50_s", "lag_p99_s", "lag_max_s", "step_p99_s",
-          "step_max_s", "window_close_max_s", "late_moves_max_s",
-          "move_room_used")
+          "step_max_s", "window_close_max_s", "late_moves_max_s", "move_room_used")
 _SUMMED = ("lateness_samples", "lag_samples", "late_messages", "duplicate_arrivals", "windows_by_watermark",
            "windows_by_lateness", "late_data", "late_moves", "late_moves_unread")
 

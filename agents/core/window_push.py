@@ -38,9 +38,9 @@ that report without back-off until the end, as a node move is until its effectiv
 lost long before the end, whose timers back off meanwhile): with the in-process round trip of 0 its
 resends came every 0.01 s and a partition used up their attempts (tests/test_faults.py).
 
-The rounds are a round trip apart but :data:`PUSHES` of them fit in the window's allowed lateness
-(``timing.central_lateness_s``): before the first round-trip sample the spacing was twice the
-timeout, backed off, 100 sim s at 100x (r3's visit 2 of the same runs, stamped 106 s: one round before
+The rounds are two round trips apart, closer where that fits :data:`PUSHES` of them in the window's allowed
+lateness (``timing.central_lateness_s``), but never under one round trip (:meth:`WindowPush._within`):
+before the first round-trip sample the spacing was twice the timeout, backed off, 100 sim s at 100x (r3's visit 2 of the same runs, stamped 106 s: one round before
 its window closed by lateness, in every repetition). With 5 rounds and the round trip of a loaded
 machine (the rounds then 10 s apart, the cap), a report and its copies were still lost 1 time in 1,000,
 one lossy run in 5 (r4's visit 11 of central seed 23, load 9: first copy 105 s after its stamp): 10 rounds.
