@@ -13,7 +13,7 @@ measured by ``gc.callbacks`` instead, see ``deploy/inprocess.py``). A sample tak
 one core. Needs ``valgrind`` on the PATH.
 
 A tree is ``NAME=PATH`` and runs with ``PATH/.venv/bin/python`` (its editable install maps ``trustpatrol.*``
-to its own folders). Default: this tree and ``/work/main``.
+to its own folders). Default: this tree alone; name others with ``--tree NAME=PATH``.
 """
 
 from __future__ import annotations
@@ -75,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if not shutil.which("valgrind"):
         raise SystemExit("inprocess_instructions: valgrind is not on the PATH (apt-get install valgrind)")
-    trees = [parse_tree(s) for s in (args.tree or [f"this={ROOT}", "main=/work/main"])]
+    trees = [parse_tree(s) for s in (args.tree or [f"this={ROOT}"])]
     strategies = [s for s in args.strategies.split(",") if s]
     with tempfile.TemporaryDirectory() as tmp:
         script = Path(tmp) / "runs.py"

@@ -13,7 +13,8 @@ median over ``--runs`` samples of each tree and its ratio to every reference tre
 A tree is ``NAME=PATH``: its own ``PATH/.venv/bin/python`` runs it when that exists (an editable
 install maps ``trustpatrol.*`` to its own folders), else this interpreter with ``PATH`` on
 ``PYTHONPATH``. ``@old`` marks a tree from before the ``trustpatrol.`` namespace (``common.config``,
-``deploy.inprocess``). Defaults: this tree, ``/work/main`` and ``/work/scratch/base@old`` (137f052).
+``deploy.inprocess``). Default: this tree alone (its absolute figures); name the others to compare with, e.g.
+``--tree this=. --tree base=../base`` (a ``git worktree`` of the commit to compare).
 """
 
 from __future__ import annotations
@@ -97,7 +98,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    specs = args.tree or [f"this={ROOT}", "main=/work/main", "base=/work/scratch/base@old"]
+    specs = args.tree or [f"this={ROOT}"]
     trees = [Tree.parse(s) for s in specs]
     strategies = [s for s in args.strategies.split(",") if s]
     samples: dict[tuple[str, str], list[float]] = {(t.name, s): [] for t in trees for s in strategies}
