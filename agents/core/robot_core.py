@@ -43,7 +43,7 @@ from trustpatrol.agents.core.local_view import owner_mirror
 from trustpatrol.agents.core.patrol import Patrol
 from trustpatrol.agents.core.performance import PerformanceModel, robot_index
 from trustpatrol.agents.core.poses import PoseSampler
-from trustpatrol.agents.core.tasks import RouteChange, TaskSchedule, follow, task_changes
+from trustpatrol.agents.core.tasks import RouteChange, TaskSchedule, apply_changes, apply_now, task_changes
 from trustpatrol.agents.core.timeline import ARRIVAL, CHANGE, HEARTBEAT, MONITOR, next_event
 from trustpatrol.agents.core.watermark import WatermarkBeat
 from trustpatrol.agents.core.window_push import WindowPush
@@ -149,7 +149,7 @@ class RobotCore:
             partition.blocks, world.initial_owners if world is not None and world.partition is partition else None)
         self.started = self.stopped = False
         self.t_start = 0.0
-        self._monitor_ran = 0.0  # the latest local-monitor step (it reads the route)
+        self.monitor_ran = 0.0  # the latest local-monitor step (it reads the route)
         self._next_t: float | None | bool = False  # next_event's t as _run_until left it (False: not known)
         self.duration = float(scenario.duration_s)
         # ignored: tasks and acks not for me; rejected: messages naming a node or robot not in this run
@@ -219,7 +219,8 @@ class RobotCore:
         if self.poses.record_only and self.started and not self.stopped:
             self.poses.record_before(now if now <= self.duration else self.duration, self.patrol.leg, self.patrol.pose)
         handler = _HANDLERS.get(type(msg))  # by exact type: a class pattern costs ~1 us per msgspec type tried
-        if handler is not RobotCore._on_ack: self._next_t = False  # an Ack changes none of next_event's inputs
+        if handler is not RobotCore._on_ack:  # an Ack changes none of next_event's inputs
+            self._next_t = False
         return handler(self, msg, now) if handler is not None else []
 
     def _on_ack(self, msg: Ack, now: float) -> list[Action]:
@@ -252,7 +253,7 @@ class RobotCore:
         actions = self.monitor.on_message(msg, now)
         changes = self.monitor.pop_route_changes()
         if changes:  # rarely: most heard messages are visits that change no route
-            self._apply(changes, now)
+            apply_changes(self, changes, now)
         return actions
 
     def finished(self, now: float) -> bool:
@@ -294,7 +295,7 @@ class RobotCore:
         if changes is None:
             self._counts["ignored"] += 1
         else:
-            self._apply(changes, now)
+            apply_changes(self, changes, now)
         return actions
 
     # ------------------------------------------------------------------ event loop
@@ -315,11 +316,11 @@ class RobotCore:
             if kind == ARRIVAL:
                 actions += self._arrive(t)
             elif kind == CHANGE:
-                self._apply_now(tasks.pop_due(t), t)
+                apply_now(self, tasks.pop_due(t), t)
             elif kind == MONITOR:
-                self._monitor_ran = t
+                self.monitor_ran = t
                 actions += monitor.on_timer(t)  # type: ignore[union-attr]
-                self._apply(monitor.pop_route_changes(), t)  # type: ignore[union-attr]
+                apply_changes(self, monitor.pop_route_changes(), t)  # type: ignore[union-attr]
             elif kind == HEARTBEAT:
                 actions.append(beat.beat(t, len(patrol.visit_log), patrol.leg))
             else:
@@ -330,30 +331,13 @@ class RobotCore:
 
     def _arrive(self, t: float) -> list[Send]:
         node = self.patrol.arrive(t)
-        if self.monitor is not None: self.monitor.record_visit(self.robot_id, node, t)
+        if self.monitor is not None:
+            self.monitor.record_visit(self.robot_id, node, t)
         self.performance.after_visit(t)
         self.patrol.start_leg(t, self.performance.leg_speed(t))
         report = self.beat.report(t, node, len(self.patrol.visit_log) - 1, self.patrol.leg)
         sent = self.reliable.track(Send("visit", report), t, receiver=AUTHORITY)
         return [sent, *self.push.second_copy(report, t, self.reliable)] if self.reliable.retransmissions else [sent]
-
-    # ------------------------------------------------------------------ route changes
-
-    def _apply(self, changes: Iterable[RouteChange], now: float) -> None:
-        """Apply each change that is due at ``now`` (as of its effective time if nothing has read the route
-        since, ``tasks.py``); queue the others until their effective time."""
-        log, leg = self.patrol.visit_log, self.patrol.leg  # the leg's arrival: the route's next read
-        read_at = now if leg is None else max(log[-1][0] if log else self.t_start, self._monitor_ran)
-        for at, batch in self.tasks.batches(changes, now, self.started, read_at, None if leg is None else leg.arrival):
-            self._apply_now(batch, at)
-
-    def _apply_now(self, changes: Iterable[tuple[Any, Any]], now: float) -> None:
-        changed = False
-        for change, item in changes:
-            changed = (follow(self.patrol, item, now) if change == "tour" else self.patrol.apply(change, item, now)) or changed
-        if changed and self.started and not self.stopped and self.patrol.leg is None and now <= self.duration:
-            t = max(now, self.t_start)  # an idle robot whose route became non-empty leaves at once
-            self.patrol.start_leg(t, self.performance.leg_speed(t))
 
 
 def hear_visit(core: RobotCore, msg: VisitReport, now: float) -> list[Action] | None:

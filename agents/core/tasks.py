@@ -27,7 +27,7 @@ from trustpatrol.common.wire.messages import ReassignTask, ReturnAllTasks, TourT
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["RouteChange", "TaskSchedule", "follow", "task_changes"]
+__all__ = ["RouteChange", "TaskSchedule", "apply_changes", "apply_now", "follow", "task_changes"]
 
 
 class RouteChange(NamedTuple):
@@ -140,3 +140,24 @@ class TaskSchedule:
             _, _, change, node = heapq.heappop(self._pending)
             out.append((change, node))
         return out
+
+
+def apply_changes(core: Any, changes: Iterable[RouteChange], now: float) -> None:
+    """Apply to the robot ``core`` (``agents/core/robot_core.py``) each change that is due at ``now`` (as of its
+    effective time if nothing has read the route since: the module docstring); queue the others until their
+    effective time."""
+    log, leg = core.patrol.visit_log, core.patrol.leg
+    read_at = now if leg is None else max(log[-1][0] if log else core.t_start, core.monitor_ran)
+    next_read = None if leg is None else leg.arrival  # the route is read next when the leg arrives
+    for at, batch in core.tasks.batches(changes, now, core.started, read_at, next_read):
+        apply_now(core, batch, at)
+
+
+def apply_now(core: Any, changes: Iterable[tuple[Any, Any]], now: float) -> None:
+    """Apply ``(change, node)`` pairs (``("tour", msg)``) at ``now``; an idle robot given nodes leaves at once."""
+    patrol, changed = core.patrol, False
+    for change, item in changes:
+        changed = (follow(patrol, item, now) if change == "tour" else patrol.apply(change, item, now)) or changed
+    if changed and core.started and not core.stopped and patrol.leg is None and now <= core.duration:
+        t = max(now, core.t_start)
+        patrol.start_leg(t, core.performance.leg_speed(t))
