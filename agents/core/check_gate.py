@@ -9,10 +9,10 @@ it over, a tour), and gated on its neighbours alone a monitor counted 1-5 such v
 Until then, a visit stamped after ``t`` (the robot's own or another's) is held back, so that it
 cannot count in the check (and so is one stamped after a trust query until its answer is in:
 ``local_monitor.py`` chooses the node to take as of the query); another robot's visit stamped at or
-before a check that has already run is late: it is recorded (for later checks) and counted. A visit that never arrives (a broadcast
-lost on the way to this monitor: only the authority gets resends) shows as a gap in the neighbour's
-visit numbers; those are counted too (``visits_missed``), so that a run whose checks missed visits does
-not pass for faithful.
+before a check that has already run is late: it is recorded (for later checks) and counted. A visit that
+never arrives (a broadcast lost on the way to this monitor: only the authority gets resends) shows as a
+gap in the neighbour's visit numbers; those are counted too (``visits_missed``), so that a run whose
+checks missed visits does not pass for faithful.
 """
 
 from __future__ import annotations

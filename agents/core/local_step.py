@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 from trustpatrol.agents.core.local_view import OwnerView
 from trustpatrol.agents.core.node_choice import RouteCosts, best_node, closest_node
+from trustpatrol.common.model.local_schedule import most_untrusted
 from trustpatrol.common.model.partition import robot_sort_key
 from trustpatrol.common.model.refresh import RefreshTracker
 from trustpatrol.common.wire.messages import TrustEntry
@@ -136,10 +137,9 @@ def local_step(s: StepInput) -> StepDecision:
                       if (e := trust.get(u)) is not None and e.trusted)
     view = s.view.with_overrides({assisting[u]: u for u in give_back}) if give_back else s.view
     # 10: u <- MostUntrusted(U ∩ N_r)
-    untrusted = [e for e in trust.values() if e.robot in s.neighbours and not e.trusted]
-    if not untrusted:
+    u_entry = most_untrusted(trust.values(), s.neighbours)
+    if u_entry is None:
         return StepDecision(tuple(observations), give_back)
-    u_entry = min(untrusted, key=lambda e: (e.tau, robot_sort_key(e.robot)))
     u = u_entry.robot
     if u in assisting or u in s.claimed:
         return StepDecision(tuple(observations), give_back)

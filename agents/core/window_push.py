@@ -8,9 +8,9 @@ sim seconds (the measured round trip plus four deviations, backed off after each
 30 % loss, 100x and a load average of 18, 5 to 66 sim s), and the window, and every decision stamped at
 its end, with it. At each period end the robot therefore sends its visit reports still unacknowledged
 and stamped up to that end again, and does so up to :data:`PUSHES` times, a round trip apart (twice the
-smoothed round-trip time, not the timeout with its four deviations and its floor), until the authority has acknowledged them
-(:meth:`~common.wire.reliable.ReliableSender.hurry`; the regular timers go on beside it). At 30 % loss a
-report then misses its window's end by more than five round trips 1 time in 1,400.
+smoothed round-trip time, not the timeout with its four deviations and its floor), until the authority has
+acknowledged them (:meth:`~common.wire.reliable.ReliableSender.hurry`; the regular timers go on beside
+it). At 30 % loss a report then misses its window's end by more than five round trips 1 time in 1,400.
 
 A lost visit that is not the latest stamped up to a period end shows sooner: the authority's Ack of a
 later visit names the earliest one it lacks (``Ack.hole``), and :meth:`WindowPush.repair` resends that
@@ -40,8 +40,9 @@ resends came every 0.01 s and a partition used up their attempts (tests/test_fau
 
 The rounds are two round trips apart, closer where that fits :data:`PUSHES` of them in the window's allowed
 lateness (``timing.central_lateness_s``), but never under one round trip (:meth:`WindowPush._within`):
-before the first round-trip sample the spacing was twice the timeout, backed off, 100 sim s at 100x (r3's visit 2 of the same runs, stamped 106 s: one round before
-its window closed by lateness, in every repetition). With 5 rounds and the round trip of a loaded
+before the first round-trip sample the spacing was twice the timeout, backed off, 100 sim s at 100x (r3's
+visit 2 of the same runs, stamped 106 s: one round before its window closed by lateness, in every
+repetition). With 5 rounds and the round trip of a loaded
 machine (the rounds then 10 s apart, the cap), a report and its copies were still lost 1 time in 1,000,
 one lossy run in 5 (r4's visit 11 of central seed 23, load 9: first copy 105 s after its stamp): 10 rounds.
 """

@@ -30,8 +30,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 from trustpatrol.authority.core.asks import assist_grant, trust_answer
-from trustpatrol.common.model.local_schedule import first_check, first_query
-from trustpatrol.common.model.partition import robot_sort_key
+from trustpatrol.common.model.local_schedule import first_check, first_query, most_untrusted
 from trustpatrol.common.wire.contract import DEFERRED, Reply
 from trustpatrol.common.wire.messages import AssistClaim, AssistGrant, TrustAnswer, TrustEntry, TrustQuery
 
@@ -56,14 +55,10 @@ class Waiting(NamedTuple):
 
 
 def choice_of(entries: Iterable[TrustEntry], neighbours: Iterable[str], assists: Callable[[str], bool]) -> str | None:
-    """The neighbour a trust answer makes its asker claim, as ``agents/core/local_step.py`` chooses: the untrusted
-    neighbour with the lowest tau (ties: team order), unless the asker assists it already (None: no claim)."""
-    near = set(neighbours)
-    untrusted = [e for e in entries if e.robot in near and not e.trusted]
-    if not untrusted:
-        return None
-    u = min(untrusted, key=lambda e: (e.tau, robot_sort_key(e.robot))).robot
-    return None if assists(u) else u
+    """The neighbour a trust answer makes its asker claim, as ``agents/core/local_step.py`` chooses: the most
+    untrusted one, unless the asker assists it already (None: no claim)."""
+    entry = most_untrusted(entries, neighbours)
+    return None if entry is None or assists(entry.robot) else entry.robot
 
 
 class AskOrder:

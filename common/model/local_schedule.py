@@ -1,15 +1,27 @@
-"""When local monitors check and query (Fig. 3 line 2), as data every core derives alike (pure).
+"""When local monitors check and query (Fig. 3 line 2) and whom they claim (line 10), as every core derives it (pure).
 
 The robot's timers (``agents/core/local_clock.py``) and the authority's event-time answers
 (``authority/core/ask_order.py``) both start from these times and add the period to them, so both sides
-compute the very same floats.
+compute the very same floats; the local step (``agents/core/local_step.py``) and the authority's wait for a
+claim that may still come both choose the claimed robot by :func:`most_untrusted`.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Iterable
+from typing import Any, Protocol, TypeVar
 
-__all__ = ["first_check", "first_query"]
+from trustpatrol.common.model.partition import robot_sort_key
+
+__all__ = ["first_check", "first_query", "most_untrusted"]
+
+class _Trust(Protocol):
+    robot: str
+    tau: float
+    trusted: bool
+
+
+Entry = TypeVar("Entry", bound=_Trust)  # a trust entry (``common.wire.messages.TrustEntry``)
 
 
 def first_check(period: float, scenario: Any) -> float:
@@ -23,3 +35,11 @@ def first_query(period: float, scenario: Any, rank: int, team_size: int) -> floa
     local = scenario.local
     offset = period * (local.query_offset_periods + local.query_stagger_periods * rank / max(1, team_size))
     return first_check(period, scenario) + offset
+
+
+def most_untrusted(entries: Iterable[Entry], neighbours: Iterable[str]) -> Entry | None:
+    """MostUntrusted(U ∩ N_r): the untrusted neighbour's entry with the lowest tau, ties in team order (None:
+    no neighbour is untrusted)."""
+    near = set(neighbours)
+    untrusted = [e for e in entries if e.robot in near and not e.trusted]
+    return min(untrusted, key=lambda e: (e.tau, robot_sort_key(e.robot)), default=None)
