@@ -183,7 +183,7 @@ class TrustIntake:
         if msg.subject in self._failed:
             self._counters["observations_of_failed_ignored"] += 1  # a dead robot is not judged
             return
-        if not msg.positive and msg.subject in self._ledger.assistors():
+        if not msg.positive and self._ledger.is_assistor(msg.subject):
             self._counters["assistor_negatives_ignored"] += 1  # paper: allow for an assistor's decreased performance
             return
         try:
@@ -201,12 +201,10 @@ class TrustIntake:
 
     def _weigh_reporter(self, msg: TrustObservation) -> float:
         """The reporter's credibility before this report, then its report judged against the others'."""
-        ledger = self._ledger
-        tau = lambda robot: ledger.record(robot).tau  # noqa: E731
+        tau = self._ledger.tau
         weight = self.reporters.credibility(msg.sender, tau(msg.sender))
-        subject = ledger.record(msg.subject)
-        self.reporters.judge(msg.sender, msg.positive, subject.observers(),
-                             lambda o: subject.counts(observer=o, dimension=msg.dimension), tau)
+        evidence = self._ledger.record(msg.subject).cells(msg.dimension)
+        self.reporters.judge(msg.sender, msg.positive, evidence, tau)
         return weight
 
     def _on_assisting(self, msg: AssistingNeighbour) -> None:

@@ -50,8 +50,7 @@ class ReporterCredibility:
         self,
         reporter: str,
         positive: bool,
-        others: Iterable[str],
-        counts: Callable[[str], tuple[float, float]],
+        evidence: Iterable[tuple[str, float, float]],
         tau_perf: Callable[[str], float],
     ) -> bool | None:
         """Record whether one report agrees with the other reporters; returns the verdict (None: nobody else).
@@ -59,16 +58,13 @@ class ReporterCredibility:
         Args:
             reporter: who sent the report.
             positive: the report's sign.
-            others: every reporter of the same subject so far (the reporter itself is skipped).
-            counts: (positive, negative) evidence of one other reporter about the subject.
+            evidence: (reporter, positive, negative) evidence of every reporter of the same subject so far
+                (the reporter itself is skipped).
             tau_perf: each reporter's own expected trust.
         """
         num = den = 0.0
-        for other in others:
-            if other == reporter:
-                continue
-            pos, neg = counts(other)
-            if pos + neg <= 0.0:
+        for other, pos, neg in evidence:
+            if other == reporter or pos + neg <= 0.0:
                 continue
             c = self.credibility(other, tau_perf(other))
             num += c * pos / (pos + neg)

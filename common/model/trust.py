@@ -281,17 +281,23 @@ class TrustRecord:
         """Everyone who has reported an observation of this robot."""
         return frozenset(obs for obs, _ in self._counts)
 
+    def cells(self, dimension: str) -> list[tuple[str, float, float]]:
+        """(observer, positive, negative) of every observer of ``dimension``, in order of first report: the
+        ``counts(observer=o, dimension=dimension)`` of each ``o`` without a pass over every cell per observer."""
+        return [(obs, p, n) for (obs, dim), (p, n) in self._counts.items() if dim == dimension]
+
     @property
     def n_observations(self) -> int:
         """Number of observations recorded (regardless of weight)."""
         return self._n
 
-    def _pooled(self, index: int) -> float:
-        return sum(self._weights[dim] * cell[index] for (_, dim), cell in self._counts.items())
-
     def _alpha_beta(self) -> tuple[float, float]:
         if self._ab is None:  # read far more often than observed: the sums are kept until the next observation
-            self._ab = (self.params.prior_alpha + self._pooled(0), self.params.prior_beta + self._pooled(1))
+            weights, pos, neg = self._weights, 0.0, 0.0
+            for (_, dim), (p, n) in self._counts.items():  # both pooled sums in one pass, in the cells' order
+                pos += weights[dim] * p
+                neg += weights[dim] * n
+            self._ab = (self.params.prior_alpha + pos, self.params.prior_beta + neg)
         return self._ab
 
     @property

@@ -95,6 +95,10 @@ class TrustLedger:
         """Whether ``robot`` is in T. Raises UnknownRobotError for an unknown id."""
         return self._get(robot).trusted
 
+    def tau(self, robot: str) -> float:
+        """The trust value of ``robot`` (eq. 1). Raises UnknownRobotError for an unknown id."""
+        return self._get(robot).tau
+
     def record(self, robot: str) -> TrustRecord:
         """The live record of ``robot``. Raises UnknownRobotError for an unknown id."""
         return self._get(robot)
@@ -138,6 +142,10 @@ class TrustLedger:
     def assistors(self) -> frozenset[str]:
         """Robots currently assisting at least one other robot."""
         return frozenset(self._assisting)
+
+    def is_assistor(self, robot: str) -> bool:
+        """Whether ``robot`` assists anyone (``robot in assistors()`` without building the set)."""
+        return robot in self._assisting
 
     def assisting(self, robot: str) -> frozenset[str]:
         """Whom ``robot`` assists."""
