@@ -9,7 +9,7 @@ Every patrol period ``P`` (``World.period``: the partition's expected max refres
 ``monitor.patrol_period_factor``), from ``monitor.first_observed_period * P`` on, the same start-up grace as
 the central monitor's (the timers: :mod:`agents.core.local_clock`):
 
-1. the check: for each ``v`` in ``V_n^r``, ``A_k^v`` (:meth:`RefreshTracker.node_average_refresh` over the
+1. the check: for each ``v`` in ``V_n^r``, ``A_k^v`` (:meth:`NodeHistory.node_average_refresh` over the
    last ``local.node_window_periods`` x P, open gap included) is compared with ``E(MaxCycle)`` of v's
    owner (:mod:`agents.core.node_choice`); the check's observations go to the authority in one reliable
    ``TrustObservation`` (the others in its ``more``: one message per check, not per node, which made a
@@ -43,9 +43,10 @@ from trustpatrol.agents.core.local_clock import LocalClock
 from trustpatrol.agents.core.local_step import StepInput, local_step
 from trustpatrol.agents.core.local_view import LocalOwnership, OwnerView
 from trustpatrol.agents.core.node_choice import RouteCosts
+from trustpatrol.agents.core.node_history import NodeHistory
 from trustpatrol.agents.core.tasks import RouteChange
 from trustpatrol.common.model.owners import OwnerTable
-from trustpatrol.common.model.refresh import RefreshError, RefreshTracker
+from trustpatrol.common.model.refresh import RefreshError
 from trustpatrol.common.model.world import World
 from trustpatrol.common.wire.contract import Action, Ask, Send, Stamper, earliest
 from trustpatrol.common.wire.messages import (
@@ -125,7 +126,7 @@ class LocalMonitor:
         self.coordination = scenario.local.coordination
         self.costs = RouteCosts(graph, scenario.robots.speed, scenario.robots.turn_rate,
                                 scenario.monitor.expected_cycle_factor)
-        self.tracker = RefreshTracker(graph.nodes, 0.0, scenario.monitor.window_visits)
+        self.tracker = NodeHistory(graph.nodes, 0.0)
         self._dedup = Deduplicator()
         self.ownership = LocalOwnership(robot_id, partition.blocks, owners, own_nodes)
         self.initial_nodes: tuple[int, ...] = tuple(partition.blocks[robot_id]) if robot_id in partition.blocks else ()
@@ -199,7 +200,7 @@ class LocalMonitor:
         if self.gate.held_back((robot, node, t), t):
             return True
         try:
-            self.tracker.record_visit(int(node), robot, float(t))
+            self.tracker.record_visit(int(node), float(t))
         except RefreshError as err:  # out of order (late retransmission) or unknown node
             self.counters["visits_rejected"] += 1
             logger.debug("%s: visit of %s by %s at %s rejected: %s", self.robot_id, node, robot, t, err)

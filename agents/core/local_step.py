@@ -36,10 +36,10 @@ from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 
 from trustpatrol.agents.core.local_view import OwnerView
+from trustpatrol.agents.core.node_history import NodeHistory
 from trustpatrol.agents.core.node_choice import RouteCosts, best_node, closest_node
 from trustpatrol.common.model.local_schedule import most_untrusted
 from trustpatrol.common.model.partition import robot_sort_key
-from trustpatrol.common.model.refresh import RefreshTracker
 from trustpatrol.common.wire.messages import TrustEntry
 
 logger = logging.getLogger(__name__)
@@ -69,7 +69,7 @@ class StepInput:
 
     view: OwnerView
     neighbours: Sequence[str]
-    tracker: RefreshTracker
+    tracker: NodeHistory
     at: float
     window: float
     costs: RouteCosts

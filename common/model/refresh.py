@@ -273,10 +273,7 @@ class RefreshTracker:
         return max((self.running_max(r, now) for r in self.robots()), default=0.0)
 
     def _node_average(self, node: int, now: float, period: float) -> float:
-        times = self._times[node]
-        start = bisect.bisect_right(times, now - period)
-        values = self._refresh[node][start:]
-        return (sum(values) + (now - self._last[node])) / (len(values) + 1)
+        return window_average(self._times[node], self._refresh[node], self._last[node], now, period)
 
     def _check_period(self, period: float) -> float:
         period = _finite("period", period)
@@ -325,6 +322,13 @@ class RefreshTracker:
             return self._robot_sum[robot] / n
         gaps = [now - self._last[v] for v in self.nodes_of(robot)]
         return sum(gaps) / len(gaps) if gaps else math.nan
+
+
+def window_average(times: list[float], samples: list[float], last: float, now: float, period: float) -> float:
+    """A_k^v of a node whose visits at ``times`` (sorted) completed ``samples`` and whose last visit is ``last``."""
+    start = bisect.bisect_right(times, now - period)
+    values = samples[start:]
+    return (sum(values) + (now - last)) / (len(values) + 1)
 
 
 def _insert_by_time(window: deque[tuple[float, int, float]], entry: tuple[float, int, float]) -> None:
