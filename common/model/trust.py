@@ -312,16 +312,17 @@ class TrustRecord:
 
     @property
     def tau(self) -> float:
-        """Trust value (eq. 1), kept with the (alpha, beta) it is of (a reporter's credibility reads it per report)."""
+        """Trust value (eq. 1), kept with the (alpha, beta) it is of (a reporter's credibility reads it per report).
+        Not checked again: both are a checked prior plus checked weights (``expected_trust``'s checks, skipped)."""
         ab = self._alpha_beta()
         if self._tau is None or self._tau[0] is not ab:
-            self._tau = (ab, expected_trust(*ab))
+            self._tau = (ab, ab[0] / (ab[0] + ab[1]))
         return self._tau[1]
 
     @property
     def gamma(self) -> float:
-        """Confidence in tau (eq. 3) with ``params.eps``."""
-        return confidence(*self._alpha_beta(), self.params.eps)
+        """Confidence in tau (eq. 3) with ``params.eps`` (checked as alpha and beta are: ``tau``)."""
+        return _confidence(*self._alpha_beta(), self.params.eps)
 
     @property
     def trusted(self) -> bool:
