@@ -51,32 +51,35 @@ class CheckGate:
         self._next: dict[str, int] = {}  # per neighbour: the visit number after the highest heard
         self._missing: set[tuple[str, int]] = set()
 
-    def held_back(self, visit: Any, t: float) -> bool:
-        """Hold ``visit`` (stamped ``t``) if it comes after the check that is waiting or due next, or after the
-        trust query whose answer is awaited; True if held."""
+    def held_back(self, robot: str, node: int, t: float) -> bool:
+        """Hold the visit of ``node`` by ``robot`` at ``t`` if it comes after the check that is waiting or due next,
+        or after the trust query whose answer is awaited (released as ``(robot, node, t)``); True if held."""
         horizon = self.waiting if self.waiting is not None else self.clock.next_check
         if self.query_at is not None and (horizon is None or self.query_at < horizon):
             horizon = self.query_at
         if horizon is None or t <= horizon:
             return False
-        self.held.hold(t, visit)
+        self.held.hold(t, (robot, node, t))
         return True
 
     def heard(self, msg: VisitReport) -> None:
         """Another robot's visit report (first copy): counted (``visits_heard``, and ``visits_after_check`` if its
         check has already run) and its watermark taken."""
-        self.counts["visits_heard"] += 1
-        self.marks.visit(msg.sender, msg.index, msg.t, msg.watermark)
-        expected = self._next.get(msg.sender, 0)
-        if msg.index >= expected:
-            if msg.index > expected:  # some were missed (a generator per heard visit cost ~0.4 us)
-                self._missing.update((msg.sender, i) for i in range(expected, msg.index))
-            self._next[msg.sender] = msg.index + 1
+        counts, sender, index, t = self.counts, msg.sender, msg.index, msg.t
+        counts["visits_heard"] += 1
+        self.marks.visit(sender, index, t, msg.watermark)
+        expected = self._next.get(sender, 0)
+        if index == expected:  # the next one: the common case
+            self._next[sender] = index + 1
         else:
-            self._missing.discard((msg.sender, msg.index))
-        self.counts["visits_missed"] = len(self._missing)
-        if 0.0 < self.last and msg.t <= self.last:
-            self.counts["visits_after_check"] += 1
+            if index > expected:  # some were missed (a generator per heard visit cost ~0.4 us)
+                self._missing.update((sender, i) for i in range(expected, index))
+                self._next[sender] = index + 1
+            else:
+                self._missing.discard((sender, index))
+            counts["visits_missed"] = len(self._missing)
+        if 0.0 < self.last and t <= self.last:
+            counts["visits_after_check"] += 1
 
     def heartbeat(self, msg: Heartbeat) -> None:
         """A neighbour's heartbeat: its watermark."""

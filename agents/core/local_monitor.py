@@ -197,15 +197,15 @@ class LocalMonitor:
 
     def record_visit(self, robot: str, node: int, t: float) -> bool:
         """Feed one visit (mine, or a heard one) to the tracker, or hold it for after the next check; False if rejected."""
-        if self.gate.held_back((robot, node, t), t):
+        if self.gate.held_back(robot, node, t := float(t)):
             return True
         try:
-            self.tracker.record_visit(int(node), float(t))
+            self.tracker.record_visit(int(node), t)
         except RefreshError as err:  # out of order (late retransmission) or unknown node
             self.counters["visits_rejected"] += 1
             logger.debug("%s: visit of %s by %s at %s rejected: %s", self.robot_id, node, robot, t, err)
             return False
-        self._latest_visit = max(self._latest_visit, float(t))
+        self._latest_visit = t if t > self._latest_visit else self._latest_visit
         return True
 
     def on_message(self, msg: Any, now: float) -> list[Action]:
@@ -224,13 +224,13 @@ class LocalMonitor:
 
     def on_visit(self, msg: VisitReport, now: float) -> None:
         """A heard visit report (duplicates dropped; a report stamped after ``now`` counts at ``now``)."""
-        if msg.sender == self.robot_id:
+        if (sender := msg.sender) == self.robot_id:
             return  # my own visits are fed directly by the robot core
-        if not self._dedup.first_time(msg.sender, msg.seq):
+        if not self._dedup.first_time(sender, msg.seq):
             self.counters["visit_duplicates"] += 1
             return
         self.gate.heard(msg)  # counts it in visits_heard
-        self.record_visit(msg.sender, msg.node, float(msg.t) if msg.t <= now else float(now))
+        self.record_visit(sender, msg.node, float(msg.t) if msg.t <= now else float(now))
 
     def owners_changed(self) -> None:
         """The robot's owner table took a newer Assignment: drop my overrides that it confirms."""

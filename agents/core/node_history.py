@@ -66,7 +66,9 @@ class NodeHistory:
 
     def node_average_refresh(self, node: int, now: float, period: float) -> float:
         """A_k^v: mean of the node's samples completed in (now - period, now] and its open gap at ``now``."""
-        last = self.last_visit(node)
+        last = self._last.get(node)
+        if last is None:
+            raise UnknownNodeError(f"{_WHERE}: unknown node {node!r}")
         if not (math.isfinite(now) and now >= self._latest):
             raise OutOfOrderVisitError(f"{_WHERE}: query time now={now!r} is earlier than the latest visit "
                                        f"{self._latest!r}")
