@@ -111,8 +111,11 @@ def test_slow_legs_alarm_once_the_excess_passes_the_level() -> None:
     ev.on_visit("r1", 1, 1.5 * bound + 6.0)  # 6 s later than the bound plus the drift E/2: below the level
     assert ev.take("r1") == (0.0, 0.0)
     assert ev.robots["r1"].cusum == pytest.approx(6.0)
+    assert ev.pending == 0 and ev.alarmed() == []
     ev.on_visit("r1", 2, 3.0 * bound + 12.0)  # 6 s more: 12 > 10, 1.2 levels
+    assert ev.pending == 1 and ev.alarmed() == ["r1"]  # the count on_alarm reads before it asks for the list
     assert ev.take("r1") == (0.0, pytest.approx(16.0 * 1.2))
+    assert ev.pending == 0 and ev.alarmed() == []
     assert ev.robots["r1"].cusum == 0.0
 
 
@@ -373,3 +376,23 @@ def test_the_open_leg_s_clock_is_the_latest_visit_of_the_other_robots() -> None:
         for r in robots:
             others = [x.t for o, x in legs.robots.items() if o != r and not math.isnan(x.t)]
             assert legs._latest_other(r, -1.0) == max(others, default=-1.0)
+
+
+def test_the_open_leg_check_follows_a_route_change() -> None:
+    """The routes the open-leg check reads are kept between checks, and taken afresh once the table changes."""
+    from trustpatrol.authority.core.authority_core import AuthorityCore
+    from trustpatrol.common.model.museum import museum_graph
+    from trustpatrol.common.model.partition import room_partition
+
+    graph = museum_graph()
+    core = AuthorityCore(graph, room_partition(graph), Scenario(strategy="adaptive", duration_s=600.0))
+    monitor, seen = core.adaptive, []
+    monitor.legs.check_open = lambda robot, nodes, until=math.inf: seen.append((robot, set(nodes)))
+    monitor.on_alarm(100.0, ["r1", "r2"])
+    monitor.on_alarm(200.0, ["r1", "r2"])
+    node = core.tasks.table.nodes_of("r2")[0]
+    core.tasks.table.move(node, "r1")
+    monitor.on_alarm(300.0, ["r1", "r2"])
+    assert [r for r, _ in seen] == ["r1", "r2"] * 3
+    assert seen[0] == seen[2] and seen[1] == seen[3]
+    assert node in seen[3][1] and node in seen[4][1] and node not in seen[5][1]  # r2 gave it to r1

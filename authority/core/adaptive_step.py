@@ -254,6 +254,8 @@ class AdaptiveMonitor:
         self._ledger, self._tasks, self._tracker, self._records, self._counters = ledger, tasks, tracker, records, counters
         self._memo: dict[Any, Plan | None] = {}
         self._open_checked = 0.0  # the visit time the open legs were last checked at (on_alarm)
+        self._route_key: tuple[Any, int, Any] | None = None  # (table, its version, tour) of _route_memo
+        self._route_memo: dict[str, tuple[int, ...]] = {}
         self._intake = intake
         self._routes = RouteCache(world.graph)
         self._routes.order(world.graph.nodes)  # the chain candidate's tour, planned before the run, not in its search
@@ -269,8 +271,14 @@ class AdaptiveMonitor:
         Each only up to its robot's watermark: a visit still on its way must not look like a stall."""
         if now - self._open_checked >= self.legs.margin:
             self._open_checked = now
+            routes = self._current_routes()
             for r in live:
-                self.legs.check_open(r, route_of(self._routes, self._tasks, r), self._intake.watermark(r))
+                route = routes.get(r)
+                if route is None:
+                    route = routes[r] = route_of(self._routes, self._tasks, r)
+                self.legs.check_open(r, route, self._intake.watermark(r))
+        if not self.legs.pending:
+            return []
         alarmed = [r for r in self.legs.alarmed() if r in live]
         if not alarmed:
             return []
@@ -286,6 +294,14 @@ class AdaptiveMonitor:
         plan = _plan(self._ledger, self._tasks, self.legs, self.world, self.speed, self.turn_rate, live,
                      self._memo, self._routes)
         return self._carry_out(plan, now, sent)
+
+    def _current_routes(self) -> dict[str, tuple[int, ...]]:
+        """robot -> ``route_of`` it, kept while the owner table's version and the tour stay (they change at
+        re-plans only; the open legs are checked every dwell's time of visits)."""
+        table, tour, kept = self._tasks.table, self._tasks.tour, self._route_key
+        if kept is None or kept[0] is not table or kept[1] != table.version or kept[2] is not tour:
+            self._route_key, self._route_memo = (table, table.version, tour), {}
+        return self._route_memo
 
     def period(self, at: float, now: float, live: Sequence[str], sent: float | None = None) -> list[Action]:
         """One period at statistics time ``at`` (stamped ``now``, sent at ``sent``): record it, carry out its plan."""

@@ -187,6 +187,8 @@ class LegEvidence:
         self._bounds: dict[tuple[int, int], float] = {}
         self._open: dict[tuple[int, tuple[int, ...]], tuple[float, float]] = {}  # (a, nodes) -> _open_bounds
         self._top: list[tuple[float, str]] = []  # (t, robot) of the latest last visit and the runner-up's
+        #: how many robots have an alarm not taken yet (``alarmed()`` is empty at 0: asked after every visit)
+        self.pending = 0
 
     def started(self, robot: str, t: float) -> None:
         """``robot`` acknowledged the RunStart at its time ``t``: its first leg starts then."""
@@ -293,6 +295,8 @@ class LegEvidence:
 
     def _alarm(self, robot: str, legs: RobotLegs, t: float, excess: float = 1.0) -> None:
         """An alarm: ``excess`` levels' worth of CUSUM (at least one) weighs that many alarms."""
+        if legs.negative == 0.0:
+            self.pending += 1
         legs.negative += self.weight * max(1.0, excess)
         legs.alarms += 1
         legs.cusum, legs.longest = 0.0, 0.0
@@ -307,6 +311,7 @@ class LegEvidence:
         """The robot's pending negative weight (its alarms), cleared; its positives stay for the tick."""
         legs = self.robots[robot]
         negative, legs.negative = legs.negative, 0.0
+        self.pending -= negative > 0.0
         return negative
 
     def take(self, robot: str) -> tuple[float, float]:
@@ -314,6 +319,7 @@ class LegEvidence:
         legs = self.robots[robot]
         out = (legs.positive, legs.negative)
         legs.positive = legs.negative = 0.0
+        self.pending -= out[1] > 0.0
         return out
 
     def judged(self, change: Transition) -> None:

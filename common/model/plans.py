@@ -27,6 +27,7 @@ room-preserving one, which needs the fail-over's exact search, in ``authority/co
 from __future__ import annotations
 
 import bisect
+import functools
 import logging
 import math
 from collections.abc import Iterable, Mapping, Sequence
@@ -54,6 +55,7 @@ class RouteCache:
     def __init__(self, graph: PatrolGraph) -> None:
         self.graph = graph
         self._routes: dict[frozenset[int], tuple[int, ...]] = {}
+        self._bounds: dict[tuple[int, int, float, float], float] = {}
 
     def order(self, nodes: Iterable[int]) -> tuple[int, ...]:
         """The route order over ``nodes`` (``plan_route``'s)."""
@@ -63,6 +65,16 @@ class RouteCache:
             if len(self._routes) >= ROUTE_CACHE_SIZE:
                 self._routes.clear()
             found = self._routes[key] = plan_route(self.graph, sorted(key)).order
+        return found
+
+    def bound(self, a: int, b: int, speed: float, turn_rate: float) -> float:
+        """:func:`leg_bound` of a -> b, remembered (a tour plan asks for every robot to every tour node)."""
+        key = (a, b, speed, turn_rate)
+        found = self._bounds.get(key)
+        if found is None:
+            if len(self._bounds) >= ROUTE_CACHE_SIZE:
+                self._bounds.clear()
+            found = self._bounds[key] = leg_bound(self.graph, a, b, speed, turn_rate)
         return found
 
     def length(self, nodes: Iterable[int]) -> float:
@@ -87,8 +99,11 @@ def expected_cycle(graph: PatrolGraph, nodes: Sequence[int], speed: float, turn_
     """The bound of one loop of the route over ``nodes`` at ``speed`` (0.0 for no node)."""
     if not nodes:
         return 0.0
-    order = routes.order(nodes) if routes is not None else plan_route(graph, nodes).order
-    return sum(leg_bound(graph, a, b, speed, turn_rate) for a, b in zip(order, (*order[1:], order[0])))
+    if routes is None:
+        order = plan_route(graph, nodes).order
+        return sum(leg_bound(graph, a, b, speed, turn_rate) for a, b in zip(order, (*order[1:], order[0])))
+    order = routes.order(nodes)
+    return sum(routes.bound(a, b, speed, turn_rate) for a, b in zip(order, (*order[1:], order[0])))
 
 
 @dataclass(frozen=True)
@@ -221,8 +236,9 @@ def tour_plan(graph: PatrolGraph, robots: Sequence[str], speeds: Mapping[str, fl
     gap = lap / n
     index = {v: i for i, v in enumerate(order)}
     fast.sort(key=lambda r: index.get(positions.get(r, order[0]), 0))
+    bound = routes.bound if routes is not None else functools.partial(leg_bound, graph)
     drive = {(r, i): ready.get(r, 0.0) + (0.0 if positions.get(r, order[i]) == order[i] else
-                                          leg_bound(graph, positions[r], order[i], speed, turn_rate))
+                                          bound(positions[r], order[i], speed, turn_rate))
              for r in fast for i in range(size)}
     best: tuple[float, list[tuple[int, float]], int] | None = None
     for phase in range(size):
