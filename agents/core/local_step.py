@@ -34,6 +34,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from trustpatrol.agents.core.local_view import OwnerView
 from trustpatrol.agents.core.node_history import NodeHistory
@@ -47,9 +48,9 @@ logger = logging.getLogger(__name__)
 __all__ = ["Observation", "StepDecision", "StepInput", "local_step"]
 
 
-@dataclass(frozen=True)
-class StepInput:
-    """What one step reads; nothing in it is changed.
+class StepInput(NamedTuple):
+    """What one step reads; nothing in it is changed (a NamedTuple: one per check and per answer, and a frozen
+    dataclass's construction, a guarded setattr per field, was 1 % of a local run).
 
     Attributes:
         view: who owns which node (V_n^r are the nodes of ``neighbours``).
@@ -82,9 +83,9 @@ class StepInput:
     liar: bool = False
 
 
-@dataclass(frozen=True, slots=True)
-class Observation:
-    """One trust observation of a node's owner (lines 4-7): ``positive`` is alpha, otherwise beta."""
+class Observation(NamedTuple):
+    """One trust observation of a node's owner (lines 4-7): ``positive`` is alpha, otherwise beta (a NamedTuple:
+    ten per check, as a frozen dataclass 2 % of a local run)."""
 
     node: int
     owner: str

@@ -52,6 +52,7 @@ import logging
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from scipy.special import betainc
 
@@ -182,9 +183,8 @@ class TrustParams:
         return {name: w / total for name, w in pairs}
 
 
-@dataclass(frozen=True)
-class TrustSnapshot:
-    """One robot's trust state at one moment."""
+class TrustSnapshot(NamedTuple):
+    """One robot's trust state at one moment (a NamedTuple: read per robot per period and per trust entry)."""
 
     robot: str
     alpha: float
@@ -336,5 +336,4 @@ class TrustRecord:
     def snapshot(self) -> TrustSnapshot:
         """The current state as an immutable value."""
         a, b = self._alpha_beta()
-        tau, gamma = expected_trust(a, b), confidence(a, b, self.params.eps)
-        return TrustSnapshot(self.robot, a, b, tau, gamma, self._trusted)
+        return TrustSnapshot(self.robot, a, b, self.tau, self.gamma, self._trusted)
