@@ -330,3 +330,18 @@ def test_partition_validation_and_speeds() -> None:
         chain_partition(graph, ["r1", "r1"], {"r1": 1.0})
     with pytest.raises(ValueError):
         chain_partition(graph, ["r1", "r2"], {"r1": 1.0})
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_bisections_feasibility_test_is_the_uncapped_greedys(seed: int) -> None:
+    """partition._feasible (the lean test the bisection calls) says what the uncapped greedy's last block end says."""
+    from trustpatrol.common.model.partition import _feasible, _greedy_blocks
+
+    rng = np.random.default_rng(seed)
+    n = 12
+    prefix = np.concatenate([[0.0], np.cumsum(np.round(rng.uniform(0.0, 5.0, 2 * n), 1))])  # ties and zero edges
+    starts, s = np.arange(n), rng.uniform(0.1, 1.0, 4)
+    for value in np.linspace(0.0, 2.0 * prefix[-1] / s.min(), 60):
+        values = np.full(n, value)
+        _, ends = _greedy_blocks(prefix, starts, starts + n, values, s, cap=False)
+        assert (_feasible(prefix, starts, starts + n, values, s) == (ends[-1] >= starts + n)).all()

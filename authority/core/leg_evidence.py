@@ -186,6 +186,7 @@ class LegEvidence:
         self.counters: Counter[str] = Counter()
         self._bounds: dict[tuple[int, int], float] = {}
         self._open: dict[tuple[int, tuple[int, ...]], tuple[float, float]] = {}  # (a, nodes) -> _open_bounds
+        self._route_open: dict[str, tuple[tuple[int, ...], dict[int, tuple[float, float]]]] = {}  # robot -> nodes, a ->
         self._top: list[tuple[float, str]] = []  # (t, robot) of the latest last visit and the runner-up's
         #: how many robots have an alarm not taken yet (``alarmed()`` is empty at 0: asked after every visit)
         self.pending = 0
@@ -253,7 +254,13 @@ class LegEvidence:
         if legs is None or not nodes or math.isnan(legs.t):
             return
         now = min(self._latest_other(robot, legs.t), until)
-        bound, beyond = self._open_bounds(legs.node, nodes)
+        route = self._route_open.get(robot)  # per route object (kept between re-plans): no hash of a tour's nodes
+        if route is None or route[0] is not nodes:
+            route = self._route_open[robot] = (nodes, {})
+        found = route[1].get(legs.node)
+        if found is None:
+            found = route[1][legs.node] = self._open_bounds(legs.node, nodes)
+        bound, beyond = found
         pending = now - legs.t - (1.0 + self.drift) * bound - legs.charged
         level = self.alarm_s + self.leg_term * max(legs.longest, bound)
         if pending > 0.0 and legs.cusum + pending > level:

@@ -314,8 +314,14 @@ def _greedy_blocks(
 
 
 def _feasible(prefix: np.ndarray, starts: np.ndarray, ends: np.ndarray, value: np.ndarray, s: np.ndarray) -> np.ndarray:
-    _, block_ends = _greedy_blocks(prefix, starts, ends, value, s, cap=False)
-    return block_ends[-1] >= ends
+    """Whether the uncapped greedy (:func:`_greedy_blocks`) covers each chain: its last block end only, with the same
+    arithmetic (``min(searchsorted - 1, end - 1) + 1`` folded to ``min(searchsorted, end)``): the bisection calls it
+    about 60 times per chain partition, and the blocks' bookkeeping was half its numpy calls."""
+    pos, last_index, half = starts, ends - 1, 0.5 * value
+    for speed in s:
+        reach = prefix.searchsorted(prefix[np.minimum(pos, last_index)] + half * speed, side="right")
+        pos = np.maximum(np.minimum(reach, ends), pos)
+    return pos >= ends
 
 
 def _speed_array(speeds: Sequence[float], where: str) -> np.ndarray:
