@@ -156,7 +156,8 @@ def test_observations_slow_neighbour_negative_normal_positive() -> None:
             assert obs.positive == positive == (hand <= E_CYCLE)
             differs_from_one_period |= not math.isclose(hand, brute_average(visits, node, now, P))
     assert differs_from_one_period  # the stream tells a 2 P window from the old one-P window
-    last = monitor.last_observations
+    assert monitor.last_message is not None
+    last = monitor.last_message.each()
     assert [o.positive for o in last if o.subject == "r3"] == [False] * 4
     assert [o.positive for o in last if o.subject == "r8"] == [True] * 4
     assert monitor.reliable.outstanding_to("authority") == len(checks)

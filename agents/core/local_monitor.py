@@ -40,7 +40,7 @@ from typing import Any
 
 from trustpatrol.agents.core.check_gate import CheckGate
 from trustpatrol.agents.core.local_clock import LocalClock
-from trustpatrol.agents.core.local_step import StepInput, local_step
+from trustpatrol.agents.core.local_step import Observation, StepInput, local_step
 from trustpatrol.agents.core.local_view import LocalOwnership, OwnerView
 from trustpatrol.agents.core.node_choice import RouteCosts
 from trustpatrol.agents.core.node_history import NodeHistory
@@ -137,10 +137,10 @@ class LocalMonitor:
         self.assisting: dict[str, int] = {}
         #: assisted robot -> node of my outstanding AssistClaim
         self.pending_claims: dict[str, int] = {}
-        #: observations sent by the latest check
-        self.last_observations: list[TrustObservation] = []
-        #: per node of the latest check: (node, owner, A_k^v, E(MaxCycle), positive, weight)
-        self.last_details: list[tuple[int, str, float, float, bool, float]] = []
+        #: the observations the latest check sent (``msg.each()`` of it), None before one that sent any
+        self.last_message: TrustObservation | None = None
+        #: per node of the latest check: (node, owner, A_k^v, E(MaxCycle), positive, weight), ``local_step``'s
+        self.last_details: tuple[Observation, ...] = ()
         self.last_check: float | None = None
         #: (t, event, robot, node): "claim", "granted", "refused", "assist", "return"
         self.decisions: list[tuple[float, str, str, int]] = []
@@ -243,10 +243,9 @@ class LocalMonitor:
         self.counters["checks"] += 1
         self.last_check = now
         observations = local_step(_step_input(self, now, observe=True)).observations
-        self.last_details = [(o.node, o.owner, o.average, o.expected, o.positive, o.weight) for o in observations]
+        self.last_details = observations
         self.counters["observations_sent"] += len(observations)
-        msg = one_message(self.stamper, now, observations)
-        self.last_observations = msg.each() if msg is not None else []
+        self.last_message = msg = one_message(self.stamper, now, observations)
         return [self.reliable.track(Send("observation", msg), now, receiver=AUTHORITY)] if msg is not None else []
 
     # ------------------------------------------------------------------ Fig. 3, lines 10-14: assist

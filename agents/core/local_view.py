@@ -46,24 +46,30 @@ class OwnerView:
                 view[v] = self.me
         return view
 
+    @cached_property
+    def by_owner(self) -> dict[str, tuple[int, ...]]:
+        """owner -> its nodes, sorted (one pass over the view for every question below: a check asks for V_n^r and
+        each of its owners' nodes)."""
+        found: dict[str, list[int]] = {}
+        for v, r in self.owners.items():
+            found.setdefault(r, []).append(v)
+        return {r: tuple(sorted(nodes)) for r, nodes in found.items()}
+
     def mine(self) -> list[int]:
         """My current nodes (route order if the robot's are known, else sorted)."""
         if self.own is not None:
             return list(self.own)
-        return sorted(v for v, r in self.owners.items() if r == self.me)
+        return list(self.by_owner.get(self.me, ()))
 
     def nodes_of(self, robot: str) -> list[int]:
         """The nodes ``robot`` owns, sorted."""
-        return sorted(v for v, r in self.owners.items() if r == robot)
+        return list(self.by_owner.get(robot, ()))
 
     def observed(self, neighbours: Iterable[str]) -> dict[str, list[int]]:
         """V_n^r grouped by owner: neighbour -> its current nodes (sorted), in the order of their first node."""
-        watched = set(neighbours)
-        groups: dict[str, list[int]] = {}
-        for v, r in sorted(self.owners.items()):
-            if r in watched:
-                groups.setdefault(r, []).append(v)
-        return groups
+        by_owner = self.by_owner
+        groups = [(nodes, r) for r in set(neighbours) if (nodes := by_owner.get(r))]
+        return {r: list(nodes) for nodes, r in sorted(groups)}  # disjoint, so sorted by their first node
 
     def with_overrides(self, changes: Mapping[int, str]) -> OwnerView:
         """This view after my further changes ``changes`` (node -> new owner)."""

@@ -100,7 +100,10 @@ class AskOrder:
     def query_ready(self, msg: TrustQuery, live: Iterable[str]) -> bool:
         """Every live robot's observations of the latest check at or before ``msg.t`` are here."""
         check = self._latest_check(msg.t)
-        return check is None or all(self._observed.get(r, -math.inf) >= check - _EPS for r in live)
+        if check is None:
+            return True
+        observed, since = self._observed, check - _EPS
+        return all(observed.get(r, -math.inf) >= since for r in live)
 
     def claim_ready(self, msg: AssistClaim, live: Iterable[str], assisted_by: frozenset[str] | set[str]) -> bool:
         """No claim for ``msg.assisted`` stamped before ``msg`` can still come (or it would be refused anyway)."""
@@ -127,7 +130,9 @@ class AskOrder:
 
     def next_deadline(self) -> float | None:
         """The lateness bound of the earliest deferred ask (None: none waits)."""
-        return min((w.stamp + self.lateness_s for w in self.waiting), default=None)
+        if not self.waiting:  # the common case: read at every deadline of the authority
+            return None
+        return min(w.stamp + self.lateness_s for w in self.waiting)
 
     def take(self, now: float, ready: Callable[[Waiting], bool]) -> tuple[Waiting, bool] | None:
         """The first deferred ask, in stamp order, that ``ready`` accepts or whose lateness is over at ``now``
