@@ -133,6 +133,20 @@ def test_owner_mirror_adopts_the_first_table_and_confirms_overrides() -> None:
     assert ownership.view().owners[v] == "r1"
 
 
+def test_the_ownership_view_is_kept_until_a_table_an_override_or_my_nodes_change() -> None:
+    mirror, own = owner_mirror(PARTITION.blocks), list(room_nodes(1))
+    ownership = LocalOwnership("r1", PARTITION.blocks, mirror, own_nodes=lambda: own)
+    first = ownership.view()
+    assert ownership.view() is first  # nothing changed: the same snapshot, its groups computed once
+    v, w = room_nodes(3)[0], room_nodes(8)[0]
+    ownership.overrides[v] = "r1"
+    assert ownership.view().owners[v] == "r1" and first.owners[v] == "r3"
+    own.append(w)
+    assert ownership.view().mine() == [*room_nodes(1), w]
+    mirror.move(room_nodes(2)[0], "r4")
+    assert ownership.view().nodes_of("r4") == sorted([*room_nodes(4), room_nodes(2)[0]])
+
+
 # ------------------------------------------------------------------ the clock and the costs
 
 

@@ -105,6 +105,7 @@ class LocalOwnership:
         self._own_nodes = own_nodes
         #: my unconfirmed changes: node -> owner
         self.overrides: dict[int, str] = {}
+        self._last_view: OwnerView | None = None
 
     def _merged_table(self) -> dict[int, str]:
         if self._merged is None or self._merged[0] != self.table.version:
@@ -112,9 +113,13 @@ class LocalOwnership:
         return self._merged[1]
 
     def view(self) -> OwnerView:
-        """Who owns which node now."""
+        """Who owns which node now (the same snapshot again while nothing it holds changed: a check and the answer
+        to the query after it read one, and what a view computes is kept in it)."""
         own = tuple(int(v) for v in self._own_nodes()) if self._own_nodes is not None else None
-        return OwnerView(self.me, self._merged_table(), dict(self.overrides), own)
+        table, last = self._merged_table(), self._last_view
+        if last is None or last.table is not table or last.own != own or last.overrides != self.overrides:
+            last = self._last_view = OwnerView(self.me, table, dict(self.overrides), own)
+        return last
 
     def adopt(self, owners: Mapping[int, str], version: int) -> None:
         """Take the authority's table ``owners`` if ``version`` is newer than the mirror's."""

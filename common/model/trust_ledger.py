@@ -155,4 +155,6 @@ class TrustLedger:
     def assisted_by(self, robot: str) -> frozenset[str]:
         """Who assists ``robot``."""
         self._get(robot)
+        if not self._assisting:  # nobody assists anyone: most of a run, and asked per trust entry
+            return frozenset()
         return frozenset(r for r, helped in self._assisting.items() if robot in helped)
