@@ -29,7 +29,7 @@ def _team(rnd: random.Random, n: int) -> dict[str, float]:
     return values
 
 
-@pytest.mark.parametrize("n", [3, 8, 9, 17, 64, 130, 300])
+@pytest.mark.parametrize("n", [2, 3, 5, 7, 8, 9, 17, 64, 130, 300])
 def test_mean_std_is_numpy_float_for_float(n: int) -> None:
     rnd = random.Random(n)
     xs = [rnd.uniform(0, 1000) * 10 ** rnd.randint(-3, 3) for _ in range(n)]

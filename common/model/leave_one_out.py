@@ -71,6 +71,14 @@ def _pairwise_sum(xs: Sequence[float], lo: int, n: int) -> float:
 def mean_std(xs: Sequence[float], ddof: int = 0) -> tuple[float, float]:
     """``(mean, std)`` of a non-empty sample, bit for bit as ``numpy.mean`` and ``numpy.std(ddof=ddof)``."""
     n = len(xs)
+    if n < 8:  # numpy's pairwise sum of fewer than 8 terms adds them left to right: the same loops, inlined
+        total = squares_sum = 0.0
+        for x in xs:
+            total += x
+        mean = total / n
+        for x in xs:
+            squares_sum += (x - mean) * (x - mean)
+        return mean, math.sqrt(squares_sum / max(n - ddof, 0))
     mean = _pairwise_sum(xs, 0, n) / n
     squares = [(x - mean) * (x - mean) for x in xs]
     return mean, math.sqrt(_pairwise_sum(squares, 0, n) / max(n - ddof, 0))
@@ -159,8 +167,10 @@ def leave_one_out_thresholds(
     xs = _sample(values, ref)
     out: dict[str, float | None] = dict.fromkeys(values)
     if n <= EXACT_LIMIT:
+        index = {name: i for i, name in enumerate(ref)}
         for r in judged:
-            mean, std = mean_std([x for name, x in zip(ref, xs) if name != r], ddof)
+            i = index.get(r)
+            mean, std = mean_std(xs if i is None else xs[:i] + xs[i + 1:], ddof)  # the sample without r, in order
             out[r] = mean + rho * max(std, sigma_floor * abs(mean))
         return out
     center = math.fsum(xs) / n

@@ -261,19 +261,20 @@ class RefreshTracker:
 
     def running_max(self, robot: str, now: float) -> float:
         """M_k^r: max of the robot's window samples and the open gaps of its current nodes (0.0 if none)."""
-        now = self._check_now(now)
-        values = [sample for _, _, sample in self._windows.get(robot, ())]
+        return self._running_max(robot, self._check_now(now))
+
+    def _running_max(self, robot: str, now: float) -> float:
+        window = self._windows.get(robot)
+        best = max([sample for _, _, sample in window]) if window else 0.0  # samples and open gaps are >= 0
         if owned := self._owned.get(robot):  # the largest open gap: the oldest last visit's (rounding is monotonic)
-            values.append(now - min(map(self._last.__getitem__, owned)))
-        return max(values, default=0.0)
+            gap = now - min(map(self._last.__getitem__, owned))
+            best = gap if gap > best else best
+        return best
 
     def team_running_max(self, now: float) -> float:
         """M_k^R: the maximum of ``running_max`` over the robots (0.0 if there are none)."""
         now = self._check_now(now)
-        return max((self.running_max(r, now) for r in self.robots()), default=0.0)
-
-    def _node_average(self, node: int, now: float, period: float) -> float:
-        return window_average(self._times[node], self._refresh[node], self._last[node], now, period)
+        return max([self._running_max(r, now) for r in self._owned.keys() | self._windows.keys()], default=0.0)
 
     def _check_period(self, period: float) -> float:
         period = _finite("period", period)
@@ -283,8 +284,8 @@ class RefreshTracker:
 
     def node_average_refresh(self, node: int, now: float, period: float) -> float:
         """A_k^v: mean of v's samples completed in (now - period, now] and its open gap at now."""
-        node = self._node(node)
-        return self._node_average(node, self._check_now(now), self._check_period(period))
+        node, now, period = self._node(node), self._check_now(now), self._check_period(period)
+        return window_average(self._times[node], self._refresh[node], self._last[node], now, period)
 
     def average_refresh(self, robot: str, now: float, period: float) -> float:
         """A_k^r: mean of ``node_average_refresh`` over the robot's current nodes (0.0 if it has none)."""
@@ -293,7 +294,8 @@ class RefreshTracker:
         nodes = self.nodes_of(robot)
         if not nodes:
             return 0.0
-        return sum(self._node_average(v, now, period) for v in nodes) / len(nodes)
+        times, samples, last = self._times, self._refresh, self._last
+        return sum([window_average(times[v], samples[v], last[v], now, period) for v in nodes]) / len(nodes)
 
     def max_refresh_overall(self, now: float) -> float:
         """Max over every completed sample of the run and every node's open gap at ``now``."""
