@@ -38,7 +38,7 @@ import logging
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 from trustpatrol.common.model.owners import neighbours
 from trustpatrol.common.model.leave_one_out import leave_one_out_thresholds
@@ -75,9 +75,9 @@ POSITIVE = "positive"
 NONE = "none"
 
 
-@dataclass(frozen=True, slots=True)
-class RobotJudgement:
-    """One robot's line of one period.
+class RobotJudgement(NamedTuple):
+    """One robot's line of one period (a NamedTuple: eight a period, and a frozen dataclass sets each field through
+    object.__setattr__).
 
     Attributes:
         robot: the robot judged.
