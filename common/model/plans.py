@@ -237,9 +237,8 @@ def tour_plan(graph: PatrolGraph, robots: Sequence[str], speeds: Mapping[str, fl
     index = {v: i for i, v in enumerate(order)}
     fast.sort(key=lambda r: index.get(positions.get(r, order[0]), 0))
     bound = routes.bound if routes is not None else functools.partial(leg_bound, graph)
-    drive = {(r, i): ready.get(r, 0.0) + (0.0 if positions.get(r, order[i]) == order[i] else
-                                          bound(positions[r], order[i], speed, turn_rate))
-             for r in fast for i in range(size)}
+    drive = [[ready.get(r, 0.0) + (0.0 if positions.get(r, order[i]) == order[i] else  # [robot's index][entry]
+                                   bound(positions[r], order[i], speed, turn_rate)) for i in range(size)] for r in fast]
     best: tuple[float, list[tuple[int, float]], int] | None = None
     for phase in range(size):
         slots = []
@@ -248,7 +247,7 @@ def tour_plan(graph: PatrolGraph, robots: Sequence[str], speeds: Mapping[str, fl
             i = bisect.bisect_left(times, at - 1e-9, 0, size)  # the first node at or after it (times ascend)
             slots.append((i, max(0.0, times[i] - at)) if i < size else (0, lap - at))  # past the last: wrap
         for q in range(n):
-            need = max([drive[fast[(k + q) % n], i] - wait for k, (i, wait) in enumerate(slots)])
+            need = max([drive[(k + q) % n][i] - wait for k, (i, wait) in enumerate(slots)])
             if best is None or need < best[0] - 1e-9:
                 best = (need, slots, q)
     assert best is not None
