@@ -53,9 +53,9 @@ class RouteCosts:
 
     def expected_cycle(self, nodes: Iterable[int]) -> float:
         """E(MaxCycle) of an owner of ``nodes``: planned route length / nominal speed x expected_cycle_factor."""
-        key = frozenset(int(v) for v in nodes)
-        cycle = self._cycles.get(key)
+        cycle = self._cycles.get(key := frozenset(nodes))  # an equal set of ints finds it, whatever the ints' type
         if cycle is None:
+            key = frozenset(int(v) for v in key)
             base = DWELL_ANGLE / self.turn_rate if len(key) <= 1 else self.loop_length(key) / self.speed
             cycle = self._cycles[key] = base * self.cycle_factor
         return cycle
