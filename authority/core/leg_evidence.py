@@ -185,6 +185,7 @@ class LegEvidence:
         self.robots = {r: RobotLegs(v, math.nan, speeds=deque(maxlen=window)) for r, v in starts.items()}
         self.counters: Counter[str] = Counter()
         self._bounds: dict[tuple[int, int], float] = {}
+        self._legs: dict[tuple[int, int], tuple[float, float]] = {}
         self._open: dict[tuple[int, tuple[int, ...]], tuple[float, float]] = {}  # (a, nodes) -> _open_bounds
         self._route_open: dict[str, tuple[tuple[int, ...], dict[int, tuple[float, float]]]] = {}  # robot -> nodes, a ->
         self._top: list[tuple[float, str]] = []  # (t, robot) of the latest last visit and the runner-up's
@@ -211,16 +212,16 @@ class LegEvidence:
         self._raised(robot, t)
         if a == node or math.isnan(duration):
             return  # a dwell: no evidence about driving; the first leg: its start time is the robot's own
-        bound = self.bound(a, node)
-        turns = bound - self.graph.distance(a, node) / self.speed
-        legs.speeds.append(self.graph.distance(a, node) / max(duration - turns, 1e-9))  # type: ignore[union-attr]
+        bound, distance = self._leg(a, node)
+        turns = bound - distance / self.speed
+        legs.speeds.append(distance / max(duration - turns, 1e-9))  # type: ignore[union-attr]
         excess = duration - bound
         legs.longest = max(legs.longest, bound)
         legs.cusum = max(0.0, legs.cusum + excess - self.drift * bound - legs.charged)
         legs.charged = 0.0
         if excess <= 1e-9 * bound and legs.cusum == 0.0:  # on time (up to rounding), and not under suspicion
             legs.positive += bound / self.period
-        beyond = not legs.beyond and duration > self.beyond_slowdown(a, node)
+        beyond = not legs.beyond and self.factor < 1.0 and duration > self.beyond_slowdown(a, node)
         legs.beyond = False
         if beyond:
             self.counters["legs_beyond_slowdown"] += 1
@@ -237,6 +238,13 @@ class LegEvidence:
         if bound is None:
             bound = self._bounds[(a, b)] = leg_bound(self.graph, a, b, self.speed, self.turn_rate)
         return bound
+
+    def _leg(self, a: int, b: int) -> tuple[float, float]:
+        """(bound, graph distance) of a -> b, remembered per pair (every visit closes a leg)."""
+        leg = self._legs.get((a, b))
+        if leg is None:
+            leg = self._legs[(a, b)] = (self.bound(a, b), self.graph.distance(a, b))
+        return leg
 
     def beyond_slowdown(self, a: int, b: int) -> float:
         """The longest leg a -> b a good robot can drive in a known slowdown, plus one dwell (inf: none known)."""
