@@ -137,7 +137,7 @@ class LocalMonitor:
         self.assisting: dict[str, int] = {}
         #: assisted robot -> node of my outstanding AssistClaim
         self.pending_claims: dict[str, int] = {}
-        #: the observations the latest check sent (``msg.each()`` of it), None before one that sent any
+        #: the TrustObservation the latest check sent (its observations: ``each()``); None if it sent none
         self.last_message: TrustObservation | None = None
         #: per node of the latest check: (node, owner, A_k^v, E(MaxCycle), positive, weight), ``local_step``'s
         self.last_details: tuple[Observation, ...] = ()
