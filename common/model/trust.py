@@ -223,6 +223,7 @@ class TrustRecord:
         self._trusted = True
         self._ab: tuple[float, float] | None = None  # (alpha, beta) until the next observation
         self._tau: tuple[tuple[float, float], float] | None = None  # ((alpha, beta), tau of them)
+        self._gamma: tuple[tuple[float, float], float] | None = None  # ((alpha, beta), gamma of them)
 
     def observe(
         self,
@@ -321,8 +322,11 @@ class TrustRecord:
 
     @property
     def gamma(self) -> float:
-        """Confidence in tau (eq. 3) with ``params.eps`` (checked as alpha and beta are: ``tau``)."""
-        return _confidence(*self._alpha_beta(), self.params.eps)
+        """Confidence in tau (eq. 3) with ``params.eps`` (checked as alpha and beta are: ``tau``), kept like tau."""
+        ab = self._alpha_beta()
+        if self._gamma is None or self._gamma[0] is not ab:
+            self._gamma = (ab, _confidence(ab[0], ab[1], self.params.eps))
+        return self._gamma[1]
 
     @property
     def trusted(self) -> bool:
