@@ -9,11 +9,11 @@ from trustpatrol.agents.core.local_clock import LocalClock
 from trustpatrol.agents.core.local_step import StepInput, local_step
 from trustpatrol.agents.core.local_view import LocalOwnership, OwnerView, owner_mirror
 from trustpatrol.agents.core.node_choice import RouteCosts
+from trustpatrol.agents.core.node_history import NodeHistory
 from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
 from trustpatrol.common.model.museum import D_DEFAULT, H_DEFAULT, museum_graph, room_nodes
 from trustpatrol.common.model.owners import owners_of_blocks
 from trustpatrol.common.model.partition import room_partition
-from trustpatrol.common.model.refresh import RefreshTracker
 from trustpatrol.common.model.world import World
 from trustpatrol.common.wire.messages import TrustEntry
 
@@ -27,7 +27,7 @@ COSTS = RouteCosts(GRAPH, 0.25, 1.5, 1.3)
 E_CYCLE = LOOP / 0.25 * 1.3
 
 
-def step_input(tracker: RefreshTracker, at: float, **fields: object) -> StepInput:
+def step_input(tracker: NodeHistory, at: float, **fields: object) -> StepInput:
     """r1's step over the initial partition (its neighbours r3 and r8, museum.py)."""
     defaults: dict[str, object] = dict(view=OwnerView("r1", OWNERS, own=tuple(room_nodes(1))),
                                        neighbours=tuple(WORLD.neighbours["r1"]), tracker=tracker, at=at,
@@ -39,10 +39,10 @@ def entry(robot: str, tau: float, trusted: bool) -> TrustEntry:
     return TrustEntry(robot=robot, alpha=1.0, beta=1.0, tau=tau, gamma=0.95, trusted=trusted)
 
 
-def tracker_with(visits: list[tuple[float, str, int]]) -> RefreshTracker:
-    tracker = RefreshTracker(GRAPH.nodes, 0.0, 8)
+def tracker_with(visits: list[tuple[float, str, int]]) -> NodeHistory:
+    tracker = NodeHistory(GRAPH.nodes, 0.0)
     for t, robot, node in sorted(visits):
-        tracker.record_visit(node, robot, t)
+        tracker.record_visit(node, t)
     return tracker
 
 

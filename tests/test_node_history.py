@@ -32,6 +32,8 @@ def test_same_averages_as_the_refresh_tracker(seed: int) -> None:
                 for period in (10.0, 60.0, 1e6):
                     assert history.node_average_refresh(v, now, period) == tracker.node_average_refresh(v, now, period)
                 assert history.last_visit(v) == tracker.last_visit(v)
+            assert history.node_averages([4, 0, 2], now, 60.0) == [history.node_average_refresh(v, now, 60.0)
+                                                                   for v in (4, 0, 2)]
 
 
 def test_the_trackers_errors() -> None:
@@ -50,4 +52,9 @@ def test_the_trackers_errors() -> None:
         history.node_average_refresh(1, 21.0, 0.0)
     with pytest.raises(UnknownNodeError):
         history.last_visit(7)
+    with pytest.raises(UnknownNodeError):
+        history.node_averages([1, 7], 21.0, 10.0)
+    with pytest.raises(OutOfOrderVisitError):
+        history.node_averages([1, 2], 19.0, 10.0)
+    assert history.node_averages([], 21.0, 10.0) == []
     assert history.node_average_refresh(2, 25.0, 10.0) == 20.0  # never visited: its open gap since t0

@@ -124,8 +124,7 @@ def local_step(s: StepInput) -> StepDecision:
         for owner, nodes in s.view.observed(s.neighbours).items():  # 3: for all v : V_n^r do
             expected = s.costs.expected_cycle(s.view.nodes_of(owner))
             weight = 1.0 / len(nodes)
-            for v in nodes:
-                avg = refresh(v)
+            for v, avg in zip(nodes, s.tracker.node_averages(nodes, s.at, s.window)):  # A_k^v of each
                 # 4: if (A_k^v > E(MaxCycle)) then 5: UpdateTrustModel(getNodeOwner(v), beta)
                 # 6: else 7: UpdateTrustModel(getNodeOwner(v), alpha)
                 positive = not avg > expected and not s.liar

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import bisect
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 
 from trustpatrol.common.model.refresh import OutOfOrderVisitError, RefreshError, UnknownNodeError, window_average
 
@@ -63,6 +63,19 @@ class NodeHistory:
             return self._last[node]
         except KeyError:
             raise UnknownNodeError(f"{_WHERE}: unknown node {node!r}") from None
+
+    def node_averages(self, nodes: Sequence[int], now: float, period: float) -> list[float]:
+        """:meth:`node_average_refresh` of each of ``nodes``, the time and period checked once (a check asks for
+        its every observed node at one time)."""
+        if not nodes:
+            return []
+        out = [self.node_average_refresh(nodes[0], now, period)]  # checks now and period
+        times, samples, last = self._times, self._refresh, self._last
+        for node in nodes[1:]:
+            if node not in last:
+                raise UnknownNodeError(f"{_WHERE}: unknown node {node!r}")
+            out.append(window_average(times[node], samples[node], last[node], now, period))
+        return out
 
     def node_average_refresh(self, node: int, now: float, period: float) -> float:
         """A_k^v: mean of the node's samples completed in (now - period, now] and its open gap at ``now``."""
