@@ -187,7 +187,8 @@ class LegEvidence:
         self._bounds: dict[tuple[int, int], float] = {}
         self._legs: dict[tuple[int, int], tuple[float, float]] = {}
         self._open: dict[tuple[int, tuple[int, ...]], tuple[float, float]] = {}  # (a, nodes) -> _open_bounds
-        self._route_open: dict[str, tuple[tuple[int, ...], dict[int, tuple[float, float]]]] = {}  # robot -> nodes, a ->
+        #: robot -> (its route as last checked, start node -> _open_bounds of it)
+        self._route_open: dict[str, tuple[tuple[int, ...], dict[int, tuple[float, float]]]] = {}
         self._top: list[tuple[float, str]] = []  # (t, robot) of the latest last visit and the runner-up's
         #: how many robots have an alarm not taken yet (``alarmed()`` is empty at 0: asked after every visit)
         self.pending = 0

@@ -44,8 +44,9 @@ class ReporterCredibility:
 
     def credibility(self, reporter: str, tau_perf: float) -> float:
         """``min(1, 2 tau_perf) * min(1, 2 tau_report)``, in (0, 1] whenever ``tau_perf`` is in (0, 1)."""
-        a, d = self._agree.get(reporter, 0.0), self._disagree.get(reporter, 0.0)  # report_trust's, inlined: read
-        perf, report = 2.0 * tau_perf, 2.0 * ((1.0 + a) / (2.0 + a + d))     # per co-reporter of every observation
+        # report_trust inlined and min(1, x) as conditionals: read for every co-reporter of every observation
+        a, d = self._agree.get(reporter, 0.0), self._disagree.get(reporter, 0.0)
+        perf, report = 2.0 * tau_perf, 2.0 * ((1.0 + a) / (2.0 + a + d))
         return (perf if perf < 1.0 else 1.0) * (report if report < 1.0 else 1.0)
 
     def judge(
