@@ -14,9 +14,9 @@ import bisect
 import logging
 import math
 from collections import Counter
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import astuple, dataclass, field, fields
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 from trustpatrol.common.model.partition import robot_sort_key
 
@@ -62,9 +62,8 @@ class VisitRow:
     late: bool = False
 
 
-@dataclass(frozen=True, slots=True)
-class TrustRow:
-    """One robot's trust state at time ``t``."""
+class TrustRow(NamedTuple):
+    """One robot's trust state at time ``t`` (a NamedTuple: a row per robot per period)."""
 
     t: float
     robot: str
@@ -97,9 +96,8 @@ class TransitionRow:
     gamma: float
 
 
-@dataclass(frozen=True, slots=True)
-class MonitorRow:
-    """One robot's line of one central-monitor period (paper Fig. 2).
+class MonitorRow(NamedTuple):
+    """One robot's line of one central-monitor period (paper Fig. 2; a NamedTuple: a row per robot per period).
 
     Attributes:
         t: time of the period's end.
@@ -136,7 +134,7 @@ VISIT_COLUMNS = ("t", "robot", "node", "refresh_s")
 TRUST_COLUMNS = ("t", "robot", "alpha", "beta", "tau", "gamma", "trusted")
 REASSIGNMENT_COLUMNS = ("t", "node", "from", "to", "reason")
 TRANSITION_COLUMNS = ("t", "robot", "to_trusted", "tau", "gamma")
-MONITOR_COLUMNS = tuple(f.name for f in fields(MonitorRow))
+MONITOR_COLUMNS = MonitorRow._fields
 TEAM_COLUMNS = ("t", "running_max_s")
 
 
@@ -164,14 +162,24 @@ def to_csv_rows(rows: Iterable[object], columns: tuple[str, ...] | None = None) 
     iterator = iter(rows)
     first = next(iterator, None)
     if columns is None:
-        columns = tuple(f.name for f in fields(first)) if first is not None else ()
+        columns = _field_names(first) if first is not None else ()
     yield list(columns)
     if first is None:
         return
     width = len(columns)
-    yield [_cell(v) for v in astuple(first)[:width]]
+    values = _values_of(first)
+    yield [_cell(v) for v in values(first)[:width]]
     for row in iterator:
-        yield [_cell(v) for v in astuple(row)[:width]]
+        yield [_cell(v) for v in values(row)[:width]]
+
+
+def _field_names(row: object) -> tuple[str, ...]:
+    return row._fields if isinstance(row, tuple) else tuple(f.name for f in fields(row))  # type: ignore[attr-defined,arg-type]
+
+
+def _values_of(row: object) -> Callable[[Any], tuple[Any, ...]]:
+    """A NamedTuple row is its own tuple of values; a dataclass row's are ``astuple``'s."""
+    return tuple if isinstance(row, tuple) else astuple
 
 
 @dataclass
@@ -219,12 +227,9 @@ class RunRecords:
 
     def add_monitor(self, judgements: Iterable[RobotJudgement], t: float) -> None:
         """One central-monitor period: a row per judged robot."""
+        append = self.monitor.append  # a RobotJudgement has a MonitorRow's fields after t, in its order
         for j in judgements:
-            self.monitor.append(MonitorRow(
-                t=t, robot=j.robot, max_refresh_s=j.max_refresh_s, avg_refresh_s=j.avg_refresh_s,
-                theta_m=j.theta_m, theta_a=j.theta_a, observation=j.observation, excused=j.excused,
-                trusted=j.trusted,
-            ))
+            append(MonitorRow(t, *j))
 
     def add_trust(self, snapshots: Iterable[TrustSnapshot], t: float) -> None:
         """Every given robot's trust state at ``t``."""
