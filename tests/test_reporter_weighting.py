@@ -73,3 +73,25 @@ def test_weighting_keeps_detection_of_the_poor_performer(liars: list[str]) -> No
     assert t_weighted <= t_plain + weighted.period + 1e-6  # at most one patrol period later
     assert not weighted.ledger.is_trusted("r3")
     assert weighted.ledger.trusted() == frozenset(weighted.robots) - {"r3"}  # nobody else is condemned
+
+
+def test_judge_weighs_each_co_reporter_by_its_credibility() -> None:
+    """judge's inlined weights are credibility's: agreement records and tau_perf both move the verdict."""
+    import random
+
+    rng = random.Random(5)
+    names = [f"r{i}" for i in range(1, 7)]
+    for _ in range(300):
+        rep = ReporterCredibility()
+        for r in names:
+            rep._agree[r], rep._disagree[r] = float(rng.randint(0, 4)), float(rng.randint(0, 6))
+        taus = {r: rng.choice([0.05, 0.3, 0.49, 0.5, 0.8]) for r in names}
+        evidence = [(r, float(rng.randint(0, 3)), float(rng.randint(0, 3))) for r in names]
+        positive = rng.random() < 0.5
+        num = den = 0.0
+        for r, p, n in evidence:
+            if r != "r1" and p + n > 0.0:
+                c = rep.credibility(r, taus[r])
+                num, den = num + c * p / (p + n), den + c
+        expected = None if den <= 0.0 else positive == (num / den >= 0.5)
+        assert rep.judge("r1", positive, evidence, taus.__getitem__) is expected

@@ -200,6 +200,20 @@ def test_per_observer_counts() -> None:
         rec.observe(True, observer="")
 
 
+def test_cells_are_each_observers_counts_in_order_of_first_report() -> None:
+    rec = TrustRecord("r3", TrustParams(dimension_weights={"refresh": 2.0, "debug": 1.0}))
+    for observer, positive, dimension, weight in [("r2", True, "refresh", 1.0), ("r1", False, "debug", 2.0),
+                                                  ("r1", False, "refresh", 0.5), ("r2", False, "refresh", 3.0),
+                                                  ("r4", True, "debug", 1.0), ("r1", True, "refresh", 1.5)]:
+        rec.observe(positive, observer=observer, dimension=dimension, weight=weight)
+        assert rec.tau == expected_trust(rec.alpha, rec.beta)  # the kept tau follows every observation
+        for dim in ("refresh", "debug"):
+            assert all((p, n) == rec.counts(observer=o, dimension=dim) for o, p, n in rec.cells(dim))
+    assert rec.cells("refresh") == [("r2", 1.0, 3.0), ("r1", 1.5, 0.5)]  # r2 reported on refresh first
+    assert rec.cells("debug") == [("r1", 0.0, 2.0), ("r4", 1.0, 0.0)]
+    assert rec.cells("other") == []
+
+
 # --- membership and hysteresis ------------------------------------------------------------------
 
 

@@ -66,10 +66,14 @@ class ReporterCredibility:
             tau_perf: each reporter's own expected trust.
         """
         num = den = 0.0
+        agree, disagree = self._agree, self._disagree
         for other, pos, neg in evidence:
             if other == reporter or pos + neg <= 0.0:
                 continue
-            c = self.credibility(other, tau_perf(other))
+            # credibility(other, tau_perf(other)) inlined: once per co-reporter of every observation
+            a, d = agree.get(other, 0.0), disagree.get(other, 0.0)
+            perf, report = 2.0 * tau_perf(other), 2.0 * ((1.0 + a) / (2.0 + a + d))
+            c = (perf if perf < 1.0 else 1.0) * (report if report < 1.0 else 1.0)
             num += c * pos / (pos + neg)
             den += c
         if den <= 0.0:

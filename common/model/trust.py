@@ -219,6 +219,7 @@ class TrustRecord:
         self._weights = self.params.weights()
         # (observer, dimension) -> [positive weight, negative weight]
         self._counts: dict[tuple[str, str], list[float]] = {}
+        self._by_dimension: dict[str, dict[str, list[float]]] = {}  # dimension -> observer -> the same cells
         self._n = 0
         self._trusted = True
         self._ab: tuple[float, float] | None = None  # (alpha, beta) until the next observation
@@ -254,7 +255,12 @@ class TrustRecord:
             )
         if not isinstance(observer, str) or not observer:
             raise TrustError(f"{_WHERE}: observer of an observation of {self.robot} must be a non-empty str")
-        cell = self._counts.setdefault((observer, dimension), [0.0, 0.0])
+        cells = self._by_dimension.get(dimension)
+        if cells is None:
+            cells = self._by_dimension[dimension] = {}
+        cell = cells.get(observer)
+        if cell is None:
+            cell = cells[observer] = self._counts[(observer, dimension)] = [0.0, 0.0]
         cell[0 if positive else 1] += w
         self._n += 1
         self._ab = None
@@ -285,7 +291,7 @@ class TrustRecord:
     def cells(self, dimension: str) -> list[tuple[str, float, float]]:
         """(observer, positive, negative) of every observer of ``dimension``, in order of first report: the
         ``counts(observer=o, dimension=dimension)`` of each ``o`` without a pass over every cell per observer."""
-        return [(obs, p, n) for (obs, dim), (p, n) in self._counts.items() if dim == dimension]
+        return [(obs, p, n) for obs, (p, n) in self._by_dimension.get(dimension, {}).items()]
 
     @property
     def n_observations(self) -> int:
@@ -315,7 +321,7 @@ class TrustRecord:
     def tau(self) -> float:
         """Trust value (eq. 1), kept with the (alpha, beta) it is of (a reporter's credibility reads it per report).
         Not checked again: both are a checked prior plus checked weights (``expected_trust``'s checks, skipped)."""
-        ab = self._alpha_beta()
+        ab = self._ab if self._ab is not None else self._alpha_beta()  # read per co-reporter of every observation
         if self._tau is None or self._tau[0] is not ab:
             self._tau = (ab, ab[0] / (ab[0] + ab[1]))
         return self._tau[1]

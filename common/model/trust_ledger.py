@@ -97,7 +97,8 @@ class TrustLedger:
 
     def tau(self, robot: str) -> float:
         """The trust value of ``robot`` (eq. 1). Raises UnknownRobotError for an unknown id."""
-        return self._get(robot).tau
+        record = self._records.get(robot) if type(robot) is str else None  # read per co-reporter of every observation
+        return record.tau if record is not None else self._get(robot).tau
 
     def record(self, robot: str) -> TrustRecord:
         """The live record of ``robot``. Raises UnknownRobotError for an unknown id."""
