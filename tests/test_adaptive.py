@@ -14,7 +14,7 @@ from trustpatrol.authority.core.leg_evidence import (
 from trustpatrol.authority.core.replan import best_plan, candidate_plans
 from trustpatrol.common.model.config import ConfigError, Scenario
 from trustpatrol.common.model.graph import PatrolGraph
-from trustpatrol.common.model.plans import Plan, RouteCache, expected_cycle, leg_bound
+from trustpatrol.common.model.plans import Plan, RouteCache, chain_plan, expected_cycle, leg_bound
 from trustpatrol.common.model.strategy import policy_for
 from trustpatrol.common.model.trust import TrustParams
 from trustpatrol.common.model.world import build_world
@@ -253,6 +253,21 @@ def test_replan_relieves_a_slow_robot_to_one_node() -> None:
     assert len(best.blocks["r3"]) == 1
     assert best.score < 120.0
     assert sorted(v for nodes in best.blocks.values() for v in nodes) == sorted(world.graph.nodes)
+
+
+def test_chain_plans_are_kept_per_robots_speeds_and_turn_rate() -> None:
+    world = build_world(Scenario.museum())
+    routes, speeds = RouteCache(world.graph), dict.fromkeys(world.robots, 0.25) | {"r3": 0.03}
+    plan = chain_plan(world.graph, world.robots, speeds, 1.5, routes)
+    assert plan == chain_plan(world.graph, world.robots, speeds, 1.5)  # the same as planned afresh
+    assert chain_plan(world.graph, list(reversed(world.robots)), dict(speeds), 1.5, routes) is plan  # kept
+    for changed in (speeds | {"r3": 0.25}, speeds | {"r5": 0.03}):  # each robot's speed is in the key
+        assert chain_plan(world.graph, world.robots, changed, 1.5, routes) == chain_plan(world.graph, world.robots,
+                                                                                          changed, 1.5)
+    assert chain_plan(world.graph, world.robots, speeds, 3.0, routes) == chain_plan(world.graph, world.robots,
+                                                                                    speeds, 3.0)
+    assert chain_plan(world.graph, world.robots[:-1], speeds, 1.5, routes) == chain_plan(world.graph,
+                                                                                         world.robots[:-1], speeds, 1.5)
 
 
 def test_policy_rows() -> None:

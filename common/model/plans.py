@@ -56,6 +56,8 @@ class RouteCache:
         self.graph = graph
         self._routes: dict[frozenset[int], tuple[int, ...]] = {}
         self._bounds: dict[tuple[int, int, float, float], float] = {}
+        #: chain plans by (robots, their speeds, turn rate): a run re-plans with the same beliefs again
+        self.chains: dict[tuple[tuple[str, ...], tuple[float | None, ...], float], Plan] = {}
 
     def order(self, nodes: Iterable[int]) -> tuple[int, ...]:
         """The route order over ``nodes`` (``plan_route``'s)."""
@@ -156,9 +158,17 @@ def make_plan(graph: PatrolGraph, family: str, blocks: Mapping[str, Sequence[int
 
 def chain_plan(graph: PatrolGraph, robots: Sequence[str], speeds: Mapping[str, float], turn_rate: float,
                routes: RouteCache | None = None) -> Plan:
-    """The chain partition over ``robots`` with their believed ``speeds`` (see the module docstring)."""
-    partition = chain_partition(graph, sorted(robots, key=robot_sort_key), speeds)
-    return make_plan(graph, "chain", dict(partition.blocks), speeds, turn_rate, routes=routes)
+    """The chain partition over ``robots`` with their believed ``speeds`` (see the module docstring); remembered by
+    ``routes`` (a chain partition bisects ~60 times: the re-planner's largest single cost)."""
+    robots = sorted(robots, key=robot_sort_key)
+    key = (tuple(robots), tuple(speeds.get(r) for r in robots), turn_rate) if routes is not None else None
+    if key is not None and (found := routes.chains.get(key)) is not None:  # type: ignore[union-attr]
+        return found
+    partition = chain_partition(graph, robots, speeds)
+    plan = make_plan(graph, "chain", dict(partition.blocks), speeds, turn_rate, routes=routes)
+    if key is not None:
+        routes.chains[key] = plan  # type: ignore[union-attr]
+    return plan
 
 
 def _tour_times(graph: PatrolGraph, order: Sequence[int], speed: float, turn_rate: float) -> list[float]:
