@@ -117,6 +117,17 @@ def test_owner_view_layers() -> None:
     assert list(view.observed(["r8", "r3"])) == ["r3", "r8"]  # ordered by first node
 
 
+def test_owner_view_keeps_its_groups_per_neighbours() -> None:
+    view = OwnerView("r1", OWNERS, overrides={room_nodes(3)[0]: "r8"})
+    for neighbours in (("r8", "r3"), ("r2",), ("r3", "r2", "r9"), ("r8", "r3")):
+        fresh = OwnerView("r1", OWNERS, overrides={room_nodes(3)[0]: "r8"}).groups(list(neighbours))
+        assert view.groups(neighbours) == fresh  # kept or not, the groups of these neighbours
+        assert view.groups(neighbours) is view.groups(list(neighbours))  # a list finds the same
+        assert view.observed(neighbours) == {r: list(nodes) for r, nodes in fresh}
+    firsts = [nodes[0] for _, nodes in view.groups(("r8", "r3", "r2"))]
+    assert len(firsts) == 3 and firsts == sorted(firsts)  # in the order of their first node
+
+
 def test_owner_mirror_adopts_the_first_table_and_confirms_overrides() -> None:
     mirror = owner_mirror(PARTITION.blocks)
     assert mirror.version == -1 and mirror.owner(room_nodes(3)[0]) == "r3"

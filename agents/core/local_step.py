@@ -121,8 +121,8 @@ def local_step(s: StepInput) -> StepDecision:
 
     observations: list[Observation] = []
     if s.observe:  # 2: Do Every P Seconds:
-        for owner, nodes in s.view.observed(s.neighbours).items():  # 3: for all v : V_n^r do
-            expected = s.costs.expected_cycle(s.view.nodes_of(owner))
+        for owner, nodes in s.view.groups(s.neighbours):  # 3: for all v : V_n^r do (nodes: all of owner's)
+            expected = s.costs.expected_cycle(nodes)
             weight = 1.0 / len(nodes)
             for v, avg in zip(nodes, s.tracker.node_averages(nodes, s.at, s.window)):  # A_k^v of each
                 # 4: if (A_k^v > E(MaxCycle)) then 5: UpdateTrustModel(getNodeOwner(v), beta)

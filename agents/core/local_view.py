@@ -9,7 +9,7 @@ yet confirmed (a node it took or gave back), and by the robot's own current node
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 
@@ -67,9 +67,19 @@ class OwnerView:
 
     def observed(self, neighbours: Iterable[str]) -> dict[str, list[int]]:
         """V_n^r grouped by owner: neighbour -> its current nodes (sorted), in the order of their first node."""
-        by_owner = self.by_owner
-        groups = [(nodes, r) for r in set(neighbours) if (nodes := by_owner.get(r))]
-        return {r: list(nodes) for nodes, r in sorted(groups)}  # disjoint, so sorted by their first node
+        return {r: list(nodes) for r, nodes in self.groups(tuple(neighbours))}
+
+    def groups(self, neighbours: Sequence[str]) -> tuple[tuple[str, tuple[int, ...]], ...]:
+        """:meth:`observed` as (neighbour, nodes) pairs, kept per ``neighbours`` in the view (which serves every
+        check while ownership stands, as ``by_owner`` is kept)."""
+        neighbours = neighbours if type(neighbours) is tuple else tuple(neighbours)
+        kept = self.__dict__.setdefault("_groups", {})  # beside cached_property's values: the dataclass is frozen
+        found = kept.get(neighbours)
+        if found is None:
+            by_owner = self.by_owner
+            pairs = sorted((nodes, r) for r in set(neighbours) if (nodes := by_owner.get(r)))
+            found = kept[neighbours] = tuple((r, nodes) for nodes, r in pairs)  # disjoint: by their first node
+        return found
 
     def with_overrides(self, changes: Mapping[int, str]) -> OwnerView:
         """This view after my further changes ``changes`` (node -> new owner)."""
