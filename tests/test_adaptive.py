@@ -14,7 +14,7 @@ from trustpatrol.authority.core.leg_evidence import (
 from trustpatrol.authority.core.replan import best_plan, candidate_plans
 from trustpatrol.common.model.config import ConfigError, Scenario
 from trustpatrol.common.model.graph import PatrolGraph
-from trustpatrol.common.model.plans import Plan, RouteCache, chain_plan, expected_cycle, leg_bound
+from trustpatrol.common.model.plans import Plan, RouteCache, chain_plan, expected_cycle, leg_bound, spacing_needs
 from trustpatrol.common.model.strategy import policy_for
 from trustpatrol.common.model.trust import TrustParams
 from trustpatrol.common.model.world import build_world
@@ -268,6 +268,19 @@ def test_chain_plans_are_kept_per_robots_speeds_and_turn_rate() -> None:
                                                                                     speeds, 3.0)
     assert chain_plan(world.graph, world.robots[:-1], speeds, 1.5, routes) == chain_plan(world.graph,
                                                                                          world.robots[:-1], speeds, 1.5)
+
+
+@pytest.mark.parametrize("n", [1, 2, 5])
+def test_spacing_needs_are_each_rotations_latest_departure(n: int) -> None:
+    import random
+
+    rng = random.Random(n)
+    size = 9
+    drive = [[rng.choice([0.0, 1.5, rng.uniform(0.0, 90.0)]) for _ in range(size)] for _ in range(n)]
+    phases = [[(rng.randrange(size), rng.choice([0.0, rng.uniform(0.0, 30.0)])) for _ in range(n)] for _ in range(size)]
+    expected = [[max([drive[(k + q) % n][i] - wait for k, (i, wait) in enumerate(slots)]) for q in range(n)]
+                for slots in phases]
+    assert spacing_needs(drive, phases) == expected
 
 
 def test_policy_rows() -> None:

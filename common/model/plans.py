@@ -34,6 +34,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from trustpatrol.common.model.partition import chain_partition, robot_sort_key
 from trustpatrol.common.model.route import plan_route
 
@@ -217,6 +219,17 @@ def free_at(graph: PatrolGraph, order: Sequence[int], last: int, t_last: float, 
     return node, max(0.0, late - at)
 
 
+def spacing_needs(drive: Sequence[Sequence[float]], phases: Sequence[Sequence[tuple[int, float]]]) -> list[list[float]]:
+    """Per phase and rotation q: ``max over k of drive[(k + q) % n][i_k] - wait_k`` over the phase's slots (i_k, wait_k),
+    n = len(drive): the latest departure a tour's spacing needs. One numpy gather for all (a tour plan tried every
+    phase and rotation in a loop of n per pair); the same float subtractions and maxima."""
+    n = len(drive)
+    slots = np.array(phases, dtype=float).reshape(len(phases), n, 2)  # [phase, k] -> (i, wait)
+    rows = (np.arange(n)[None, :] + np.arange(n)[:, None]) % n  # [q, k] -> (k + q) % n
+    gathered = np.asarray(drive, dtype=float)[rows[None, :, :], slots[:, None, :, 0].astype(np.int64)]
+    return (gathered - slots[:, None, :, 1]).max(axis=2).tolist()
+
+
 def tour_plan(graph: PatrolGraph, robots: Sequence[str], speeds: Mapping[str, float], kept: Mapping[str, Sequence[int]],
               positions: Mapping[str, int], speed: float, turn_rate: float, routes: RouteCache | None = None,
               ready: Mapping[str, float] | None = None) -> Plan | None:
@@ -249,19 +262,21 @@ def tour_plan(graph: PatrolGraph, robots: Sequence[str], speeds: Mapping[str, fl
     bound = routes.bound if routes is not None else functools.partial(leg_bound, graph)
     drive = [[ready.get(r, 0.0) + (0.0 if positions.get(r, order[i]) == order[i] else  # [robot's index][entry]
                                    bound(positions[r], order[i], speed, turn_rate)) for i in range(size)] for r in fast]
-    best: tuple[float, list[tuple[int, float]], int] | None = None
+    phases = []
     for phase in range(size):
         slots = []
         for k in range(n):
             at = (times[phase] + k * gap) % lap
             i = bisect.bisect_left(times, at - 1e-9, 0, size)  # the first node at or after it (times ascend)
             slots.append((i, max(0.0, times[i] - at)) if i < size else (0, lap - at))  # past the last: wrap
-        for q in range(n):
-            need = max([drive[(k + q) % n][i] - wait for k, (i, wait) in enumerate(slots)])
+        phases.append(slots)
+    best: tuple[float, int, int] | None = None
+    for phase, needs in enumerate(spacing_needs(drive, phases)):
+        for q, need in enumerate(needs):
             if best is None or need < best[0] - 1e-9:
-                best = (need, slots, q)
+                best = (need, phase, q)
     assert best is not None
-    need, slots, q = best
+    need, slots, q = best[0], phases[best[1]], best[2]
     if len({i for i, _ in slots}) < n:
         return None  # two robots would enter at one node: the tour is too short to space them
     entries = {fast[(k + q) % n]: slots[k] for k in range(n)}
