@@ -292,3 +292,27 @@ def test_a_robot_s_visits_that_arrive_out_of_order_keep_its_window_by_time() -> 
     assert window_after([0, 1, 2]) == 32.0  # the open gap of node 2 is 9 s at 40
     assert window_after([0, 2, 1]) == 32.0  # visit 2 came after visit 3: it still drops out first
     assert window_after([2, 1, 0]) == 32.0
+
+
+def test_robot_statistics_are_each_robots_running_max_and_average() -> None:
+    import random
+
+    rng = random.Random(3)
+    nodes = [v * 37 % 101 + 90 for v in range(12)]  # a set of these does not iterate in sorted order
+    tracker = RefreshTracker(nodes, 0.0, window_visits=3)
+    for k, v in enumerate(nodes):
+        tracker.assign(v, f"r{k % 4 + 1}")
+    t = 0.0
+    for _ in range(80):
+        t += rng.choice([0.0, rng.uniform(0.1, 7.3)])
+        tracker.record_visit(rng.choice(nodes), f"r{rng.randrange(1, 6)}", t)
+    robots = ["r3", "r1", "r5", "r2", "r4"]  # r5 owns no node, has no window
+    for now, period in ((t, 10.0), (t + 4.1, 2.5), (t + 30.0, 60.0)):
+        m, a = tracker.robot_statistics(robots, now, period)
+        assert list(m) == list(a) == robots
+        assert m == {r: tracker.running_max(r, now) for r in robots}
+        assert a == {r: tracker.average_refresh(r, now, period) for r in robots}
+    with pytest.raises(RefreshError):
+        tracker.robot_statistics(robots, t - 1.0, 10.0)
+    with pytest.raises(RefreshError):
+        tracker.robot_statistics(robots, t, 0.0)

@@ -120,10 +120,7 @@ def period_statistics(
     tracker: RefreshTracker, robots: Iterable[str], now: float, period: float
 ) -> tuple[dict[str, float], dict[str, float]]:
     """M_k^r and A_k^r of every robot at ``now`` (A over the last ``period`` seconds)."""
-    robots = list(robots)
-    m = {r: tracker.running_max(r, now) for r in robots}
-    a = {r: tracker.average_refresh(r, now, period) for r in robots}
-    return m, a
+    return tracker.robot_statistics(robots, now, period)
 
 
 def thresholds(

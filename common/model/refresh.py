@@ -297,6 +297,20 @@ class RefreshTracker:
         times, samples, last = self._times, self._refresh, self._last
         return sum([window_average(times[v], samples[v], last[v], now, period) for v in nodes]) / len(nodes)
 
+    def robot_statistics(self, robots: Iterable[str], now: float, period: float) -> tuple[dict[str, float], dict[str, float]]:
+        """``running_max`` and ``average_refresh`` of each of ``robots``, the time and period checked once (a monitor
+        period asks for every robot at one time)."""
+        now, period = self._check_now(now), self._check_period(period)
+        times, samples, last, owned = self._times, self._refresh, self._last, self._owned
+        robots = list(robots)
+        m = {r: self._running_max(r, now) for r in robots}
+        a: dict[str, float] = {}
+        for r in robots:
+            nodes = sorted(owned.get(r, ()))  # average_refresh's order of the sum
+            a[r] = sum([window_average(times[v], samples[v], last[v], now, period) for v in nodes]) / len(nodes) \
+                if nodes else 0.0
+        return m, a
+
     def max_refresh_overall(self, now: float) -> float:
         """Max over every completed sample of the run and every node's open gap at ``now``."""
         now = self._check_now(now)
