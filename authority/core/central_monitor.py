@@ -190,18 +190,7 @@ def observe_period(
             change = ledger.observe(r, observation == POSITIVE, observer=observer)
             if change is not None:
                 transitions.append(change)
-        judgements.append(
-            RobotJudgement(
-                robot=r,
-                max_refresh_s=m[r],
-                avg_refresh_s=a[r],
-                theta_m=theta_m[r],
-                theta_a=theta_a[r],
-                observation=observation,
-                excused=excused,
-                trusted=ledger.is_trusted(r),
-            )
-        )
+        judgements.append(RobotJudgement(r, m[r], a[r], theta_m[r], theta_a[r], observation, excused, ledger.is_trusted(r)))
     return PeriodReport(t=now, judgements=tuple(judgements), transitions=tuple(transitions))
 
 
