@@ -36,6 +36,15 @@ pushes, retransmissions). A message the receiver sends in between may start with
 sample rather than before it; that timer never runs out (its ack comes at the same instant), so only an
 idle wake-up can move. Queued, an ack cost a loop turn and a route lookup per reliable message.
 
+A robot's visit report that nothing waits ahead of in the queue (the last thing its timer event sent) is
+delivered to the authority within that event (``_visit_at_once``), as the next loop turn would have done:
+``authority_core.take_visit`` takes it, and when all the authority sends is a plain Ack (every visit
+in-process but after faults) the Ack is not built: its seq is taken and ``robot_core.take_plain_ack``
+applies it, and neither the authority's deadline nor, a second time, the robot's is read (cProfile of
+central before: per visit a loop turn, two ``_dispatch``, an Ack and a Send built, ``_apply_ack``, and
+three deadline reads). The other receivers' copies (local monitors) are queued ahead of what the
+authority sends in reply, as before.
+
 A visit report heard by a robot goes to ``robot_core.hear_visit``: when no check of its local monitor waits
 or is due, only the monitor's records change, and the robot's deadline is not read again (local: 6,902 of
 the run's 10,295 deadline reads were after heard visits).
@@ -55,8 +64,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from trustpatrol.agents.core.robot_core import RobotCore, hear_visit, take_ack
-from trustpatrol.authority.core.authority_core import AuthorityCore
+from trustpatrol.agents.core.robot_core import RobotCore, hear_visit, take_ack, take_plain_ack
+from trustpatrol.authority.core.authority_core import AuthorityCore, take_visit
 from trustpatrol.common.model.config import Scenario
 from trustpatrol.common.model.world import World, build_world
 from trustpatrol.common.wire import channels
@@ -104,7 +113,8 @@ class InProcessRun:
         self._deadline: dict[str, float | None] = {}  # each core's deadline as last read
         self.now = 0.0
         self.wall_s = 0.0
-        self.acks_at_once = self.acks_to_authority = 0  # delivered by _apply_ack
+        self.acks_at_once = self.acks_to_authority = 0  # delivered by _apply_ack (and by _visit_at_once)
+        self.visits_at_once = 0  # delivered by _visit_at_once
         self.fault_core = FaultCore.install(self, self.faults) if self.faults else None
 
     # -- message plumbing -------------------------------------------------------------------------
@@ -129,8 +139,29 @@ class InProcessRun:
                 for receiver in route:
                     self._apply_ack(receiver, msg)
                 continue
+            if (type(msg) is VisitReport and route and route[0] == AUTHORITY_ID and not self._messages
+                    and action is actions[-1] and type(self.cores[sender]) is RobotCore
+                    and type(self.authority) is AuthorityCore):  # not a wrapper (a durable one records messages)
+                self._visit_at_once(sender, msg, route)
+                continue
             for receiver in route:
                 post((receiver, msg))
+
+    def _visit_at_once(self, sender: str, msg: VisitReport, route: list[str]) -> None:
+        """Deliver a robot's visit report to the authority at once, as the next message in the queue (nothing
+        waits ahead of it); the other receivers' copies are queued (see the module docstring)."""
+        self.visits_at_once += 1
+        for receiver in route[1:]:
+            self._messages.append((receiver, msg))
+        more = take_visit(self.authority, msg, self.now)
+        if more is None:  # a plain Ack, not built: applied to its receiver, whose deadline its caller reads
+            self.counters["published"] += 1
+            self.acks_at_once += 1
+            take_plain_ack(self.cores[sender], msg.sender, msg.seq, self.now)
+            return
+        if more:
+            self._dispatch(AUTHORITY_ID, more)
+        self._reschedule(AUTHORITY_ID)
 
     def _apply_ack(self, receiver: str, ack: Ack) -> None:
         """Deliver ``ack`` at once and re-read its receiver's deadline (what it sends, none today, goes out now)."""
@@ -236,8 +267,8 @@ class InProcessRun:
                     raise RuntimeError(f"no progress at sim time {now}: a core keeps asking for it")
             else:
                 last_t, same_t = now, 0
-        self.counters.update(delivered=delivered + self.acks_at_once,
-                             to_authority=to_authority + self.acks_to_authority)
+        self.counters.update(delivered=delivered + self.acks_at_once + self.visits_at_once,
+                             to_authority=to_authority + self.acks_to_authority + self.visits_at_once)
         self.now = duration
         self.wall_s = time.perf_counter() - started
         return self

@@ -9,6 +9,7 @@ import pytest
 
 from trustpatrol.agents.core.robot_core import RobotCore, hear_visit
 from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+from trustpatrol.common.model.faults import parse_faults
 from trustpatrol.common.wire.messages import VisitReport
 from trustpatrol.deploy import inprocess
 from trustpatrol.deploy.inprocess import InProcessRun
@@ -115,3 +116,44 @@ def test_the_robot_s_remembered_next_event_is_the_one_it_would_compute(strategy:
     monkeypatch.setattr(RobotCore, "next_deadline", checked)
     run = _short(strategy).run()
     assert compared > sum(len(r.visit_log) for r in run.robots.values())
+
+
+def _fingerprint(run: InProcessRun) -> dict[str, object]:
+    """What a run decided and logged, and every counter of its cores and of the driver."""
+    authority = run.authority
+    return {"visit_logs": [r.visit_log for r in run.robots.values()], "robots": [r.counters for r in run.robots.values()],
+            "trajectories": [r.trajectory for r in run.robots.values()], "seqs": [r.stamper.next_seq for r in run.robots.values()],
+            "published": run.published, "driver": dict(run.counters), "authority": dict(authority.counters),
+            "authority_seq": authority.stamper.next_seq, "visits": authority.records.visits,
+            "trust": authority.records.trust, "summary": authority.summary(run.now)}
+
+
+def _queued(run: InProcessRun, sender: str, msg: VisitReport, route: list[str]) -> None:
+    for receiver in route:  # what _dispatch does with any other message
+        run._messages.append((receiver, msg))
+
+
+@pytest.mark.parametrize("strategy,faults", [("central", []), ("local", []), ("adaptive", []),
+                                             ("central", ["r2:partition@60+90", "r5:restart@200"]),
+                                             ("local", ["r2:partition@60+90", "r5:restart@200"])])
+def test_visits_delivered_at_once_give_the_same_run_as_queued_ones(strategy: str, faults: list[str],
+                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    def run() -> InProcessRun:  # the whole museum run: with faults, a delivered visit closes a waiting window
+        scenario = override(load_scenario(default_scenario_path()), {"strategy": strategy})
+        robots = [f"r{i}" for i in range(1, 9)]
+        return InProcessRun(scenario, faults=parse_faults(faults, robots, scenario.duration_s, driver="inprocess"))
+
+    fast = run().run()
+    visits = sum(len(r.visit_log) for r in fast.robots.values())
+    assert fast.visits_at_once > visits // 2  # most reports took the fast path (all of them without faults)
+    monkeypatch.setattr(InProcessRun, "_visit_at_once", _queued)
+    slow = run().run()
+    assert slow.visits_at_once == 0
+    assert _fingerprint(fast) == _fingerprint(slow)
+
+
+def test_the_authority_s_visit_shortcut_gives_the_same_run_as_on_message(monkeypatch: pytest.MonkeyPatch) -> None:
+    fast = _short("adaptive").run()
+    monkeypatch.setattr(inprocess, "take_visit", lambda core, msg, now: core.on_message(msg, now))
+    slow = _short("adaptive").run()  # the Ack built, and applied at once through take_ack
+    assert _fingerprint(fast) == _fingerprint(slow)

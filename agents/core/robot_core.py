@@ -66,7 +66,7 @@ from trustpatrol.common.wire.reliable import Deduplicator, ReliableSender, Retry
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["RobotCore", "RobotCoreError", "hear_visit", "names_known", "take_ack"]
+__all__ = ["RobotCore", "RobotCoreError", "hear_visit", "names_known", "take_ack", "take_plain_ack"]
 
 AUTHORITY = "authority"
 
@@ -356,6 +356,15 @@ def take_ack(core: RobotCore, ack: Ack, now: float) -> list[Action]:
     """``core.on_message(ack, now)`` of an Ack without a hole, for a driver that applies acks at once: the pose
     samples due are left to the robot's next event (an Ack stamps nothing and leaves the leg)."""
     return core._on_ack(ack, now)
+
+
+def take_plain_ack(core: RobotCore, of_sender: str, of_seq: int, now: float) -> None:
+    """:func:`take_ack` of the authority's Ack without a hole of ``(of_sender, of_seq)``, never built: a driver that
+    delivered the acknowledged message itself knows it was acknowledged so."""
+    if of_sender != core.robot_id:
+        core._counts["ignored"] += 1
+    elif not core.reliable.acknowledge(AUTHORITY, of_seq, now):
+        core._counts["stale_acks"] += 1
 
 
 def _counters(core: RobotCore) -> dict[str, float]:

@@ -331,3 +331,18 @@ class AuthorityCore:
 #: The join ask of a core (``joins.Joins.open`` sets it once the process knows its run id; None: not served).
 #: A class default declared here, outside the class body, which is at the size limit of the pure layers.
 AuthorityCore.joins: Joins | None = None  # type: ignore[misc]
+
+
+def take_visit(core: AuthorityCore, msg: VisitReport, now: float) -> list[Action] | None:
+    """``core.on_message(msg, now)`` of a VisitReport, for a driver that applies Acks at once: None when all it would
+    send is a plain Ack of ``msg`` (no hole) and its ``next_deadline()`` stays as it was (no window waits for
+    watermarks). The Ack's seq is then taken but nothing built: the driver acknowledges ``msg`` to its sender itself.
+    """
+    if core.windows.waiting or msg.sender not in core._team:  # not a team robot's: on_message counts it
+        return core.on_message(msg, now)
+    seq = core.stamper.take()  # the Ack's, taken first as on_report does
+    hole = core.intake.take(msg, now)
+    more = core.adaptive.on_alarm(max(msg.t, core.windows.closed), core.active_robots(), now) if core.adaptive else []
+    if hole == 0 and not more:
+        return None
+    return ([] if hole is None else [core.intake.ack(seq, msg, now, hole)]) + more

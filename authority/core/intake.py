@@ -31,8 +31,6 @@ from collections import Counter
 from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING
 
-import msgspec
-
 from trustpatrol.authority.core.records import RunRecords
 from trustpatrol.authority.core.reputation import ReporterCredibility
 from trustpatrol.authority.core.windows import PeriodWindows
@@ -112,36 +110,45 @@ class TrustIntake:
 
     def on_report(self, msg: ReliableReport, now: float) -> list[Action]:
         """One copy of a reliable report from a team robot: its Ack (or nothing), after processing it once."""
-        stamper = self._stamper
-        ack = Send("ack", Ack(sender=stamper.sender, seq=stamper.take(), t=now, of_sender=msg.sender, of_seq=msg.seq),
-                   to=msg.sender)
-        if self._dedup.seen(msg.sender, msg.seq):
-            self._dedup.first_time(msg.sender, msg.seq)  # counts the duplicate
-            return [self._with_hole(ack, msg)]
-        kind = type(msg)  # compared by identity: isinstance on a msgspec type costs ~1 us
-        if kind is VisitReport and msg.t > now + self.future_tolerance_s:
-            self._rejected["future_visit"] += 1  # not acknowledged: the robot sends it again later
-            return []
-        self._dedup.first_time(msg.sender, msg.seq)
-        if kind is VisitReport:
-            self._marks.visit(msg.sender, msg.index, msg.t, msg.watermark)
-            if self._windows.holds(msg.t):
-                self.held.hold(msg.t, msg)
-            else:
-                if self._windows.is_late(msg.t):
-                    self._counters["visits_after_close"] += 1
-                self._on_visit(msg)
-        elif kind is TrustObservation:
-            for each in msg.each():  # a local monitor's check: one message, its observations in order
-                self._on_observation(each, now)
-        elif kind is AssistingNeighbour:
-            self._on_assisting(msg)
-        return [self._with_hole(ack, msg)]
+        seq = self._stamper.take()  # the Ack's, taken first
+        hole = self.take(msg, now)
+        return [] if hole is None else [self.ack(seq, msg, now, hole)]
 
-    def _with_hole(self, ack: Send, msg: ReliableReport) -> Send:
-        """A visit's Ack names the sender's earliest missing visit, if a later one is here (``Ack.hole``)."""
-        hole = self._marks.hole(msg.sender) if type(msg) is VisitReport else 0
-        return Send(ack.channel, msgspec.structs.replace(ack.msg, hole=hole), to=ack.to) if hole else ack
+    def take(self, msg: ReliableReport, now: float) -> int | None:
+        """:meth:`on_report` without building its Ack, whose seq the caller has taken: the Ack's ``hole`` (0 but for
+        a visit's: ``Ack.hole``), None if the copy is not acknowledged."""
+        sender, seq, dedup = msg.sender, msg.seq, self._dedup
+        kind = type(msg)  # compared by identity: isinstance on a msgspec type costs ~1 us
+        if dedup.seen(sender, seq):
+            dedup.first_time(sender, seq)  # counts the duplicate
+            return self._marks.hole(sender) if kind is VisitReport else 0
+        if kind is not VisitReport:
+            dedup.first_time(sender, seq)
+            if kind is TrustObservation:
+                for each in msg.each():  # a local monitor's check: one message, its observations in order
+                    self._on_observation(each, now)
+            elif kind is AssistingNeighbour:
+                self._on_assisting(msg)
+            return 0
+        t = msg.t
+        if t > now + self.future_tolerance_s:
+            self._rejected["future_visit"] += 1  # not acknowledged: the robot sends it again later
+            return None
+        dedup.first_time(sender, seq)
+        marks = self._marks
+        marks.visit(sender, msg.index, t, msg.watermark)
+        if self._windows.holds(t):
+            self.held.hold(t, msg)
+        else:
+            if self._windows.is_late(t):
+                self._counters["visits_after_close"] += 1
+            self._on_visit(msg)
+        return marks.hole(sender)
+
+    def ack(self, seq: int, msg: ReliableReport, now: float, hole: int = 0) -> Send:
+        """The Ack number ``seq`` of ``msg`` (``hole``: see :meth:`take`)."""
+        return Send("ack", Ack(sender=self._stamper.sender, seq=seq, t=now, of_sender=msg.sender, of_seq=msg.seq,
+                               hole=hole), to=msg.sender)
 
     def watermark(self, robot: str) -> float:
         """Every visit of ``robot`` stamped before this sim time has arrived (``common/model/watermarks.py``)."""
@@ -153,21 +160,23 @@ class TrustIntake:
             self._on_visit(msg)
 
     def _on_visit(self, msg: VisitReport) -> None:
-        if msg.node not in self._nodes:
+        node, t, sender, tracker = msg.node, msg.t, msg.sender, self._tracker
+        if node not in self._nodes:
             self._rejected["unknown_node"] += 1
             return
-        if not (math.isfinite(msg.t) and msg.t >= 0.0):
+        if not 0.0 <= t < math.inf:  # finite and not negative (NaN fails)
             self._rejected["bad_time"] += 1
             return
-        if msg.t < self._tracker.last_visit(msg.node):
+        if t < tracker.last_visit(node):
             self._counters["late_visits"] += 1  # inserted in time order by the tracker (common/model/refresh.py)
         elif self.before_visit is not None:
-            self.before_visit(msg.sender, msg.node)
-        self._tracker.record_visit(msg.node, msg.sender, msg.t)
-        self._records.add_visit(msg.t, msg.sender, msg.node)
-        self.latest = max(self.latest, msg.t)
+            self.before_visit(sender, node)
+        tracker.record_visit(node, sender, t)
+        self._records.add_visit(t, sender, node)
+        if t > self.latest:
+            self.latest = t
         if self.legs is not None:
-            self.legs.on_visit(msg.sender, msg.node, msg.t)
+            self.legs.on_visit(sender, node, t)
 
     def _on_observation(self, msg: TrustObservation, now: float) -> None:
         self._counters["observations_received"] += 1  # once per (sender, seq): duplicates never get here
