@@ -104,18 +104,28 @@ def test_the_robot_s_remembered_next_event_is_the_one_it_would_compute(strategy:
                                                                         monkeypatch: pytest.MonkeyPatch) -> None:
     compared = 0
 
-    def checked(robot: RobotCore) -> float | None:
+    def check(robot: RobotCore) -> None:  # what next_deadline and _run_until would take from robot._next
         nonlocal compared
-        remembered = next_deadline(robot)
-        robot._next_t = False  # forget it: computed afresh
-        assert next_deadline(robot) == remembered
-        compared += 1
-        return remembered
+        remembered = robot._next
+        if remembered is not None and robot.started and not robot.stopped:
+            robot._next = None  # forget it: computed afresh
+            next_deadline(robot)
+            assert robot._next == remembered
+            compared += 1
 
-    next_deadline = RobotCore.next_deadline
-    monkeypatch.setattr(RobotCore, "next_deadline", checked)
+    def checked_deadline(robot: RobotCore) -> float | None:
+        check(robot)
+        return next_deadline(robot)
+
+    def checked_timer(robot: RobotCore, now: float) -> list:  # type: ignore[type-arg]
+        check(robot)  # heard visits that took hear_visit's fast path came since the last deadline read
+        return on_timer(robot, now)
+
+    next_deadline, on_timer = RobotCore.next_deadline, RobotCore.on_timer
+    monkeypatch.setattr(RobotCore, "next_deadline", checked_deadline)
+    monkeypatch.setattr(RobotCore, "on_timer", checked_timer)
     run = _short(strategy).run()
-    assert compared > sum(len(r.visit_log) for r in run.robots.values())
+    assert compared > 2 * sum(len(r.visit_log) for r in run.robots.values())
 
 
 def _fingerprint(run: InProcessRun) -> dict[str, object]:

@@ -3,6 +3,8 @@ de-duplication."""
 
 from __future__ import annotations
 
+import logging
+import random
 from dataclasses import dataclass
 
 import pytest
@@ -262,3 +264,27 @@ def test_a_message_with_a_deadline_is_tried_five_times_before_it_however_long_th
     assert times[:5] == [round(100.0 + k * fifth, 6) for k in (1, 2, 3, 4, 5)]  # every fifth of the time to 110
     gaps = [b - a for a, b in zip(times[4:], times[5:])]
     assert gaps[-1] > 2 * fifth and gaps == sorted(gaps)  # past its deadline it is backed off as any other
+
+
+def test_due_skips_the_scan_only_when_nothing_can_be_due(caplog: pytest.LogCaptureFixture) -> None:
+    rng = random.Random(3)
+    fast, scan = ReliableSender(policy=RetryPolicy(max_attempts=4)), ReliableSender(policy=RetryPolicy(max_attempts=4))
+    now, seq, answers = 0.0, 0, 0
+    caplog.set_level(logging.ERROR)  # the give-ups' warnings
+    for _ in range(3000):
+        op = rng.random()
+        if op < 0.3:
+            msg, deadline = FakeMsg("r1", seq, now), now + rng.choice([5.0, -1.0, 30.0])
+            seq += 1
+            for sender in (fast, scan):
+                sender.track(Send("ack", msg, to="r2"), now, deadline=deadline)
+        elif op < 0.5 and seq:
+            acked = rng.randrange(seq)
+            assert fast.acknowledge("r2", acked, now) == scan.acknowledge("r2", acked, now)
+        else:
+            now += rng.choice([0.0, 0.3, 1.0, 2.5])
+            scan._soonest = float("-inf")  # always scans
+            out = fast.due(now)
+            assert out == scan.due(now) and fast.next_deadline() == scan.next_deadline()
+            answers += bool(out)
+    assert answers > 50 and (fast.retransmissions, fast.given_up) == (scan.retransmissions, scan.given_up)

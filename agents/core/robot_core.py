@@ -150,7 +150,7 @@ class RobotCore:
         self.started = self.stopped = False
         self.t_start = 0.0
         self.monitor_ran = 0.0  # the latest local-monitor step (it reads the route)
-        self._next_t: float | None | bool = False  # next_event's t as _run_until left it (False: not known)
+        self._next: tuple[float | None, int, float] | None = None  # next_event as last computed (None: not known)
         self.duration = float(scenario.duration_s)
         # ignored: tasks and acks not for me; rejected: messages naming a node or robot not in this run
         self._counts = dict.fromkeys(("ignored", "rejected", "stale_acks"), 0)
@@ -183,7 +183,7 @@ class RobotCore:
 
     @batch_poses.setter
     def batch_poses(self, value: bool) -> None:
-        self.poses.record_only, self._next_t = bool(value), False
+        self.poses.record_only, self._next = bool(value), None
 
     @property
     def counters(self) -> dict[str, float]:  # counts, and the timeout towards the authority (sim s)
@@ -196,10 +196,11 @@ class RobotCore:
         if self.started:
             best = earliest(best, self.push.next_time())
         if self.started and not self.stopped:
-            t = self._next_t
-            if t is False:  # not known: a message came since _run_until
-                t = self._next_t = next_event(self.patrol.leg, self.tasks, self.monitor, self.beat,
-                                              None if self.poses.record_only else self.poses)[0]
+            nxt = self._next
+            if nxt is None:  # not known: a message came since _run_until
+                nxt = self._next = next_event(self.patrol.leg, self.tasks, self.monitor, self.beat,
+                                              None if self.poses.record_only else self.poses)
+            t = nxt[0]
             best = earliest(best, self.duration if t is None or t > self.duration else t)
         return best
 
@@ -220,7 +221,7 @@ class RobotCore:
             self.poses.record_before(now if now <= self.duration else self.duration, self.patrol.leg, self.patrol.pose)
         handler = _HANDLERS.get(type(msg))  # by exact type: a class pattern costs ~1 us per msgspec type tried
         if handler is not RobotCore._on_ack:  # an Ack changes none of next_event's inputs
-            self._next_t = False
+            self._next = None
         return handler(self, msg, now) if handler is not None else []
 
     def _on_ack(self, msg: Ack, now: float) -> list[Action]:
@@ -306,11 +307,15 @@ class RobotCore:
         actions: list[Action] = []
         patrol, tasks, monitor, poses, beat = self.patrol, self.tasks, self.monitor, self.poses, self.beat
         batch = poses.record_only  # the samples before each event are recorded in one go, not as events
+        nxt = self._next  # as last computed: only messages, which forget it, changed its inputs since
         while True:
-            t, kind, bound = next_event(patrol.leg, tasks, monitor, beat, None if batch else poses)
+            if nxt is None:
+                nxt = next_event(patrol.leg, tasks, monitor, beat, None if batch else poses)
+            t, kind, bound = nxt
             if t is None or t > until:
-                self._next_t = t  # what next_deadline asks next (on_timer changes none of its inputs after this)
+                self._next = nxt  # what next_deadline asks next (on_timer changes none of its inputs after this)
                 break
+            nxt = self._next = None
             if batch:  # the samples due before t (t's own comes after the event: other events win a tie)
                 poses.record_before(t, patrol.leg, patrol.pose)
             if kind == ARRIVAL:

@@ -24,6 +24,7 @@ are too.
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -137,6 +138,7 @@ class ReliableSender:
     cancelled: int = 0
     _pending: dict[tuple[str, int], _Pending] = field(default_factory=dict)
     _rto: dict[str, RtoEstimator] = field(default_factory=dict)
+    _soonest: float = math.inf  # no pending message is due before this (a lower bound: acknowledged ones may have set it)
 
     def track(self, action: Send, now: float, receiver: str | None = None, deadline: float | None = None) -> Send:
         """Remember ``action`` (being sent now) until ``receiver`` acknowledges it; returns ``action``.
@@ -168,9 +170,11 @@ class ReliableSender:
             share = (deadline - now) / DEADLINE_COPIES
             soon = min(2.0 * est.srtt, share) if est.srtt is not None else share
             timeout = min(timeout, max(self.policy.granularity, soon))
+        due = now + timeout
         self._pending[(receiver, action.msg.seq)] = _Pending(
-            action, via, receiver, now, timeout, now + timeout, last=now,
-            deadline=float("-inf") if deadline is None else deadline)
+            action, via, receiver, now, timeout, due, last=now, deadline=float("-inf") if deadline is None else deadline)
+        if due < self._soonest:
+            self._soonest = due
         self.first_sends += 1
         return action
 
@@ -201,9 +205,13 @@ class ReliableSender:
 
     def due(self, now: float) -> list[Send]:
         """The messages to send again at ``now``; drops (and counts) those out of attempts."""
+        if now < self._soonest:  # the common case: a robot's timer event right after it tracked a report
+            return []
         out: list[Send] = []
+        soonest = math.inf
         for key, pending in list(self._pending.items()):
             if pending.due > now:
+                soonest = min(soonest, pending.due)
                 continue
             if pending.attempts >= self.policy.max_attempts:
                 del self._pending[key]
@@ -215,9 +223,11 @@ class ReliableSender:
             if now >= pending.deadline:
                 pending.timeout = self.estimator(key[0]).back_off(pending.timeout)
             pending.due = now + pending.timeout
+            soonest = min(soonest, pending.due)
             pending.last = now
             self.retransmissions += 1
             out.append(pending.resend)
+        self._soonest = soonest
         return out
 
     def hurry(self, receiver: str, now: float, stamped_until: float, within: float,
