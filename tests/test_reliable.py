@@ -288,3 +288,20 @@ def test_due_skips_the_scan_only_when_nothing_can_be_due(caplog: pytest.LogCaptu
             assert out == scan.due(now) and fast.next_deadline() == scan.next_deadline()
             answers += bool(out)
     assert answers > 50 and (fast.retransmissions, fast.given_up) == (scan.retransmissions, scan.given_up)
+
+
+def test_rto_sample_takes_the_builtins_min_and_max_picks() -> None:
+    rng = random.Random(5)
+    est = RetryPolicy().estimator()
+    srtt, rttvar = None, 0.0
+    for _ in range(2000):
+        rtt = rng.choice([0.0, -0.0, -1.0, 1e-4, 0.5, 3.0, 40.0, rng.expovariate(1.0)])
+        est.sample(rtt)
+        r = max(rtt, 0.0)  # RFC 6298 as written with the builtins
+        if srtt is None:
+            srtt, rttvar = r, r / 2
+        else:
+            rttvar = 0.75 * rttvar + 0.25 * abs(srtt - r)
+            srtt = 0.875 * srtt + 0.125 * r
+        rto = min(max(srtt + max(est.granularity, 4 * rttvar), est.floor), est.cap)
+        assert (est.srtt, est.rttvar, est.rto) == (srtt, rttvar, rto)

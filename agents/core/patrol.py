@@ -72,6 +72,8 @@ class Patrol:
         self._shapes: dict[tuple[int, int, float, float, float, float], LegShape] = {}
         #: (entry node, departure time) of a shared tour not yet departed on
         self.entry: tuple[int, float] | None = None
+        self._successors: dict[int, int] = {}  # node -> the next one on _successors_of (a leg starts per visit)
+        self._successors_of: Route | None = None
 
     def _initial_pose(self) -> Pose2D:
         x, y = self.graph.position(self.node)
@@ -84,13 +86,18 @@ class Patrol:
     # ------------------------------------------------------------------ motion
 
     def _next_target(self) -> int | None:
-        order = self.route.order
+        route = self.route
+        order = route.order
         if not order:
             return None
         if self.entry is not None:
             return self.entry[0]
-        if self.node in self.route:
-            return self.route.successor(self.node)
+        if route is not self._successors_of:  # a new route (routes are immutable): its successors, once
+            self._successors = {v: order[(i + 1) % len(order)] for i, v in enumerate(order)}
+            self._successors_of = route
+        successor = self._successors.get(self.node)  # route.successor(node) if node is on the route
+        if successor is not None:
+            return successor
         return min(order, key=lambda v: (self.graph.distance(self.node, v), order.index(v)))
 
     def start_leg(self, t: float, speed: float) -> None:

@@ -14,6 +14,7 @@ only when the trajectory is read (the same floats as taking them one by one).
 from __future__ import annotations
 
 import logging
+import math
 
 from trustpatrol.agents.core.kinematics import Leg, Pose2D
 from trustpatrol.common.wire.contract import Send, Stamper
@@ -33,6 +34,8 @@ class PoseSampler:
         self.dt = 1.0 / rate_hz if rate_hz > 0 else None
         self.t_start = 0.0
         self.k = 0  # index of the next sample
+        #: when sample k is due (inf: never): record_before has nothing to do before it
+        self.next_at = math.inf if self.dt is None else 0.0
         self._trajectory: list[tuple[float, float, float, float]] = []
         #: record-only samples not computed yet: (t_start, first k, end k, leg or None, rest pose)
         self._pending: list[tuple[float, int, int, Leg | None, Pose2D]] = []
@@ -60,6 +63,7 @@ class PoseSampler:
         """The run starts at ``t_start``: the first sample is due then."""
         self.t_start = t_start
         self.k = 0
+        self._moved()
 
     def next_time(self) -> float | None:
         """When the next sample is due (None: no samples)."""
@@ -71,6 +75,7 @@ class PoseSampler:
         """Take the sample due at ``t`` (the robot is at ``pose``) and return its Pose message."""
         self.trajectory.append((t, pose.x, pose.y, pose.theta))  # after any pending samples
         self.k += 1
+        self._moved()
         return Send("pose", self.stamper.make(Pose, t=t, x=pose.x, y=pose.y, theta=pose.theta))
 
     def due(self, t: float, until: float, bound: float, leg: Leg | None, rest: Pose2D) -> list[Send]:
@@ -111,3 +116,8 @@ class PoseSampler:
         self.stamper.skip(k - k0)  # the sequence numbers the pose messages would take
         self.recorded_only += k - k0
         self.k = k
+        self._moved()
+
+    def _moved(self) -> None:
+        """The next sample changed: when it is due (:attr:`next_at`)."""
+        self.next_at = math.inf if self.dt is None else self.t_start + self.k * self.dt

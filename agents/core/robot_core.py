@@ -49,7 +49,7 @@ from trustpatrol.agents.core.watermark import WatermarkBeat
 from trustpatrol.agents.core.window_push import WindowPush
 from trustpatrol.common.model.strategy import POLICIES, poor_performers, policy_for
 from trustpatrol.common.model.world import World
-from trustpatrol.common.wire.contract import Action, Send, Stamper, earliest
+from trustpatrol.common.wire.contract import Action, Send, Stamper
 from trustpatrol.common.wire.messages import (
     Ack,
     AssistGrant,
@@ -191,17 +191,21 @@ class RobotCore:
 
     # ------------------------------------------------------------------ Core protocol
 
-    def next_deadline(self) -> float | None:
+    def next_deadline(self) -> float | None:  # earliest() of its parts, written out (read after every event)
         best = self.reliable.next_deadline()
-        if self.started:
-            best = earliest(best, self.push.next_time())
-        if self.started and not self.stopped:
+        if not self.started:
+            return best
+        if (push := self.push.at) is not None and (best is None or push < best):  # push.next_time()
+            best = push
+        if not self.stopped:
             nxt = self._next
             if nxt is None:  # not known: a message came since _run_until
                 nxt = self._next = next_event(self.patrol.leg, self.tasks, self.monitor, self.beat,
                                               None if self.poses.record_only else self.poses)
             t = nxt[0]
-            best = earliest(best, self.duration if t is None or t > self.duration else t)
+            t = self.duration if t is None or t > self.duration else t
+            if best is None or t < best:
+                best = t
         return best
 
     def on_timer(self, now: float) -> list[Action]:
@@ -316,7 +320,7 @@ class RobotCore:
                 self._next = nxt  # what next_deadline asks next (on_timer changes none of its inputs after this)
                 break
             nxt = self._next = None
-            if batch:  # the samples due before t (t's own comes after the event: other events win a tie)
+            if batch and poses.next_at < t:  # the samples due before t (t's own comes after: other events win a tie)
                 poses.record_before(t, patrol.leg, patrol.pose)
             if kind == ARRIVAL:
                 actions += self._arrive(t)
@@ -330,7 +334,7 @@ class RobotCore:
                 actions.append(beat.beat(t, len(patrol.visit_log), patrol.leg))
             else:
                 actions += poses.due(t, until, bound, patrol.leg, patrol.pose)
-        if batch:
+        if batch and poses.next_at <= until:
             poses.record_before(until, patrol.leg, patrol.pose, inclusive=True)
         return actions
 
@@ -364,8 +368,7 @@ def take_ack(core: RobotCore, ack: Ack, now: float) -> list[Action]:
 
 
 def take_plain_ack(core: RobotCore, of_sender: str, of_seq: int, now: float) -> None:
-    """:func:`take_ack` of the authority's Ack without a hole of ``(of_sender, of_seq)``, never built: a driver that
-    delivered the acknowledged message itself knows it was acknowledged so."""
+    """:func:`take_ack` of the authority's Ack without a hole of ``(of_sender, of_seq)``, which a driver did not build."""
     if of_sender != core.robot_id:
         core._counts["ignored"] += 1
     elif not core.reliable.acknowledge(AUTHORITY, of_seq, now):

@@ -45,6 +45,7 @@ import numpy as np
 logger = logging.getLogger(__name__)
 
 _WHERE = "common/refresh.py"
+_INF = math.inf
 
 
 class RefreshError(ValueError):
@@ -147,7 +148,7 @@ class RefreshTracker:
         """
         node = node if type(node) is int and node in self._last else self._node(node)  # exact-type fast paths
         robot = robot if type(robot) is str and robot else _robot_id(robot)
-        t = t if type(t) is float and math.isfinite(t) else _finite("visit time t", t)
+        t = t if type(t) is float and -_INF < t < _INF else _finite("visit time t", t)
         last = self._last[node]
         if t < self.t0:
             raise OutOfOrderVisitError(f"{_WHERE}: visit of node {node} by {robot} at t={t!r} is earlier than the "

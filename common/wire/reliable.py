@@ -39,6 +39,9 @@ log = logging.getLogger(__name__)
 
 #: A message with a deadline is sent at least this many times before it (the first send included).
 DEADLINE_COPIES = 5
+#: The resend channel of each reliable broadcast (channels.CHANNELS', looked up once per message)
+_RESEND = {name: c.resend for name, c in channels.CHANNELS.items() if c.resend}
+_NEVER = float("-inf")  # the deadline of a message without one
 
 
 @dataclass(frozen=True, slots=True)
@@ -161,10 +164,10 @@ class ReliableSender:
         elif receiver is None:
             raise ValueError("a reliable broadcast needs a named receiver")
         else:
-            via = channels.channel(action.channel).resend
+            via = _RESEND.get(action.channel) or channels.channel(action.channel).resend  # raises for an unknown one
             if not via:
                 raise ValueError(f"channel {action.channel!r} has no channel to resend on")
-        est = self.estimator(receiver)
+        est = self._rto.get(receiver) or self.estimator(receiver)
         timeout = est.rto
         if deadline is not None and deadline > now:  # a deadline already past: the plain timeout
             share = (deadline - now) / DEADLINE_COPIES
@@ -172,7 +175,7 @@ class ReliableSender:
             timeout = min(timeout, max(self.policy.granularity, soon))
         due = now + timeout
         self._pending[(receiver, action.msg.seq)] = _Pending(
-            action, via, receiver, now, timeout, due, last=now, deadline=float("-inf") if deadline is None else deadline)
+            action, via, receiver, now, timeout, due, last=now, deadline=_NEVER if deadline is None else deadline)
         if due < self._soonest:
             self._soonest = due
         self.first_sends += 1
@@ -188,7 +191,7 @@ class ReliableSender:
         if pending is None:
             return False
         if now is not None and pending.attempts == 1 and not pending.hurried:
-            self.estimator(receiver).sample(now - pending.sent)
+            (self._rto.get(receiver) or self.estimator(receiver)).sample(now - pending.sent)
         return True
 
     def estimator(self, receiver: str) -> RtoEstimator:

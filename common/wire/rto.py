@@ -59,13 +59,20 @@ class RtoEstimator:
 
     def sample(self, rtt: float) -> None:
         """Fold in one measured round trip of a message sent once (negative values count as 0)."""
-        rtt = max(rtt, 0.0)
-        if self.srtt is None:
-            self.srtt, self.rttvar = rtt, rtt / 2
+        if rtt < 0.0:  # max(rtt, 0.0); the builtins' picks below are written out (a sample per acknowledged message)
+            rtt = 0.0
+        srtt = self.srtt
+        if srtt is None:
+            srtt, self.rttvar = rtt, rtt / 2
         else:
-            self.rttvar = (1 - BETA) * self.rttvar + BETA * abs(self.srtt - rtt)
-            self.srtt = (1 - ALPHA) * self.srtt + ALPHA * rtt
-        self.rto = min(max(self.srtt + max(self.granularity, K * self.rttvar), self.floor), self.cap)
+            self.rttvar = (1 - BETA) * self.rttvar + BETA * abs(srtt - rtt)
+            srtt = (1 - ALPHA) * srtt + ALPHA * rtt
+        self.srtt = srtt
+        spread = K * self.rttvar
+        rto = srtt + (spread if spread > self.granularity else self.granularity)  # max(G, K RTTVAR)
+        if self.floor > rto:  # min(max(rto, floor), cap)
+            rto = self.floor
+        self.rto = self.cap if self.cap < rto else rto
         self.samples += 1
 
     def back_off(self, expired: float) -> float:
