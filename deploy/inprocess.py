@@ -120,26 +120,27 @@ class InProcessRun:
     # -- message plumbing -------------------------------------------------------------------------
     def _dispatch(self, sender: str, actions: list[Any]) -> None:
         """Queue the messages and asks ``sender`` just sent, for delivery at the current instant."""
-        routes, post = self._routes, self._messages.append
+        routes, post, counters = self._routes, self._messages.append, self.counters
         for action in actions:
-            if not isinstance(action, Send):
+            if type(action) is not Send:
                 if isinstance(action, Ask):  # answered after this instant's messages and timers (see _ask)
-                    self.counters["asks"] += 1
+                    counters["asks"] += 1
                     self._asks.append((sender, action))
                 else:  # a Reply: the answer to an ask the authority had deferred
                     post((action.to, action.msg))
                 continue
-            self.counters["published"] += 1
-            key = (action.channel, action.msg.sender, action.to)
+            counters["published"] += 1
+            msg = action.msg
+            key = (action.channel, msg.sender, action.to)
             route = routes.get(key)
             if route is None:  # who hears it depends on channel, sender and receiver only (the channel table)
                 route = routes[key] = self._route(*key)
-            msg = action.msg
-            if type(msg) is Ack and not msg.hole:  # applied at once, not queued (see the module docstring)
+            kind = type(msg)
+            if kind is Ack and not msg.hole:  # applied at once, not queued (see the module docstring)
                 for receiver in route:
                     self._apply_ack(receiver, msg)
                 continue
-            if (type(msg) is VisitReport and route and route[0] == AUTHORITY_ID and not self._messages
+            if (kind is VisitReport and route and route[0] == AUTHORITY_ID and not self._messages
                     and action is actions[-1] and type(self.cores[sender]) is RobotCore
                     and type(self.authority) is AuthorityCore):  # not a wrapper (a durable one records messages)
                 self._visit_at_once(sender, msg, route)
@@ -151,8 +152,8 @@ class InProcessRun:
         """Deliver a robot's visit report to the authority at once, as the next message in the queue (nothing
         waits ahead of it); the other receivers' copies are queued (see the module docstring)."""
         self.visits_at_once += 1
-        for receiver in route[1:]:
-            self._messages.append((receiver, msg))
+        if len(route) > 1:
+            self._messages.extend((receiver, msg) for receiver in route[1:])
         more = take_visit(self.authority, msg, self.now)
         if more is None:  # a plain Ack, not built: applied to its receiver, whose deadline its caller reads
             self.counters["published"] += 1

@@ -426,3 +426,37 @@ def test_an_adaptive_alarm_is_stamped_with_its_visit_s_time_not_its_arrival() ->
     tasks = [a.msg for a in core.on_message(slow, 43.0) if a.channel == "task"]  # it came 3 s late
     assert [(row.t, row.robot, row.to_trusted) for row in core.records.transitions] == [(40.0, "r3", False)]
     assert tasks and {m.t for m in tasks} == {40.0}  # they take effect at 50, as in the reference
+
+
+
+class _OfferAlways(Watermarks):
+    """Watermarks.visit as it was before its in-order shortcut: every promise goes through _offer."""
+
+    def visit(self, source: str, index: int, stamp: float, promise: float) -> int:
+        entry = self._sources[source]
+        if self.ordered and index >= entry.received:
+            entry.ahead.add(index)
+            while entry.received in entry.ahead:
+                entry.ahead.discard(entry.received)
+                entry.received += 1
+        self._offer(entry, index + 1, max(stamp, promise))
+        return 0
+
+
+def test_a_visit_returns_the_hole_it_leaves_and_moves_the_mark_as_offer_does() -> None:
+    import random
+
+    rng = random.Random(11)
+    for ordered in (True, False):
+        fast, slow = Watermarks(["r1"], ordered=ordered), _OfferAlways(["r1"], ordered=ordered)
+        order = [i for start in range(0, 300, 6)  # in order but in every third block of six, which is shuffled
+                 for i in (rng.sample(range(start, start + 6), 6) if start % 18 == 0 else range(start, start + 6))]
+        for n, index in enumerate(order + rng.sample(range(300), 20)):  # and some come twice
+            stamp, promise = index * 1.0, index * 1.0 + rng.choice([-1.0, 0.5, 5.0, 12.0])
+            if n % 20 == 0:  # a heartbeat that needs visits still to come, promising past the next ones
+                needs = index + rng.choice([0, 2, 4])
+                fast.heartbeat("r1", needs, stamp + 30.0), slow.heartbeat("r1", needs, stamp + 30.0)
+            assert fast.visit("r1", index, stamp, promise) == fast.hole("r1")
+            slow.visit("r1", index, stamp, promise)
+            assert (fast.mark("r1"), fast.hole("r1")) == (slow.mark("r1"), slow.hole("r1"))
+        assert fast.mark("r1") > 290.0

@@ -119,11 +119,9 @@ class TrustIntake:
         a visit's: ``Ack.hole``), None if the copy is not acknowledged."""
         sender, seq, dedup = msg.sender, msg.seq, self._dedup
         kind = type(msg)  # compared by identity: isinstance on a msgspec type costs ~1 us
-        if dedup.seen(sender, seq):
-            dedup.first_time(sender, seq)  # counts the duplicate
-            return self._marks.hole(sender) if kind is VisitReport else 0
         if kind is not VisitReport:
-            dedup.first_time(sender, seq)
+            if not dedup.first_time(sender, seq):
+                return 0  # a duplicate (counted)
             if kind is TrustObservation:
                 for each in msg.each():  # a local monitor's check: one message, its observations in order
                     self._on_observation(each, now)
@@ -131,19 +129,19 @@ class TrustIntake:
                 self._on_assisting(msg)
             return 0
         t = msg.t
-        if t > now + self.future_tolerance_s:
+        if t > now + self.future_tolerance_s and not dedup.seen(sender, seq):
             self._rejected["future_visit"] += 1  # not acknowledged: the robot sends it again later
             return None
-        dedup.first_time(sender, seq)
-        marks = self._marks
-        marks.visit(sender, msg.index, t, msg.watermark)
+        if not dedup.first_time(sender, seq):
+            return self._marks.hole(sender)  # a duplicate (counted)
+        hole = self._marks.visit(sender, msg.index, t, msg.watermark)
         if self._windows.holds(t):
             self.held.hold(t, msg)
         else:
             if self._windows.is_late(t):
                 self._counters["visits_after_close"] += 1
             self._on_visit(msg)
-        return marks.hole(sender)
+        return hole
 
     def ack(self, seq: int, msg: ReliableReport, now: float, hole: int = 0) -> Send:
         """The Ack number ``seq`` of ``msg`` (``hole``: see :meth:`take`)."""

@@ -47,20 +47,27 @@ class Watermarks:
         entry = self._sources.get(source)
         return entry.mark if entry is not None else 0.0
 
-    def visit(self, source: str, index: int, stamp: float, promise: float) -> None:
-        """Visit number ``index`` of ``source``, stamped ``stamp``, arrived with ``promise`` (its watermark)."""
+    def visit(self, source: str, index: int, stamp: float, promise: float) -> int:
+        """Visit number ``index`` of ``source``, stamped ``stamp``, arrived with ``promise`` (its watermark); returns
+        :meth:`hole` of ``source`` after it."""
         entry = self._sources.get(source)
         if entry is None:
-            return
+            return 0
+        promise = promise if promise > stamp else stamp  # max(stamp, promise), inlined
         if self.ordered and index >= entry.received:
             if index == entry.received and not entry.ahead:  # the next one, none overtook it: the common case
                 entry.received = index + 1
+                if not entry.waiting:  # then all _offer does: its promise counts at once
+                    if promise > entry.mark:
+                        entry.mark = promise
+                    return 0
             else:
                 entry.ahead.add(index)
                 while entry.received in entry.ahead:
                     entry.ahead.discard(entry.received)
                     entry.received += 1
-        self._offer(entry, index + 1, promise if promise > stamp else stamp)  # max(stamp, promise), inlined
+        self._offer(entry, index + 1, promise)
+        return entry.received + 1 if entry.ahead else 0
 
     def heartbeat(self, source: str, visits: int, promise: float) -> None:
         """A heartbeat of ``source``: ``visits`` visits reported before it, then ``promise``."""
