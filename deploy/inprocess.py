@@ -42,8 +42,9 @@ delivered to the authority within that event (``_visit_at_once``), as the next l
 in-process but after faults) the Ack is not built: its seq is taken and ``robot_core.take_plain_ack``
 applies it, and neither the authority's deadline nor, a second time, the robot's is read (cProfile of
 central before: per visit a loop turn, two ``_dispatch``, an Ack and a Send built, ``_apply_ack``, and
-three deadline reads). The other receivers' copies (local monitors) are queued ahead of what the
-authority sends in reply, as before.
+three deadline reads). The other receivers' copies (local monitors) are delivered right after it
+(``_copies_at_once``), before anything the authority sent in reply, as the next loop turns would have done
+(local: seven loop turns per visit).
 
 A visit report heard by a robot goes to ``robot_core.hear_visit``: when no check of its local monitor waits
 or is due, only the monitor's records change, and the robot's deadline is not read again (local: 6,902 of
@@ -114,7 +115,7 @@ class InProcessRun:
         self.now = 0.0
         self.wall_s = 0.0
         self.acks_at_once = self.acks_to_authority = 0  # delivered by _apply_ack (and by _visit_at_once)
-        self.visits_at_once = 0  # delivered by _visit_at_once
+        self.visits_at_once = self.copies_at_once = 0  # delivered by _visit_at_once to the authority, to robots
         self.fault_core = FaultCore.install(self, self.faults) if self.faults else None
 
     # -- message plumbing -------------------------------------------------------------------------
@@ -149,20 +150,36 @@ class InProcessRun:
                 post((receiver, msg))
 
     def _visit_at_once(self, sender: str, msg: VisitReport, route: list[str]) -> None:
-        """Deliver a robot's visit report to the authority at once, as the next message in the queue (nothing
-        waits ahead of it); the other receivers' copies are queued (see the module docstring)."""
+        """Deliver a robot's visit report at once, as the next messages in the queue (nothing waits ahead of it):
+        to the authority, then to the other receivers (see the module docstring)."""
         self.visits_at_once += 1
-        if len(route) > 1:
-            self._messages.extend((receiver, msg) for receiver in route[1:])
         more = take_visit(self.authority, msg, self.now)
         if more is None:  # a plain Ack, not built: applied to its receiver, whose deadline its caller reads
             self.counters["published"] += 1
             self.acks_at_once += 1
             take_plain_ack(self.cores[sender], msg.sender, msg.seq, self.now)
-            return
-        if more:
-            self._dispatch(AUTHORITY_ID, more)
-        self._reschedule(AUTHORITY_ID)
+        else:
+            if more:  # queued, and so delivered after the copies below, as if these had been queued first
+                self._dispatch(AUTHORITY_ID, more)
+            self._reschedule(AUTHORITY_ID)
+        if len(route) > 1:
+            self._copies_at_once(msg, route[1:])
+
+    def _copies_at_once(self, msg: VisitReport, receivers: list[str]) -> None:
+        """The local monitors' copies of a visit report, delivered one after the other as the loop would."""
+        now, cores = self.now, self.cores
+        self.copies_at_once += len(receivers)
+        for receiver in receivers:
+            core = cores[receiver]
+            if type(core) is RobotCore:
+                actions = hear_visit(core, msg, now)
+                if actions is None:  # its deadline stayed
+                    continue
+            else:
+                actions = core.on_message(msg, now)
+            if actions:
+                self._dispatch(receiver, actions)
+            self._reschedule(receiver)
 
     def _apply_ack(self, receiver: str, ack: Ack) -> None:
         """Deliver ``ack`` at once and re-read its receiver's deadline (what it sends, none today, goes out now)."""
@@ -268,7 +285,7 @@ class InProcessRun:
                     raise RuntimeError(f"no progress at sim time {now}: a core keeps asking for it")
             else:
                 last_t, same_t = now, 0
-        self.counters.update(delivered=delivered + self.acks_at_once + self.visits_at_once,
+        self.counters.update(delivered=delivered + self.acks_at_once + self.visits_at_once + self.copies_at_once,
                              to_authority=to_authority + self.acks_to_authority + self.visits_at_once)
         self.now = duration
         self.wall_s = time.perf_counter() - started
