@@ -116,7 +116,7 @@ class PoseSampler:
         self.stamper.skip(k - k0)  # the sequence numbers the pose messages would take
         self.recorded_only += k - k0
         self.k = k
-        self._moved()
+        self.next_at = t_start + k * dt  # _moved(), inlined
 
     def _moved(self) -> None:
         """The next sample changed: when it is due (:attr:`next_at`)."""

@@ -216,8 +216,9 @@ class RobotCore:
                 self.patrol.halt(self.duration)
                 self.stopped = True
         actions += self.reliable.due(now)
-        if self.started:
-            actions += self.push.due(now, self.reliable)
+        push = self.push
+        if self.started and push.at is not None and now >= push.at:  # push.due returns nothing before it
+            actions += push.due(now, self.reliable)
         return actions
 
     def on_message(self, msg: Any, now: float) -> list[Action]:

@@ -196,7 +196,7 @@ class RunRecords:
         times = self._node_times.get(node)
         if times is None:
             times = self._node_times[node] = []
-        late = bool(times) and t < times[-1]
+        late = t < times[-1] if times else False
         if late:
             i = bisect.bisect_right(times, t)
             previous = times[i - 1] if i > 0 else self.t0

@@ -190,6 +190,8 @@ class ReliableSender:
         pending = self._pending.pop((receiver, seq), None)
         if pending is None:
             return False
+        if not self._pending:  # nothing is due any more: the next track sets the bound afresh
+            self._soonest = math.inf
         if now is not None and pending.attempts == 1 and not pending.hurried:
             (self._rto.get(receiver) or self.estimator(receiver)).sample(now - pending.sent)
         return True
