@@ -237,7 +237,7 @@ class InProcessRun:
             self._reschedule(core_id)
         messages, asks, cores = self._messages, self._asks, self.cores
         timers, deadlines, rank = self._timers, self._deadline, self._rank
-        pop, push, hear = heapq.heappop, heapq.heappush, hear_visit
+        pop, push, replace, hear = heapq.heappop, heapq.heappush, heapq.heapreplace, hear_visit
         delivered = to_authority = 0
         last_t, same_t = -1.0, 0
         while True:
@@ -277,8 +277,8 @@ class InProcessRun:
             deadline = cores[core_id].next_deadline()  # _reschedule, inlined: it runs after every event
             if deadline != deadlines.get(core_id):
                 deadlines[core_id] = deadline
-                if deadline is not None:
-                    push(timers, (deadline, rank[core_id], core_id))
+                if deadline is not None:  # on top, the core's own entry is stale now: popped in the same sift
+                    (replace if timers and timers[0][2] == core_id else push)(timers, (deadline, rank[core_id], core_id))
             if now == last_t:
                 same_t += 1
                 if same_t > MAX_EVENTS_AT_ONE_INSTANT:
