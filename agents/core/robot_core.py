@@ -225,8 +225,8 @@ class RobotCore:
         if self.poses.record_only and self.started and not self.stopped:
             self.poses.record_before(now if now <= self.duration else self.duration, self.patrol.leg, self.patrol.pose)
         handler = _HANDLERS.get(type(msg))  # by exact type: a class pattern costs ~1 us per msgspec type tried
-        if handler is not RobotCore._on_ack:  # an Ack changes none of next_event's inputs
-            self._next = None
+        if handler is not RobotCore._on_ack and (handler is not RobotCore._on_assignment or self.monitor is not None):
+            self._next = None  # an Ack, or an owner table with no local monitor to tell, changes no next_event input
         return handler(self, msg, now) if handler is not None else []
 
     def _on_ack(self, msg: Ack, now: float) -> list[Action]:

@@ -42,10 +42,9 @@ class WatermarkBeat:
     def report(self, t: float, node: int, index: int, leg: Leg | None) -> VisitReport:
         """The report of visit number ``index`` (0-based), of ``node`` at ``t``, once the next leg has started."""
         stamper = self._stamper
-        msg = VisitReport(sender=stamper.sender, seq=stamper.take(), t=t, node=node, index=index,
-                          watermark=leg.arrival if leg is not None else promise(leg, t))
-        self.sent(t, msg.watermark)
-        return msg
+        watermark = leg.arrival if leg is not None else promise(leg, t)
+        self.advertised, self.sent_at = watermark, t  # sent(t, watermark), inlined (one report per visit)
+        return VisitReport(sender=stamper.sender, seq=stamper.take(), t=t, node=node, index=index, watermark=watermark)
 
     def next_time(self) -> float | None:
         """When a heartbeat is due: one interval after the latest promise, if that promise is stale by then."""
