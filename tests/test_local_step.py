@@ -9,11 +9,11 @@ from trustpatrol.agents.core.local_clock import LocalClock
 from trustpatrol.agents.core.local_step import StepInput, local_step
 from trustpatrol.agents.core.local_view import LocalOwnership, OwnerView, owner_mirror
 from trustpatrol.agents.core.node_choice import RouteCosts
+from trustpatrol.agents.core.node_history import NodeHistory
 from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
 from trustpatrol.common.model.museum import D_DEFAULT, H_DEFAULT, museum_graph, room_nodes
 from trustpatrol.common.model.owners import owners_of_blocks
 from trustpatrol.common.model.partition import room_partition
-from trustpatrol.common.model.refresh import RefreshTracker
 from trustpatrol.common.model.world import World
 from trustpatrol.common.wire.messages import TrustEntry
 
@@ -27,7 +27,7 @@ COSTS = RouteCosts(GRAPH, 0.25, 1.5, 1.3)
 E_CYCLE = LOOP / 0.25 * 1.3
 
 
-def step_input(tracker: RefreshTracker, at: float, **fields: object) -> StepInput:
+def step_input(tracker: NodeHistory, at: float, **fields: object) -> StepInput:
     """r1's step over the initial partition (its neighbours r3 and r8, museum.py)."""
     defaults: dict[str, object] = dict(view=OwnerView("r1", OWNERS, own=tuple(room_nodes(1))),
                                        neighbours=tuple(WORLD.neighbours["r1"]), tracker=tracker, at=at,
@@ -39,10 +39,10 @@ def entry(robot: str, tau: float, trusted: bool) -> TrustEntry:
     return TrustEntry(robot=robot, alpha=1.0, beta=1.0, tau=tau, gamma=0.95, trusted=trusted)
 
 
-def tracker_with(visits: list[tuple[float, str, int]]) -> RefreshTracker:
-    tracker = RefreshTracker(GRAPH.nodes, 0.0, 8)
+def tracker_with(visits: list[tuple[float, str, int]]) -> NodeHistory:
+    tracker = NodeHistory(GRAPH.nodes, 0.0)
     for t, robot, node in sorted(visits):
-        tracker.record_visit(node, robot, t)
+        tracker.record_visit(node, t)
     return tracker
 
 
@@ -131,6 +131,20 @@ def test_owner_mirror_adopts_the_first_table_and_confirms_overrides() -> None:
     assert ownership.overrides == {} and ownership.view().owners[v] == "r1"
     ownership.adopt(OWNERS, 1)  # not newer: ignored
     assert ownership.view().owners[v] == "r1"
+
+
+def test_the_ownership_view_is_kept_until_a_table_an_override_or_my_nodes_change() -> None:
+    mirror, own = owner_mirror(PARTITION.blocks), list(room_nodes(1))
+    ownership = LocalOwnership("r1", PARTITION.blocks, mirror, own_nodes=lambda: own)
+    first = ownership.view()
+    assert ownership.view() is first  # nothing changed: the same snapshot, its groups computed once
+    v, w = room_nodes(3)[0], room_nodes(8)[0]
+    ownership.overrides[v] = "r1"
+    assert ownership.view().owners[v] == "r1" and first.owners[v] == "r3"
+    own.append(w)
+    assert ownership.view().mine() == [*room_nodes(1), w]
+    mirror.move(room_nodes(2)[0], "r4")
+    assert ownership.view().nodes_of("r4") == sorted([*room_nodes(4), room_nodes(2)[0]])
 
 
 # ------------------------------------------------------------------ the clock and the costs

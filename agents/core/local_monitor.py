@@ -9,7 +9,7 @@ Every patrol period ``P`` (``World.period``: the partition's expected max refres
 ``monitor.patrol_period_factor``), from ``monitor.first_observed_period * P`` on, the same start-up grace as
 the central monitor's (the timers: :mod:`agents.core.local_clock`):
 
-1. the check: for each ``v`` in ``V_n^r``, ``A_k^v`` (:meth:`RefreshTracker.node_average_refresh` over the
+1. the check: for each ``v`` in ``V_n^r``, ``A_k^v`` (:meth:`NodeHistory.node_average_refresh` over the
    last ``local.node_window_periods`` x P, open gap included) is compared with ``E(MaxCycle)`` of v's
    owner (:mod:`agents.core.node_choice`); the check's observations go to the authority in one reliable
    ``TrustObservation`` (the others in its ``more``: one message per check, not per node, which made a
@@ -40,12 +40,13 @@ from typing import Any
 
 from trustpatrol.agents.core.check_gate import CheckGate
 from trustpatrol.agents.core.local_clock import LocalClock
-from trustpatrol.agents.core.local_step import StepInput, local_step
+from trustpatrol.agents.core.local_step import Observation, StepInput, local_step
 from trustpatrol.agents.core.local_view import LocalOwnership, OwnerView
 from trustpatrol.agents.core.node_choice import RouteCosts
+from trustpatrol.agents.core.node_history import NodeHistory
 from trustpatrol.agents.core.tasks import RouteChange
 from trustpatrol.common.model.owners import OwnerTable
-from trustpatrol.common.model.refresh import RefreshError, RefreshTracker
+from trustpatrol.common.model.refresh import RefreshError
 from trustpatrol.common.model.world import World
 from trustpatrol.common.wire.contract import Action, Ask, Send, Stamper, earliest
 from trustpatrol.common.wire.messages import (
@@ -125,7 +126,7 @@ class LocalMonitor:
         self.coordination = scenario.local.coordination
         self.costs = RouteCosts(graph, scenario.robots.speed, scenario.robots.turn_rate,
                                 scenario.monitor.expected_cycle_factor)
-        self.tracker = RefreshTracker(graph.nodes, 0.0, scenario.monitor.window_visits)
+        self.tracker = NodeHistory(graph.nodes, 0.0)
         self._dedup = Deduplicator()
         self.ownership = LocalOwnership(robot_id, partition.blocks, owners, own_nodes)
         self.initial_nodes: tuple[int, ...] = tuple(partition.blocks[robot_id]) if robot_id in partition.blocks else ()
@@ -136,10 +137,10 @@ class LocalMonitor:
         self.assisting: dict[str, int] = {}
         #: assisted robot -> node of my outstanding AssistClaim
         self.pending_claims: dict[str, int] = {}
-        #: observations sent by the latest check
-        self.last_observations: list[TrustObservation] = []
-        #: per node of the latest check: (node, owner, A_k^v, E(MaxCycle), positive, weight)
-        self.last_details: list[tuple[int, str, float, float, bool, float]] = []
+        #: the TrustObservation the latest check sent (its observations: ``each()``); None if it sent none
+        self.last_message: TrustObservation | None = None
+        #: per node of the latest check: (node, owner, A_k^v, E(MaxCycle), positive, weight), ``local_step``'s
+        self.last_details: tuple[Observation, ...] = ()
         self.last_check: float | None = None
         #: (t, event, robot, node): "claim", "granted", "refused", "assist", "return"
         self.decisions: list[tuple[float, str, str, int]] = []
@@ -196,15 +197,15 @@ class LocalMonitor:
 
     def record_visit(self, robot: str, node: int, t: float) -> bool:
         """Feed one visit (mine, or a heard one) to the tracker, or hold it for after the next check; False if rejected."""
-        if self.gate.held_back((robot, node, t), t):
+        if self.gate.held_back(robot, node, t := float(t)):
             return True
         try:
-            self.tracker.record_visit(int(node), robot, float(t))
+            self.tracker.record_visit(int(node), t)
         except RefreshError as err:  # out of order (late retransmission) or unknown node
             self.counters["visits_rejected"] += 1
             logger.debug("%s: visit of %s by %s at %s rejected: %s", self.robot_id, node, robot, t, err)
             return False
-        self._latest_visit = max(self._latest_visit, float(t))
+        self._latest_visit = t if t > self._latest_visit else self._latest_visit
         return True
 
     def on_message(self, msg: Any, now: float) -> list[Action]:
@@ -223,13 +224,13 @@ class LocalMonitor:
 
     def on_visit(self, msg: VisitReport, now: float) -> None:
         """A heard visit report (duplicates dropped; a report stamped after ``now`` counts at ``now``)."""
-        if msg.sender == self.robot_id:
+        if (sender := msg.sender) == self.robot_id:
             return  # my own visits are fed directly by the robot core
-        if not self._dedup.first_time(msg.sender, msg.seq):
+        if not self._dedup.first_time(sender, msg.seq):
             self.counters["visit_duplicates"] += 1
             return
         self.gate.heard(msg)  # counts it in visits_heard
-        self.record_visit(msg.sender, msg.node, float(msg.t) if msg.t <= now else float(now))
+        self.record_visit(sender, msg.node, float(msg.t) if msg.t <= now else float(now))
 
     def owners_changed(self) -> None:
         """The robot's owner table took a newer Assignment: drop my overrides that it confirms."""
@@ -242,10 +243,9 @@ class LocalMonitor:
         self.counters["checks"] += 1
         self.last_check = now
         observations = local_step(_step_input(self, now, observe=True)).observations
-        self.last_details = [(o.node, o.owner, o.average, o.expected, o.positive, o.weight) for o in observations]
+        self.last_details = observations
         self.counters["observations_sent"] += len(observations)
-        msg = one_message(self.stamper, now, observations)
-        self.last_observations = msg.each() if msg is not None else []
+        self.last_message = msg = one_message(self.stamper, now, observations)
         return [self.reliable.track(Send("observation", msg), now, receiver=AUTHORITY)] if msg is not None else []
 
     # ------------------------------------------------------------------ Fig. 3, lines 10-14: assist

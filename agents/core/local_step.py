@@ -34,12 +34,13 @@ from __future__ import annotations
 import logging
 from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from trustpatrol.agents.core.local_view import OwnerView
+from trustpatrol.agents.core.node_history import NodeHistory
 from trustpatrol.agents.core.node_choice import RouteCosts, best_node, closest_node
 from trustpatrol.common.model.local_schedule import most_untrusted
 from trustpatrol.common.model.partition import robot_sort_key
-from trustpatrol.common.model.refresh import RefreshTracker
 from trustpatrol.common.wire.messages import TrustEntry
 
 logger = logging.getLogger(__name__)
@@ -47,9 +48,9 @@ logger = logging.getLogger(__name__)
 __all__ = ["Observation", "StepDecision", "StepInput", "local_step"]
 
 
-@dataclass(frozen=True)
-class StepInput:
-    """What one step reads; nothing in it is changed.
+class StepInput(NamedTuple):
+    """What one step reads; nothing in it is changed (a NamedTuple: one per check and per answer, and a frozen
+    dataclass's construction, a guarded setattr per field, was 1 % of a local run).
 
     Attributes:
         view: who owns which node (V_n^r are the nodes of ``neighbours``).
@@ -69,7 +70,7 @@ class StepInput:
 
     view: OwnerView
     neighbours: Sequence[str]
-    tracker: RefreshTracker
+    tracker: NodeHistory
     at: float
     window: float
     costs: RouteCosts
@@ -82,9 +83,9 @@ class StepInput:
     liar: bool = False
 
 
-@dataclass(frozen=True, slots=True)
-class Observation:
-    """One trust observation of a node's owner (lines 4-7): ``positive`` is alpha, otherwise beta."""
+class Observation(NamedTuple):
+    """One trust observation of a node's owner (lines 4-7): ``positive`` is alpha, otherwise beta (a NamedTuple:
+    ten per check, as a frozen dataclass 2 % of a local run)."""
 
     node: int
     owner: str
@@ -123,8 +124,7 @@ def local_step(s: StepInput) -> StepDecision:
         for owner, nodes in s.view.observed(s.neighbours).items():  # 3: for all v : V_n^r do
             expected = s.costs.expected_cycle(s.view.nodes_of(owner))
             weight = 1.0 / len(nodes)
-            for v in nodes:
-                avg = refresh(v)
+            for v, avg in zip(nodes, s.tracker.node_averages(nodes, s.at, s.window)):  # A_k^v of each
                 # 4: if (A_k^v > E(MaxCycle)) then 5: UpdateTrustModel(getNodeOwner(v), beta)
                 # 6: else 7: UpdateTrustModel(getNodeOwner(v), alpha)
                 positive = not avg > expected and not s.liar

@@ -46,24 +46,30 @@ class OwnerView:
                 view[v] = self.me
         return view
 
+    @cached_property
+    def by_owner(self) -> dict[str, tuple[int, ...]]:
+        """owner -> its nodes, sorted (one pass over the view for every question below: a check asks for V_n^r and
+        each of its owners' nodes)."""
+        found: dict[str, list[int]] = {}
+        for v, r in self.owners.items():
+            found.setdefault(r, []).append(v)
+        return {r: tuple(sorted(nodes)) for r, nodes in found.items()}
+
     def mine(self) -> list[int]:
         """My current nodes (route order if the robot's are known, else sorted)."""
         if self.own is not None:
             return list(self.own)
-        return sorted(v for v, r in self.owners.items() if r == self.me)
+        return list(self.by_owner.get(self.me, ()))
 
     def nodes_of(self, robot: str) -> list[int]:
         """The nodes ``robot`` owns, sorted."""
-        return sorted(v for v, r in self.owners.items() if r == robot)
+        return list(self.by_owner.get(robot, ()))
 
     def observed(self, neighbours: Iterable[str]) -> dict[str, list[int]]:
         """V_n^r grouped by owner: neighbour -> its current nodes (sorted), in the order of their first node."""
-        watched = set(neighbours)
-        groups: dict[str, list[int]] = {}
-        for v, r in sorted(self.owners.items()):
-            if r in watched:
-                groups.setdefault(r, []).append(v)
-        return groups
+        by_owner = self.by_owner
+        groups = [(nodes, r) for r in set(neighbours) if (nodes := by_owner.get(r))]
+        return {r: list(nodes) for nodes, r in sorted(groups)}  # disjoint, so sorted by their first node
 
     def with_overrides(self, changes: Mapping[int, str]) -> OwnerView:
         """This view after my further changes ``changes`` (node -> new owner)."""
@@ -99,6 +105,7 @@ class LocalOwnership:
         self._own_nodes = own_nodes
         #: my unconfirmed changes: node -> owner
         self.overrides: dict[int, str] = {}
+        self._last_view: OwnerView | None = None
 
     def _merged_table(self) -> dict[int, str]:
         if self._merged is None or self._merged[0] != self.table.version:
@@ -106,9 +113,13 @@ class LocalOwnership:
         return self._merged[1]
 
     def view(self) -> OwnerView:
-        """Who owns which node now."""
+        """Who owns which node now (the same snapshot again while nothing it holds changed: a check and the answer
+        to the query after it read one, and what a view computes is kept in it)."""
         own = tuple(int(v) for v in self._own_nodes()) if self._own_nodes is not None else None
-        return OwnerView(self.me, self._merged_table(), dict(self.overrides), own)
+        table, last = self._merged_table(), self._last_view
+        if last is None or last.table is not table or last.own != own or last.overrides != self.overrides:
+            last = self._last_view = OwnerView(self.me, table, dict(self.overrides), own)
+        return last
 
     def adopt(self, owners: Mapping[int, str], version: int) -> None:
         """Take the authority's table ``owners`` if ``version`` is newer than the mirror's."""

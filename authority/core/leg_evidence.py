@@ -185,8 +185,13 @@ class LegEvidence:
         self.robots = {r: RobotLegs(v, math.nan, speeds=deque(maxlen=window)) for r, v in starts.items()}
         self.counters: Counter[str] = Counter()
         self._bounds: dict[tuple[int, int], float] = {}
+        self._legs: dict[tuple[int, int], tuple[float, float]] = {}
         self._open: dict[tuple[int, tuple[int, ...]], tuple[float, float]] = {}  # (a, nodes) -> _open_bounds
+        #: robot -> (its route as last checked, start node -> _open_bounds of it)
+        self._route_open: dict[str, tuple[tuple[int, ...], dict[int, tuple[float, float]]]] = {}
         self._top: list[tuple[float, str]] = []  # (t, robot) of the latest last visit and the runner-up's
+        #: how many robots have an alarm not taken yet (``alarmed()`` is empty at 0: asked after every visit)
+        self.pending = 0
 
     def started(self, robot: str, t: float) -> None:
         """``robot`` acknowledged the RunStart at its time ``t``: its first leg starts then."""
@@ -208,16 +213,16 @@ class LegEvidence:
         self._raised(robot, t)
         if a == node or math.isnan(duration):
             return  # a dwell: no evidence about driving; the first leg: its start time is the robot's own
-        bound = self.bound(a, node)
-        turns = bound - self.graph.distance(a, node) / self.speed
-        legs.speeds.append(self.graph.distance(a, node) / max(duration - turns, 1e-9))  # type: ignore[union-attr]
+        bound, distance = self._leg(a, node)
+        turns = bound - distance / self.speed
+        legs.speeds.append(distance / max(duration - turns, 1e-9))  # type: ignore[union-attr]
         excess = duration - bound
         legs.longest = max(legs.longest, bound)
         legs.cusum = max(0.0, legs.cusum + excess - self.drift * bound - legs.charged)
         legs.charged = 0.0
         if excess <= 1e-9 * bound and legs.cusum == 0.0:  # on time (up to rounding), and not under suspicion
             legs.positive += bound / self.period
-        beyond = not legs.beyond and duration > self.beyond_slowdown(a, node)
+        beyond = not legs.beyond and self.factor < 1.0 and duration > self.beyond_slowdown(a, node)
         legs.beyond = False
         if beyond:
             self.counters["legs_beyond_slowdown"] += 1
@@ -235,6 +240,13 @@ class LegEvidence:
             bound = self._bounds[(a, b)] = leg_bound(self.graph, a, b, self.speed, self.turn_rate)
         return bound
 
+    def _leg(self, a: int, b: int) -> tuple[float, float]:
+        """(bound, graph distance) of a -> b, remembered per pair (every visit closes a leg)."""
+        leg = self._legs.get((a, b))
+        if leg is None:
+            leg = self._legs[(a, b)] = (self.bound(a, b), self.graph.distance(a, b))
+        return leg
+
     def beyond_slowdown(self, a: int, b: int) -> float:
         """The longest leg a -> b a good robot can drive in a known slowdown, plus one dwell (inf: none known)."""
         if self.factor >= 1.0:
@@ -251,7 +263,13 @@ class LegEvidence:
         if legs is None or not nodes or math.isnan(legs.t):
             return
         now = min(self._latest_other(robot, legs.t), until)
-        bound, beyond = self._open_bounds(legs.node, nodes)
+        route = self._route_open.get(robot)  # per route object (kept between re-plans): no hash of a tour's nodes
+        if route is None or route[0] is not nodes:
+            route = self._route_open[robot] = (nodes, {})
+        found = route[1].get(legs.node)
+        if found is None:
+            found = route[1][legs.node] = self._open_bounds(legs.node, nodes)
+        bound, beyond = found
         pending = now - legs.t - (1.0 + self.drift) * bound - legs.charged
         level = self.alarm_s + self.leg_term * max(legs.longest, bound)
         if pending > 0.0 and legs.cusum + pending > level:
@@ -293,6 +311,8 @@ class LegEvidence:
 
     def _alarm(self, robot: str, legs: RobotLegs, t: float, excess: float = 1.0) -> None:
         """An alarm: ``excess`` levels' worth of CUSUM (at least one) weighs that many alarms."""
+        if legs.negative == 0.0:
+            self.pending += 1
         legs.negative += self.weight * max(1.0, excess)
         legs.alarms += 1
         legs.cusum, legs.longest = 0.0, 0.0
@@ -307,6 +327,7 @@ class LegEvidence:
         """The robot's pending negative weight (its alarms), cleared; its positives stay for the tick."""
         legs = self.robots[robot]
         negative, legs.negative = legs.negative, 0.0
+        self.pending -= negative > 0.0
         return negative
 
     def take(self, robot: str) -> tuple[float, float]:
@@ -314,6 +335,7 @@ class LegEvidence:
         legs = self.robots[robot]
         out = (legs.positive, legs.negative)
         legs.positive = legs.negative = 0.0
+        self.pending -= out[1] > 0.0
         return out
 
     def judged(self, change: Transition) -> None:

@@ -44,14 +44,16 @@ class ReporterCredibility:
 
     def credibility(self, reporter: str, tau_perf: float) -> float:
         """``min(1, 2 tau_perf) * min(1, 2 tau_report)``, in (0, 1] whenever ``tau_perf`` is in (0, 1)."""
-        return min(1.0, 2.0 * tau_perf) * min(1.0, 2.0 * self.report_trust(reporter))
+        # report_trust inlined and min(1, x) as conditionals: read for every co-reporter of every observation
+        a, d = self._agree.get(reporter, 0.0), self._disagree.get(reporter, 0.0)
+        perf, report = 2.0 * tau_perf, 2.0 * ((1.0 + a) / (2.0 + a + d))
+        return (perf if perf < 1.0 else 1.0) * (report if report < 1.0 else 1.0)
 
     def judge(
         self,
         reporter: str,
         positive: bool,
-        others: Iterable[str],
-        counts: Callable[[str], tuple[float, float]],
+        evidence: Iterable[tuple[str, float, float]],
         tau_perf: Callable[[str], float],
     ) -> bool | None:
         """Record whether one report agrees with the other reporters; returns the verdict (None: nobody else).
@@ -59,16 +61,13 @@ class ReporterCredibility:
         Args:
             reporter: who sent the report.
             positive: the report's sign.
-            others: every reporter of the same subject so far (the reporter itself is skipped).
-            counts: (positive, negative) evidence of one other reporter about the subject.
+            evidence: (reporter, positive, negative) evidence of every reporter of the same subject so far
+                (the reporter itself is skipped).
             tau_perf: each reporter's own expected trust.
         """
         num = den = 0.0
-        for other in others:
-            if other == reporter:
-                continue
-            pos, neg = counts(other)
-            if pos + neg <= 0.0:
+        for other, pos, neg in evidence:
+            if other == reporter or pos + neg <= 0.0:
                 continue
             c = self.credibility(other, tau_perf(other))
             num += c * pos / (pos + neg)

@@ -52,6 +52,7 @@ import logging
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from scipy.special import betainc
 
@@ -182,9 +183,8 @@ class TrustParams:
         return {name: w / total for name, w in pairs}
 
 
-@dataclass(frozen=True)
-class TrustSnapshot:
-    """One robot's trust state at one moment."""
+class TrustSnapshot(NamedTuple):
+    """One robot's trust state at one moment (a NamedTuple: read per robot per period and per trust entry)."""
 
     robot: str
     alpha: float
@@ -223,6 +223,7 @@ class TrustRecord:
         self._trusted = True
         self._ab: tuple[float, float] | None = None  # (alpha, beta) until the next observation
         self._tau: tuple[tuple[float, float], float] | None = None  # ((alpha, beta), tau of them)
+        self._gamma: tuple[tuple[float, float], float] | None = None  # ((alpha, beta), gamma of them)
 
     def observe(
         self,
@@ -281,17 +282,23 @@ class TrustRecord:
         """Everyone who has reported an observation of this robot."""
         return frozenset(obs for obs, _ in self._counts)
 
+    def cells(self, dimension: str) -> list[tuple[str, float, float]]:
+        """(observer, positive, negative) of every observer of ``dimension``, in order of first report: the
+        ``counts(observer=o, dimension=dimension)`` of each ``o`` without a pass over every cell per observer."""
+        return [(obs, p, n) for (obs, dim), (p, n) in self._counts.items() if dim == dimension]
+
     @property
     def n_observations(self) -> int:
         """Number of observations recorded (regardless of weight)."""
         return self._n
 
-    def _pooled(self, index: int) -> float:
-        return sum(self._weights[dim] * cell[index] for (_, dim), cell in self._counts.items())
-
     def _alpha_beta(self) -> tuple[float, float]:
         if self._ab is None:  # read far more often than observed: the sums are kept until the next observation
-            self._ab = (self.params.prior_alpha + self._pooled(0), self.params.prior_beta + self._pooled(1))
+            weights, pos, neg = self._weights, 0.0, 0.0
+            for (_, dim), (p, n) in self._counts.items():  # both pooled sums in one pass, in the cells' order
+                pos += weights[dim] * p
+                neg += weights[dim] * n
+            self._ab = (self.params.prior_alpha + pos, self.params.prior_beta + neg)
         return self._ab
 
     @property
@@ -306,16 +313,20 @@ class TrustRecord:
 
     @property
     def tau(self) -> float:
-        """Trust value (eq. 1), kept with the (alpha, beta) it is of (a reporter's credibility reads it per report)."""
+        """Trust value (eq. 1), kept with the (alpha, beta) it is of (a reporter's credibility reads it per report).
+        Not checked again: both are a checked prior plus checked weights (``expected_trust``'s checks, skipped)."""
         ab = self._alpha_beta()
         if self._tau is None or self._tau[0] is not ab:
-            self._tau = (ab, expected_trust(*ab))
+            self._tau = (ab, ab[0] / (ab[0] + ab[1]))
         return self._tau[1]
 
     @property
     def gamma(self) -> float:
-        """Confidence in tau (eq. 3) with ``params.eps``."""
-        return confidence(*self._alpha_beta(), self.params.eps)
+        """Confidence in tau (eq. 3) with ``params.eps`` (checked as alpha and beta are: ``tau``), kept like tau."""
+        ab = self._alpha_beta()
+        if self._gamma is None or self._gamma[0] is not ab:
+            self._gamma = (ab, _confidence(ab[0], ab[1], self.params.eps))
+        return self._gamma[1]
 
     @property
     def trusted(self) -> bool:
@@ -329,5 +340,4 @@ class TrustRecord:
     def snapshot(self) -> TrustSnapshot:
         """The current state as an immutable value."""
         a, b = self._alpha_beta()
-        tau, gamma = expected_trust(a, b), confidence(a, b, self.params.eps)
-        return TrustSnapshot(self.robot, a, b, tau, gamma, self._trusted)
+        return TrustSnapshot(self.robot, a, b, self.tau, self.gamma, self._trusted)
