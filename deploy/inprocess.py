@@ -36,6 +36,16 @@ pushes, retransmissions). A message the receiver sends in between may start with
 sample rather than before it; that timer never runs out (its ack comes at the same instant), so only an
 idle wake-up can move. Queued, an ack cost a loop turn and a route lookup per reliable message.
 
+A robot's visit report that nothing waits ahead of in the queue (the last thing its timer event sent) is
+delivered to the authority within that event (``_visit_at_once``), as the next loop turn would have done:
+``authority_core.take_visit`` takes it, and when all the authority sends is a plain Ack (every visit
+in-process but after faults) the Ack is not built: its seq is taken and ``robot_core.take_plain_ack``
+applies it, and neither the authority's deadline nor, a second time, the robot's is read (cProfile of
+central before: per visit a loop turn, two ``_dispatch``, an Ack and a Send built, ``_apply_ack``, and
+three deadline reads). The other receivers' copies (local monitors) are delivered right after it
+(``_copies_at_once``), before anything the authority sent in reply, as the next loop turns would have done
+(local: seven loop turns per visit).
+
 A visit report heard by a robot goes to ``robot_core.hear_visit``: when no check of its local monitor waits
 or is due, only the monitor's records change, and the robot's deadline is not read again (local: 6,902 of
 the run's 10,295 deadline reads were after heard visits).
@@ -55,8 +65,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from trustpatrol.agents.core.robot_core import RobotCore, hear_visit, take_ack
-from trustpatrol.authority.core.authority_core import AuthorityCore
+from trustpatrol.agents.core.robot_core import RobotCore, hear_visit, take_ack, take_plain_ack
+from trustpatrol.authority.core.authority_core import AuthorityCore, take_visit
 from trustpatrol.common.model.config import Scenario
 from trustpatrol.common.model.world import World, build_world
 from trustpatrol.common.wire import channels
@@ -104,33 +114,72 @@ class InProcessRun:
         self._deadline: dict[str, float | None] = {}  # each core's deadline as last read
         self.now = 0.0
         self.wall_s = 0.0
-        self.acks_at_once = self.acks_to_authority = 0  # delivered by _apply_ack
+        self.acks_at_once = self.acks_to_authority = 0  # delivered by _apply_ack (and by _visit_at_once)
+        self.visits_at_once = self.copies_at_once = 0  # delivered by _visit_at_once to the authority, to robots
         self.fault_core = FaultCore.install(self, self.faults) if self.faults else None
 
     # -- message plumbing -------------------------------------------------------------------------
     def _dispatch(self, sender: str, actions: list[Any]) -> None:
         """Queue the messages and asks ``sender`` just sent, for delivery at the current instant."""
-        routes, post = self._routes, self._messages.append
+        routes, post, counters = self._routes, self._messages.append, self.counters
         for action in actions:
-            if not isinstance(action, Send):
+            if type(action) is not Send:
                 if isinstance(action, Ask):  # answered after this instant's messages and timers (see _ask)
-                    self.counters["asks"] += 1
+                    counters["asks"] += 1
                     self._asks.append((sender, action))
                 else:  # a Reply: the answer to an ask the authority had deferred
                     post((action.to, action.msg))
                 continue
-            self.counters["published"] += 1
-            key = (action.channel, action.msg.sender, action.to)
+            counters["published"] += 1
+            msg = action.msg
+            key = (action.channel, msg.sender, action.to)
             route = routes.get(key)
             if route is None:  # who hears it depends on channel, sender and receiver only (the channel table)
                 route = routes[key] = self._route(*key)
-            msg = action.msg
-            if type(msg) is Ack and not msg.hole:  # applied at once, not queued (see the module docstring)
+            kind = type(msg)
+            if kind is Ack and not msg.hole:  # applied at once, not queued (see the module docstring)
                 for receiver in route:
                     self._apply_ack(receiver, msg)
                 continue
+            if (kind is VisitReport and route and route[0] == AUTHORITY_ID and not self._messages
+                    and action is actions[-1] and type(self.cores[sender]) is RobotCore
+                    and type(self.authority) is AuthorityCore):  # not a wrapper (a durable one records messages)
+                self._visit_at_once(sender, msg, route)
+                continue
             for receiver in route:
                 post((receiver, msg))
+
+    def _visit_at_once(self, sender: str, msg: VisitReport, route: list[str]) -> None:
+        """Deliver a robot's visit report at once, as the next messages in the queue (nothing waits ahead of it):
+        to the authority, then to the other receivers (see the module docstring)."""
+        self.visits_at_once += 1
+        more = take_visit(self.authority, msg, self.now)
+        if more is None:  # a plain Ack, not built: applied to its receiver, whose deadline its caller reads
+            self.counters["published"] += 1
+            self.acks_at_once += 1
+            take_plain_ack(self.cores[sender], msg.sender, msg.seq, self.now)
+        else:
+            if more:  # queued, and so delivered after the copies below, as if these had been queued first
+                self._dispatch(AUTHORITY_ID, more)
+            self._reschedule(AUTHORITY_ID)
+        if len(route) > 1:
+            self._copies_at_once(msg, route[1:])
+
+    def _copies_at_once(self, msg: VisitReport, receivers: list[str]) -> None:
+        """The local monitors' copies of a visit report, delivered one after the other as the loop would."""
+        now, cores = self.now, self.cores
+        self.copies_at_once += len(receivers)
+        for receiver in receivers:
+            core = cores[receiver]
+            if type(core) is RobotCore:
+                actions = hear_visit(core, msg, now)
+                if actions is None:  # its deadline stayed
+                    continue
+            else:
+                actions = core.on_message(msg, now)
+            if actions:
+                self._dispatch(receiver, actions)
+            self._reschedule(receiver)
 
     def _apply_ack(self, receiver: str, ack: Ack) -> None:
         """Deliver ``ack`` at once and re-read its receiver's deadline (what it sends, none today, goes out now)."""
@@ -188,7 +237,7 @@ class InProcessRun:
             self._reschedule(core_id)
         messages, asks, cores = self._messages, self._asks, self.cores
         timers, deadlines, rank = self._timers, self._deadline, self._rank
-        pop, push, hear = heapq.heappop, heapq.heappush, hear_visit
+        pop, push, replace, hear = heapq.heappop, heapq.heappush, heapq.heapreplace, hear_visit
         delivered = to_authority = 0
         last_t, same_t = -1.0, 0
         while True:
@@ -228,16 +277,16 @@ class InProcessRun:
             deadline = cores[core_id].next_deadline()  # _reschedule, inlined: it runs after every event
             if deadline != deadlines.get(core_id):
                 deadlines[core_id] = deadline
-                if deadline is not None:
-                    push(timers, (deadline, rank[core_id], core_id))
+                if deadline is not None:  # on top, the core's own entry is stale now: popped in the same sift
+                    (replace if timers and timers[0][2] == core_id else push)(timers, (deadline, rank[core_id], core_id))
             if now == last_t:
                 same_t += 1
                 if same_t > MAX_EVENTS_AT_ONE_INSTANT:
                     raise RuntimeError(f"no progress at sim time {now}: a core keeps asking for it")
             else:
                 last_t, same_t = now, 0
-        self.counters.update(delivered=delivered + self.acks_at_once,
-                             to_authority=to_authority + self.acks_to_authority)
+        self.counters.update(delivered=delivered + self.acks_at_once + self.visits_at_once + self.copies_at_once,
+                             to_authority=to_authority + self.acks_to_authority + self.visits_at_once)
         self.now = duration
         self.wall_s = time.perf_counter() - started
         return self

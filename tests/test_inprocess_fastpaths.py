@@ -9,6 +9,7 @@ import pytest
 
 from trustpatrol.agents.core.robot_core import RobotCore, hear_visit
 from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
+from trustpatrol.common.model.faults import parse_faults
 from trustpatrol.common.wire.messages import VisitReport
 from trustpatrol.deploy import inprocess
 from trustpatrol.deploy.inprocess import InProcessRun
@@ -103,15 +104,66 @@ def test_the_robot_s_remembered_next_event_is_the_one_it_would_compute(strategy:
                                                                         monkeypatch: pytest.MonkeyPatch) -> None:
     compared = 0
 
-    def checked(robot: RobotCore) -> float | None:
+    def check(robot: RobotCore) -> None:  # what next_deadline and _run_until would take from robot._next
         nonlocal compared
-        remembered = next_deadline(robot)
-        robot._next_t = False  # forget it: computed afresh
-        assert next_deadline(robot) == remembered
-        compared += 1
-        return remembered
+        remembered = robot._next
+        if remembered is not None and robot.started and not robot.stopped:
+            robot._next = None  # forget it: computed afresh
+            next_deadline(robot)
+            assert robot._next == remembered
+            compared += 1
 
-    next_deadline = RobotCore.next_deadline
-    monkeypatch.setattr(RobotCore, "next_deadline", checked)
+    def checked_deadline(robot: RobotCore) -> float | None:
+        check(robot)
+        return next_deadline(robot)
+
+    def checked_timer(robot: RobotCore, now: float) -> list:  # type: ignore[type-arg]
+        check(robot)  # heard visits that took hear_visit's fast path came since the last deadline read
+        return on_timer(robot, now)
+
+    next_deadline, on_timer = RobotCore.next_deadline, RobotCore.on_timer
+    monkeypatch.setattr(RobotCore, "next_deadline", checked_deadline)
+    monkeypatch.setattr(RobotCore, "on_timer", checked_timer)
     run = _short(strategy).run()
-    assert compared > sum(len(r.visit_log) for r in run.robots.values())
+    assert compared > 2 * sum(len(r.visit_log) for r in run.robots.values())
+
+
+def _fingerprint(run: InProcessRun) -> dict[str, object]:
+    """What a run decided and logged, and every counter of its cores and of the driver."""
+    authority = run.authority
+    return {"visit_logs": [r.visit_log for r in run.robots.values()], "robots": [r.counters for r in run.robots.values()],
+            "trajectories": [r.trajectory for r in run.robots.values()], "seqs": [r.stamper.next_seq for r in run.robots.values()],
+            "published": run.published, "driver": dict(run.counters), "authority": dict(authority.counters),
+            "authority_seq": authority.stamper.next_seq, "visits": authority.records.visits,
+            "trust": authority.records.trust, "summary": authority.summary(run.now)}
+
+
+def _queued(run: InProcessRun, sender: str, msg: VisitReport, route: list[str]) -> None:
+    for receiver in route:  # what _dispatch does with any other message
+        run._messages.append((receiver, msg))
+
+
+@pytest.mark.parametrize("strategy,faults", [("central", []), ("local", []), ("adaptive", []),
+                                             ("central", ["r2:partition@60+90", "r5:restart@200"]),
+                                             ("local", ["r2:partition@60+90", "r5:restart@200"])])
+def test_visits_delivered_at_once_give_the_same_run_as_queued_ones(strategy: str, faults: list[str],
+                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    def run() -> InProcessRun:  # the whole museum run: with faults, a delivered visit closes a waiting window
+        scenario = override(load_scenario(default_scenario_path()), {"strategy": strategy})
+        robots = [f"r{i}" for i in range(1, 9)]
+        return InProcessRun(scenario, faults=parse_faults(faults, robots, scenario.duration_s, driver="inprocess"))
+
+    fast = run().run()
+    visits = sum(len(r.visit_log) for r in fast.robots.values())
+    assert fast.visits_at_once > visits // 2  # most reports took the fast path (all of them without faults)
+    monkeypatch.setattr(InProcessRun, "_visit_at_once", _queued)
+    slow = run().run()
+    assert slow.visits_at_once == 0
+    assert _fingerprint(fast) == _fingerprint(slow)
+
+
+def test_the_authority_s_visit_shortcut_gives_the_same_run_as_on_message(monkeypatch: pytest.MonkeyPatch) -> None:
+    fast = _short("adaptive").run()
+    monkeypatch.setattr(inprocess, "take_visit", lambda core, msg, now: core.on_message(msg, now))
+    slow = _short("adaptive").run()  # the Ack built, and applied at once through take_ack
+    assert _fingerprint(fast) == _fingerprint(slow)

@@ -49,7 +49,7 @@ from trustpatrol.agents.core.watermark import WatermarkBeat
 from trustpatrol.agents.core.window_push import WindowPush
 from trustpatrol.common.model.strategy import POLICIES, poor_performers, policy_for
 from trustpatrol.common.model.world import World
-from trustpatrol.common.wire.contract import Action, Send, Stamper, earliest
+from trustpatrol.common.wire.contract import Action, Send, Stamper
 from trustpatrol.common.wire.messages import (
     Ack,
     AssistGrant,
@@ -66,7 +66,7 @@ from trustpatrol.common.wire.reliable import Deduplicator, ReliableSender, Retry
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["RobotCore", "RobotCoreError", "hear_visit", "names_known", "take_ack"]
+__all__ = ["RobotCore", "RobotCoreError", "hear_visit", "names_known", "take_ack", "take_plain_ack"]
 
 AUTHORITY = "authority"
 
@@ -150,7 +150,7 @@ class RobotCore:
         self.started = self.stopped = False
         self.t_start = 0.0
         self.monitor_ran = 0.0  # the latest local-monitor step (it reads the route)
-        self._next_t: float | None | bool = False  # next_event's t as _run_until left it (False: not known)
+        self._next: tuple[float | None, int, float] | None = None  # next_event as last computed (None: not known)
         self.duration = float(scenario.duration_s)
         # ignored: tasks and acks not for me; rejected: messages naming a node or robot not in this run
         self._counts = dict.fromkeys(("ignored", "rejected", "stale_acks"), 0)
@@ -183,7 +183,7 @@ class RobotCore:
 
     @batch_poses.setter
     def batch_poses(self, value: bool) -> None:
-        self.poses.record_only, self._next_t = bool(value), False
+        self.poses.record_only, self._next = bool(value), None
 
     @property
     def counters(self) -> dict[str, float]:  # counts, and the timeout towards the authority (sim s)
@@ -191,16 +191,21 @@ class RobotCore:
 
     # ------------------------------------------------------------------ Core protocol
 
-    def next_deadline(self) -> float | None:
+    def next_deadline(self) -> float | None:  # earliest() of its parts, written out (read after every event)
         best = self.reliable.next_deadline()
-        if self.started:
-            best = earliest(best, self.push.next_time())
-        if self.started and not self.stopped:
-            t = self._next_t
-            if t is False:  # not known: a message came since _run_until
-                t = self._next_t = next_event(self.patrol.leg, self.tasks, self.monitor, self.beat,
-                                              None if self.poses.record_only else self.poses)[0]
-            best = earliest(best, self.duration if t is None or t > self.duration else t)
+        if not self.started:
+            return best
+        if (push := self.push.at) is not None and (best is None or push < best):  # push.next_time()
+            best = push
+        if not self.stopped:
+            nxt = self._next
+            if nxt is None:  # not known: a message came since _run_until
+                nxt = self._next = next_event(self.patrol.leg, self.tasks, self.monitor, self.beat,
+                                              None if self.poses.record_only else self.poses)
+            t = nxt[0]
+            t = self.duration if t is None or t > self.duration else t
+            if best is None or t < best:
+                best = t
         return best
 
     def on_timer(self, now: float) -> list[Action]:
@@ -211,16 +216,17 @@ class RobotCore:
                 self.patrol.halt(self.duration)
                 self.stopped = True
         actions += self.reliable.due(now)
-        if self.started:
-            actions += self.push.due(now, self.reliable)
+        push = self.push
+        if self.started and push.at is not None and now >= push.at:  # push.due returns nothing before it
+            actions += push.due(now, self.reliable)
         return actions
 
     def on_message(self, msg: Any, now: float) -> list[Action]:
         if self.poses.record_only and self.started and not self.stopped:
             self.poses.record_before(now if now <= self.duration else self.duration, self.patrol.leg, self.patrol.pose)
         handler = _HANDLERS.get(type(msg))  # by exact type: a class pattern costs ~1 us per msgspec type tried
-        if handler is not RobotCore._on_ack:  # an Ack changes none of next_event's inputs
-            self._next_t = False
+        if handler is not RobotCore._on_ack and (handler is not RobotCore._on_assignment or self.monitor is not None):
+            self._next = None  # an Ack, or an owner table with no local monitor to tell, changes no next_event input
         return handler(self, msg, now) if handler is not None else []
 
     def _on_ack(self, msg: Ack, now: float) -> list[Action]:
@@ -306,12 +312,16 @@ class RobotCore:
         actions: list[Action] = []
         patrol, tasks, monitor, poses, beat = self.patrol, self.tasks, self.monitor, self.poses, self.beat
         batch = poses.record_only  # the samples before each event are recorded in one go, not as events
+        nxt = self._next  # as last computed: only messages, which forget it, changed its inputs since
         while True:
-            t, kind, bound = next_event(patrol.leg, tasks, monitor, beat, None if batch else poses)
+            if nxt is None:
+                nxt = next_event(patrol.leg, tasks, monitor, beat, None if batch else poses)
+            t, kind, bound = nxt
             if t is None or t > until:
-                self._next_t = t  # what next_deadline asks next (on_timer changes none of its inputs after this)
+                self._next = nxt  # what next_deadline asks next (on_timer changes none of its inputs after this)
                 break
-            if batch:  # the samples due before t (t's own comes after the event: other events win a tie)
+            nxt = self._next = None
+            if batch and poses.next_at < t:  # the samples due before t (t's own comes after: other events win a tie)
                 poses.record_before(t, patrol.leg, patrol.pose)
             if kind == ARRIVAL:
                 actions += self._arrive(t)
@@ -325,7 +335,7 @@ class RobotCore:
                 actions.append(beat.beat(t, len(patrol.visit_log), patrol.leg))
             else:
                 actions += poses.due(t, until, bound, patrol.leg, patrol.pose)
-        if batch:
+        if batch and poses.next_at <= until:
             poses.record_before(until, patrol.leg, patrol.pose, inclusive=True)
         return actions
 
@@ -356,6 +366,14 @@ def take_ack(core: RobotCore, ack: Ack, now: float) -> list[Action]:
     """``core.on_message(ack, now)`` of an Ack without a hole, for a driver that applies acks at once: the pose
     samples due are left to the robot's next event (an Ack stamps nothing and leaves the leg)."""
     return core._on_ack(ack, now)
+
+
+def take_plain_ack(core: RobotCore, of_sender: str, of_seq: int, now: float) -> None:
+    """:func:`take_ack` of the authority's Ack without a hole of ``(of_sender, of_seq)``, which a driver did not build."""
+    if of_sender != core.robot_id:
+        core._counts["ignored"] += 1
+    elif not core.reliable.acknowledge(AUTHORITY, of_seq, now):
+        core._counts["stale_acks"] += 1
 
 
 def _counters(core: RobotCore) -> dict[str, float]:

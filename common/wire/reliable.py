@@ -24,9 +24,12 @@ are too.
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
+
+import msgspec
 
 from trustpatrol.common.wire import channels
 from trustpatrol.common.wire.contract import Send
@@ -36,6 +39,9 @@ log = logging.getLogger(__name__)
 
 #: A message with a deadline is sent at least this many times before it (the first send included).
 DEADLINE_COPIES = 5
+#: The resend channel of each reliable broadcast (channels.CHANNELS', looked up once per message)
+_RESEND = {name: c.resend for name, c in channels.CHANNELS.items() if c.resend}
+_NEVER = float("-inf")  # the deadline of a message without one
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,8 +99,7 @@ class RetryPolicy:
                             granularity=self.granularity, backoff=self.backoff)
 
 
-@dataclass(slots=True)
-class _Pending:
+class _Pending(msgspec.Struct):  # not a dataclass: built in 0.07 us instead of 0.42 (one per visit report)
     action: Send  # the first transmission
     via: str | None  # a broadcast's resend channel (None: a directed message, resent as it is)
     receiver: str  # whose acknowledgement is missing
@@ -136,6 +141,7 @@ class ReliableSender:
     cancelled: int = 0
     _pending: dict[tuple[str, int], _Pending] = field(default_factory=dict)
     _rto: dict[str, RtoEstimator] = field(default_factory=dict)
+    _soonest: float = math.inf  # no pending message is due before this (a lower bound: acknowledged ones may have set it)
 
     def track(self, action: Send, now: float, receiver: str | None = None, deadline: float | None = None) -> Send:
         """Remember ``action`` (being sent now) until ``receiver`` acknowledges it; returns ``action``.
@@ -158,18 +164,20 @@ class ReliableSender:
         elif receiver is None:
             raise ValueError("a reliable broadcast needs a named receiver")
         else:
-            via = channels.channel(action.channel).resend
+            via = _RESEND.get(action.channel) or channels.channel(action.channel).resend  # raises for an unknown one
             if not via:
                 raise ValueError(f"channel {action.channel!r} has no channel to resend on")
-        est = self.estimator(receiver)
+        est = self._rto.get(receiver) or self.estimator(receiver)
         timeout = est.rto
         if deadline is not None and deadline > now:  # a deadline already past: the plain timeout
             share = (deadline - now) / DEADLINE_COPIES
             soon = min(2.0 * est.srtt, share) if est.srtt is not None else share
             timeout = min(timeout, max(self.policy.granularity, soon))
+        due = now + timeout
         self._pending[(receiver, action.msg.seq)] = _Pending(
-            action, via, receiver, now, timeout, now + timeout, last=now,
-            deadline=float("-inf") if deadline is None else deadline)
+            action, via, receiver, now, timeout, due, last=now, deadline=_NEVER if deadline is None else deadline)
+        if due < self._soonest:
+            self._soonest = due
         self.first_sends += 1
         return action
 
@@ -182,8 +190,10 @@ class ReliableSender:
         pending = self._pending.pop((receiver, seq), None)
         if pending is None:
             return False
+        if not self._pending:  # nothing is due any more: the next track sets the bound afresh
+            self._soonest = math.inf
         if now is not None and pending.attempts == 1 and not pending.hurried:
-            self.estimator(receiver).sample(now - pending.sent)
+            (self._rto.get(receiver) or self.estimator(receiver)).sample(now - pending.sent)
         return True
 
     def estimator(self, receiver: str) -> RtoEstimator:
@@ -200,9 +210,13 @@ class ReliableSender:
 
     def due(self, now: float) -> list[Send]:
         """The messages to send again at ``now``; drops (and counts) those out of attempts."""
+        if now < self._soonest:  # the common case: a robot's timer event right after it tracked a report
+            return []
         out: list[Send] = []
+        soonest = math.inf
         for key, pending in list(self._pending.items()):
             if pending.due > now:
+                soonest = min(soonest, pending.due)
                 continue
             if pending.attempts >= self.policy.max_attempts:
                 del self._pending[key]
@@ -214,9 +228,11 @@ class ReliableSender:
             if now >= pending.deadline:
                 pending.timeout = self.estimator(key[0]).back_off(pending.timeout)
             pending.due = now + pending.timeout
+            soonest = min(soonest, pending.due)
             pending.last = now
             self.retransmissions += 1
             out.append(pending.resend)
+        self._soonest = soonest
         return out
 
     def hurry(self, receiver: str, now: float, stamped_until: float, within: float,
