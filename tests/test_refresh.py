@@ -10,6 +10,7 @@ from trustpatrol.common.model.refresh import (
     OutOfOrderVisitError,
     RefreshError,
     RefreshTracker,
+    robot_statistics,
     UnknownNodeError,
 )
 from trustpatrol.common.model.leave_one_out import leave_one_out_threshold
@@ -308,11 +309,11 @@ def test_robot_statistics_are_each_robots_running_max_and_average() -> None:
         tracker.record_visit(rng.choice(nodes), f"r{rng.randrange(1, 6)}", t)
     robots = ["r3", "r1", "r5", "r2", "r4"]  # r5 owns no node, has no window
     for now, period in ((t, 10.0), (t + 4.1, 2.5), (t + 30.0, 60.0)):
-        m, a = tracker.robot_statistics(robots, now, period)
+        m, a = robot_statistics(tracker, robots, now, period)
         assert list(m) == list(a) == robots
         assert m == {r: tracker.running_max(r, now) for r in robots}
         assert a == {r: tracker.average_refresh(r, now, period) for r in robots}
     with pytest.raises(RefreshError):
-        tracker.robot_statistics(robots, t - 1.0, 10.0)
+        robot_statistics(tracker, robots, t - 1.0, 10.0)
     with pytest.raises(RefreshError):
-        tracker.robot_statistics(robots, t, 0.0)
+        robot_statistics(tracker, robots, t, 0.0)

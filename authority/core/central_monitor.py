@@ -42,7 +42,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 from trustpatrol.common.model.owners import neighbours
 from trustpatrol.common.model.leave_one_out import leave_one_out_thresholds
-from trustpatrol.common.model.refresh import RefreshTracker
+from trustpatrol.common.model.refresh import RefreshTracker, robot_statistics
 from trustpatrol.common.model.route import plan_route
 from trustpatrol.common.model.trust import Transition
 from trustpatrol.common.model.trust_ledger import TrustLedger
@@ -120,7 +120,7 @@ def period_statistics(
     tracker: RefreshTracker, robots: Iterable[str], now: float, period: float
 ) -> tuple[dict[str, float], dict[str, float]]:
     """M_k^r and A_k^r of every robot at ``now`` (A over the last ``period`` seconds)."""
-    return tracker.robot_statistics(robots, now, period)
+    return robot_statistics(tracker, robots, now, period)
 
 
 def thresholds(

@@ -298,20 +298,6 @@ class RefreshTracker:
         times, samples, last = self._times, self._refresh, self._last
         return sum([window_average(times[v], samples[v], last[v], now, period) for v in nodes]) / len(nodes)
 
-    def robot_statistics(self, robots: Iterable[str], now: float, period: float) -> tuple[dict[str, float], dict[str, float]]:
-        """``running_max`` and ``average_refresh`` of each of ``robots``, the time and period checked once (a monitor
-        period asks for every robot at one time)."""
-        now, period = self._check_now(now), self._check_period(period)
-        times, samples, last, owned = self._times, self._refresh, self._last, self._owned
-        robots = list(robots)
-        m = {r: self._running_max(r, now) for r in robots}
-        a: dict[str, float] = {}
-        for r in robots:
-            nodes = sorted(owned.get(r, ()))  # average_refresh's order of the sum
-            a[r] = sum([window_average(times[v], samples[v], last[v], now, period) for v in nodes]) / len(nodes) \
-                if nodes else 0.0
-        return m, a
-
     def max_refresh_overall(self, now: float) -> float:
         """Max over every completed sample of the run and every node's open gap at ``now``."""
         now = self._check_now(now)
@@ -339,6 +325,22 @@ class RefreshTracker:
             return self._robot_sum[robot] / n
         gaps = [now - self._last[v] for v in self.nodes_of(robot)]
         return sum(gaps) / len(gaps) if gaps else math.nan
+
+
+def robot_statistics(tracker: RefreshTracker, robots: Iterable[str], now: float, period: float,
+                     ) -> tuple[dict[str, float], dict[str, float]]:
+    """``tracker.running_max`` and ``average_refresh`` of each of ``robots``, the time and period checked once (a
+    monitor period asks for every robot at one time; a function of this module: the class is at its size limit)."""
+    now, period = tracker._check_now(now), tracker._check_period(period)
+    times, samples, last, owned = tracker._times, tracker._refresh, tracker._last, tracker._owned
+    robots = list(robots)
+    m = {r: tracker._running_max(r, now) for r in robots}
+    a: dict[str, float] = {}
+    for r in robots:
+        nodes = sorted(owned.get(r, ()))  # average_refresh's order of the sum
+        a[r] = sum([window_average(times[v], samples[v], last[v], now, period) for v in nodes]) / len(nodes) \
+            if nodes else 0.0
+    return m, a
 
 
 def window_average(times: list[float], samples: list[float], last: float, now: float, period: float) -> float:
