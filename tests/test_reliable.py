@@ -305,3 +305,19 @@ def test_rto_sample_takes_the_builtins_min_and_max_picks() -> None:
             srtt = 0.875 * srtt + 0.125 * r
         rto = min(max(srtt + max(est.granularity, 4 * rttvar), est.floor), est.cap)
         assert (est.srtt, est.rttvar, est.rto) == (srtt, rttvar, rto)
+
+
+def test_deduplicator_of_a_gapped_stream_moves_its_floor_only_when_the_gap_fills() -> None:
+    dedup = Deduplicator()  # a local monitor hears only a robot's visit reports: seqs with gaps
+    assert [dedup.first_time("r1", s) for s in (0, 3, 6, 3, 6)] == [True, True, True, False, False]
+    assert dedup.state() == {"r1": (0, [3, 6])}
+    assert dedup.first_time("r1", 2) and dedup.state() == {"r1": (0, [2, 3, 6])}
+    assert dedup.first_time("r1", 1) and dedup.state() == {"r1": (3, [6])}
+    assert [dedup.first_time("r1", s) for s in (4, 5, 6, 7)] == [True, True, False, True]
+    assert dedup.state() == {"r1": (7, [])} and dedup.duplicates == 3
+
+
+def test_deduplicator_from_a_state_whose_floor_is_followed_by_its_seqs_merges_them() -> None:
+    dedup = Deduplicator.from_state({"r1": (1, [2, 3, 5])})
+    assert dedup.state() == {"r1": (3, [5])}
+    assert not dedup.first_time("r1", 3) and dedup.first_time("r1", 4) and dedup.state() == {"r1": (5, [])}

@@ -321,11 +321,12 @@ class Deduplicator:
             self.duplicates += 1
             return False
         above.add(seq)
-        while floor + 1 in above:
-            floor += 1
-            above.discard(floor)
-        self._floor[sender] = floor
-        return True
+        if seq == floor + 1:  # floor + 1 was not in above before: only this seq can move the floor
+            while floor + 1 in above:
+                floor += 1
+                above.discard(floor)
+            self._floor[sender] = floor
+        return True  # a seq past a gap (a monitor hears only a robot's visit reports: most of its seqs)
 
     def seen(self, sender: str, seq: int) -> bool:
         return seq <= self._floor.get(sender, -1) or seq in self._above.get(sender, ())
@@ -349,6 +350,6 @@ class Deduplicator:
     def from_state(cls, state: dict[str, tuple[int, list[int]]]) -> Deduplicator:
         dedup = cls()
         for sender, (floor, above) in state.items():
-            dedup._floor[sender] = floor
-            dedup._above[sender] = set(above)
+            dedup._floor[sender], dedup._above[sender] = floor, set(above)
+            dedup.seen_below(sender, floor + 1)  # keeps floor + 1 out of above, as first_time expects
         return dedup
