@@ -230,7 +230,7 @@ class LocalMonitor:
             self.counters["visit_duplicates"] += 1
             return
         self.gate.heard(msg)  # counts it in visits_heard
-        self.record_visit(sender, msg.node, float(msg.t) if msg.t <= now else float(now))
+        self.record_visit(sender, msg.node, msg.t if msg.t <= now else now)
 
     def owners_changed(self) -> None:
         """The robot's owner table took a newer Assignment: drop my overrides that it confirms."""

@@ -20,6 +20,7 @@ from trustpatrol.common.model.refresh import OutOfOrderVisitError, RefreshError,
 __all__ = ["NodeHistory"]
 
 _WHERE = "agents/core/node_history.py"
+_INF = math.inf
 
 
 class NodeHistory:
@@ -37,16 +38,16 @@ class NodeHistory:
         last = self._last.get(node) if type(node) is int else None
         if last is None:
             raise UnknownNodeError(f"{_WHERE}: unknown node {node!r}")
-        if not (math.isfinite(t) and t >= self.t0):
+        if not self.t0 <= t < _INF:  # NaN fails both (math.isfinite: a call more per heard visit)
             raise OutOfOrderVisitError(f"{_WHERE}: visit of node {node} at t={t!r} is not finite or before the run start")
         if t < last:
             return self._insert_late(node, t)
         self._last[node] = t
         self._times[node].append(t)
-        self._refresh[node].append(t - last)
+        self._refresh[node].append(sample := t - last)
         if t > self._latest:
             self._latest = t
-        return t - last
+        return sample
 
     def _insert_late(self, node: int, t: float) -> float:
         times, refresh = self._times[node], self._refresh[node]
