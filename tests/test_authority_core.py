@@ -463,6 +463,24 @@ def test_a_check_s_observations_in_one_message_count_as_each_alone_and_once() ->
     assert c.counters["observations_received"] == 3 and [o.subject for o in one.each()] == ["r2", "r3", "r2"]
 
 
+
+def test_a_check_s_message_weighs_its_reporters_as_its_observations_sent_alone() -> None:
+    observed = [("r2", False, 1.0), ("r3", True, 0.5), ("r1", False, 0.5), ("r2", True, 0.25), ("r9", False, 1.0)]
+    together, alone = core("local"), core("local")  # reporter weighting on (the default)
+    for reporter in ("r1", "r4"):  # r4's reports are judged against r1's
+        first, *rest = observed
+        together.on_message(Stamper(reporter).make(TrustObservation, t=2.0, subject=first[0], positive=first[1],
+                                                   weight=first[2], more=[Observed(*o) for o in rest]), 2.0)
+        stamper = Stamper(reporter)
+        for subject, positive, weight in observed:
+            alone.on_message(stamper.make(TrustObservation, t=2.0, subject=subject, positive=positive,
+                                          weight=weight), 2.0)
+    assert together.reporters.snapshot() == alone.reporters.snapshot() != {}
+    assert [(e.alpha, e.beta) for e in together.ledger.snapshots()] == [(e.alpha, e.beta) for e in
+                                                                         alone.ledger.snapshots()]
+    assert together.counters == alone.counters and together.counters["observations_received"] == 10
+
+
 def test_observations_outside_local_are_ignored() -> None:
     c = core("central")
     out = c.on_message(Stamper("r1").make(TrustObservation, t=1.0, subject="r3", positive=False), 1.0)

@@ -123,8 +123,11 @@ class TrustIntake:
             if not dedup.first_time(sender, seq):
                 return 0  # a duplicate (counted)
             if kind is TrustObservation:
-                for each in msg.each():  # a local monitor's check: one message, its observations in order
-                    self._on_observation(each, now)
+                # a local monitor's check: one message, its observations in order (as msg.each(), no copies built)
+                sender, dimension = msg.sender, msg.dimension
+                self._on_observation(sender, msg.subject, msg.positive, msg.weight, dimension, now)
+                for m in msg.more:
+                    self._on_observation(sender, m.subject, m.positive, m.weight, dimension, now)
             elif kind is AssistingNeighbour:
                 self._on_assisting(msg)
             return 0
@@ -176,42 +179,39 @@ class TrustIntake:
         if self.legs is not None:
             self.legs.on_visit(sender, node, t)
 
-    def _on_observation(self, msg: TrustObservation, now: float) -> None:
+    def _on_observation(self, sender: str, subject: str, positive: bool, weight: float, dimension: str,
+                        now: float) -> None:
         self._counters["observations_received"] += 1  # once per (sender, seq): duplicates never get here
         if not self._policy.applies_observations:
             self._counters["observations_ignored_strategy"] += 1
             return
-        if msg.subject not in self._team:
+        if subject not in self._team:
             self._rejected["unknown_robot"] += 1
             return
-        if msg.subject == msg.sender:
+        if subject == sender:
             self._rejected["self_observation"] += 1
             return
-        if msg.subject in self._failed:
+        if subject in self._failed:
             self._counters["observations_of_failed_ignored"] += 1  # a dead robot is not judged
             return
-        if not msg.positive and self._ledger.is_assistor(msg.subject):
+        if not positive and self._ledger.is_assistor(subject):
             self._counters["assistor_negatives_ignored"] += 1  # paper: allow for an assistor's decreased performance
             return
         try:
-            weight = msg.weight
             if self._weighting:  # trust-weighted reputation, authority/core/reputation.py
-                weight *= self._weigh_reporter(msg)
-            change = self._ledger.observe(
-                msg.subject, msg.positive, weight=weight, observer=msg.sender, dimension=msg.dimension
-            )
+                weight *= self._weigh_reporter(sender, subject, positive, dimension)
+            change = self._ledger.observe(subject, positive, weight=weight, observer=sender, dimension=dimension)
         except TrustError:
             self._rejected["bad_observation"] += 1
             return
         if change is not None:
             self._records.add_transition(change, now, self._ledger.record(change.robot).snapshot())
 
-    def _weigh_reporter(self, msg: TrustObservation) -> float:
+    def _weigh_reporter(self, sender: str, subject: str, positive: bool, dimension: str) -> float:
         """The reporter's credibility before this report, then its report judged against the others'."""
         tau = self._ledger.tau
-        weight = self.reporters.credibility(msg.sender, tau(msg.sender))
-        evidence = self._ledger.record(msg.subject).cells(msg.dimension)
-        self.reporters.judge(msg.sender, msg.positive, evidence, tau)
+        weight = self.reporters.credibility(sender, tau(sender))
+        self.reporters.judge(sender, positive, self._ledger.record(subject).cells(dimension), tau)
         return weight
 
     def _on_assisting(self, msg: AssistingNeighbour) -> None:
