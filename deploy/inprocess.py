@@ -19,7 +19,8 @@ The event loop keeps the cores' deadlines in a heap and re-reads a core's ``next
 calling it (a pure core changes only when called). Messages and asks in flight are all due at the current
 instant, so two FIFO queues hold them (a heap keyed by sending order gave the same order, at a log-n
 push and pop per delivery). Robots are run with ``batch_poses``: nobody receives poses, so their 1 Hz
-samples are no timer events; the robots record the same samples when they next run.
+samples are no timer events; the robots record the same samples when they next run. Nobody receives the
+authority's period ``trust_report`` either: it is not built (``seq_only_reports``), only its sequence number taken.
 
 Acknowledgements are applied at once, not queued: when a core sends an ``Ack``, its receiver's
 ``on_message`` (a robot's: ``take_ack``, which leaves the pose samples due to its next event) gets it within
@@ -90,6 +91,8 @@ class InProcessRun:
     world: World | None = None
     #: poses have no receivers (common/wire/channels.py): let the robots record them without timer events
     batch_poses: bool = True
+    #: trust reports have no receivers either: the authority takes their sequence numbers without building them
+    seq_only_reports: bool = True
     counters: Counter = field(default_factory=Counter)
     #: robot kills and partitions at sim times (common/model/faults.py; played by deploy/inprocess_faults.py)
     faults: list[Any] = field(default_factory=list)
@@ -101,6 +104,8 @@ class InProcessRun:
         self.robots = {r: RobotCore(r, graph, partition, self.scenario, world=self.world) for r in partition.robots()}
         for robot in self.robots.values():
             robot.batch_poses = self.batch_poses
+        self._reporter = self.authority.reporter
+        self._reporter.seq_only = self.seq_only_reports
         self.cores: dict[str, Any] = {AUTHORITY_ID: self.authority, **self.robots}
         self._policy = self.scenario.policy
         self._robot_ids = list(self.robots)
@@ -293,8 +298,10 @@ class InProcessRun:
 
     @property
     def published(self) -> int:
-        """Messages the cores sent, the poses recorded in batch (as the Zenoh robots publish them) included."""
-        return self.counters["published"] + sum(r.poses_batched for r in self.robots.values())
+        """Messages the cores sent, the poses recorded in batch and the trust reports not built (as the Zenoh
+        processes publish them) included."""
+        return (self.counters["published"] + sum(r.poses_batched for r in self.robots.values())
+                + self._reporter.skipped)
 
     def write(self, out: Path) -> dict[str, Any]:
         """Write the same result files as a multi-process run; returns the summary, assembled in memory."""

@@ -90,7 +90,11 @@ def assist_grant(
 
 class TrustReporter:
     """Builds the period's :class:`TrustReport` for observers: every robot's record, and the membership
-    changes and node moves recorded since the previous report (a cursor into the run records)."""
+    changes and node moves recorded since the previous report (a cursor into the run records).
+
+    With :attr:`seq_only` (a driver where no one hears the channel, like the in-process one) a report is not
+    built: it takes its sequence number and moves the cursors, counted in :attr:`skipped`, and none is sent.
+    """
 
     def __init__(self, robots: list[str], records: RunRecords, stamper: Stamper) -> None:
         self._robots = robots
@@ -98,9 +102,17 @@ class TrustReporter:
         self._stamper = stamper
         self._transitions = 0
         self._moves = 0
+        self.seq_only = False
+        self.skipped = 0
 
-    def report(self, now: float, ledger: TrustLedger, owners: OwnerTable, running_max_s: float) -> Send:
-        """The ``trust_report`` broadcast at ``now`` (sim s)."""
+    def report(self, now: float, ledger: TrustLedger, owners: OwnerTable, running_max_s: float) -> Send | None:
+        """The ``trust_report`` broadcast at ``now`` (sim s); None when :attr:`seq_only`."""
+        if self.seq_only:
+            self._transitions = len(self._records.transitions)
+            self._moves = len(self._records.reassignments)
+            self._stamper.skip()
+            self.skipped += 1
+            return None
         new_transitions = self._records.transitions[self._transitions:]
         new_moves = self._records.reassignments[self._moves:]
         self._transitions += len(new_transitions)

@@ -301,7 +301,8 @@ class AuthorityCore:
         self.records.team.append(TeamRow(now, team_max))
         self.records.add_trust(self.ledger.snapshots(), now)
         actions.append(self.tasks.assignment(now))
-        actions.append(self.reporter.report(now, self.ledger, self.tasks.table, team_max))
+        if (report := self.reporter.report(now, self.ledger, self.tasks.table, team_max)) is not None:
+            actions.append(report)
         return actions
 
     def _carry_out(self, decision: Decision, now: float, sent: float) -> list[Action]:
