@@ -8,7 +8,8 @@ from trustpatrol.deploy.inprocess import InProcessRun
 
 
 def test_reports_every_period_with_every_robot_and_the_new_changes_once() -> None:
-    run = InProcessRun(override(load_scenario(default_scenario_path()), {"strategy": "central", "duration_s": 900.0}))
+    run = InProcessRun(override(load_scenario(default_scenario_path()), {"strategy": "central", "duration_s": 900.0}),
+                        seq_only_reports=False)  # built, as the Zenoh authority does
     reports: list[TrustReport] = []
     on_timer = run.authority.on_timer
 

@@ -105,14 +105,14 @@ class TrustReporter:
         self.seq_only = False
         self.skipped = 0
 
-    def report(self, now: float, ledger: TrustLedger, owners: OwnerTable, running_max_s: float) -> Send | None:
-        """The ``trust_report`` broadcast at ``now`` (sim s); None when :attr:`seq_only`."""
+    def report(self, now: float, ledger: TrustLedger, owners: OwnerTable, running_max_s: float) -> list[Send]:
+        """The ``trust_report`` broadcast at ``now`` (sim s), in a list (empty when :attr:`seq_only`)."""
         if self.seq_only:
             self._transitions = len(self._records.transitions)
             self._moves = len(self._records.reassignments)
             self._stamper.skip()
             self.skipped += 1
-            return None
+            return []
         new_transitions = self._records.transitions[self._transitions:]
         new_moves = self._records.reassignments[self._moves:]
         self._transitions += len(new_transitions)
@@ -125,4 +125,4 @@ class TrustReporter:
                                      reason=x.reason) for x in new_moves],
             running_max_s=running_max_s if math.isfinite(running_max_s) else None,
         )
-        return Send("trust_report", msg)
+        return [Send("trust_report", msg)]

@@ -301,8 +301,7 @@ class AuthorityCore:
         self.records.team.append(TeamRow(now, team_max))
         self.records.add_trust(self.ledger.snapshots(), now)
         actions.append(self.tasks.assignment(now))
-        if (report := self.reporter.report(now, self.ledger, self.tasks.table, team_max)) is not None:
-            actions.append(report)
+        actions.extend(self.reporter.report(now, self.ledger, self.tasks.table, team_max))
         return actions
 
     def _carry_out(self, decision: Decision, now: float, sent: float) -> list[Action]:
