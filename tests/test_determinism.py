@@ -10,7 +10,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-from collections import Counter
 from pathlib import Path
 
 import pytest
@@ -91,20 +90,6 @@ def test_batched_poses_change_nothing(strategy: str) -> None:
         assert robot.stamper.next_seq == other.stamper.next_seq  # poses still take their sequence numbers
     assert eager.published == batched.published
 
-
-@pytest.mark.parametrize("strategy", ["central", "adaptive"])
-def test_unbuilt_trust_reports_change_nothing(strategy: str) -> None:
-    scenario = override(load_scenario(default_scenario_path()), {"strategy": strategy, "duration_s": 600.0})
-    built = InProcessRun(scenario, seq_only_reports=False).run()
-    skipped = InProcessRun(scenario).run()
-    assert built.authority.reporter.skipped == 0 and skipped.authority.reporter.skipped > 0
-    assert built.authority.records.csv_tables() == skipped.authority.records.csv_tables()
-    assert built.authority.stamper.next_seq == skipped.authority.stamper.next_seq  # each still takes its number
-    assert dict(built.authority.counters) == dict(skipped.authority.counters)
-    for rid, robot in built.robots.items():
-        assert robot.visit_log == skipped.robots[rid].visit_log
-    assert built.published == skipped.published
-    assert built.counters == skipped.counters + Counter(published=skipped.authority.reporter.skipped)
 
 
 def test_leg_sample_is_pose_at_float_for_float() -> None:

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+from collections import Counter
+
+import pytest
+
 from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
 from trustpatrol.common.wire.messages import TrustReport, decode, encode
 from trustpatrol.deploy.inprocess import InProcessRun
@@ -36,3 +40,18 @@ def test_reports_every_period_with_every_robot_and_the_new_changes_once() -> Non
     assert not r3.trusted and r3.tau < 0.5
     assert last.running_max_s == recorded.team[-1].running_max_s
     assert decode(encode(last)) == last
+
+
+@pytest.mark.parametrize("strategy", ["central", "adaptive"])
+def test_unbuilt_trust_reports_change_nothing(strategy: str) -> None:
+    scenario = override(load_scenario(default_scenario_path()), {"strategy": strategy, "duration_s": 600.0})
+    built = InProcessRun(scenario, seq_only_reports=False).run()
+    skipped = InProcessRun(scenario).run()
+    assert built.authority.reporter.skipped == 0 and skipped.authority.reporter.skipped > 0
+    assert built.authority.records.csv_tables() == skipped.authority.records.csv_tables()
+    assert built.authority.stamper.next_seq == skipped.authority.stamper.next_seq  # each still takes its number
+    assert dict(built.authority.counters) == dict(skipped.authority.counters)
+    for rid, robot in built.robots.items():
+        assert robot.visit_log == skipped.robots[rid].visit_log
+    assert built.published == skipped.published
+    assert built.counters == skipped.counters + Counter(published=skipped.authority.reporter.skipped)
