@@ -91,7 +91,6 @@ def test_batched_poses_change_nothing(strategy: str) -> None:
     assert eager.published == batched.published
 
 
-
 def test_leg_sample_is_pose_at_float_for_float() -> None:
     import random
 
