@@ -336,17 +336,10 @@ def robot_statistics(tracker: RefreshTracker, robots: Iterable[str], now: float,
     robots = list(robots)
     m = {r: tracker._running_max(r, now) for r in robots}
     a: dict[str, float] = {}
-    cut, bisect_right = now - period, bisect.bisect_right
     for r in robots:
         nodes = sorted(owned.get(r, ()))  # average_refresh's order of the sum
-        if not nodes:
-            a[r] = 0.0
-            continue
-        averages = []
-        for v in nodes:  # window_average of each node, inlined (a call per node per period)
-            values = samples[v][bisect_right(times[v], cut):]
-            averages.append((sum(values) + (now - last[v])) / (len(values) + 1))
-        a[r] = sum(averages) / len(nodes)
+        averages = [window_average(times[v], samples[v], last[v], now, period) for v in nodes]
+        a[r] = sum(averages) / len(nodes) if nodes else 0.0
     return m, a
 
 
