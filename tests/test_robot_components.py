@@ -12,10 +12,12 @@ from trustpatrol.agents.core.kinematics import DWELL_ANGLE, Pose2D, plan_leg
 from trustpatrol.agents.core.patrol import Patrol
 from trustpatrol.agents.core.performance import PerformanceModel, robot_index
 from trustpatrol.agents.core.poses import PoseSampler
+from trustpatrol.agents.core.local_view import read_owners
 from trustpatrol.agents.core.robot_core import names_known
 from trustpatrol.agents.core.tasks import RouteChange, TaskSchedule, task_changes
 from trustpatrol.common.model.config import RobotsConfig, default_scenario_path, load_scenario, override
 from trustpatrol.common.model.museum import D_DEFAULT, museum_graph, room_nodes
+from trustpatrol.common.model.owners import OwnerTable
 from trustpatrol.common.model.route import plan_route
 from trustpatrol.common.wire.contract import Stamper
 from trustpatrol.common.wire.messages import (
@@ -226,3 +228,29 @@ def test_names_known() -> None:
                            team, nodes)
     assert names_known(ReassignTask(sender="r1", seq=0, t=0.0, node=2, from_robot="r1", to_robot="r2"), team, nodes)
     assert not names_known(ReturnAllTasks(sender="authority", seq=0, t=0.0, robot="r1", nodes=[5]), team, nodes)
+
+
+def test_one_assignment_object_is_read_once_but_checked_against_each_team() -> None:
+    team, nodes = frozenset({"r1", "r2"}), frozenset({0, 1, 2})
+    pairs = [(0, "r1"), (1, "r2"), (2, "r2")]
+    table = read_owners(pairs, team, nodes)
+    assert table == {0: "r1", 1: "r2", 2: "r2"}
+    assert read_owners(pairs, frozenset(team), nodes) is table  # an equal team: the same (shared) table
+    assert read_owners(pairs, frozenset({"r1"}), nodes) is None  # another team: checked again, r2 unknown
+    assert read_owners(pairs, team, frozenset({0, 1})) is None  # other nodes: node 2 unknown
+    assert read_owners(list(pairs), team, nodes) == table  # a new message with the same pairs: read anew
+
+
+def test_tables_sharing_a_dict_copy_it_before_a_move() -> None:
+    source = OwnerTable({"r1": [0, 1], "r2": [2]})
+    mirror = source.mirror()
+    assert mirror.move(1, "r2") == "r1"
+    assert source.owner(1) == "r1" and mirror.owner(1) == "r2"
+    assert source.move(0, "r2") == "r1"
+    assert mirror.owner(0) == "r1"
+    shared = {0: "r2", 1: "r2", 2: "r1"}
+    one, two = source.mirror(), source.mirror()
+    assert one.adopt(shared, 5) and two.adopt(shared, 5)
+    one.move(2, "r2")
+    assert two.owner(2) == "r1" and shared[2] == "r1"
+    assert not two.adopt({0: "r1"}, 5)  # not newer

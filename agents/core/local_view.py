@@ -12,12 +12,14 @@ import logging
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from functools import cached_property
+from operator import itemgetter
+from typing import Any
 
 from trustpatrol.common.model.owners import OwnerTable, owners_of_blocks
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["LocalOwnership", "OwnerView", "owner_mirror"]
+__all__ = ["LocalOwnership", "OwnerView", "owner_mirror", "read_owners"]
 
 
 @dataclass(frozen=True)
@@ -93,6 +95,27 @@ def owner_mirror(blocks: Mapping[str, Iterable[int]], template: OwnerTable | Non
     table of the same ``blocks`` (``World.initial_owners``), is copied instead of building a new one.
     """
     return template.mirror(-1) if template is not None else OwnerTable(blocks, version=-1)
+
+
+#: The pairs last read by :func:`read_owners`, the team and nodes they were checked against, and the result.
+_last_read: list[Any] = [None, None, None, None]
+
+
+def read_owners(pairs: Sequence[tuple[int, str]], team: frozenset[str], nodes: frozenset[int]) -> dict[int, str] | None:
+    """An Assignment's (node, robot) ``pairs`` as a table node -> robot, or None if they name a robot not in
+    ``team`` or a node not in ``nodes``. The table may be shared: take it with :meth:`OwnerTable.adopt`.
+
+    In-process one broadcast object reaches every robot, so the last pairs read are remembered (by identity):
+    a team of N robots reads a table once, not N times (N x nodes was 18 % of a 1,000-robot run's CPU).
+    """
+    last = _last_read
+    if pairs is last[0] and (team is last[1] or team == last[1]) and (nodes is last[2] or nodes == last[2]):
+        return last[3]
+    table: dict[int, str] | None = dict(zip(map(int, map(itemgetter(0), pairs)), map(itemgetter(1), pairs)))
+    if not (set(map(itemgetter(1), pairs)) <= team and table.keys() <= nodes):
+        table = None
+    last[:] = [pairs, team, nodes, table]
+    return table
 
 
 class LocalOwnership:

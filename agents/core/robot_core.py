@@ -33,13 +33,12 @@ import functools
 import logging
 import math
 from collections.abc import Callable, Iterable
-from operator import itemgetter
 from typing import Any
 
 import numpy as np
 
 from trustpatrol.agents.core.local_monitor import LocalMonitor
-from trustpatrol.agents.core.local_view import owner_mirror
+from trustpatrol.agents.core.local_view import owner_mirror, read_owners
 from trustpatrol.agents.core.patrol import Patrol
 from trustpatrol.agents.core.performance import PerformanceModel, robot_index
 from trustpatrol.agents.core.poses import PoseSampler
@@ -91,9 +90,8 @@ def names_known(msg: Any, team: frozenset[str], nodes: frozenset[int]) -> bool:
             if len(set(msg.tour)) != len(msg.tour):
                 return False
             robots, named = [msg.robot], [*msg.tour, *msg.own]
-        case Assignment():  # a whole table: checked by C-level set operations, not a Python loop
-            return (set(map(itemgetter(1), msg.owners)) <= team
-                    and set(map(int, map(itemgetter(0), msg.owners))) <= nodes)
+        case Assignment():
+            return read_owners(msg.owners, team, nodes) is not None
         case AssistGrant():
             robots, named = [msg.assisted], [msg.node]
         case TrustAnswer():
@@ -240,9 +238,10 @@ class RobotCore:
     def _on_assignment(self, msg: Assignment, now: float) -> list[Action]:
         if msg.version <= self.owner_table.version:
             return []  # not newer than my table: not read (a table names every node, a robot hears one per period)
-        if not names_known(msg, self._team, self._node_set):
+        owners = read_owners(msg.owners, self._team, self._node_set)
+        if owners is None:
             self._counts["rejected"] += 1  # names a robot or node that is not in this run
-        elif self.owner_table.replace(dict(msg.owners), msg.version) and self.monitor is not None:
+        elif self.owner_table.adopt(owners, msg.version) and self.monitor is not None:
             self.monitor.owners_changed()
         return []
 

@@ -52,6 +52,7 @@ class OwnerTable:
         authority's first table, so that it adopts that table too)."""
         self.original: dict[str, tuple[int, ...]] = {r: tuple(sorted(int(v) for v in b)) for r, b in blocks.items()}
         self._owners: dict[int, str] = owners_of_blocks(self.original)
+        self._shared = False  # _owners is another table's too: copied before a move (copy on write)
         self._by_robot: dict[str, set[int]] | None = None  # built when first read
         self.version = version
 
@@ -69,12 +70,13 @@ class OwnerTable:
     def mirror(self, version: int = -1) -> OwnerTable:
         """A copy at ``version`` for a robot (the same ``original``, read-only; its own table).
 
-        Copying is one C-level dict copy, not the per-node work of building a table from blocks: a team
-        of N robots on N rooms would otherwise spend N x nodes on its mirrors.
+        The copy shares this table's dict until either of them moves a node (copy on write): a team of N
+        robots on N rooms would otherwise hold N copies of N x nodes entries.
         """
         table = OwnerTable.__new__(OwnerTable)
         table.original = self.original
-        table._owners = dict(self._owners)
+        table._owners = self._owners
+        table._shared = self._shared = True
         table._by_robot = None
         table.version = version
         return table
@@ -87,7 +89,7 @@ class OwnerTable:
         return dict(self._owners)
 
     def view(self) -> Mapping[int, str]:
-        """The live table, read-only by convention (no copy)."""
+        """The live table, read-only by convention (no copy; a later move may swap in a new dict)."""
         return self._owners
 
     def nodes_of(self, robot: str) -> list[int]:
@@ -99,6 +101,8 @@ class OwnerTable:
         previous = self._owners.get(node)
         if previous == robot:
             return robot
+        if self._shared:
+            self._owners, self._shared = dict(self._owners), False
         self._owners[node] = robot
         if self._by_robot is not None:
             if previous is not None:
@@ -109,9 +113,14 @@ class OwnerTable:
 
     def replace(self, owners: Mapping[int, str], version: int) -> bool:
         """Take a newer snapshot (a robot's mirror of an Assignment); False if ``version`` is not newer."""
+        return self.adopt(dict(zip(map(int, owners.keys()), owners.values())), version, shared=False)
+
+    def adopt(self, owners: dict[int, str], version: int, *, shared: bool = True) -> bool:
+        """:meth:`replace` by ``owners`` itself, not a copy: ``shared`` (the default) if other tables hold it too
+        (``agents.core.local_view.read_owners``' table), so that a move copies it first."""
         if version <= self.version:
             return False
-        self._owners = dict(zip(map(int, owners.keys()), owners.values()))
+        self._owners, self._shared = owners, shared
         self._by_robot = None
         self.version = version
         return True
