@@ -326,17 +326,31 @@ class InProcessRun:
 
 @contextlib.contextmanager
 def _young_heap_only() -> Iterator[None]:
-    """Collect only what the run allocates while it runs: the objects older than it (the imports, the world,
-    the cores) are frozen for its duration, unless someone else froze objects (a forked child keeps its own).
+    """Collect only what the run allocates while it runs, and of that only the young objects.
 
-    Measured on the museum: one full collection per run scanned every module's objects, 4 ms of a 50 ms
-    central run (11.6 ms of 156 for local); afterwards the older objects are collected as before.
+    The objects older than the run (the imports, the world, the cores) are frozen for its duration, unless
+    someone else froze objects (a forked child keeps its own). Measured on the museum: one full collection
+    per run scanned every module's objects, 4 ms of a 50 ms central run (11.6 ms of 156 for local).
+
+    While it runs, full collections are held off (young collections still run): what a run keeps are
+    append-only rows that live to its end, and NamedTuple rows are never untracked by the collector, so each
+    full collection scanned them all again, 0.64 s of 3.2 s CPU in a 1,000-robot grid run (900 sim s, six
+    collections). A run frees almost no cycles: none in a central or local museum run, 1,122 objects in an
+    adaptive one; a cycle that outlives two young collections waits for the first full collection after the
+    run. Both settings are restored when the run ends.
     """
-    if gc.get_freeze_count():
-        yield
-        return
-    gc.freeze()
+    thresholds = gc.get_threshold()
+    gc.set_threshold(thresholds[0], thresholds[1], _NO_FULL_COLLECTION)
+    frozen = not gc.get_freeze_count()
+    if frozen:
+        gc.freeze()
     try:
         yield
     finally:
-        gc.unfreeze()
+        if frozen:
+            gc.unfreeze()
+        gc.set_threshold(*thresholds)
+
+
+#: A third-generation threshold that a run never reaches (young collections between two full ones).
+_NO_FULL_COLLECTION = 2**30

@@ -41,6 +41,17 @@ def test_the_run_freezes_older_objects_only_while_it_runs() -> None:
     assert seen and min(seen) > 0  # the imports, the world and the cores were frozen during the run
 
 
+def test_the_run_holds_off_full_collections_only_while_it_runs() -> None:
+    run = _short()
+    seen: list[tuple[int, int, int]] = []
+    on_timer = run.authority.on_timer
+    run.authority.on_timer = lambda now: (seen.append(gc.get_threshold()), on_timer(now))[1]  # type: ignore[method-assign]
+    before = gc.get_threshold()
+    run.run()
+    assert gc.get_threshold() == before
+    assert seen and all(t[:2] == before[:2] and t[2] > 1_000_000 for t in seen)  # young collections as before
+
+
 def test_a_caller_s_frozen_objects_stay_frozen() -> None:
     gc.freeze()
     try:
