@@ -21,7 +21,7 @@ from collections.abc import Iterable
 from typing import Any
 
 from trustpatrol.agents.core.local_clock import LocalClock
-from trustpatrol.common.model.watermarks import HeldVisits, Watermarks
+from trustpatrol.common.model.watermarks import HeldVisits
 from trustpatrol.common.wire.messages import Heartbeat, VisitReport
 
 __all__ = ["CheckGate"]
@@ -36,7 +36,9 @@ class CheckGate:
         (the monitor's) gets two counters."""
         self.sources = tuple(sorted(sources))
         self.clock = clock
-        self.marks = Watermarks(self.sources, ordered=False)
+        #: per source its watermark, unordered (``Watermarks(ordered=False)``'s rule: the latest promise counts, a
+        #: report's stamp promising at least itself); a plain dict: a call and a dataclass fewer per heard visit
+        self.marks: dict[str, float] = dict.fromkeys(self.sources, 0.0)
         self.allowed_lateness_s = float(allowed_lateness_s)
         self.held = HeldVisits()
         #: the time of the check that is due and waiting for watermarks (None: none)
@@ -62,12 +64,18 @@ class CheckGate:
         self.held.hold(t, (robot, node, t))
         return True
 
-    def heard(self, msg: VisitReport) -> None:
-        """Another robot's visit report (first copy): counted (``visits_heard``, and ``visits_after_check`` if its
-        check has already run) and its watermark taken."""
-        counts, sender, index, t = self.counts, msg.sender, msg.index, msg.t
+    def heard(self, msg: VisitReport, t: float) -> bool:
+        """Another robot's visit report (first copy), which counts at ``t`` (its stamp, or the time it was heard if
+        that is earlier): counted (``visits_heard``, and ``visits_after_check`` if its check has already run), its
+        watermark taken; then held back as :meth:`held_back` holds (True: held)."""
+        counts, sender, index, stamp = self.counts, msg.sender, msg.index, msg.t
         counts["visits_heard"] += 1
-        self.marks.visit(sender, index, t, msg.watermark)
+        marks = self.marks
+        if (mark := marks.get(sender)) is not None:  # Watermarks.visit, unordered: max(stamp, promise) if higher
+            promise = msg.watermark
+            promise = promise if promise > stamp else stamp
+            if promise > mark:
+                marks[sender] = promise
         expected = self._next.get(sender, 0)
         if index == expected:  # the next one: the common case
             self._next[sender] = index + 1
@@ -78,12 +86,21 @@ class CheckGate:
             else:
                 self._missing.discard((sender, index))
             counts["visits_missed"] = len(self._missing)
-        if 0.0 < self.last and t <= self.last:
+        if 0.0 < self.last and stamp <= self.last:
             counts["visits_after_check"] += 1
+        horizon = self.waiting if self.waiting is not None else self.clock.next_check  # held_back's, inlined
+        if (query := self.query_at) is not None and (horizon is None or query < horizon):
+            horizon = query
+        if horizon is None or t <= horizon:
+            return False
+        self.held.hold(t, (sender, msg.node, t))
+        return True
 
     def heartbeat(self, msg: Heartbeat) -> None:
         """A neighbour's heartbeat: its watermark."""
-        self.marks.heartbeat(msg.sender, msg.visits, max(msg.t, msg.watermark))
+        promise, marks = max(msg.t, msg.watermark), self.marks
+        if msg.sender in marks and promise > marks[msg.sender]:
+            marks[msg.sender] = promise
 
     def deadline(self) -> float | None:
         """When the waiting check runs whatever the watermarks (None: no check waiting)."""
@@ -105,7 +122,8 @@ class CheckGate:
         t = self.waiting
         if t is None:
             return None
-        if not self.marks.passed(t, self.sources):
+        marks = self.marks
+        if not all(marks[s] > t for s in self.sources):  # every watermark past t
             if now < t + self.allowed_lateness_s:
                 return None
             self.counts["checks_by_lateness"] += 1

@@ -202,11 +202,14 @@ class LocalMonitor:
         try:
             self.tracker.record_visit(int(node), t)
         except RefreshError as err:  # out of order (late retransmission) or unknown node
-            self.counters["visits_rejected"] += 1
-            logger.debug("%s: visit of %s by %s at %s rejected: %s", self.robot_id, node, robot, t, err)
-            return False
+            return self._rejected(robot, node, t, err)
         self._latest_visit = t if t > self._latest_visit else self._latest_visit
         return True
+
+    def _rejected(self, robot: str, node: int, t: float, err: RefreshError) -> bool:
+        self.counters["visits_rejected"] += 1
+        logger.debug("%s: visit of %s by %s at %s rejected: %s", self.robot_id, node, robot, t, err)
+        return False
 
     def on_message(self, msg: Any, now: float) -> list[Action]:
         """Handle a heard VisitReport or Heartbeat, a TrustAnswer, an AssistGrant or an Assignment."""
@@ -223,14 +226,23 @@ class LocalMonitor:
         return []
 
     def on_visit(self, msg: VisitReport, now: float) -> None:
-        """A heard visit report (duplicates dropped; a report stamped after ``now`` counts at ``now``)."""
+        """A heard visit report (duplicates dropped; a report stamped after ``now`` counts at ``now``): as
+        :meth:`record_visit`, the gate's hold asked by ``heard`` (one call a heard copy: seven a visit)."""
         if (sender := msg.sender) == self.robot_id:
             return  # my own visits are fed directly by the robot core
         if not self._dedup.first_time(sender, msg.seq):
             self.counters["visit_duplicates"] += 1
             return
-        self.gate.heard(msg)  # counts it in visits_heard
-        self.record_visit(sender, msg.node, msg.t if msg.t <= now else now)
+        t = float(msg.t if msg.t <= now else now)
+        if self.gate.heard(msg, t):  # counted in visits_heard, then held back
+            return
+        try:
+            self.tracker.record_visit(int(msg.node), t)
+        except RefreshError as err:  # out of order (late retransmission) or unknown node
+            self._rejected(sender, msg.node, t, err)
+            return
+        if t > self._latest_visit:
+            self._latest_visit = t
 
     def owners_changed(self) -> None:
         """The robot's owner table took a newer Assignment: drop my overrides that it confirms."""
@@ -269,7 +281,7 @@ class LocalMonitor:
         self._feed(self.gate.release())
         actions: list[Action] = []
         for u in decision.give_back:
-            actions += self._move(u, self.assisting.pop(u), now, taking=False)
+            actions += _move(self, u, self.assisting.pop(u), now, taking=False)
         if decision.declined:
             self.counters["no_improving_node"] += 1
         decided = self._query_t if self._query_t is not None else now  # a claim is stamped with its query's time
@@ -285,7 +297,7 @@ class LocalMonitor:
             self.decisions.append((now, "claim", u, v))
             actions.append(_claim(self.stamper, decided, u, v))
         else:
-            actions += self._move(u, v, now, taking=True)
+            actions += _move(self, u, v, now, taking=True)
         return actions
 
     def on_grant(self, msg: AssistGrant, now: float) -> list[Action]:
@@ -301,30 +313,31 @@ class LocalMonitor:
         self.decisions.append((now, "granted", u, msg.node))
         if u in self.assisting or u == self.robot_id or msg.node in set(self.view().mine()):
             return []
-        return self._move(u, msg.node, now, taking=True)
-
-    def _move(self, u: str, v: int, now: float, *, taking: bool) -> list[Action]:
-        """Take node ``v`` from ``u`` (``taking``) or give it back: my route change and the two messages."""
-        me = self.robot_id
-        if taking:
-            self.assisting[u] = v
-        self.ownership.overrides[v] = me if taking else u
-        # stamped with the decision (query) time: both robots apply the move at that time + the apply delay
-        decided = self._query_t if self._query_t is not None and self._query_t <= now else now
-        self._route_changes.append(RouteChange("add" if taking else "remove", v, decided))
-        self.decisions.append((now, "assist" if taking else "return", u, v))
-        giver, taker, reason = (u, me, "local") if taking else (me, u, "return")
-        task = self.stamper.make(ReassignTask, t=decided, node=v, from_robot=giver, to_robot=taker, reason=reason)
-        note = self.stamper.make(AssistingNeighbour, t=decided, assisted=u, node=v, active=taking)
-        return [
-            self.reliable.track(Send("task", task, to=u), now, deadline=decided + self._apply_delay),
-            self.reliable.track(Send("assist", note, to=AUTHORITY), now),
-        ]
+        return _move(self, u, msg.node, now, taking=True)
 
     def pop_route_changes(self) -> list[RouteChange]:
         """The ``(change, node, decision time)`` changes to my route queued since the last call."""
         changes, self._route_changes = self._route_changes, []
         return changes
+
+
+def _move(m: LocalMonitor, u: str, v: int, now: float, *, taking: bool) -> list[Action]:
+    """Monitor ``m`` takes node ``v`` from ``u`` (``taking``) or gives it back: its route change and the two messages."""
+    me = m.robot_id
+    if taking:
+        m.assisting[u] = v
+    m.ownership.overrides[v] = me if taking else u
+    # stamped with the decision (query) time: both robots apply the move at that time + the apply delay
+    decided = m._query_t if m._query_t is not None and m._query_t <= now else now
+    m._route_changes.append(RouteChange("add" if taking else "remove", v, decided))
+    m.decisions.append((now, "assist" if taking else "return", u, v))
+    giver, taker, reason = (u, me, "local") if taking else (me, u, "return")
+    task = m.stamper.make(ReassignTask, t=decided, node=v, from_robot=giver, to_robot=taker, reason=reason)
+    note = m.stamper.make(AssistingNeighbour, t=decided, assisted=u, node=v, active=taking)
+    return [
+        m.reliable.track(Send("task", task, to=u), now, deadline=decided + m._apply_delay),
+        m.reliable.track(Send("assist", note, to=AUTHORITY), now),
+    ]
 
 
 def _step_input(m: LocalMonitor, at: float, *, observe: bool = False,

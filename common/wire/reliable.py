@@ -311,22 +311,27 @@ class Deduplicator:
     def first_time(self, sender: str, seq: int) -> bool:
         """True the first time (sender, seq) is offered, False (and counted) for every repeat."""
         floor = self._floor.get(sender, -1)
-        above = self._above.get(sender)
-        if above is None:  # not setdefault(sender, set()): that builds a set on every call
-            above = self._above[sender] = set()
-        if seq == floor + 1 and not above:  # the next one in order: the common case
-            self._floor[sender] = seq
+        if seq > floor + 1:  # past a gap (a monitor hears only a robot's visit reports: most of its seqs)
+            above = self._above.get(sender)
+            if above is None:  # not setdefault(sender, set()): that builds a set on every call
+                self._above[sender] = {seq}
+                return True
+            if seq in above:
+                self.duplicates += 1
+                return False
+            above.add(seq)  # the floor stays: floor + 1 is never in above, so only seq == floor + 1 moves it
             return True
-        if seq <= floor or seq in above:
+        if seq <= floor:
             self.duplicates += 1
             return False
-        above.add(seq)
-        if seq == floor + 1:  # floor + 1 was not in above before: only this seq can move the floor
+        floor = seq  # the next one in order (floor + 1 is never in above): the floor moves past the seqs above it
+        above = self._above.get(sender)
+        if above:
             while floor + 1 in above:
                 floor += 1
                 above.discard(floor)
-            self._floor[sender] = floor
-        return True  # a seq past a gap (a monitor hears only a robot's visit reports: most of its seqs)
+        self._floor[sender] = floor
+        return True
 
     def seen(self, sender: str, seq: int) -> bool:
         return seq <= self._floor.get(sender, -1) or seq in self._above.get(sender, ())
