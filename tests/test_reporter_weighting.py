@@ -37,17 +37,17 @@ def test_credibility_by_hand() -> None:
     counts = {"r2": (3.0, 1.0), "r3": (1.0, 1.0)}  # shares 3/4 and 1/2, equal weight: consensus 5/8, positive
 
     def judge(positive: bool) -> bool | None:
-        return rep.judge("r1", positive, [("r1", 5.0, 0.0), *((r, *c) for r, c in counts.items())], lambda r: 0.9)
+        return rep.judge("r1", positive, {"r1": (5.0, 0.0), **counts}, lambda r: 0.9)
 
     assert judge(False) is False
     assert judge(True) is True
     assert rep.report_trust("r1") == pytest.approx(2 / 4)  # Beta(1 + 1, 1 + 1)
     rep2 = ReporterCredibility()
     for _ in range(3):  # three contradictions of a lone positive other reporter
-        assert rep2.judge("liar", False, [("r7", 1.0, 0.0)], lambda r: 0.9) is False
+        assert rep2.judge("liar", False, {"r7": (1.0, 0.0)}, lambda r: 0.9) is False
     assert rep2.report_trust("liar") == pytest.approx(1 / 5)
     assert rep2.credibility("liar", 0.98) == pytest.approx(2 / 5)
-    assert rep2.judge("liar", False, [("liar", 0.0, 1.0)], lambda r: 0.9) is None  # nobody else
+    assert rep2.judge("liar", False, {"liar": (0.0, 1.0)}, lambda r: 0.9) is None  # nobody else
 
 
 def test_lone_liar_flips_a_good_neighbour_only_without_weighting() -> None:
@@ -94,4 +94,4 @@ def test_judge_weighs_each_co_reporter_by_its_credibility() -> None:
                 c = rep.credibility(r, taus[r])
                 num, den = num + c * p / (p + n), den + c
         expected = None if den <= 0.0 else positive == (num / den >= 0.5)
-        assert rep.judge("r1", positive, evidence, taus.__getitem__) is expected
+        assert rep.judge("r1", positive, {r: (p, n) for r, p, n in evidence}, taus.__getitem__) is expected

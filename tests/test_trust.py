@@ -209,9 +209,10 @@ def test_cells_are_each_observers_counts_in_order_of_first_report() -> None:
         assert rec.tau == expected_trust(rec.alpha, rec.beta)  # the kept tau follows every observation
         for dim in ("refresh", "debug"):
             assert all((p, n) == rec.counts(observer=o, dimension=dim) for o, p, n in rec.cells(dim))
+            assert [(o, *cell) for o, cell in rec.cell_map(dim).items()] == rec.cells(dim)  # judge's evidence
     assert rec.cells("refresh") == [("r2", 1.0, 3.0), ("r1", 1.5, 0.5)]  # r2 reported on refresh first
     assert rec.cells("debug") == [("r1", 0.0, 2.0), ("r4", 1.0, 0.0)]
-    assert rec.cells("other") == []
+    assert rec.cells("other") == [] and dict(rec.cell_map("other")) == {}
 
 
 # --- membership and hysteresis ------------------------------------------------------------------

@@ -211,7 +211,7 @@ class TrustIntake:
         """The reporter's credibility before this report, then its report judged against the others'."""
         tau = self._ledger.tau
         weight = self.reporters.credibility(sender, tau(sender))
-        self.reporters.judge(sender, positive, self._ledger.record(subject).cells(dimension), tau)
+        self.reporters.judge(sender, positive, self._ledger.record(subject).cell_map(dimension), tau)
         return weight
 
     def _on_assisting(self, msg: AssistingNeighbour) -> None:

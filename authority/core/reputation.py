@@ -25,7 +25,7 @@ reaches 0 (both factors are Beta means), so a lone reporter is still heard.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Mapping, Sequence
 
 __all__ = ["ReporterCredibility"]
 
@@ -53,7 +53,7 @@ class ReporterCredibility:
         self,
         reporter: str,
         positive: bool,
-        evidence: Iterable[tuple[str, float, float]],
+        evidence: Mapping[str, Sequence[float]],
         tau_perf: Callable[[str], float],
     ) -> bool | None:
         """Record whether one report agrees with the other reporters; returns the verdict (None: nobody else).
@@ -61,13 +61,13 @@ class ReporterCredibility:
         Args:
             reporter: who sent the report.
             positive: the report's sign.
-            evidence: (reporter, positive, negative) evidence of every reporter of the same subject so far
-                (the reporter itself is skipped).
+            evidence: reporter -> (positive, negative) evidence of every reporter of the same subject so far (the
+                reporter itself is skipped; ``TrustRecord.cell_map``, read in place: no list built per report).
             tau_perf: each reporter's own expected trust.
         """
         num = den = 0.0
         agree, disagree = self._agree, self._disagree
-        for other, pos, neg in evidence:
+        for other, (pos, neg) in evidence.items():
             if other == reporter or pos + neg <= 0.0:
                 continue
             # credibility(other, tau_perf(other)) inlined: once per co-reporter of every observation

@@ -52,6 +52,7 @@ import logging
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import NamedTuple
 
 from scipy.special import betainc
@@ -59,6 +60,7 @@ from scipy.special import betainc
 logger = logging.getLogger(__name__)
 
 _WHERE = "common/trust.py"
+_NO_CELLS: Mapping[str, list[float]] = MappingProxyType({})  # the cell_map of a dimension nobody reported on
 
 DEFAULT_DIMENSION = "refresh"
 DEFAULT_OBSERVER = "authority"
@@ -292,6 +294,11 @@ class TrustRecord:
         """(observer, positive, negative) of every observer of ``dimension``, in order of first report: the
         ``counts(observer=o, dimension=dimension)`` of each ``o`` without a pass over every cell per observer."""
         return [(obs, p, n) for obs, (p, n) in self._by_dimension.get(dimension, {}).items()]
+
+    def cell_map(self, dimension: str) -> Mapping[str, list[float]]:
+        """observer -> [positive, negative] of ``dimension``, in order of first report: :meth:`cells` as the record's
+        own (live) table, to be read, not changed."""
+        return self._by_dimension.get(dimension, _NO_CELLS)
 
     @property
     def n_observations(self) -> int:
