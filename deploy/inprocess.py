@@ -49,7 +49,8 @@ three deadline reads). The other receivers' copies (local monitors) are delivere
 
 A visit report heard by a robot goes to ``robot_core.hear_visit``: when no check of its local monitor waits
 or is due, only the monitor's records change, and the robot's deadline is not read again (local: 6,902 of
-the run's 10,295 deadline reads were after heard visits).
+the run's 10,295 deadline reads were after heard visits). ``_copies_at_once`` first offers each copy to
+``local_monitor.hear_copy``, which takes that case in one call.
 """
 
 from __future__ import annotations
@@ -66,6 +67,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from trustpatrol.agents.core.local_monitor import hear_copy
 from trustpatrol.agents.core.robot_core import RobotCore, hear_visit, take_ack, take_plain_ack
 from trustpatrol.authority.core.authority_core import AuthorityCore, take_visit
 from trustpatrol.common.model.config import Scenario
@@ -177,6 +179,8 @@ class InProcessRun:
         for receiver in receivers:
             core = cores[receiver]
             if type(core) is RobotCore:
+                if hear_copy(core.monitor, msg, now):  # hear_visit's fast path in one call: its deadline stayed
+                    continue
                 actions = hear_visit(core, msg, now)
                 if actions is None:  # its deadline stayed
                     continue

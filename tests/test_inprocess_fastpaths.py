@@ -7,6 +7,7 @@ import gc
 
 import pytest
 
+from trustpatrol.agents.core.local_monitor import hear_copy
 from trustpatrol.agents.core.robot_core import RobotCore, hear_visit
 from trustpatrol.common.model.config import default_scenario_path, load_scenario, override
 from trustpatrol.common.model.faults import parse_faults
@@ -77,23 +78,42 @@ def test_a_heard_visit_that_returns_none_leaves_the_robot_s_deadline_as_it_was(m
             slow += 1
         return actions
 
+    def copy(monitor, msg, now):  # type: ignore[no-untyped-def]
+        nonlocal fast
+        robot = next(r for r in run.robots.values() if r.monitor is monitor)
+        before = robot.next_deadline()
+        if not hear_copy(monitor, msg, now):
+            return False
+        fast += 1
+        assert robot.next_deadline() == before
+        return True
+
     monkeypatch.setattr(inprocess, "hear_visit", hear)
-    run = _short("local").run()
+    monkeypatch.setattr(inprocess, "hear_copy", copy)
+    run = _short("local")
+    run.run()
     heard = sum(r.monitor.counters["visits_heard"] for r in run.robots.values())  # type: ignore[union-attr]
-    assert fast + slow == heard  # every heard visit went through hear_visit
+    assert fast + slow == heard  # every heard visit went through hear_copy or hear_visit
     assert fast > heard // 2  # most take the fast path (those that let a waiting check run do not)
 
 
-@pytest.mark.parametrize("shortcut", ["hear_visit", "take_ack"])
-def test_the_robots_fast_paths_give_the_same_run_as_on_message(shortcut: str, monkeypatch: pytest.MonkeyPatch) -> None:
+GENERAL = {"hear_copy": lambda monitor, msg, now: False, "hear_visit": lambda robot, msg, now: robot.on_message(msg, now),
+           "take_ack": lambda robot, msg, now: robot.on_message(msg, now)}
+
+
+@pytest.mark.parametrize("shortcuts", [("hear_copy",), ("hear_copy", "hear_visit"), ("take_ack",)])
+def test_the_robots_fast_paths_give_the_same_run_as_on_message(shortcuts: tuple[str, ...],
+                                                                monkeypatch: pytest.MonkeyPatch) -> None:
     fast = _short("local").run()
-    monkeypatch.setattr(inprocess, shortcut, lambda robot, msg, now: robot.on_message(msg, now))
+    for shortcut in shortcuts:  # the general path instead: hear_copy's copies go to hear_visit, its to on_message
+        monkeypatch.setattr(inprocess, shortcut, GENERAL[shortcut])
     slow = _short("local").run()
     assert [r.visit_log for r in fast.robots.values()] == [r.visit_log for r in slow.robots.values()]
     assert [r.counters for r in fast.robots.values()] == [r.counters for r in slow.robots.values()]
     assert [r.trajectory for r in fast.robots.values()] == [r.trajectory for r in slow.robots.values()]
     assert fast.published == slow.published  # the pose samples the fast path left to the next event included
     assert fast.authority.records.visits == slow.authority.records.visits
+    assert _fingerprint(fast) == _fingerprint(slow)
 
 
 def test_a_heard_visit_takes_the_full_path_while_a_check_waits_for_watermarks() -> None:
@@ -103,9 +123,12 @@ def test_a_heard_visit_takes_the_full_path_while_a_check_waits_for_watermarks() 
     assert monitor is not None
     visit = VisitReport(sender="r2", seq=1, t=5.0, node=node, index=0, watermark=5.0)
     assert hear_visit(robot, visit, 5.0) is None and monitor.counters["visits_heard"] == 1  # no check waits: fast
+    again = VisitReport(sender="r3", seq=1, t=5.0, node=node, index=0, watermark=5.0)
+    assert hear_copy(monitor, again, 5.0) and monitor.counters["visits_heard"] == 2  # the driver's one-call path
     monitor.gate.waiting = 5.0  # a check due at 5 s waits for the others' watermarks, until its lateness is over
     late = 5.0 + monitor.gate.allowed_lateness_s + 1.0
     later = VisitReport(sender="r2", seq=2, t=late, node=node, index=1, watermark=late)
+    assert not hear_copy(monitor, later, late) and monitor.counters["visits_heard"] == 2  # left to hear_visit
     assert hear_visit(robot, later, late) is not None  # the driver re-reads the deadline: the check ran
     assert monitor.counters["checks"] == 1 and monitor.gate.waiting is None
 

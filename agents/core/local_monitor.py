@@ -67,7 +67,7 @@ from trustpatrol.common.wire.reliable import Deduplicator, ReliableSender
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["LocalMonitor", "LocalMonitorError"]
+__all__ = ["LocalMonitor", "LocalMonitorError", "hear_copy"]
 
 AUTHORITY = "authority"
 
@@ -226,23 +226,8 @@ class LocalMonitor:
         return []
 
     def on_visit(self, msg: VisitReport, now: float) -> None:
-        """A heard visit report (duplicates dropped; a report stamped after ``now`` counts at ``now``): as
-        :meth:`record_visit`, the gate's hold asked by ``heard`` (one call a heard copy: seven a visit)."""
-        if (sender := msg.sender) == self.robot_id:
-            return  # my own visits are fed directly by the robot core
-        if not self._dedup.first_time(sender, msg.seq):
-            self.counters["visit_duplicates"] += 1
-            return
-        t = float(msg.t if msg.t <= now else now)
-        if self.gate.heard(msg, t):  # counted in visits_heard, then held back
-            return
-        try:
-            self.tracker.record_visit(int(msg.node), t)
-        except RefreshError as err:  # out of order (late retransmission) or unknown node
-            self._rejected(sender, msg.node, t, err)
-            return
-        if t > self._latest_visit:
-            self._latest_visit = t
+        """A heard visit report (duplicates dropped; a report stamped after ``now`` counts at ``now``)."""
+        hear_copy(self, msg, now, idle_only=False)
 
     def owners_changed(self) -> None:
         """The robot's owner table took a newer Assignment: drop my overrides that it confirms."""
@@ -319,6 +304,31 @@ class LocalMonitor:
         """The ``(change, node, decision time)`` changes to my route queued since the last call."""
         changes, self._route_changes = self._route_changes, []
         return changes
+
+
+def hear_copy(m: LocalMonitor | None, msg: VisitReport, now: float, *, idle_only: bool = True) -> bool:
+    """``m.on_visit(msg, now)``; with ``idle_only``, only if no check of ``m`` waits or is due at ``now``
+    (``CheckGate.idle``: ``robot_core.hear_visit``'s fast path, for a driver that delivers a visit's seven copies at
+    once, in this one call). True if done (False: ``m`` is None, the report is m's own, or a check waits or is due)."""
+    if m is None or (sender := msg.sender) == m.robot_id:
+        return False
+    gate = m.gate
+    if idle_only and not (gate.waiting is None and ((check := gate.clock.next_check) is None or check > now)):
+        return False
+    if not m._dedup.first_time(sender, msg.seq):
+        m.counters["visit_duplicates"] += 1
+        return True
+    t = float(msg.t if msg.t <= now else now)
+    if gate.heard(msg, t):  # counted in visits_heard, then held back
+        return True
+    try:
+        m.tracker.record_visit(int(msg.node), t)
+    except RefreshError as err:  # out of order (late retransmission) or unknown node
+        m._rejected(sender, msg.node, t, err)
+        return True
+    if t > m._latest_visit:
+        m._latest_visit = t
+    return True
 
 
 def _move(m: LocalMonitor, u: str, v: int, now: float, *, taking: bool) -> list[Action]:
