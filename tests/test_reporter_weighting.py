@@ -95,3 +95,47 @@ def test_judge_weighs_each_co_reporter_by_its_credibility() -> None:
                 num, den = num + c * p / (p + n), den + c
         expected = None if den <= 0.0 else positive == (num / den >= 0.5)
         assert rep.judge("r1", positive, {r: (p, n) for r, p, n in evidence}, taus.__getitem__) is expected
+
+
+def test_a_kept_consensus_judges_as_a_fresh_one() -> None:
+    """judge_report reuses the consensus of a reporter's previous report on the same subject only while no report was
+    judged and no observation taken since: the same verdicts and records as judge on every report (fails with either
+    condition left out)."""
+    import random
+
+    from trustpatrol.common.model.trust_ledger import TrustLedger
+
+    rng = random.Random(11)
+    robots = ["r1", "r2", "r3", "r4", "r5"]
+    kept, fresh = (ReporterCredibility(), TrustLedger(robots)), (ReporterCredibility(), TrustLedger(robots))
+    reporter, subject, reused = "r1", "r2", 0
+    for _ in range(600):
+        if rng.random() < 0.4:  # a new (reporter, subject) pair; otherwise the run of one check's owner goes on
+            reporter = rng.choice(robots)
+            subject = rng.choice([r for r in robots if r != reporter])
+        positive = rng.random() < (0.2 if subject == "r3" else 0.8)
+        verdicts = []
+        for reporters, ledger in (kept, fresh):
+            weight = reporters.credibility(reporter, ledger.tau(reporter))
+            evidence = ledger.record(subject).cell_map("refresh")
+            if reporters is kept[0]:
+                before = reporters._kept
+                verdicts.append(reporters.judge_report(reporter, positive, evidence, ledger.tau, ledger.taken))
+                reused += before is not None and before[1] is reporters._kept[1] and before[0][1] is evidence
+                used = reporters._kept[1]
+            else:
+                assert reporters.consensus(reporter, evidence, ledger.tau) == used  # the kept one is the fresh one
+                verdicts.append(reporters.judge(reporter, positive, evidence, ledger.tau))
+            ledger.observe(subject, positive, weight=weight, observer=reporter)
+        assert verdicts[0] == verdicts[1]
+        if rng.random() < 0.15:  # an observation taken without judge_report: judged by judge, or not at all
+            other, good, judged = rng.choice(robots), rng.random() < 0.5, rng.random() < 0.5
+            observer = rng.choice([r for r in robots if r != other])
+            for reporters, ledger in (kept, fresh):
+                if judged:  # a verdict the ledger does not take
+                    reporters.judge(observer, good, ledger.record(other).cell_map("refresh"), ledger.tau)
+                else:
+                    ledger.observe(other, good, observer=observer)
+    assert kept[0].snapshot() == fresh[0].snapshot()
+    assert [s.tau for s in kept[1].snapshots()] == [s.tau for s in fresh[1].snapshots()]
+    assert reused > 100

@@ -208,10 +208,12 @@ class TrustIntake:
             self._records.add_transition(change, now, self._ledger.record(change.robot).snapshot())
 
     def _weigh_reporter(self, sender: str, subject: str, positive: bool, dimension: str) -> float:
-        """The reporter's credibility before this report, then its report judged against the others'."""
-        tau = self._ledger.tau
+        """The reporter's credibility before this report, then its report judged against the others' (the ledger takes
+        it next)."""
+        ledger = self._ledger
+        tau = ledger.tau
         weight = self.reporters.credibility(sender, tau(sender))
-        self.reporters.judge(sender, positive, self._ledger.record(subject).cell_map(dimension), tau)
+        self.reporters.judge_report(sender, positive, ledger.record(subject).cell_map(dimension), tau, ledger.taken)
         return weight
 
     def _on_assisting(self, msg: AssistingNeighbour) -> None:

@@ -36,6 +36,9 @@ class ReporterCredibility:
     def __init__(self) -> None:
         self._agree: dict[str, float] = {}
         self._disagree: dict[str, float] = {}
+        self.verdicts = 0  # how many reports were judged (each changed a record)
+        # (reporter, evidence, ledger version, verdicts) after the latest judge_report, and its consensus
+        self._kept: tuple[tuple[str, object, int, int], float | None] | None = None
 
     def report_trust(self, reporter: str) -> float:
         """``tau_report``: the Beta(1 + agree, 1 + disagree) mean."""
@@ -65,6 +68,28 @@ class ReporterCredibility:
                 reporter itself is skipped; ``TrustRecord.cell_map``, read in place: no list built per report).
             tau_perf: each reporter's own expected trust.
         """
+        return self.verdict(reporter, positive, self.consensus(reporter, evidence, tau_perf))
+
+    def judge_report(self, reporter: str, positive: bool, evidence: Mapping[str, Sequence[float]],
+                     tau_perf: Callable[[str], float], version: int) -> bool | None:
+        """:meth:`judge` of a report that the ledger takes next, at ``version`` (its count of observations taken):
+        the consensus of the reporter's previous report is used again if it was on the same ``evidence`` (the live
+        cells of one subject and dimension) and nothing was judged or taken since (a check's observations of one
+        owner come one after the other; the reporter's own cell and record are not read)."""
+        kept = self._kept
+        if kept is not None and kept[0][0] == reporter and kept[0][1] is evidence and kept[0][2:] == (
+                version, self.verdicts):
+            consensus = kept[1]
+        else:
+            consensus = self.consensus(reporter, evidence, tau_perf)
+        verdict = self.verdict(reporter, positive, consensus)
+        self._kept = ((reporter, evidence, version + 1, self.verdicts), consensus)  # as after the ledger takes it
+        return verdict
+
+    def consensus(self, reporter: str, evidence: Mapping[str, Sequence[float]],
+                  tau_perf: Callable[[str], float]) -> float | None:
+        """The other reporters' share of positive evidence, averaged with their credibility as weights (None: nobody
+        else); :meth:`judge`'s arguments."""
         num = den = 0.0
         agree, disagree = self._agree, self._disagree
         for other, (pos, neg) in evidence.items():
@@ -76,11 +101,17 @@ class ReporterCredibility:
             c = (perf if perf < 1.0 else 1.0) * (report if report < 1.0 else 1.0)
             num += c * pos / (pos + neg)
             den += c
-        if den <= 0.0:
+        return None if den <= 0.0 else num / den
+
+    def verdict(self, reporter: str, positive: bool, consensus: float | None) -> bool | None:
+        """Record whether a report agrees with ``consensus`` (:meth:`consensus`); returns the verdict (None: nobody
+        else, nothing recorded)."""
+        if consensus is None:
             return None
-        agrees = positive == (num / den >= 0.5)
+        agrees = positive == (consensus >= 0.5)
         book = self._agree if agrees else self._disagree
         book[reporter] = book.get(reporter, 0.0) + 1.0
+        self.verdicts += 1
         return agrees
 
     def snapshot(self) -> dict[str, dict[str, float]]:

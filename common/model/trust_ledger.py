@@ -41,6 +41,8 @@ class TrustLedger:
                 raise TrustError(f"{_WHERE}: robot id {robot!r} is given twice")
             self._records[robot] = TrustRecord(robot, self.params)
         self._assisting: dict[str, set[str]] = {}
+        #: how many observations the records took (a version of every record's evidence)
+        self.taken = 0
 
     @property
     def robots(self) -> tuple[str, ...]:
@@ -76,6 +78,7 @@ class TrustLedger:
         record = self._get(robot)
         before = record.trusted
         record.observe(positive, weight=weight, observer=observer, dimension=dimension)
+        self.taken += 1
         if record.trusted == before:
             return None
         snap = record.snapshot()
