@@ -246,9 +246,11 @@ class Launch:
                 ``secure_dir`` that lacks a process of the run.
             SecureInitError: ``secure_dir`` holds no ``secure init`` files.
         """
+        if not self.secure and self.secure_dir is None:
+            return None  # before importing secure_init: its cryptography imports cost ~0.1 s of start-up CPU
         from trustpatrol.deploy import secure_init
 
-        if (self.secure or self.secure_dir is not None) and self.router and not self.router.startswith("tls/"):
+        if self.router and not self.router.startswith("tls/"):
             raise LaunchError(f"--router {self.router}: a secure run connects over mutual TLS (tls/HOST:PORT)")
         if self.secure_dir is not None:
             found = secure_init.existing(self.secure_dir)
@@ -259,8 +261,6 @@ class Launch:
                 raise LaunchError(f"{self.secure_dir}: no certificate folder for {', '.join(missing)} "
                                   "(trustpatrol secure init --robots ...)")
             return found
-        if not self.secure:
-            return None
         if self.router:
             raise LaunchError("--secure alone makes throw-away certificates for the embedded router; with an "
                               "external router give the folder of its 'trustpatrol secure init' (--secure DIR)")
