@@ -317,3 +317,16 @@ def test_robot_statistics_are_each_robots_running_max_and_average() -> None:
         robot_statistics(tracker, robots, t - 1.0, 10.0)
     with pytest.raises(RefreshError):
         robot_statistics(tracker, robots, t, 0.0)
+
+
+def test_robot_statistics_sums_a_robots_node_averages_in_node_order() -> None:
+    # A_k^v of nodes 1, 2 is 1.0 and of node 8 is 2**53; a set of {1, 2, 8} iterates 8, 1, 2, and
+    # 2**53 + 1.0 rounds back to 2**53, so only the sum in node order (1.0 + 1.0) + 2**53 keeps the 2
+    big = 2.0**53
+    tracker = RefreshTracker([8, 1, 2], 0.0)
+    for v in (8, 1, 2):
+        tracker.assign(v, "r1")
+    tracker.record_visit(1, "r1", big - 1.0)
+    tracker.record_visit(2, "r1", big - 1.0)
+    _, a = robot_statistics(tracker, ["r1"], big, 0.5)
+    assert a["r1"] == (1.0 + 1.0 + big) / 3 == tracker.average_refresh("r1", big, 0.5)
