@@ -32,6 +32,7 @@ class ResultsSchemaError(ValueError):
     """A run folder written with another results schema (or none)."""
 
 
+@functools.cache  # read once per process: importlib.metadata parses the package's METADATA (7 ms of a run's write)
 def _version(dist: str) -> str | None:
     try:
         return importlib.metadata.version(dist)

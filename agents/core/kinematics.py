@@ -169,32 +169,46 @@ class Leg:
         return phases[max(i, 0)].pose_at(t)
 
     def sample(self, times: Sequence[float]) -> list[tuple[float, float, float, float]]:
-        """``(t, x, y, theta)`` for each of the non-decreasing ``times``: exactly ``pose_at``, without objects."""
-        out: list[tuple[float, float, float, float]] = []
-        phases = self.phases
-        starts, n = self._starts, len(phases)
-        first, last = self.start_pose, self.end_pose
-        i = 0
-        for t in times:
-            if not phases or t <= self.t0:
-                out.append((t, first.x, first.y, first.theta))
-                continue
-            if t >= self.arrival:
-                out.append((t, last.x, last.y, last.theta))
-                continue
-            while i + 1 < n and starts[i + 1] <= t:  # the last phase starting at or before t (bisect_right - 1)
-                i += 1
-            ph = phases[i]
-            a = ph.start
-            span = ph.t_end - ph.t_start
-            frac = 1.0 if span <= 0.0 else min(max((t - ph.t_start) / span, 0.0), 1.0)
-            if ph.kind == "turn":
-                out.append((t, a.x, a.y, wrap_angle(a.theta + frac * ph.dtheta)))
-            else:
-                b = ph.end
-                out.append((t, a.x + frac * (b.x - a.x), a.y + frac * (b.y - a.y), a.theta))
-        return out
+        """``(t, x, y, theta)`` for each of the non-decreasing ``times``: exactly ``pose_at``, without objects.
 
+        The phase in use is unpacked into locals once, not read per sample (the run's trajectory, 14,400
+        samples of a museum run, is computed here when its result files are written)."""
+        out: list[tuple[float, float, float, float]] = []
+        append = out.append
+        phases = self.phases
+        t0, arrival, starts, n = self.t0, self.arrival, self._starts, len(phases)
+        first, last = self.start_pose, self.end_pose
+        i = -1  # the phase unpacked below (none yet)
+        turn = False
+        ts = span = ax = ay = ath = dth = dx = dy = 0.0
+        for t in times:
+            if not phases or t <= t0:
+                append((t, first.x, first.y, first.theta))
+                continue
+            if t >= arrival:
+                append((t, last.x, last.y, last.theta))
+                continue
+            j = i if i >= 0 else 0
+            while j + 1 < n and starts[j + 1] <= t:  # the last phase starting at or before t (bisect_right - 1)
+                j += 1
+            if j != i:
+                i, ph = j, phases[j]
+                a, turn, ts, dth = ph.start, ph.kind == "turn", ph.t_start, ph.dtheta
+                span, ax, ay, ath = ph.t_end - ts, a.x, a.y, a.theta
+                dx, dy = ph.end.x - ax, ph.end.y - ay
+            if span <= 0.0:
+                frac = 1.0
+            else:  # min(max(x, 0.0), 1.0) written out: the same float for every x (-0.0 and NaN pass through)
+                frac = (t - ts) / span
+                if frac < 0.0:
+                    frac = 0.0
+                elif frac > 1.0:
+                    frac = 1.0
+            if turn:
+                append((t, ax, ay, wrap_angle(ath + frac * dth)))
+            else:
+                append((t, ax + frac * dx, ay + frac * dy, ath))
+        return out
 
 def _check_positive(name: str, value: float) -> float:
     value = float(value)
