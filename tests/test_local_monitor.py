@@ -518,3 +518,18 @@ def test_an_assist_is_stamped_with_the_query_time_not_the_answer_time() -> None:
     task = next(a.msg for a in acts if isinstance(a.msg, ReassignTask))
     assert task.t == 100.0
     assert [t for _, _, t in monitor.pop_route_changes()] == [100.0]
+
+
+def test_the_step_input_names_what_the_monitor_knows() -> None:
+    """_step_input builds StepInput positionally: each field holds what its name says."""
+    from trustpatrol.agents.core.local_monitor import _step_input
+
+    m = make("r3")
+    m.assisting["r1"], m.pending_claims["r5"] = A3, B3
+    trust = {"r1": TrustEntry(robot="r1", alpha=1.0, beta=1.0, tau=0.5, gamma=0.1, trusted=True)}
+    s = _step_input(m, 12.5, observe=True, trust=trust)
+    assert s._asdict() == {
+        "view": m.view(), "neighbours": tuple(m.neighbours), "tracker": m.tracker, "at": 12.5, "window": m.node_window,
+        "costs": m.costs, "observe": True, "trust": trust, "assisting": {"r1": A3}, "claimed": frozenset({"r5"}),
+        "node_choice": m.scenario.local.node_choice, "fallback_nodes": m.initial_nodes, "liar": False}
+    assert _step_input(make("r3", **{"robots.liars": ["r3"]}), 1.0).liar

@@ -352,13 +352,12 @@ def _move(m: LocalMonitor, u: str, v: int, now: float, *, taking: bool) -> list[
 
 def _step_input(m: LocalMonitor, at: float, *, observe: bool = False,
                 trust: dict[str, TrustEntry] | None = None) -> StepInput:
-    """What monitor ``m`` knows, as the input of one :func:`local_step` at ``at``."""
-    return StepInput(
-        view=m.view(), neighbours=tuple(m.neighbours), tracker=m.tracker, at=at, window=m.node_window,
-        costs=m.costs, observe=observe, trust=trust, assisting=dict(m.assisting), claimed=frozenset(m.pending_claims),
-        node_choice=m.scenario.local.node_choice, fallback_nodes=m.initial_nodes,
-        liar=m.robot_id in m.scenario.robots.liars,
-    )
+    """What monitor ``m`` knows, as the input of one :func:`local_step` at ``at`` (StepInput's fields in order: its
+    keyword __new__, a Python call that maps 13 arguments, was half the cost; tests/test_local_step.py checks it)."""
+    return tuple.__new__(StepInput, (
+        m.view(), tuple(m.neighbours), m.tracker, at, m.node_window, m.costs, observe, trust, dict(m.assisting),
+        frozenset(m.pending_claims), m.scenario.local.node_choice, m.initial_nodes, m.robot_id in m.scenario.robots.liars,
+    ))
 
 
 def _claim(stamper: Stamper, at: float, u: str, node: int, *, declined: bool = False) -> Ask:

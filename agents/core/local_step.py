@@ -121,14 +121,15 @@ def local_step(s: StepInput) -> StepDecision:
 
     observations: list[Observation] = []
     if s.observe:  # 2: Do Every P Seconds:
+        new, liar = tuple.__new__, s.liar  # Observation's fields in order, without its Python-level __new__ per node
         for owner, nodes in s.view.groups(s.neighbours):  # 3: for all v : V_n^r do (nodes: all of owner's)
             expected = s.costs.expected_cycle(nodes)
             weight = 1.0 / len(nodes)
             for v, avg in zip(nodes, s.tracker.node_averages(nodes, s.at, s.window)):  # A_k^v of each
                 # 4: if (A_k^v > E(MaxCycle)) then 5: UpdateTrustModel(getNodeOwner(v), beta)
                 # 6: else 7: UpdateTrustModel(getNodeOwner(v), alpha)
-                positive = not avg > expected and not s.liar
-                observations.append(Observation(v, owner, avg, expected, positive, weight))
+                positive = not avg > expected and not liar
+                observations.append(new(Observation, (v, owner, avg, expected, positive, weight)))
     if s.trust is None:
         return StepDecision(tuple(observations))
     trust, assisting = s.trust, s.assisting or {}
