@@ -197,24 +197,18 @@ class TrustIntake:
         if not positive and self._ledger.is_assistor(subject):
             self._counters["assistor_negatives_ignored"] += 1  # paper: allow for an assistor's decreased performance
             return
+        ledger = self._ledger
         try:
-            if self._weighting:  # trust-weighted reputation, authority/core/reputation.py
-                weight *= self._weigh_reporter(sender, subject, positive, dimension)
-            change = self._ledger.observe(subject, positive, weight=weight, observer=sender, dimension=dimension)
+            if self._weighting:  # trust-weighted reputation, authority/core/reputation.py: the reporter's credibility
+                reporters, tau = self.reporters, ledger.tau  # before this report, then the report judged (taken next)
+                weight *= reporters.credibility(sender, tau(sender))
+                reporters.judge_report(sender, positive, ledger.record(subject).cell_map(dimension), tau, ledger.taken)
+            change = ledger.observe(subject, positive, weight=weight, observer=sender, dimension=dimension)
         except TrustError:
             self._rejected["bad_observation"] += 1
             return
         if change is not None:
-            self._records.add_transition(change, now, self._ledger.record(change.robot).snapshot())
-
-    def _weigh_reporter(self, sender: str, subject: str, positive: bool, dimension: str) -> float:
-        """The reporter's credibility before this report, then its report judged against the others' (the ledger takes
-        it next)."""
-        ledger = self._ledger
-        tau = ledger.tau
-        weight = self.reporters.credibility(sender, tau(sender))
-        self.reporters.judge_report(sender, positive, ledger.record(subject).cell_map(dimension), tau, ledger.taken)
-        return weight
+            self._records.add_transition(change, now, ledger.record(change.robot).snapshot())
 
     def _on_assisting(self, msg: AssistingNeighbour) -> None:
         if msg.assisted not in self._team:

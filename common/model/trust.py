@@ -266,12 +266,10 @@ class TrustRecord:
         cell[0 if positive else 1] += w
         self._n += 1
         self._ab = None
-        self._update_membership()
-
-    def _update_membership(self) -> None:
-        if self._trusted and self.untrusted_condition():
-            self._trusted = False
-        elif not self._trusted and self.tau >= self.params.recover_tau:
+        if self._trusted:  # membership, with hysteresis (see the module doc)
+            if self.untrusted_condition():
+                self._trusted = False
+        elif self.tau >= self.params.recover_tau:
             self._trusted = True
 
     def counts(self, *, dimension: str | None = None, observer: str | None = None) -> tuple[float, float]:
