@@ -32,6 +32,7 @@ from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING
 
 from trustpatrol.authority.core.records import RunRecords
+from trustpatrol.authority.core.report_order import ReportOrder
 from trustpatrol.authority.core.reputation import ReporterCredibility
 from trustpatrol.authority.core.windows import PeriodWindows
 from trustpatrol.common.model.trust import TrustError
@@ -93,8 +94,10 @@ class TrustIntake:
         self._marks = marks
         self.held = HeldVisits()
         self.reporters = ReporterCredibility()  # used iff local.reporter_weighting
-        #: the ``adaptive`` strategy's leg test (``leg_evidence.LegEvidence``), told of every accepted visit
+        #: the ``adaptive`` strategy's leg test (``leg_evidence.LegEvidence``), told of every accepted visit in
+        #: each robot's own order (``report_order.py``)
         self.legs: LegEvidence | None = None
+        self._order = ReportOrder(counters)
         #: told (robot, node) of every accepted visit in time order before the tracker records it (a shared tour's
         #: node belongs, for M_k^r, to the robot that visits it: ``tasks.TaskBoard.tour_visit``)
         self.before_visit: Callable[[str, int], None] | None = None
@@ -164,9 +167,11 @@ class TrustIntake:
         node, t, sender, tracker = msg.node, msg.t, msg.sender, self._tracker
         if node not in self._nodes:
             self._rejected["unknown_node"] += 1
+            self._to_legs(sender, msg.index, None, t)  # no leg ends there, but the robot's count goes on
             return
         if not 0.0 <= t < math.inf:  # finite and not negative (NaN fails)
             self._rejected["bad_time"] += 1
+            self._to_legs(sender, msg.index, None, -math.inf)
             return
         if t < tracker.last_visit(node):
             self._counters["late_visits"] += 1  # inserted in time order by the tracker (common/model/refresh.py)
@@ -177,7 +182,16 @@ class TrustIntake:
         if t > self.latest:
             self.latest = t
         if self.legs is not None:
-            self.legs.on_visit(sender, node, t)
+            self._to_legs(sender, msg.index, node, t)
+
+    def _to_legs(self, sender: str, index: int, node: int | None, t: float) -> None:
+        """Hand the leg test the visits of ``sender`` now in its order (``report_order.py``): a visit ahead of a
+        missing one waits for it, else its leg would span both."""
+        legs = self.legs
+        if legs is not None:
+            for v, at in self._order.take(sender, index, node, t):
+                if v is not None:
+                    legs.on_visit(sender, v, at)
 
     def _on_observation(self, sender: str, subject: str, positive: bool, weight: float, dimension: str,
                         now: float) -> None:

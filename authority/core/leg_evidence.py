@@ -61,6 +61,7 @@ looks slow. Here every robot is judged against its *own* expectation, leg by leg
 * A dwell (a one-node route: the robot turns in place) says nothing about driving speed: no evidence.
   That is also the hysteresis of the re-planner: a slow robot left with one node cannot be re-trusted
   by it. A visit stamped before the robot's previous one (a late retransmission) is counted and skipped.
+* Visits come in each robot's own order (``report_order.py``): one that overtook a missing one waits for it.
 """
 
 from __future__ import annotations
