@@ -186,6 +186,26 @@ async def test_a_due_deadline_goes_before_waiting_inputs() -> None:
     assert [kind for kind, _, _ in core.calls] == ["timer", "message"]
 
 
+async def test_a_loop_that_wakes_late_for_an_input_runs_the_due_timer_first() -> None:
+    """A starved process (SIGSTOPped past its deadline) wakes with an input waiting: its timer goes first and its
+    lateness counts from the deadline. Handled after the input, it counted from then (a robot stopped for 100
+    sim s: timer lateness max 0.84 sim s, and the run passed as faithful)."""
+    core = FakeCore(deadline=5.0)
+    shell, _ = shell_for(core)
+    wall = [0.0]
+    shell.clock = SimClock(0.0, 1.0, wall=lambda: wall[0])  # the step waits 5 s for the deadline
+    sub = shell.listen(keys.all_from(RUN, "visit"))
+
+    def wake_late() -> None:  # the process did not run for 60 s, an input came meanwhile
+        wall[0] = 65.0
+        sub._push(visit(0))
+
+    asyncio.get_running_loop().call_soon(wake_late)
+    assert await shell.step()
+    assert [(kind, now) for kind, _, now in core.calls] == [("timer", 65.0), ("message", 65.0)]
+    assert shell.timing.lateness.max == 60.0
+
+
 async def test_run_start_sets_the_clock_and_messages_get_sim_time() -> None:
     from trustpatrol.common.wire.messages import RunStart
 

@@ -9,7 +9,9 @@ watcher's (wall time; the authority's liveliness), whichever comes first. No pol
 are on the inbox, with a timeout equal to the time left until that deadline.
 
 Two rules of the loop: a deadline that has come runs before the inputs that are waiting (a robot's
-motion is not held up by a backlog), and the loop yields once per input, so the network's handoffs
+motion is not held up by a backlog; also when the loop wakes for an input after the deadline it waited
+for, as a starved process does: SIGSTOPped for 100 sim s, a robot handled a message first, and its timer's
+lateness was counted from then, 0.84 sim s, so the run passed as faithful), and the loop yields once per input, so the network's handoffs
 reach the inbox's bound (and its drop counter) while the core works through a backlog, and the
 queryable handlers run in between.
 
@@ -247,17 +249,23 @@ class CoreShell:
         try:
             item = await self._get(wait)
         except TimeoutError:
-            now = max(self.now(), due or 0.0)
-            if until is not None and now >= until and (deadline is None or deadline > until):
-                return False
-            if deadline is not None and due == deadline:
-                self.timing.timer(self._deadline[1] if deadline == self._deadline[0] else deadline, now)
-            began = time.perf_counter()
-            actions = self.core.on_timer(now)
-            self._held(began)
-            await self.execute(actions)
-            return True
+            return await self._timer(deadline, due, until)
+        if due is not None and due == deadline and self.clock is not None and self.now() >= due:  # woke late:
+            await self._timer(deadline, due, until)  # the core's timer first, as its events came before the input
         return await self._handle(item)
+
+    async def _timer(self, deadline: float | None, due: float | None, until: float | None) -> bool:
+        """Run the core's timer that came at ``due`` (``deadline``, the core's; else ``until``); False past ``until``."""
+        now = max(self.now(), due or 0.0)
+        if until is not None and now >= until and (deadline is None or deadline > until):
+            return False
+        if deadline is not None and due == deadline:
+            self.timing.timer(self._deadline[1] if deadline == self._deadline[0] else deadline, now)
+        began = time.perf_counter()
+        actions = self.core.on_timer(now)
+        self._held(began)
+        await self.execute(actions)
+        return True
 
     async def drain_step(self, wall_timeout: float) -> bool:
         """Handle one inbox item (or a due watcher timer) without the core's timers; False after
