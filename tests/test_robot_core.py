@@ -87,6 +87,20 @@ def test_idle_before_run_start() -> None:
         RobotCore("r99", GRAPH, PARTITION, scenario())
 
 
+def test_a_run_start_heard_late_starts_as_of_its_stamp() -> None:
+    """A robot whose process was starved at the epoch hears the RunStart 16 s into the run: it starts as of sim
+    time 0 and catches up (its visits stamped as a robot's that heard it in time). Started at 16 s, r3 made every
+    decision of the run later (museum, adaptive seed 1, r3 0.8 wall s late at 50x: untrusted at 46.0 s, not 18.0)."""
+    late = RobotCore("r1", GRAPH, PARTITION, scenario())
+    (ack,) = late.on_message(run_start(), 16.0)
+    assert late.t_start == 0.0 and ack.msg.t == 0.0  # the authority's leg test starts its first leg there
+    late.on_timer(16.0)  # the overdue events, each at its own time
+    drive(late, 200.0)
+    on_time = started()
+    drive(on_time, 200.0)
+    assert late.visit_log == on_time.visit_log and late.visit_log[0][0] < 16.0
+
+
 def test_run_start_is_acked_every_time_and_processed_once() -> None:
     core = RobotCore("r1", GRAPH, PARTITION, scenario())
     first = core.on_message(run_start(), 0.0)

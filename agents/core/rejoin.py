@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import math
 
+import msgspec
+
 from trustpatrol.agents.core.kinematics import Pose2D
 from trustpatrol.agents.core.robot_core import AUTHORITY, RobotCore
 from trustpatrol.common.model.route import plan_route
@@ -45,7 +47,8 @@ def take_up(core: RobotCore, welcome: Welcome, now: float) -> list[Action]:
     nodes = [int(v) for v in welcome.nodes]
     if welcome.at_node is not None or sorted(nodes) != sorted(core.patrol.route.order):
         _place(core, nodes, welcome.at_node)
-    actions = core.on_message(welcome.run_start, now) if welcome.run_start is not None else []
+    start = welcome.run_start
+    actions = core.on_message(msgspec.structs.replace(start, t=now), now) if start is not None else []  # starts now
     core.dedup.seen_below(AUTHORITY, welcome.seq)
     return actions
 

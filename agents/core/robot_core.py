@@ -9,8 +9,8 @@
 * the owner mirror (:class:`~common.model.owners.OwnerTable`) of the authority's Assignments;
 * :mod:`agents.core.local_monitor`: Fig. 3, when the strategy policy runs local monitors.
 
-The robot does nothing until a ``RunStart``. At the run start (sim time 0, or when the RunStart is
-handled if that is later) it stands at its route's first node facing the second and drives the route.
+Until a ``RunStart`` the robot does nothing. At the run start (its stamp, 0, also if heard later: the robot catches
+up in event time; a rejoin's: its take-up) it stands at its first route node facing the second and drives the route.
 The only timer events are leg arrivals, due route changes, local-monitor periods, pose samples,
 heartbeats and retransmissions, all handled in time order by :meth:`RobotCore.on_timer` (ties in that
 order).
@@ -274,7 +274,7 @@ class RobotCore:
         return [Send("ack", ack, to=msg.sender)], self.dedup.first_time(msg.sender, msg.seq)
 
     def _on_run_start(self, msg: RunStart, now: float) -> list[Action]:
-        actions, first = self._ack(msg, now)
+        actions, first = self._ack(msg, start := max(0.0, min(float(now), float(msg.t))))  # heard late: as of its stamp
         if not first or self.started:
             return actions
         if POLICIES.get(msg.strategy) is not self.policy:
@@ -282,7 +282,7 @@ class RobotCore:
                            self.robot_id, msg.strategy, self.policy.name)
         self.started = True
         self.duration = float(msg.duration_s)
-        self.t_start = max(0.0, float(now))
+        self.t_start = start
         self.poses.start(self.t_start)
         self.performance.start(self.t_start, self.duration)
         if self.monitor is not None:
