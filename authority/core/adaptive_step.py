@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -88,19 +88,23 @@ def adaptive_step(
     live: Sequence[str],
     memo: dict[Any, Plan | None] | None = None,
     routes: RouteCache | None = None,
+    watermark: Callable[[str], float] | None = None,
 ) -> AdaptiveStep:
     """One period of the ``adaptive`` strategy (see the module docstring); updates ``ledger`` only.
 
     ``memo`` (kept by the caller across periods) remembers the re-planner's answer for the owner table,
     believed speeds and anchors it was computed from: a period in which none of them changed costs no search;
-    ``routes`` (likewise kept) remembers the routes of the map the searches planned.
+    ``routes`` (likewise kept) remembers the routes of the map the searches planned. ``watermark``: robot -> its
+    watermark, where each open leg ends at the latest (a window closed by lateness: a robot's reports still on
+    their way must not look like a stall, as between periods).
     """
     owners, routes = tasks.table, routes or RouteCache(world.graph)
     m, a = period_statistics(tracker, live, now, world.period)
     judgements: list[RobotJudgement] = []
     transitions: list[Transition] = []
     for r in live:
-        evidence.check_open(r, route_of(routes, tasks, r))  # a tour robot drives to nodes it does not own
+        until = math.inf if watermark is None else watermark(r)
+        evidence.check_open(r, route_of(routes, tasks, r), until)  # a tour robot drives to nodes it does not own
         positive, negative = evidence.take(r)
         relieved = _relieved(owners, r)
         observation = NONE
@@ -307,7 +311,7 @@ class AdaptiveMonitor:
         """One period at statistics time ``at`` (stamped ``now``, sent at ``sent``): record it, carry out its plan."""
         step = adaptive_step(self._tracker, self._ledger, self._tasks, self.legs, at, world=self.world,
                              speed=self.speed, turn_rate=self.turn_rate, live=live, memo=self._memo,
-                             routes=self._routes)
+                             routes=self._routes, watermark=self._intake.watermark)
         self._records.add_monitor(step.report.judgements, now)
         for change in step.transitions:
             self._records.add_transition(change, now)

@@ -52,10 +52,11 @@ looks slow. Here every robot is judged against its *own* expectation, leg by leg
   incurred already (the open gap of a node, counted as Fig. 2's M_k^r counts it). The open leg is
   measured up to the latest visit stamp of the *other* robots, not to the authority's clock: in event
   time, so a run whose reports arrive late (a loaded machine) does not make every robot look stalled;
-  between periods also no further than the robot's own watermark (its visits before it have all arrived).
+  also no further than the robot's own watermark (its visits before it have all arrived; at a period closed by
+  lateness a robot whose reports are still on their way would look stalled).
   What an alarm charged of an open leg is not charged again when the leg ends.
-* A robot's first leg starts when the robot heard the RunStart (a real process may start seconds late):
-  its acknowledgement of the RunStart carries that stamp (:meth:`LegEvidence.started`; the first one
+* A robot's first leg starts at its run start (0, also for a robot that heard the RunStart late; a rejoin's:
+  its take-up): its acknowledgement of the RunStart carries that stamp (:meth:`LegEvidence.started`; the first one
   counts, a later copy only makes the leg look shorter). Without it the first leg is not judged. So the
   test needs no start-up grace.
 * A dwell (a one-node route: the robot turns in place) says nothing about driving speed: no evidence.
@@ -258,7 +259,7 @@ class LegEvidence:
 
     def check_open(self, robot: str, nodes: Iterable[int], until: float = math.inf) -> None:
         """Count the open leg of ``robot``, which owns ``nodes``, up to ``until`` at most (see the module
-        docstring; between periods: the robot's watermark, before which every visit of it has arrived)."""
+        docstring: the robot's watermark, before which every visit of it has arrived)."""
         legs = self.robots.get(robot)
         nodes = nodes if type(nodes) is tuple else tuple(nodes)
         if legs is None or not nodes or math.isnan(legs.t):

@@ -1,4 +1,5 @@
-"""Visits reach the leg test in each robot's own order (authority/core/report_order.py), not as they arrive."""
+"""The adaptive leg test decides on stamps, not on what has arrived: visits in each robot's own order
+(authority/core/report_order.py), open legs up to the robot's watermark also at a period closed by lateness."""
 
 from __future__ import annotations
 
@@ -59,3 +60,32 @@ def test_a_good_robot_whose_report_came_after_its_successor_is_not_alarmed() -> 
     assert legs.positive > 0.0  # three on-time legs
     assert core.ledger.is_trusted("r1") and not core.records.transitions
     assert core.counters["visits_out_of_order"] == 1
+
+
+def test_a_period_closed_by_lateness_does_not_judge_a_robot_whose_reports_are_on_their_way() -> None:
+    """Period 1 closes by lateness while r2's visits after its first are still on their way (its watermark
+    promised them): its open leg ends at its watermark, as between periods, not at the others' latest visit."""
+    graph, partition = museum_graph(), room_partition(museum_graph())
+    core = AuthorityCore(graph, partition, Scenario(strategy="adaptive", duration_s=900.0))
+    (start,) = [a.msg for a in core.announce("run", 0.0, 50.0) if isinstance(a.msg, RunStart)]
+    stampers = {r: Stamper(r) for r in partition.robots()}
+    for s in stampers.values():
+        core.on_message(s.make(Ack, t=0.0, of_sender="authority", of_seq=start.seq), 0.0)
+    end = core.period
+    reports = []
+    for r, s in stampers.items():  # every robot on time, one leg after another, past the period's end
+        order = plan_route(graph, partition.blocks[r]).order
+        t, i = 0.0, 0
+        while t <= end:
+            a, b = order[i % len(order)], order[(i + 1) % len(order)]
+            arrival = t + leg_bound(graph, a, b, 0.25, 1.5)
+            after = arrival + leg_bound(graph, b, order[(i + 2) % len(order)], 0.25, 1.5)
+            reports.append(s.make(VisitReport, t=arrival, node=b, index=i, watermark=after))
+            t, i = arrival, i + 1
+    delayed = [m for m in reports if m.sender == "r2" and m.index > 0]
+    for msg in sorted((m for m in reports if m not in delayed), key=lambda m: m.t):
+        core.on_message(msg, msg.t)
+    assert core.on_timer(end) == [] and core.windows.waiting  # waits for r2's watermark
+    core.on_timer(end + core.windows.allowed_lateness_s)
+    assert core.counters["windows_closed_by_lateness"] == 1
+    assert core.adaptive.legs.robots["r2"].alarms == 0 and not core.records.transitions
