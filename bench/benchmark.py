@@ -65,9 +65,11 @@ def one_inprocess(team: int, duration: float, strategy: str, folder: Path) -> di
         t0 = time.perf_counter()
         run.authority.on_ask("trust", q, run.now)
         rtts.append(time.perf_counter() - t0)
+    written = time.process_time()
     summary = run.write(folder / f"ip-{team}-{os.getpid()}")
+    written = time.process_time() - written
     return {"sim_per_wall": duration / run.wall_s, "sim_per_cpu": duration / cpu, "run_wall_s": run.wall_s,
-            "setup_s": setup,
+            "setup_s": setup, "write_ms": written * 1e3,
             "wall_30min_s": setup + 1800.0 / (duration / run.wall_s),
             "peak_mb_total": hwm_kb(os.getpid()) / 1024.0, "peak_mb_per_process": hwm_kb(os.getpid()) / 1024.0,
             "authority_msgs_per_s": to_authority / run.wall_s,
@@ -85,7 +87,7 @@ def run_inprocess(team: int, duration: float, strategy: str, folder: Path) -> di
 
 # ---------------------------------------------------------------------------------------------- report
 METRICS = (("sim_per_wall", "sim s/wall s", "{:.0f}"), ("sim_per_cpu", "sim s/CPU s", "{:.0f}"),
-           ("wall_30min_s", "30-min wall s", "{:.1f}"),
+           ("wall_30min_s", "30-min wall s", "{:.1f}"), ("write_ms", "write CPU ms", "{:.0f}"),
            ("peak_mb_per_process", "peak MB/proc", "{:.0f}"), ("peak_mb_total", "peak MB total", "{:.0f}"),
            ("authority_msgs_per_s", "auth msg/s", "{:.0f}"), ("query_rtt_p50_ms", "query p50 ms", "{:.3f}"),
            ("query_rtt_p99_ms", "query p99 ms", "{:.3f}"), ("authority_cpu_pct", "auth CPU %", "{:.0f}"))
