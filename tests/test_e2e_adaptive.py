@@ -41,7 +41,9 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
 def test_adaptive_detects_r3_within_four_periods_and_nobody_else(runs) -> None:
     summary = runs["adaptive"]
     untrusted = [(e["t"], e["robot"]) for e in summary["transitions"] if not e["to_trusted"]]
-    assert [robot for _, robot in untrusted] == ["r3"], untrusted
+    # if a good robot is untrusted: the timing verdict, visits_out_of_order and windows_closed_by_lateness help tell why
+    assert [robot for _, robot in untrusted] == ["r3"], (untrusted, summary["faithful_reason"],
+                                                        summary["authority_counters"])
     assert untrusted[0][0] <= 4 * summary["patrol_period_s"]
 
 
@@ -49,7 +51,7 @@ def test_adaptive_re_plans_r3_down_to_one_node(runs) -> None:
     summary = runs["adaptive"]
     assert any(r["reason"] == "replan" and r["from"] == "r3" for r in summary["reassignments"])
     assert len(summary["robots"]["r3"]["nodes"]) == 1
-    assert all(summary["robots"][r]["trusted"] for r in GOOD)
+    assert all(summary["robots"][r]["trusted"] for r in GOOD), summary["faithful_reason"]
 
 
 def test_adaptive_and_clairvoyant_close_most_of_the_gap(runs) -> None:
