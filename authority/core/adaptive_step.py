@@ -37,7 +37,7 @@ from trustpatrol.authority.core.central_monitor import (
 from trustpatrol.authority.core.leg_evidence import (
     LegEvidence, alarm_level, alarm_weight, drift_for, slowdown_factor,
 )
-from trustpatrol.authority.core.replan import best_plan, candidate_plans
+from trustpatrol.authority.core.replan import best_candidate
 from trustpatrol.authority.core.tour_start import TourStarter, route_of
 from trustpatrol.common.model.plans import Plan, RouteCache, blocks_of, expected_cycle, make_plan, tour_plan
 from trustpatrol.common.model.route import plan_route
@@ -153,11 +153,12 @@ def _plan(ledger: TrustLedger, tasks: TaskBoard, evidence: LegEvidence, world: W
     if key in memo:
         return memo[key]
     positions = {r: _heading(world, routes, tasks, r, evidence.anchor(r)) for r in live}
-    plans = candidate_plans(world.graph, table, live, speeds, anchors, turn_rate, routes,
-                            positions={r: v for r, v in positions.items() if v is not None}, speed=speed)
     if tasks.tour is not None:
-        plans[0] = _current_tour(tasks.tour, slow, live, world, speeds, turn_rate)
-    current, best = plans[0], best_plan(plans)
+        current = _current_tour(tasks.tour, slow, live, world, speeds, turn_rate)
+    else:
+        current = make_plan(world.graph, "current", blocks_of(table, live), speeds, turn_rate, routes=routes)
+    best = best_candidate(current, world.graph, table, live, speeds, anchors, turn_rate, routes,
+                          positions={r: v for r, v in positions.items() if v is not None}, speed=speed)
     chosen = best if best.score < current.score * (1.0 - REPLAN_GAIN) else None
     if chosen is not None:
         logger.info("re-plan (%s %s): expected max refresh %.1f s -> %.1f s", best.family, best.note,

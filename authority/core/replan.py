@@ -29,19 +29,22 @@ although with 8 good robots the partition wins (l > h).
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping, Sequence
+import functools
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import TYPE_CHECKING
 
 from trustpatrol.authority.core.failover import failover_helpers, plan_failover
 from trustpatrol.common.model.partition import robot_sort_key
-from trustpatrol.common.model.plans import Plan, RouteCache, blocks_of, chain_plan, make_plan, tour_plan
+from trustpatrol.common.model.plans import (
+    Plan, RouteCache, blocks_of, chain_plan, expected_cycle, make_plan, tour_plan,
+)
 
 if TYPE_CHECKING:
     from trustpatrol.common.model.graph import PatrolGraph
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["KEEP", "best_plan", "candidate_plans", "relieve_plan"]
+__all__ = ["KEEP", "best_candidate", "best_plan", "candidate_plans", "relieve_plan"]
 
 #: Placeholder owner of the nodes a slow robot keeps while the fail-over search hands out the others.
 KEEP = "\x00keep"
@@ -118,32 +121,86 @@ def candidate_plans(
     routes = routes if routes is not None else RouteCache(graph)
     robots = sorted(robots, key=robot_sort_key)
     plans = [make_plan(graph, "current", blocks_of(owners, robots), speeds, turn_rate, routes=routes)]
+    found = (build() for _, build in _candidates(graph, owners, robots, speeds, anchors, turn_rate, routes, positions,
+                                                 speed, any_kept))
+    return plans + [plan for plan in found if plan is not None]
+
+
+def best_candidate(current: Plan, graph: PatrolGraph, owners: Mapping[int, str], robots: Sequence[str],
+                   speeds: Mapping[str, float], anchors: Mapping[str, int | None], turn_rate: float,
+                   routes: RouteCache, positions: Mapping[str, int] | None = None,
+                   speed: float | None = None) -> Plan:
+    """``best_plan`` of ``current`` and :func:`candidate_plans`' others, without building a candidate whose slow
+    robots' kept nodes alone already cost the best score so far (its score is at least that: it cannot be
+    strictly better, and the first of equal plans wins). A stalled robot's tail makes every share over one node
+    hopeless: museum, r3 untrusted, 7 of 12 candidates skipped."""
+    best = current
+    for floor, build in _candidates(graph, owners, sorted(robots, key=robot_sort_key), speeds, anchors, turn_rate,
+                                    routes, positions, speed, False):
+        if floor < best.score and (plan := build()) is not None and plan.score < best.score:
+            best = plan
+    return best
+
+
+Candidate = tuple[float, Callable[[], "Plan | None"]]
+
+
+def _candidates(graph: PatrolGraph, owners: Mapping[int, str], robots: list[str], speeds: Mapping[str, float],
+                anchors: Mapping[str, int | None], turn_rate: float, routes: RouteCache,
+                positions: Mapping[str, int] | None, speed: float | None, any_kept: bool) -> Iterator[Candidate]:
+    """The candidates after ``current``, in :func:`candidate_plans`' order, each as (floor, build): ``build()``
+    plans it (None: no such plan), ``floor`` is the largest expected cycle of its slow robots' kept nodes, a
+    lower bound of its score (0 for the chain)."""
     if not anchors:
-        return plans
-    largest = max(sum(1 for r in owners.values() if r == slow) for slow in anchors)
+        return
+    mine = {slow: sorted(v for v, r in owners.items() if r == slow) for slow in sorted(anchors, key=robot_sort_key)}
+    largest = max(len(nodes) for nodes in mine.values())
+    fast = any(r not in anchors for r in robots)
+
+    def floor(kept: Mapping[str, Sequence[int]]) -> float:  # a slow robot not in the team is in no plan
+        return max((expected_cycle(graph, tuple(sorted(nodes)), speeds[s], turn_rate, routes)
+                    for s, nodes in kept.items() if s in robots), default=0.0)
+
+    def relieve(share: int, at: Mapping[str, int | None]) -> dict[str, list[int]]:  # relieve_plan's kept nodes
+        return {s: (_share(graph, nodes, at[s], share) if fast else nodes) for s, nodes in mine.items()}
+
     for share in range(largest):  # keeping all its nodes is ``current`` for that robot
-        plans.append(relieve_plan(graph, owners, robots, speeds, anchors, share, turn_rate, routes))
-    for slow in sorted(anchors, key=robot_sort_key):  # a share of one node: any of its nodes, not only the anchor
-        for node in sorted(v for v, r in owners.items() if r == slow and v != anchors[slow]):
-            plan = relieve_plan(graph, owners, robots, speeds, {**anchors, slow: node}, 1, turn_rate, routes)
-            plans.append(Plan(plan.family, plan.blocks, plan.expected_s, f"share 1 at node {node}"))
+        yield floor(relieve(share, anchors)), functools.partial(relieve_plan, graph, owners, robots, speeds, anchors,
+                                                                share, turn_rate, routes)
+    for slow, nodes in mine.items():  # a share of one node: any of its nodes, not only the anchor
+        for node in (v for v in nodes if v != anchors[slow]):
+            at = {**anchors, slow: node}
+            yield floor(relieve(1, at)), functools.partial(_relieve_at, graph, owners, robots, speeds, at, node,
+                                                           turn_rate, routes)
     if len(robots) <= len(graph.nodes):
-        plans.append(chain_plan(graph, robots, speeds, turn_rate, routes))
-    if positions is not None and speed is not None:
-        for share in range(1, largest + 1):
-            kept = {slow: _share(graph, sorted(v for v, r in owners.items() if r == slow), anchors[slow], share)
-                    for slow in anchors}
-            tour = tour_plan(graph, robots, speeds, kept, positions, speed, turn_rate, routes)
-            if tour is not None:
-                plans.append(tour)
-        for slow in sorted(anchors, key=robot_sort_key) if any_kept else ():  # one node, any of its nodes
-            for node in sorted(v for v, r in owners.items() if r == slow and v != anchors[slow]):
-                kept = {s: _share(graph, sorted(v for v, r in owners.items() if r == s), anchors[s], 1) for s in anchors}
-                tour = tour_plan(graph, robots, speeds, {**kept, slow: [node]}, positions, speed, turn_rate, routes)
-                if tour is not None:
-                    plans.append(Plan(tour.family, tour.blocks, tour.expected_s, f"{tour.note}, {slow} keeps {node}",
-                                      tour.tour, tour.entries, tour.travel_s))
-    return plans
+        yield 0.0, functools.partial(chain_plan, graph, robots, speeds, turn_rate, routes)
+    if positions is None or speed is None:
+        return
+    for share in range(1, largest + 1):
+        kept = {slow: _share(graph, nodes, anchors[slow], share) for slow, nodes in mine.items()}
+        yield floor(kept), functools.partial(tour_plan, graph, robots, speeds, kept, positions, speed, turn_rate,
+                                             routes)
+    for slow, nodes in mine.items() if any_kept else ():  # one node, any of its nodes
+        for node in (v for v in nodes if v != anchors[slow]):
+            kept = {s: _share(graph, mine[s], anchors[s], 1) for s in mine} | {slow: [node]}
+            yield floor(kept), functools.partial(_tour_keeping, graph, robots, speeds, kept, positions, speed,
+                                                 turn_rate, routes, f"{slow} keeps {node}")
+
+
+def _relieve_at(graph: PatrolGraph, owners: Mapping[int, str], robots: Sequence[str], speeds: Mapping[str, float],
+                anchors: Mapping[str, int | None], node: int, turn_rate: float, routes: RouteCache) -> Plan:
+    plan = relieve_plan(graph, owners, robots, speeds, anchors, 1, turn_rate, routes)
+    return Plan(plan.family, plan.blocks, plan.expected_s, f"share 1 at node {node}")
+
+
+def _tour_keeping(graph: PatrolGraph, robots: Sequence[str], speeds: Mapping[str, float],
+                  kept: Mapping[str, Sequence[int]], positions: Mapping[str, int], speed: float, turn_rate: float,
+                  routes: RouteCache, note: str) -> Plan | None:
+    tour = tour_plan(graph, robots, speeds, kept, positions, speed, turn_rate, routes)
+    if tour is None:
+        return None
+    return Plan(tour.family, tour.blocks, tour.expected_s, f"{tour.note}, {note}", tour.tour, tour.entries,
+                tour.travel_s)
 
 
 def best_plan(plans: Sequence[Plan]) -> Plan:
