@@ -345,3 +345,20 @@ def test_the_bisections_feasibility_test_is_the_uncapped_greedys(seed: int) -> N
         values = np.full(n, value)
         _, ends = _greedy_blocks(prefix, starts, starts + n, values, s, cap=False)
         assert (_feasible(prefix, starts, starts + n, values, s) == (ends[-1] >= starts + n)).all()
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_feasibility_test_on_exact_ties_and_a_chain_to_the_last_position(seed: int) -> None:
+    """Whole-metre positions and speeds of powers of two: reaches land exactly on positions (side right counts
+    them); and one chain ending at the last position, whose reaches past it are clipped."""
+    from trustpatrol.common.model.partition import _feasible, _greedy_blocks
+
+    rng = np.random.default_rng(seed)
+    n = 10
+    prefix = np.concatenate([[0.0], np.cumsum(rng.integers(0, 4, 2 * n).astype(float))])
+    s = rng.choice([0.5, 1.0, 2.0], 3)
+    for starts, ends in ((np.arange(n), np.arange(n) + n), (np.array([n]), np.array([2 * n + 1]))):
+        for value in np.arange(0.0, 2.0 * prefix[-1] / s.min() + 1.0, 0.5):
+            values = np.full(len(starts), value)
+            _, block_ends = _greedy_blocks(prefix, starts, ends, values, s, cap=False)
+            assert (_feasible(prefix, starts, ends, values, s) == (block_ends[-1] >= ends)).all()

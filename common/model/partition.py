@@ -315,12 +315,13 @@ def _greedy_blocks(
 
 def _feasible(prefix: np.ndarray, starts: np.ndarray, ends: np.ndarray, value: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Whether the uncapped greedy (:func:`_greedy_blocks`) covers each chain: its last block end only, with the same
-    arithmetic (``min(searchsorted - 1, end - 1) + 1`` folded to ``min(searchsorted, end)``): the bisection calls it
-    about 60 times per chain partition, and the blocks' bookkeeping was half its numpy calls). The greedy's
-    ``max(.., pos)`` is left out: a reach from ``prefix[here] + x``, x >= 0, is past ``here`` (side right)."""
-    pos, last_index, half = starts, ends - 1, 0.5 * value
-    for speed in s:
-        pos = np.minimum(prefix.searchsorted(prefix[np.minimum(pos, last_index)] + half * speed, side="right"), ends)
+    arithmetic (the bisection calls it about 60 times per chain partition, and the blocks' bookkeeping was half its
+    numpy calls). The greedy's ``max(.., pos)`` is left out: a reach from ``prefix[here] + x``, x >= 0, is past
+    ``here`` (side right). Nor are reaches clamped to the chain's end: a reach at or past it stays there (prefix does
+    not fall), so ``pos >= ends`` is the same; ``take`` clips an index past the positions to the last one."""
+    pos, reach = starts, np.multiply.outer(s, 0.5 * value)  # reach[k] = 0.5 * value * s[k], as the greedy's
+    for k in range(s.size):
+        pos = prefix.searchsorted(prefix.take(pos, mode="clip") + reach[k], side="right")
     return pos >= ends
 
 
