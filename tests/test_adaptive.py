@@ -415,6 +415,7 @@ def test_the_open_leg_check_follows_a_route_change() -> None:
     graph = museum_graph()
     core = AuthorityCore(graph, room_partition(graph), Scenario(strategy="adaptive", duration_s=600.0))
     monitor, seen = core.adaptive, []
+    monitor.legs.due_times = False  # every check made (none is due: nobody has started)
     monitor.legs.check_open = lambda robot, nodes, until=math.inf: seen.append((robot, set(nodes)))
     monitor.on_alarm(100.0, ["r1", "r2"])
     monitor.on_alarm(200.0, ["r1", "r2"])

@@ -273,7 +273,7 @@ class AdaptiveMonitor:
         if now - self._open_checked >= self.legs.margin:
             self._open_checked = now
             routes = self._current_routes()
-            for r in live:
+            for r in () if self.legs.quiet(routes, live) else live:
                 route = routes.get(r)
                 if route is None:
                     route = routes[r] = route_of(self._routes, self._tasks, r)

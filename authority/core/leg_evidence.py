@@ -154,10 +154,12 @@ class RobotLegs:
     charged: float = 0.0  # excess of the open leg already charged by an alarm
     beyond: bool = False  # the open leg already alarmed as slower than any known slowdown explains
     longest: float = 0.0  # the longest leg bound of the CUSUM's current excursion (the alarm's leg term)
+    due: float | None = None  # before it no open-leg check on the route last checked can alarm (None: not known)
 
 
 class LegEvidence:
     """Leg-time evidence of every robot (see the module docstring)."""
+    due_times = True  # open-leg checks skipped before a robot's due time (off: every check made, for tests)
 
     def __init__(self, graph: PatrolGraph, starts: Mapping[str, int], *, speed: float, turn_rate: float,
                  period: float, alarm_s: float, alarm_weight: float, window: int, drift: float = 0.0,
@@ -209,7 +211,7 @@ class LegEvidence:
             self.counters["late_legs"] += 1
             return
         a, duration = legs.node, t - legs.t
-        legs.node, legs.t = node, t
+        legs.node, legs.t, legs.due = node, t, None
         self._raised(robot, t)
         if a == node or math.isnan(duration):
             return  # a dwell: no evidence about driving; the first leg: its start time is the robot's own
@@ -260,12 +262,15 @@ class LegEvidence:
         docstring; between periods: the robot's watermark, before which every visit of it has arrived)."""
         legs = self.robots.get(robot)
         nodes = nodes if type(nodes) is tuple else tuple(nodes)
-        if legs is None or not nodes or math.isnan(legs.t):
+        if legs is None or math.isnan(legs.t):
             return
         now = min(self._latest_other(robot, legs.t), until)
         route = self._route_open.get(robot)  # per route object (kept between re-plans): no hash of a tour's nodes
         if route is None or route[0] is not nodes:
             route = self._route_open[robot] = (nodes, {})
+            legs.due = None if nodes else math.inf  # no node: nothing to check
+        if not nodes or legs.due is not None and now < legs.due and self.due_times:
+            return
         found = route[1].get(legs.node)
         if found is None:
             found = route[1][legs.node] = self._open_bounds(legs.node, nodes)
@@ -279,6 +284,37 @@ class LegEvidence:
             legs.beyond = True
             self.counters["legs_beyond_slowdown"] += 1
             self._alarm(robot, legs, now)
+        legs.due = self._due(legs, bound, beyond)
+
+    def _due(self, legs: RobotLegs, bound: float, beyond: float) -> float:
+        """When :meth:`check_open` can first alarm while the robot's state and route (``bound``, ``beyond`` of its
+        open leg) stay: its two tests solved for ``now``, less a rounding margin (1e-9 relative)."""
+        level = self.alarm_s + self.leg_term * max(legs.longest, bound)
+        wait = (1.0 + self.drift) * bound + legs.charged + max(0.0, level - legs.cusum)
+        wait = wait if legs.beyond else min(wait, beyond)
+        return legs.t + wait - 1e-9 * (1.0 + abs(legs.t) + wait)
+
+    def quiet(self, routes: Mapping[str, tuple[int, ...]], robots: Iterable[str]) -> bool:
+        """No :meth:`check_open` of ``robots`` on ``routes`` can alarm now: each was last checked on its route (the
+        same object), and the latest visit (no open leg is measured past it) is before each one's due time."""
+        if not self.due_times:
+            return False
+        latest = self._top[0][0] if self._top else -math.inf
+        for r in robots:
+            legs = self.robots.get(r)
+            if legs is None or math.isnan(legs.t):
+                continue  # not judged until it started
+            kept, route = self._route_open.get(r), routes.get(r)
+            if kept is None or route is None or kept[0] is not route:
+                return False
+            if legs.due is None and not route:
+                legs.due = math.inf  # no node: nothing to check
+            elif legs.due is None:  # a visit since: its due time on the route
+                found = kept[1].get(legs.node) or kept[1].setdefault(legs.node, self._open_bounds(legs.node, route))
+                legs.due = self._due(legs, *found)
+            if latest >= legs.due:
+                return False
+        return True
 
     def _latest_other(self, robot: str, default: float) -> float:
         """The latest last-visit time of the robots other than ``robot`` (``default``: none has one yet)."""
