@@ -157,9 +157,11 @@ def test_a_robot_back_from_the_dead_gets_its_nodes_back(strategy: str) -> None:
 def test_naive_robot_back_is_judged_again_and_nothing_moves() -> None:
     core = started_core("naive")
     core.on_robot_lost("r2", 200.0)
+    core.on_robot_lost("r5", 210.0)
+    assert core.active_robots() == tuple(r for r in core.robots if r not in ("r2", "r5"))
     actions = core.on_robot_back("r2", 250.0)
     assert [type(a.msg) for a in actions] == [Assignment]
-    assert "r2" in core.active_robots()
+    assert core.active_robots() == tuple(r for r in core.robots if r != "r5")  # in team order again
 
 
 def test_messages_outstanding_to_a_dead_robot_are_cancelled() -> None:

@@ -182,7 +182,7 @@ class AuthorityCore:
         """The nodes of ``robot`` in the initial partition, sorted."""
         return self.tasks.table.original[robot]
 
-    def active_robots(self) -> list[str]:
+    def active_robots(self) -> tuple[str, ...]:
         """The team without the robots found dead, in team order."""
         return self.failures.active()
 

@@ -101,10 +101,14 @@ class RobotFailures:
         self._rejected = rejected
         self.failed: dict[str, float] = {}  # robot -> sim time its process was found dead
         self.failovers: list[FailoverPlan] = []
+        self._active = tuple(robots)
 
-    def active(self) -> list[str]:
-        """The team without the robots found dead, in team order."""
-        return [r for r in self.robots if r not in self.failed]
+    def active(self) -> tuple[str, ...]:
+        """The team without the robots found dead, in team order (kept: the authority asks after every visit)."""
+        return self._active
+
+    def _failed_changed(self) -> None:
+        self._active = tuple(r for r in self.robots if r not in self.failed)
 
     def lost(self, robot: str, now: float) -> list[Action]:
         """``robot``'s process died: mark it failed and, where the policy has fail-over, hand its nodes over.
@@ -119,6 +123,7 @@ class RobotFailures:
             self._counters["lost_ignored"] += 1
             return []
         self.failed[robot] = now
+        self._failed_changed()
         self._counters["robots_failed"] += 1
         self._announcer.forget(robot)
         self._counters["cancelled_to_failed"] += self._sender.cancel(robot)
@@ -142,6 +147,7 @@ class RobotFailures:
             self._counters["back_ignored"] += 1
             return []
         del self.failed[robot]
+        self._failed_changed()
         self._counters["robots_back"] += 1
         logger.warning("%s is back at %.1f s", robot, now)
         actions: list[Action] = []
