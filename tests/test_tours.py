@@ -147,3 +147,21 @@ def test_a_robot_on_a_tour_is_judged_by_its_tour_legs_not_its_arc(tmp_path) -> N
     run = InProcessRun(scenario).run()
     assert run.authority.counters["replan_tour"] == 1
     assert [t.robot for t in run.authority.records.transitions if not t.to_trusted] == ["r2"]
+
+
+def test_remembered_slots_plan_the_tours_planned_afresh() -> None:
+    """A RouteCache's slots (kept per order, speeds and robot count) give the tours tour_plan finds without one."""
+    from trustpatrol.common.model.plans import RouteCache
+    from trustpatrol.common.model.world import build_world
+
+    graph = build_world(Scenario.museum()).graph
+    routes, robots = RouteCache(graph), [f"r{i}" for i in range(1, 9)]
+    for slow, at in ((["r3"], 0), (["r3"], 17), (["r3", "r6"], 5), ([], 9), (["r3"], 30), (["r5"], 2)):
+        kept = {r: ([] if r == "r5" else [graph.nodes[4 * int(r[1:]) - 4]]) for r in slow}  # r5: off the tour, no node
+        positions = {r: graph.nodes[(at + 3 * k) % len(graph.nodes)] for k, r in enumerate(robots)}
+        speeds = dict.fromkeys(robots, SPEED) | dict.fromkeys(slow, 0.03)
+        assert tour_plan(graph, robots, speeds, kept, positions, SPEED, TURN, routes) == tour_plan(
+            graph, robots, speeds, kept, positions, SPEED, TURN)
+    faster = tour_plan(graph, robots, speeds, kept, positions, 2 * SPEED, TURN, routes)  # the last tour, twice as fast
+    assert faster == tour_plan(graph, robots, speeds, kept, positions, 2 * SPEED, TURN)
+    assert len(routes._slots) == 5  # the tours over 31, 30 and 32 nodes, the last by 8 robots and by 7, and faster

@@ -49,6 +49,8 @@ __all__ = ["Plan", "RouteCache", "blocks_of", "chain_plan", "expected_cycle", "f
 
 #: Most routes a :class:`RouteCache` keeps (then it starts afresh).
 ROUTE_CACHE_SIZE = 200_000
+#: A tour's node times and lap, and per phase its slots (entry index, wait): :func:`tour_slots`.
+Slots = tuple[tuple[float, ...], tuple[tuple[tuple[int, float], ...], ...]]
 
 
 class RouteCache:
@@ -60,6 +62,7 @@ class RouteCache:
         self._bounds: dict[tuple[int, int, float, float], float] = {}
         #: chain plans by (robots, their speeds, turn rate): a run re-plans with the same beliefs again
         self.chains: dict[tuple[tuple[str, ...], tuple[float | None, ...], float], Plan] = {}
+        self._slots: dict[tuple[tuple[int, ...], float, float, int], Slots] = {}
 
     def order(self, nodes: Iterable[int]) -> tuple[int, ...]:
         """The route order over ``nodes`` (``plan_route``'s)."""
@@ -79,6 +82,16 @@ class RouteCache:
             if len(self._bounds) >= ROUTE_CACHE_SIZE:
                 self._bounds.clear()
             found = self._bounds[key] = leg_bound(self.graph, a, b, speed, turn_rate)
+        return found
+
+    def slots(self, order: tuple[int, ...], speed: float, turn_rate: float, n: int) -> Slots:
+        """:func:`tour_slots`, remembered: a tour is planned again from where the robots are when it is handed out."""
+        key = (order, speed, turn_rate, n)
+        found = self._slots.get(key)
+        if found is None:
+            if len(self._slots) >= ROUTE_CACHE_SIZE:
+                self._slots.clear()
+            found = self._slots[key] = tour_slots(self.graph, order, speed, turn_rate, n)
         return found
 
     def length(self, nodes: Iterable[int]) -> float:
@@ -195,6 +208,23 @@ def _tour_times(graph: PatrolGraph, order: Sequence[int], speed: float, turn_rat
     return [elapsed[m] for m in marks]
 
 
+def tour_slots(graph: PatrolGraph, order: tuple[int, ...], speed: float, turn_rate: float, n: int) -> Slots:
+    """The time of each node of the closed ``order`` and the lap (:func:`_tour_times`), and for each phase (one per
+    node) its ``n`` slots a lap / n apart: (the first node at or after the slot's time, the wait there)."""
+    times = _tour_times(graph, order, speed, turn_rate)
+    lap, size = times[-1], len(order)
+    gap = lap / n
+    phases = []
+    for phase in range(size):
+        slots = []
+        for k in range(n):
+            at = (times[phase] + k * gap) % lap
+            i = bisect.bisect_left(times, at - 1e-9, 0, size)  # the first node at or after it (times ascend)
+            slots.append((i, max(0.0, times[i] - at)) if i < size else (0, lap - at))  # past the last: wrap
+        phases.append(tuple(slots))
+    return tuple(times), tuple(phases)
+
+
 def free_at(graph: PatrolGraph, order: Sequence[int], last: int, t_last: float, at: float, speed: float,
             turn_rate: float) -> tuple[int, float]:
     """Where a robot that reported ``last`` at ``t_last`` on route ``order`` is free to turn away at ``at`` or later.
@@ -254,22 +284,16 @@ def tour_plan(graph: PatrolGraph, robots: Sequence[str], speeds: Mapping[str, fl
     if not fast or len(nodes) < max(2, len(fast)):
         return None
     order = routes.order(nodes) if routes is not None else plan_route(graph, nodes).order
-    times = _tour_times(graph, order, speed, turn_rate)
-    lap, n, size = times[-1], len(fast), len(order)
+    n, size = len(fast), len(order)
+    times, phases = routes.slots(order, speed, turn_rate, n) if routes is not None else tour_slots(
+        graph, order, speed, turn_rate, n)
+    lap = times[-1]
     gap = lap / n
     index = {v: i for i, v in enumerate(order)}
     fast.sort(key=lambda r: index.get(positions.get(r, order[0]), 0))
     bound = routes.bound if routes is not None else functools.partial(leg_bound, graph)
     drive = [[ready.get(r, 0.0) + (0.0 if positions.get(r, order[i]) == order[i] else  # [robot's index][entry]
                                    bound(positions[r], order[i], speed, turn_rate)) for i in range(size)] for r in fast]
-    phases = []
-    for phase in range(size):
-        slots = []
-        for k in range(n):
-            at = (times[phase] + k * gap) % lap
-            i = bisect.bisect_left(times, at - 1e-9, 0, size)  # the first node at or after it (times ascend)
-            slots.append((i, max(0.0, times[i] - at)) if i < size else (0, lap - at))  # past the last: wrap
-        phases.append(slots)
     best: tuple[float, int, int] | None = None
     for phase, needs in enumerate(spacing_needs(drive, phases)):
         for q, need in enumerate(needs):
