@@ -87,3 +87,27 @@ def test_a_check_skipped_by_its_due_time_would_have_changed_nothing(drift: float
                 ev.take_negative(r)
         assert _state(fast) == _state(every)
     assert skipped > 100 and fast.counters["alarms"] > 20
+
+
+def test_a_robot_can_be_due_half_a_dwell_after_its_visit() -> None:
+    """The least leg bound, to a neighbour 1 mm away, is a half turn (pi / turn_rate): at an alarm level near 0 quiet() must
+    look at a robot that visited that long ago (its due time is not skipped as too recent)."""
+    import networkx as nx
+
+    from trustpatrol.common.model.graph import PatrolGraph
+
+    g = nx.Graph()
+    for i in range(3):
+        g.add_node(i, x=i * 1e-3, y=0.0)
+    g.add_edges_from([(0, 1, {"length": 1e-3}), (1, 2, {"length": 1e-3})])
+    ev = LegEvidence(PatrolGraph(g), {"r1": 0, "r2": 2}, speed=0.3, turn_rate=1.0, period=60.0, alarm_s=1e-6,
+                     alarm_weight=1.0, window=5)
+    routes = {"r1": (1,), "r2": (2,)}
+    for r in routes:
+        ev.started(r, 0.0)
+        ev.check_open(r, routes[r])
+    ev.on_visit("r1", 0, 10.0)
+    ev.on_visit("r2", 2, 10.0 + 0.51 * ev.margin)  # r1's open leg to node 1 is now past its bound, pi + 1 mm / 0.3
+    assert not ev.quiet(routes, ["r1", "r2"])
+    ev.check_open("r1", routes["r1"])
+    assert ev.robots["r1"].alarms == 1

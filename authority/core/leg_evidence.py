@@ -309,10 +309,10 @@ class LegEvidence:
                 return False
             if legs.due is None and not route:
                 legs.due = math.inf  # no node: nothing to check
-            elif legs.due is None:  # a visit since: its due time on the route
+            elif legs.due is None and latest - legs.t >= 0.49 * self.margin - 1e-9 * (1.0 + abs(legs.t)):
                 found = kept[1].get(legs.node) or kept[1].setdefault(legs.node, self._open_bounds(legs.node, route))
-                legs.due = self._due(legs, *found)
-            if latest >= legs.due:
+                legs.due = self._due(legs, *found)  # else visited within half a dwell (the least bound): not due
+            if legs.due is not None and latest >= legs.due:
                 return False
         return True
 
@@ -341,7 +341,7 @@ class LegEvidence:
         key = (a, nodes)
         found = self._open.get(key)
         if found is None:
-            found = self._open[key] = (max(self.bound(a, v) for v in nodes),
+            found = self._open[key] = (max(self.bound(a, v) for v in nodes), math.inf if self.factor >= 1.0 else
                                        max(self.beyond_slowdown(a, v) for v in nodes))
         return found
 
