@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -88,19 +88,22 @@ def adaptive_step(
     live: Sequence[str],
     memo: dict[Any, Plan | None] | None = None,
     routes: RouteCache | None = None,
+    route: Callable[[str], tuple[int, ...]] | None = None,
 ) -> AdaptiveStep:
     """One period of the ``adaptive`` strategy (see the module docstring); updates ``ledger`` only.
 
     ``memo`` (kept by the caller across periods) remembers the re-planner's answer for the owner table,
     believed speeds and anchors it was computed from: a period in which none of them changed costs no search;
-    ``routes`` (likewise kept) remembers the routes of the map the searches planned.
+    ``routes`` (likewise kept) remembers the routes of the map the searches planned; ``route``: a robot's route as
+    it drives it (default ``route_of``'s).
     """
     owners, routes = tasks.table, routes or RouteCache(world.graph)
+    route = route or (lambda r: route_of(routes, tasks, r))
     m, a = period_statistics(tracker, live, now, world.period)
     judgements: list[RobotJudgement] = []
     transitions: list[Transition] = []
     for r in live:
-        evidence.check_open(r, route_of(routes, tasks, r))  # a tour robot drives to nodes it does not own
+        evidence.check_open(r, route(r))  # a tour robot drives to nodes it does not own
         positive, negative = evidence.take(r)
         relieved = _relieved(owners, r)
         observation = NONE
@@ -141,8 +144,8 @@ def _plan(ledger: TrustLedger, tasks: TaskBoard, evidence: LegEvidence, world: W
     owners = tasks.table
     table = owners.as_dict()
     slow = sorted(r for r in live if not ledger.is_trusted(r))
-    original = {v: r for r, nodes in owners.original.items() for v in nodes}
     if not slow:
+        original = {v: r for r, nodes in owners.original.items() for v in nodes}
         if (table == original and tasks.tour is None) or set(live) != set(owners.original):
             return None
         return make_plan(world.graph, "return", blocks_of(original, live), dict.fromkeys(live, speed), turn_rate,
@@ -272,12 +275,8 @@ class AdaptiveMonitor:
         Each only up to its robot's watermark: a visit still on its way must not look like a stall."""
         if now - self._open_checked >= self.legs.margin:
             self._open_checked = now
-            routes = self._current_routes()
-            for r in () if self.legs.quiet(routes, live) else live:
-                route = routes.get(r)
-                if route is None:
-                    route = routes[r] = route_of(self._routes, self._tasks, r)
-                self.legs.check_open(r, route, self._intake.watermark(r))
+            for r in () if self.legs.quiet(self._current_routes(), live) else live:
+                self.legs.check_open(r, self._route(r), self._intake.watermark(r))
         if not self.legs.pending:
             return []
         alarmed = [r for r in self.legs.alarmed() if r in live]
@@ -296,6 +295,14 @@ class AdaptiveMonitor:
                      self._memo, self._routes)
         return self._carry_out(plan, now, sent)
 
+    def _route(self, robot: str) -> tuple[int, ...]:
+        """``route_of`` ``robot``, kept in :meth:`_current_routes`."""
+        routes = self._current_routes()
+        route = routes.get(robot)
+        if route is None:
+            route = routes[robot] = route_of(self._routes, self._tasks, robot)
+        return route
+
     def _current_routes(self) -> dict[str, tuple[int, ...]]:
         """robot -> ``route_of`` it, kept while the owner table's version and the tour stay (they change at
         re-plans only; the open legs are checked every dwell's time of visits)."""
@@ -308,7 +315,7 @@ class AdaptiveMonitor:
         """One period at statistics time ``at`` (stamped ``now``, sent at ``sent``): record it, carry out its plan."""
         step = adaptive_step(self._tracker, self._ledger, self._tasks, self.legs, at, world=self.world,
                              speed=self.speed, turn_rate=self.turn_rate, live=live, memo=self._memo,
-                             routes=self._routes)
+                             routes=self._routes, route=self._route)
         self._records.add_monitor(step.report.judgements, now)
         for change in step.transitions:
             self._records.add_transition(change, now)
