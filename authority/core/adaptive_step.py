@@ -37,7 +37,7 @@ from trustpatrol.authority.core.central_monitor import (
 from trustpatrol.authority.core.leg_evidence import (
     LegEvidence, alarm_level, alarm_weight, drift_for, slowdown_factor,
 )
-from trustpatrol.authority.core.replan import best_plan, candidate_plans
+from trustpatrol.authority.core.replan import best_candidate
 from trustpatrol.authority.core.tour_start import TourStarter, route_of
 from trustpatrol.common.model.plans import Plan, RouteCache, blocks_of, expected_cycle, make_plan, tour_plan
 from trustpatrol.common.model.route import plan_route
@@ -88,23 +88,26 @@ def adaptive_step(
     live: Sequence[str],
     memo: dict[Any, Plan | None] | None = None,
     routes: RouteCache | None = None,
+    route: Callable[[str], tuple[int, ...]] | None = None,
     watermark: Callable[[str], float] | None = None,
 ) -> AdaptiveStep:
     """One period of the ``adaptive`` strategy (see the module docstring); updates ``ledger`` only.
 
     ``memo`` (kept by the caller across periods) remembers the re-planner's answer for the owner table,
     believed speeds and anchors it was computed from: a period in which none of them changed costs no search;
-    ``routes`` (likewise kept) remembers the routes of the map the searches planned. ``watermark``: robot -> its
-    watermark, where each open leg ends at the latest (a window closed by lateness: a robot's reports still on
-    their way must not look like a stall, as between periods).
+    ``routes`` (likewise kept) remembers the routes of the map the searches planned; ``route``: a robot's route as
+    it drives it (default ``route_of``'s). ``watermark``: robot -> its watermark, where each open leg ends at the
+    latest (a window closed by lateness: a robot's reports still on their way must not look like a stall, as
+    between periods).
     """
     owners, routes = tasks.table, routes or RouteCache(world.graph)
+    route = route or (lambda r: route_of(routes, tasks, r))
     m, a = period_statistics(tracker, live, now, world.period)
     judgements: list[RobotJudgement] = []
     transitions: list[Transition] = []
     for r in live:
         until = math.inf if watermark is None else watermark(r)
-        evidence.check_open(r, route_of(routes, tasks, r), until)  # a tour robot drives to nodes it does not own
+        evidence.check_open(r, route(r), until)  # a tour robot drives to nodes it does not own
         positive, negative = evidence.take(r)
         relieved = _relieved(owners, r)
         observation = NONE
@@ -145,8 +148,8 @@ def _plan(ledger: TrustLedger, tasks: TaskBoard, evidence: LegEvidence, world: W
     owners = tasks.table
     table = owners.as_dict()
     slow = sorted(r for r in live if not ledger.is_trusted(r))
-    original = {v: r for r, nodes in owners.original.items() for v in nodes}
     if not slow:
+        original = {v: r for r, nodes in owners.original.items() for v in nodes}
         if (table == original and tasks.tour is None) or set(live) != set(owners.original):
             return None
         return make_plan(world.graph, "return", blocks_of(original, live), dict.fromkeys(live, speed), turn_rate,
@@ -157,11 +160,12 @@ def _plan(ledger: TrustLedger, tasks: TaskBoard, evidence: LegEvidence, world: W
     if key in memo:
         return memo[key]
     positions = {r: _heading(world, routes, tasks, r, evidence.anchor(r)) for r in live}
-    plans = candidate_plans(world.graph, table, live, speeds, anchors, turn_rate, routes,
-                            positions={r: v for r, v in positions.items() if v is not None}, speed=speed)
     if tasks.tour is not None:
-        plans[0] = _current_tour(tasks.tour, slow, live, world, speeds, turn_rate)
-    current, best = plans[0], best_plan(plans)
+        current = _current_tour(tasks.tour, slow, live, world, speeds, turn_rate)
+    else:
+        current = make_plan(world.graph, "current", blocks_of(table, live), speeds, turn_rate, routes=routes)
+    best = best_candidate(current, world.graph, table, live, speeds, anchors, turn_rate, routes,
+                          positions={r: v for r, v in positions.items() if v is not None}, speed=speed)
     chosen = best if best.score < current.score * (1.0 - REPLAN_GAIN) else None
     if chosen is not None:
         logger.info("re-plan (%s %s): expected max refresh %.1f s -> %.1f s", best.family, best.note,
@@ -275,12 +279,8 @@ class AdaptiveMonitor:
         Each only up to its robot's watermark: a visit still on its way must not look like a stall."""
         if now - self._open_checked >= self.legs.margin:
             self._open_checked = now
-            routes = self._current_routes()
-            for r in live:
-                route = routes.get(r)
-                if route is None:
-                    route = routes[r] = route_of(self._routes, self._tasks, r)
-                self.legs.check_open(r, route, self._intake.watermark(r))
+            for r in () if self.legs.quiet(self._current_routes(), live) else live:
+                self.legs.check_open(r, self._route(r), self._intake.watermark(r))
         if not self.legs.pending:
             return []
         alarmed = [r for r in self.legs.alarmed() if r in live]
@@ -299,6 +299,14 @@ class AdaptiveMonitor:
                      self._memo, self._routes)
         return self._carry_out(plan, now, sent)
 
+    def _route(self, robot: str) -> tuple[int, ...]:
+        """``route_of`` ``robot``, kept in :meth:`_current_routes`."""
+        routes = self._current_routes()
+        route = routes.get(robot)
+        if route is None:
+            route = routes[robot] = route_of(self._routes, self._tasks, robot)
+        return route
+
     def _current_routes(self) -> dict[str, tuple[int, ...]]:
         """robot -> ``route_of`` it, kept while the owner table's version and the tour stay (they change at
         re-plans only; the open legs are checked every dwell's time of visits)."""
@@ -311,7 +319,7 @@ class AdaptiveMonitor:
         """One period at statistics time ``at`` (stamped ``now``, sent at ``sent``): record it, carry out its plan."""
         step = adaptive_step(self._tracker, self._ledger, self._tasks, self.legs, at, world=self.world,
                              speed=self.speed, turn_rate=self.turn_rate, live=live, memo=self._memo,
-                             routes=self._routes, watermark=self._intake.watermark)
+                             routes=self._routes, route=self._route, watermark=self._intake.watermark)
         self._records.add_monitor(step.report.judgements, now)
         for change in step.transitions:
             self._records.add_transition(change, now)
