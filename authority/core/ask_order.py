@@ -161,7 +161,7 @@ class AskDesk:
     monitors ask them (an :class:`AskOrder`; see the module docstring)."""
 
     def __init__(self, world: World, scenario: Any, *, event_time: bool, ledger: TrustLedger, owners: OwnerTable,
-                 nodes: frozenset[int], live: Callable[[], list[str]], stamper: Stamper, counters: Counter[str],
+                 nodes: frozenset[int], live: Callable[[], Sequence[str]], stamper: Stamper, counters: Counter[str],
                  rejected: Counter[str]) -> None:
         """Answers for the team of ``world``; ``event_time``: queries and claims wait as the module docstring says."""
         self.robots = world.robots
