@@ -11,9 +11,9 @@ are on the inbox, with a timeout equal to the time left until that deadline.
 Two rules of the loop: a deadline that has come runs before the inputs that are waiting (a robot's
 motion is not held up by a backlog; also when the loop wakes for an input after the deadline it waited
 for, as a starved process does: SIGSTOPped for 100 sim s, a robot handled a message first, and its timer's
-lateness was counted from then, 0.84 sim s, so the run passed as faithful), and the loop yields once per input, so the network's handoffs
-reach the inbox's bound (and its drop counter) while the core works through a backlog, and the
-queryable handlers run in between.
+lateness was counted from then, 0.84 sim s, so the run passed as faithful), and the loop yields once per
+input, so the network's handoffs reach the inbox's bound (and its drop counter) while the core works
+through a backlog, and the queryable handlers run in between.
 
 A partition injected from the command line (``--partition T+D``, ``common/model/faults.py``) is played here:
 while one of :attr:`CoreShell.partitions` holds, every publication the core would send, every ask it would
