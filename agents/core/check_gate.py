@@ -106,12 +106,6 @@ class CheckGate:
         """When the waiting check runs whatever the watermarks (None: no check waiting)."""
         return self.waiting + self.allowed_lateness_s if self.waiting is not None else None
 
-    def idle(self, now: float) -> bool:
-        """No check waits or is due at ``now``: :meth:`ready` and :meth:`expire_query` would return nothing and
-        change nothing."""
-        check = self.clock.next_check
-        return self.waiting is None and (check is None or check > now)
-
     def ready(self, now: float) -> float | None:
         """The time of the check that may run at ``now`` (due and its watermarks passed, or its lateness over;
         it then stops waiting); else None. A check that comes due starts waiting."""

@@ -199,17 +199,19 @@ class LocalMonitor:
         """Feed one visit (mine, or a heard one) to the tracker, or hold it for after the next check; False if rejected."""
         if self.gate.held_back(robot, node, t := float(t)):
             return True
+        return self._take(robot, node, t)
+
+    def _take(self, robot: str, node: int, t: float) -> bool:
+        """Feed a visit the gate let through to the tracker; False if rejected."""
         try:
             self.tracker.record_visit(int(node), t)
         except RefreshError as err:  # out of order (late retransmission) or unknown node
-            return self._rejected(robot, node, t, err)
-        self._latest_visit = t if t > self._latest_visit else self._latest_visit
+            self.counters["visits_rejected"] += 1
+            logger.debug("%s: visit of %s by %s at %s rejected: %s", self.robot_id, node, robot, t, err)
+            return False
+        if t > self._latest_visit:
+            self._latest_visit = t
         return True
-
-    def _rejected(self, robot: str, node: int, t: float, err: RefreshError) -> bool:
-        self.counters["visits_rejected"] += 1
-        logger.debug("%s: visit of %s by %s at %s rejected: %s", self.robot_id, node, robot, t, err)
-        return False
 
     def on_message(self, msg: Any, now: float) -> list[Action]:
         """Handle a heard VisitReport or Heartbeat, a TrustAnswer, an AssistGrant or an Assignment."""
@@ -307,9 +309,10 @@ class LocalMonitor:
 
 
 def hear_copy(m: LocalMonitor | None, msg: VisitReport, now: float, *, idle_only: bool = True) -> bool:
-    """``m.on_visit(msg, now)``; with ``idle_only``, only if no check of ``m`` waits or is due at ``now``
-    (``CheckGate.idle``: ``robot_core.hear_visit``'s fast path, for a driver that delivers a visit's seven copies at
-    once, in this one call). True if done (False: ``m`` is None, the report is m's own, or a check waits or is due)."""
+    """``m.on_visit(msg, now)``; with ``idle_only``, only if no check of ``m`` waits or is due at ``now`` (then the
+    gate's ``ready`` and ``expire_query`` would return nothing and change nothing: ``robot_core.hear_visit``'s fast
+    path, and a driver's that delivers a visit's seven copies at once, in this one call). True if done (False: ``m``
+    is None, the report is m's own, or a check waits or is due)."""
     if m is None or (sender := msg.sender) == m.robot_id:
         return False
     gate = m.gate
@@ -319,15 +322,8 @@ def hear_copy(m: LocalMonitor | None, msg: VisitReport, now: float, *, idle_only
         m.counters["visit_duplicates"] += 1
         return True
     t = float(msg.t if msg.t <= now else now)
-    if gate.heard(msg, t):  # counted in visits_heard, then held back
-        return True
-    try:
-        m.tracker.record_visit(int(msg.node), t)
-    except RefreshError as err:  # out of order (late retransmission) or unknown node
-        m._rejected(sender, msg.node, t, err)
-        return True
-    if t > m._latest_visit:
-        m._latest_visit = t
+    if not gate.heard(msg, t):  # counted in visits_heard; else held back
+        m._take(sender, msg.node, t)
     return True
 
 

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from trustpatrol.agents.core.local_monitor import LocalMonitor
+from trustpatrol.agents.core.local_monitor import LocalMonitor, hear_copy
 from trustpatrol.agents.core.local_view import owner_mirror, read_owners
 from trustpatrol.agents.core.patrol import Patrol
 from trustpatrol.agents.core.performance import PerformanceModel, robot_index
@@ -352,13 +352,11 @@ class RobotCore:
 def hear_visit(core: RobotCore, msg: VisitReport, now: float) -> list[Action] | None:
     """``core.on_message(msg, now)`` of a VisitReport, for a driver that re-reads ``core.next_deadline()`` only
     when this returns a list: None when only the local monitor's records changed, as no check waits or is due
-    (``CheckGate.idle``: most heard visits; the check and route changes that on_message would then look for).
-    The pose samples due are left to the robot's next event: this stamps nothing and leaves the leg as it is."""
-    monitor = core.monitor
-    if monitor is None or msg.sender == core.robot_id or not monitor.gate.idle(now):
-        return core.on_message(msg, now)
-    monitor.on_visit(msg, now)
-    return None
+    (``local_monitor.hear_copy``: most heard visits; the check and route changes that on_message would then look
+    for). The pose samples due are left to the robot's next event: this stamps nothing and leaves the leg as it is."""
+    if hear_copy(core.monitor, msg, now):
+        return None
+    return core.on_message(msg, now)
 
 
 def take_ack(core: RobotCore, ack: Ack, now: float) -> list[Action]:

@@ -47,9 +47,7 @@ class ReporterCredibility:
 
     def credibility(self, reporter: str, tau_perf: float) -> float:
         """``min(1, 2 tau_perf) * min(1, 2 tau_report)``, in (0, 1] whenever ``tau_perf`` is in (0, 1)."""
-        # report_trust inlined and min(1, x) as conditionals: read for every co-reporter of every observation
-        a, d = self._agree.get(reporter, 0.0), self._disagree.get(reporter, 0.0)
-        perf, report = 2.0 * tau_perf, 2.0 * ((1.0 + a) / (2.0 + a + d))
+        perf, report = 2.0 * tau_perf, 2.0 * self.report_trust(reporter)  # min(1, x) as conditionals: per co-reporter
         return (perf if perf < 1.0 else 1.0) * (report if report < 1.0 else 1.0)
 
     def judge(
@@ -91,14 +89,10 @@ class ReporterCredibility:
         """The other reporters' share of positive evidence, averaged with their credibility as weights (None: nobody
         else); :meth:`judge`'s arguments."""
         num = den = 0.0
-        agree, disagree = self._agree, self._disagree
         for other, (pos, neg) in evidence.items():
             if other == reporter or pos + neg <= 0.0:
                 continue
-            # credibility(other, tau_perf(other)) inlined: once per co-reporter of every observation
-            a, d = agree.get(other, 0.0), disagree.get(other, 0.0)
-            perf, report = 2.0 * tau_perf(other), 2.0 * ((1.0 + a) / (2.0 + a + d))
-            c = (perf if perf < 1.0 else 1.0) * (report if report < 1.0 else 1.0)
+            c = self.credibility(other, tau_perf(other))
             num += c * pos / (pos + neg)
             den += c
         return None if den <= 0.0 else num / den

@@ -32,7 +32,7 @@ import logging
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 
@@ -49,6 +49,7 @@ __all__ = ["Plan", "RouteCache", "blocks_of", "chain_plan", "expected_cycle", "f
 
 #: Most routes a :class:`RouteCache` keeps (then it starts afresh).
 ROUTE_CACHE_SIZE = 200_000
+T = TypeVar("T")
 #: A tour's node times and lap, and per phase its slots (entry index, wait): :func:`tour_slots`.
 Slots = tuple[tuple[float, ...], tuple[tuple[tuple[int, float], ...], ...]]
 
@@ -69,9 +70,7 @@ class RouteCache:
         key = frozenset(nodes)
         found = self._routes.get(key)
         if found is None:
-            if len(self._routes) >= ROUTE_CACHE_SIZE:
-                self._routes.clear()
-            found = self._routes[key] = plan_route(self.graph, sorted(key)).order
+            found = _keep(self._routes, key, plan_route(self.graph, sorted(key)).order)
         return found
 
     def bound(self, a: int, b: int, speed: float, turn_rate: float) -> float:
@@ -79,9 +78,7 @@ class RouteCache:
         key = (a, b, speed, turn_rate)
         found = self._bounds.get(key)
         if found is None:
-            if len(self._bounds) >= ROUTE_CACHE_SIZE:
-                self._bounds.clear()
-            found = self._bounds[key] = leg_bound(self.graph, a, b, speed, turn_rate)
+            found = _keep(self._bounds, key, leg_bound(self.graph, a, b, speed, turn_rate))
         return found
 
     def slots(self, order: tuple[int, ...], speed: float, turn_rate: float, n: int) -> Slots:
@@ -89,9 +86,7 @@ class RouteCache:
         key = (order, speed, turn_rate, n)
         found = self._slots.get(key)
         if found is None:
-            if len(self._slots) >= ROUTE_CACHE_SIZE:
-                self._slots.clear()
-            found = self._slots[key] = tour_slots(self.graph, order, speed, turn_rate, n)
+            found = _keep(self._slots, key, tour_slots(self.graph, order, speed, turn_rate, n))
         return found
 
     def length(self, nodes: Iterable[int]) -> float:
@@ -109,6 +104,14 @@ def leg_bound(graph: PatrolGraph, a: int, b: int, speed: float, turn_rate: float
     if a == b:
         return 2.0 * math.pi / turn_rate
     return graph.distance(a, b) / speed + graph.hops(a, b) * math.pi / turn_rate
+
+
+def _keep(table: dict, key: object, value: T) -> T:
+    """Remember ``value`` under ``key`` in one of a :class:`RouteCache`'s tables (emptied first when full); returns it."""
+    if len(table) >= ROUTE_CACHE_SIZE:
+        table.clear()
+    table[key] = value
+    return value
 
 
 def expected_cycle(graph: PatrolGraph, nodes: Sequence[int], speed: float, turn_rate: float,
@@ -181,9 +184,7 @@ def chain_plan(graph: PatrolGraph, robots: Sequence[str], speeds: Mapping[str, f
         return found
     partition = chain_partition(graph, robots, speeds)
     plan = make_plan(graph, "chain", dict(partition.blocks), speeds, turn_rate, routes=routes)
-    if key is not None:
-        routes.chains[key] = plan  # type: ignore[union-attr]
-    return plan
+    return _keep(routes.chains, key, plan) if key is not None else plan  # type: ignore[union-attr]
 
 
 def _tour_times(graph: PatrolGraph, order: Sequence[int], speed: float, turn_rate: float) -> list[float]:
