@@ -213,7 +213,7 @@ class InProcessRun:
             hearers = self._hearers[channel] = [
                 p for p in (AUTHORITY_ID, *self._robot_ids) if channels.hears(p, channel, self._policy)]
         first = to is not None and to != sender and to in self.cores and channels.hears(to, channel, self._policy, to=to)
-        return ([to] if first else []) + [p for p in hearers if p != sender and p != to]
+        return ([to] if first else []) + [p for p in hearers if p != sender and p != to]  # type: ignore[return-value]
 
     def _ask(self, asker: str, action: Ask, now: float) -> list[Any]:
         """The authority answers ``action``; the answer goes back to ``asker``, other actions are returned."""

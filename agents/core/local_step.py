@@ -138,7 +138,7 @@ def local_step(s: StepInput) -> StepDecision:
                       if (e := trust.get(u)) is not None and e.trusted)
     view = s.view.with_overrides({assisting[u]: u for u in give_back}) if give_back else s.view
     # 10: u <- MostUntrusted(U ∩ N_r)
-    u_entry = most_untrusted(trust.values(), s.neighbours)
+    u_entry = most_untrusted(trust.values(), s.neighbours)  # type: ignore[type-var]  # a TrustEntry is a _Trust
     if u_entry is None:
         return StepDecision(tuple(observations), give_back)
     u = u_entry.robot
@@ -148,10 +148,11 @@ def local_step(s: StepInput) -> StepDecision:
     taken = set(mine)
     candidates = [v for v in (u_entry.nodes or view.nodes_of(u)) if v not in taken]
     measure_from = mine or list(s.fallback_nodes)
+    chosen: int | None
     if s.node_choice == "closest" or not candidates:
-        v, declined = closest_node(s.costs.graph, candidates, measure_from), False
+        chosen, declined = closest_node(s.costs.graph, candidates, measure_from), False
     else:
-        v = best_node(s.costs, candidates, measure_from, view.nodes_of(u), refresh)
-        declined = v is None
+        chosen = best_node(s.costs, candidates, measure_from, view.nodes_of(u), refresh)
+        declined = chosen is None
     # 11: if (u) then 12: SendReassignTaskMessage(u) 13: SendAssistingMessage(u)
-    return StepDecision(tuple(observations), give_back, None if v is None else (u, v), declined, u)
+    return StepDecision(tuple(observations), give_back, None if chosen is None else (u, chosen), declined, u)

@@ -111,11 +111,10 @@ def read_owners(pairs: Sequence[tuple[int, str]], team: frozenset[str], nodes: f
     last = _last_read
     if pairs is last[0] and (team is last[1] or team == last[1]) and (nodes is last[2] or nodes == last[2]):
         return last[3]
-    table: dict[int, str] | None = dict(zip(map(int, map(itemgetter(0), pairs)), map(itemgetter(1), pairs)))
-    if not (set(map(itemgetter(1), pairs)) <= team and table.keys() <= nodes):
-        table = None
-    last[:] = [pairs, team, nodes, table]
-    return table
+    table = dict(zip(map(int, map(itemgetter(0), pairs)), map(itemgetter(1), pairs)))
+    read = table if set(map(itemgetter(1), pairs)) <= team and table.keys() <= nodes else None
+    last[:] = [pairs, team, nodes, read]
+    return read
 
 
 class LocalOwnership:

@@ -29,7 +29,6 @@ Choices where the brief and the paper are silent:
 
 from __future__ import annotations
 
-import functools
 import logging
 import math
 from collections.abc import Callable, Iterable
@@ -42,6 +41,7 @@ from trustpatrol.agents.core.local_view import owner_mirror, read_owners
 from trustpatrol.agents.core.patrol import Patrol
 from trustpatrol.agents.core.performance import PerformanceModel, robot_index
 from trustpatrol.agents.core.poses import PoseSampler
+from trustpatrol.agents.core.robot_view import RobotView
 from trustpatrol.agents.core.tasks import RouteChange, TaskSchedule, apply_changes, apply_now, task_changes
 from trustpatrol.agents.core.timeline import ARRIVAL, CHANGE, HEARTBEAT, MONITOR, next_event
 from trustpatrol.agents.core.watermark import WatermarkBeat
@@ -68,11 +68,6 @@ logger = logging.getLogger(__name__)
 __all__ = ["RobotCore", "RobotCoreError", "hear_visit", "names_known", "take_ack", "take_plain_ack"]
 
 AUTHORITY = "authority"
-
-
-def _alias(*path: str, doc: str = "") -> property:
-    """A read-only property reading ``self.<path[0]>.<path[1]>...``."""
-    return property(lambda self: functools.reduce(getattr, path, self), doc=doc or None)
 
 
 class RobotCoreError(ValueError):
@@ -102,8 +97,8 @@ def names_known(msg: Any, team: frozenset[str], nodes: frozenset[int]) -> bool:
     return all(r in team for r in robots) and all(int(v) in nodes for v in named)
 
 
-class RobotCore:
-    """One robot's protocol core (implements :class:`common.wire.contract.Core`)."""
+class RobotCore(RobotView):
+    """One robot's protocol core (implements :class:`common.wire.contract.Core`; what others read: its base)."""
 
     def __init__(self, robot_id: str, graph: Any, partition: Any, scenario: Any, *, strategy: str | None = None,
                  seed: int | None = None, retry: RetryPolicy | None = None, world: World | None = None) -> None:
@@ -159,20 +154,6 @@ class RobotCore:
             self.monitor = LocalMonitor(robot_id, graph, partition, scenario, self.stamper, self.reliable,
                                         own_nodes=lambda: self.patrol.route.order, world=world,
                                         owners=self.owner_table)
-
-    # ------------------------------------------------------------------ what others read
-    # read-only aliases of the components' state (drivers, result writers and tests read them here)
-    node_id = _alias("robot_id")
-    nodes = _alias("patrol", "route", "order", doc="The robot's current nodes in route order.")
-    route = _alias("patrol", "route")
-    pose = _alias("patrol", "pose", doc="Where the robot stands (at its last arrival while a leg is under way).")
-    target = _alias("patrol", "target")
-    visit_log = _alias("patrol", "visit_log", doc="Ground truth: (t, node) of every visit.")
-    assignment_log = _alias("patrol", "assignment_log", doc="(t, node, change) of every route change.")
-    trajectory = _alias("poses", "trajectory", doc="(t, x, y, theta) of every pose sample.")
-    poses_batched = _alias("poses", "recorded_only", doc="Pose samples recorded without a message.")
-    speed_log = _alias("performance", "speed_log", doc="(t, max speed) of the start and every speed draw.")
-    assignment_version = _alias("owner_table", "version", doc="The latest Assignment's version (-1: none yet).")
 
     @property
     def batch_poses(self) -> bool:
@@ -233,7 +214,9 @@ class RobotCore:
             return []
         if not self.reliable.acknowledge(msg.sender, msg.of_seq, now):
             self._counts["stale_acks"] += 1
-        return self.push.repair(msg.hole - 1, now, self.reliable) if msg.hole and msg.sender == AUTHORITY else []
+        if msg.hole and msg.sender == AUTHORITY:
+            return self.push.repair(msg.hole - 1, now, self.reliable)  # type: ignore[return-value]  # Sends
+        return []
 
     def _on_assignment(self, msg: Assignment, now: float) -> list[Action]:
         if msg.version <= self.owner_table.version:

@@ -57,7 +57,7 @@ class Waiting(NamedTuple):
 def choice_of(entries: Iterable[TrustEntry], neighbours: Iterable[str], assists: Callable[[str], bool]) -> str | None:
     """The neighbour a trust answer makes its asker claim, as ``agents/core/local_step.py`` chooses: the most
     untrusted one, unless the asker assists it already (None: no claim)."""
-    entry = most_untrusted(entries, neighbours)
+    entry = most_untrusted(entries, neighbours)  # type: ignore[type-var]  # a TrustEntry is a _Trust
     return None if entry is None or assists(entry.robot) else entry.robot
 
 
@@ -181,7 +181,7 @@ class AskDesk:
         """The answer to ``msg`` (None: none, for a claim from outside the team), or ``DEFERRED``; and the
         deferred answers that may go now that it has been answered."""
         order = self.order
-        waits = target == "trust" or (msg.sender in self._team and msg.assisted in self._team)
+        waits = target == "trust" or (msg.sender in self._team and msg.assisted in self._team)  # type: ignore[union-attr]
         if order is not None and waits and not self._ready(target, msg):
             order.defer(target, msg)
             return DEFERRED, []
@@ -210,8 +210,8 @@ class AskDesk:
     def _ready(self, target: str, msg: Any) -> bool:
         live = self._live()
         if target == "trust":
-            return self.order.query_ready(msg, live)
-        return self.order.claim_ready(msg, live, self._ledger.assisted_by(msg.assisted))
+            return self.order.query_ready(msg, live)  # type: ignore[union-attr]  # _ready runs with an order only
+        return self.order.claim_ready(msg, live, self._ledger.assisted_by(msg.assisted))  # type: ignore[union-attr]
 
     def _answer(self, target: str, msg: Any, now: float) -> TrustAnswer | AssistGrant | None:
         if target == "trust":

@@ -42,7 +42,6 @@ from trustpatrol.authority.core.central_monitor import ReassignPlan
 from trustpatrol.authority.core.adaptive_step import AdaptiveMonitor, ScheduledPlan
 from trustpatrol.authority.core.central_step import Decision, central_step, judge_trusted
 from trustpatrol.authority.core.events import AuthorityError, RobotBack, RobotLost
-from trustpatrol.authority.core.failover import FailoverPlan
 from trustpatrol.authority.core.intake import TrustIntake
 from trustpatrol.authority.core.joins import Joins
 from trustpatrol.authority.core.records import RunRecords, SummaryState, TeamRow, build_summary, counter_section
@@ -157,8 +156,8 @@ class AuthorityCore:
         self.desk = AskDesk(self.world, scenario, event_time=self.policy.local_monitor, ledger=self.ledger,
                             owners=self.tasks.table, nodes=self._nodes, live=self.active_robots, stamper=self.stamper,
                             counters=self.counters, rejected=self.rejected)
-        self.failed: dict[str, float] = self.failures.failed
-        self.failovers: list[FailoverPlan] = self.failures.failovers
+        self.joins: Joins | None = None  # the join ask (``Joins.open`` sets it once the run id is known)
+        self.failed, self.failovers = self.failures.failed, self.failures.failovers  # robot -> time found dead; plans
 
     # ------------------------------------------------------------------------------ state
     @property
@@ -250,7 +249,7 @@ class AuthorityCore:
         join -> Welcome (after ``Joins.open``)."""
         match target, msg:
             case "join", JoinRequest() if self.joins is not None: return self.joins.answer(msg, now), []
-            case ("trust", TrustQuery()) | ("assist", AssistClaim()): return self.desk.ask(target, msg, now)
+            case ("trust", TrustQuery()) | ("assist", AssistClaim()): return self.desk.ask(target, msg, now)  # type: ignore[return-value]
         self.rejected["wrong_ask"] += 1
         return None, []
 
@@ -327,10 +326,6 @@ class AuthorityCore:
                              counters=counters)
         return build_summary(self.records, state, max(now, self.intake.latest))
 
-
-#: The join ask of a core (``joins.Joins.open`` sets it once the process knows its run id; None: not served).
-#: A class default declared here, outside the class body, which is at the size limit of the pure layers.
-AuthorityCore.joins: Joins | None = None  # type: ignore[misc]
 
 
 def take_visit(core: AuthorityCore, msg: VisitReport, now: float) -> list[Action] | None:

@@ -185,12 +185,13 @@ def observe_period(
     judgements: list[RobotJudgement] = []
     transitions: list[Transition] = []
     for r in robots:
-        observation, excused = judge(m[r], a[r], theta_m[r], theta_a[r], r in assistors)
+        observation, is_excused = judge(m[r], a[r], theta_m[r], theta_a[r], r in assistors)
         if observation != NONE:
             change = ledger.observe(r, observation == POSITIVE, observer=observer)
             if change is not None:
                 transitions.append(change)
-        judgements.append(RobotJudgement(r, m[r], a[r], theta_m[r], theta_a[r], observation, excused, ledger.is_trusted(r)))
+        judgements.append(RobotJudgement(r, m[r], a[r], theta_m[r], theta_a[r], observation, is_excused,
+                                         ledger.is_trusted(r)))
     return PeriodReport(t=now, judgements=tuple(judgements), transitions=tuple(transitions))
 
 

@@ -62,7 +62,7 @@ def failover_helpers(
     """The robots that may take ``robot``'s nodes (see the module docstring), in natural robot order."""
     alive_set = frozenset(alive) - {robot}
     orphaned = [n for n, r in owners.items() if r == robot]
-    bordering = {owners.get(m) for n in orphaned for m in graph.neighbors(n)} & alive_set
+    bordering = {owners[m] for n in orphaned for m in graph.neighbors(n) if m in owners} & alive_set
     trusted_set = frozenset(trusted)
     pool = (bordering & trusted_set) or bordering or alive_set
     return sorted(pool, key=robot_sort_key)

@@ -108,7 +108,7 @@ class TrustIntake:
         """A visit report (:meth:`on_report`) or a heartbeat (it only moves its sender's watermark)."""
         if type(msg) is VisitReport:  # not isinstance: ~1 us on a msgspec type
             return self.on_report(msg, now)
-        self._marks.heartbeat(msg.sender, msg.visits, max(msg.t, msg.watermark))
+        self._marks.heartbeat(msg.sender, msg.visits, max(msg.t, msg.watermark))  # type: ignore[union-attr]
         return []
 
     def on_report(self, msg: ReliableReport, now: float) -> list[Action]:
@@ -127,26 +127,29 @@ class TrustIntake:
                 return 0  # a duplicate (counted)
             if kind is TrustObservation:
                 # a local monitor's check: one message, its observations in order (as msg.each(), no copies built)
-                sender, dimension = msg.sender, msg.dimension
-                self._on_observation(sender, msg.subject, msg.positive, msg.weight, dimension, now)
-                for m in msg.more:
+                observation: TrustObservation = msg  # type: ignore[assignment]  # its type, tested above
+                dimension = observation.dimension
+                self._on_observation(sender, observation.subject, observation.positive, observation.weight,
+                                     dimension, now)
+                for m in observation.more:
                     self._on_observation(sender, m.subject, m.positive, m.weight, dimension, now)
             elif kind is AssistingNeighbour:
-                self._on_assisting(msg)
+                self._on_assisting(msg)  # type: ignore[arg-type]
             return 0
-        t = msg.t
+        visit: VisitReport = msg  # type: ignore[assignment]
+        t = visit.t
         if t > now + self.future_tolerance_s and not dedup.seen(sender, seq):
             self._rejected["future_visit"] += 1  # not acknowledged: the robot sends it again later
             return None
         if not dedup.first_time(sender, seq):
             return self._marks.hole(sender)  # a duplicate (counted)
-        hole = self._marks.visit(sender, msg.index, t, msg.watermark)
+        hole = self._marks.visit(sender, visit.index, t, visit.watermark)
         if self._windows.holds(t):
-            self.held.hold(t, msg)
+            self.held.hold(t, visit)
         else:
             if self._windows.is_late(t):
                 self._counters["visits_after_close"] += 1
-            self._on_visit(msg)
+            self._on_visit(visit)
         return hole
 
     def ack(self, seq: int, msg: ReliableReport, now: float, hole: int = 0) -> Send:

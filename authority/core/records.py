@@ -18,14 +18,14 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import astuple, dataclass, field, fields
 from typing import TYPE_CHECKING, Any, NamedTuple
 
+from trustpatrol.common.model.owners import OwnerTable  # imported, not only for the type checker: mypyc's
+from trustpatrol.common.model.refresh import RefreshTracker  # dataclasses (SummaryState) read their fields' types
 from trustpatrol.common.model.partition import robot_sort_key
+from trustpatrol.common.model.trust_ledger import TrustLedger
 
 if TYPE_CHECKING:
     from trustpatrol.authority.core.central_monitor import RobotJudgement
-    from trustpatrol.common.model.owners import OwnerTable
-    from trustpatrol.common.model.refresh import RefreshTracker
     from trustpatrol.common.model.trust import Transition, TrustSnapshot
-    from trustpatrol.common.model.trust_ledger import TrustLedger
     from trustpatrol.common.wire.reliable import Deduplicator, ReliableSender
 
 logger = logging.getLogger(__name__)
@@ -288,7 +288,7 @@ class SummaryState:
 
 
 def counter_section(
-    *, rejected: Counter[str], ignored: Counter[str], counters: Counter[str], dedup: Deduplicator,
+    *, rejected: Counter[str], ignored: Counter[str], counters: Mapping[str, float], dedup: Deduplicator,
     sender: ReliableSender,
 ) -> dict[str, Any]:
     """The summary's ``counters``: ``rejected`` by reason, ``duplicates``, ``late_visits``, ``first_sends``,

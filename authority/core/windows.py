@@ -21,7 +21,7 @@ from __future__ import annotations
 import logging
 from collections import Counter
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 logger = logging.getLogger(__name__)
 
@@ -93,7 +93,8 @@ class PeriodWindows:
                 self._waiting = True
                 break
             self._waiting = False
-            self.counters["window_close_max_s"] = max(self.counters["window_close_max_s"], now - end)
+            counters: Any = self.counters  # a Counter that also holds this float
+            counters["window_close_max_s"] = max(counters["window_close_max_s"], now - end)
             self.closed = end
             self.k += 1
             self.end = self.end_of(self.k)

@@ -72,7 +72,7 @@ class PatrolGraph:
     def _edge_view(self) -> list[tuple[int, int, dict[str, Any]]]:
         """Every edge once as ``(u, v, attrs)``, in networkx's ``edges(data=True)`` order."""
         seen: set[int] = set()
-        view = []
+        view: list[tuple[int, int, dict[str, Any]]] = []
         for u, nbrs in self._nbrs.items():
             view.extend((u, v, data) for v, data in nbrs.items() if v not in seen)
             seen.add(u)

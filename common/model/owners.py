@@ -73,12 +73,10 @@ class OwnerTable:
         The copy shares this table's dict until either of them moves a node (copy on write): a team of N
         robots on N rooms would otherwise hold N copies of N x nodes entries.
         """
-        table = OwnerTable.__new__(OwnerTable)
+        table = OwnerTable({}, version=version)
         table.original = self.original
         table._owners = self._owners
         table._shared = self._shared = True
-        table._by_robot = None
-        table.version = version
         return table
 
     def owner(self, node: int) -> str | None:

@@ -207,7 +207,7 @@ def chain_partition(graph: PatrolGraph, robots: Sequence[str], speeds: Mapping[s
     tour, prefix = _chain_tour(graph)
     n, m = len(tour), len(robots)
     if n <= m:
-        blocks = {r: ((tour[k],) if k < n else ()) for k, r in enumerate(robots)}
+        blocks: dict[str, tuple[int, ...]] = {r: ((tour[k],) if k < n else ()) for k, r in enumerate(robots)}
         return Partition("chain", blocks)
     starts, ends, values = _solve_chains(prefix, np.arange(n), n, s)
     best = int(np.argmin(values))

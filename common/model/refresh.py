@@ -42,25 +42,12 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from trustpatrol.common.model.model_errors import OutOfOrderVisitError, RefreshError, UnknownNodeError
+
 logger = logging.getLogger(__name__)
 
 _WHERE = "common/refresh.py"
 _INF = math.inf
-
-
-class RefreshError(ValueError):
-    """Bad input to the refresh tracker."""
-
-
-class UnknownNodeError(RefreshError, KeyError):
-    """A node id that the tracker does not hold."""
-
-    def __str__(self) -> str:  # KeyError would quote the message
-        return str(self.args[0]) if self.args else ""
-
-
-class OutOfOrderVisitError(RefreshError):
-    """A visit or query time earlier than recorded history."""
 
 
 def _finite(name: str, value: float) -> float:
@@ -200,13 +187,13 @@ class RefreshTracker:
                     break
             self._robot_sum[next_robot] += new_next - old_next
         if owned:
-            window = self._windows.get(robot)
-            if window is None:
-                window = self._windows[robot] = deque(maxlen=self.window_visits)
-            _insert_by_time(window, (t, node, sample))
+            own_window = self._windows.get(robot)
+            if own_window is None:
+                own_window = self._windows[robot] = deque(maxlen=self.window_visits)
+            _insert_by_time(own_window, (t, node, sample))
             self._robot_sum[robot] = self._robot_sum.get(robot, 0.0) + sample
             self._robot_n[robot] = self._robot_n.get(robot, 0) + 1
-        for r in {robot if owned else None, next_robot if next_owned else None} - {None}:
+        for r in {who for who, changed in ((robot, owned), (next_robot, next_owned)) if changed and who is not None}:
             self._robot_max[r] = max((x for v in self._times for x, (who, own) in
                                       zip(self._refresh[v], self._visitor[v]) if own and who == r), default=0.0)
         self._max_sample = max((max(x, default=0.0) for x in self._refresh.values()), default=0.0)

@@ -57,6 +57,8 @@ from typing import NamedTuple
 
 from scipy.special import betainc
 
+from trustpatrol.common.model.model_errors import TrustError, UnknownRobotError
+
 logger = logging.getLogger(__name__)
 
 _WHERE = "common/trust.py"
@@ -64,17 +66,6 @@ _NO_CELLS: Mapping[str, list[float]] = MappingProxyType({})  # the cell_map of a
 
 DEFAULT_DIMENSION = "refresh"
 DEFAULT_OBSERVER = "authority"
-
-
-class TrustError(ValueError):
-    """Bad input to the trust model."""
-
-
-class UnknownRobotError(TrustError, KeyError):
-    """A robot id that the ledger does not hold."""
-
-    def __str__(self) -> str:  # KeyError would quote the message
-        return str(self.args[0]) if self.args else ""
 
 
 def _positive_finite(name: str, value: float) -> float:
@@ -128,7 +119,7 @@ def _normalise_weights(
             raise TrustError(f"{_WHERE}: dimension_weights has a bad dimension name {name!r}")
         if name in seen:
             raise TrustError(f"{_WHERE}: dimension_weights names {name!r} twice")
-        w = float(w)
+        w = float(w)  # type: ignore[arg-type]  # a bad value raises here
         if not math.isfinite(w) or w < 0.0:
             raise TrustError(f"{_WHERE}: dimension_weights[{name!r}] must be finite and >= 0, got {w!r}")
         seen[name] = w
