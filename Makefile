@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test unit e2e bench clean
+.PHONY: demo test unit e2e bench compiled compiled-check pure clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -39,5 +39,23 @@ bench: $(STAMP)
 	$(PY) -m bench.benchmark --out bench.json
 	$(PY) -m bench.startup --out bench_startup.json
 
-clean:
+# The optional compiled build (docs/compiled.md): mypyc compiles the in-process run's hot pure modules
+# (trustpatrol/_native.py) into extensions beside their sources, in this checkout. Needs a C compiler; `make pure`
+# removes it. A source changed since the build runs as Python (with a warning) until `make compiled` again.
+BUILD_TOOLS := 'mypy==2.5.0' 'setuptools>=77' wheel
+compiled: $(STAMP)
+	$(PY) -m pip install --quiet $(BUILD_TOOLS)
+	TRUSTPATROL_COMPILE=1 $(PY) setup.py --quiet build_ext --inplace
+	$(PY) -c "from trustpatrol import _native; print('trustpatrol build:', _native.state())"
+
+# CI's check of the compiled build: the goldens (bit for bit) and the in-process tests, run compiled.
+compiled-check: compiled
+	$(PY) -m tests.golden.record --check
+	$(PY) -m pytest -q -m "not e2e" $(XDIST)
+
+pure:
+	find trustpatrol agents authority common deploy experiments -name '*.so' -delete
+	rm -f trustpatrol/_compiled_sources.json
+
+clean: pure
 	rm -rf $(VENV) build *.egg-info .pytest_cache

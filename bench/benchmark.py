@@ -37,6 +37,7 @@ from typing import Any
 
 from bench.measuring import decisions, hwm_kb, percentile, scenario_for
 from bench.processes import run_processes
+from trustpatrol import _native
 
 #: Default time scale and sim duration of the multi-process run per team size.
 PROCESS_PLAN = {8: (300.0, 1800.0), 16: (100.0, 600.0), 32: (50.0, 400.0), 64: (20.0, 300.0)}
@@ -231,7 +232,8 @@ def main(argv: list[str] | None = None) -> int:
         highest = s["time_scale"]
     result = {"rows": rows, "growth_loglog_slope": growth, "sweep": sweep, "highest_matching_scale": highest,
               "matching_scales": matching, "bench_wall_s": time.monotonic() - started,
-              "load_average": os.getloadavg(), "cpus": os.cpu_count(), "strategy": args.strategy}
+              "load_average": os.getloadavg(), "cpus": os.cpu_count(), "strategy": args.strategy,
+              "build": _native.state()}
     Path(args.out).write_text(json.dumps(result, indent=2, default=str) + "\n")
     print()
     print("\n".join(table(rows)))
@@ -243,7 +245,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"museum time-scale sweep: matching {matching}; highest matching scale (all below matched too): "
               f"{highest}")
     print(f"medians of {args.repeats} runs per in-process and museum cell, {args.repeats_large} per process grid "
-          f"cell; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; wrote {args.out} "
+          f"cell; {_native.state()} build; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; "
+          f"wrote {args.out} "
           f"({time.monotonic() - started:.0f} s)")
     return 0
 

@@ -26,6 +26,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from bench.measuring import build_of
+
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = """
 import gc, sys
@@ -83,6 +85,7 @@ def main(argv: list[str] | None = None) -> int:
         table = {(name, s): per_run(python, folder, s, script) for s in strategies for name, folder, python in trees}
         print(f"  measured {len(table)} cells", file=sys.stderr)
     head, refs = trees[0][0], [t[0] for t in trees[1:]]
+    print("builds: " + ", ".join(f"{name} {build_of(python, folder)}" for name, folder, python in trees))
     print("museum, 8 robots, 1800 sim s: million instructions per in-process run (callgrind Ir, gc off)")
     print(f"{'strategy':10s}" + "".join(f"{t[0]:>12s}" for t in trees) + "".join(f"{head + '/' + r:>14s}" for r in refs))
     for s in strategies:

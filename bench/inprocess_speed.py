@@ -28,6 +28,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from bench.measuring import build_of
+
 ROOT = Path(__file__).resolve().parent.parent
 NEW_IMPORTS = ("from trustpatrol.common.model.config import default_scenario_path, load_scenario, override\n"
                "from trustpatrol.deploy.inprocess import InProcessRun\n")
@@ -108,6 +110,7 @@ def main(argv: list[str] | None = None) -> int:
                 samples[(tree.name, strategy)].append(tree.sample(strategy, args.inner))
         print(f"  run {i + 1}/{args.runs} done", file=sys.stderr)
     head, refs = trees[0], trees[1:]
+    print("builds: " + ", ".join(f"{t.name} {'pure' if t.old else build_of(t.python, t.path)}" for t in trees))
     print(f"museum, 8 robots, 1800 sim s: median of {args.runs} interpreters x median of {args.inner} runs, "
           "sim s per CPU s")
     print(f"{'strategy':10s}" + "".join(f"{t.name:>12s}" for t in trees)

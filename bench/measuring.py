@@ -14,7 +14,18 @@ from typing import Any
 from trustpatrol.common.model.config import Scenario, default_scenario_path, load_scenario, override
 from trustpatrol.common.model.maps import grid_for_team
 
-__all__ = ["decisions", "hwm_kb", "percentile", "scenario_for"]
+__all__ = ["build_of", "decisions", "hwm_kb", "percentile", "scenario_for"]
+
+BUILD_PROBE = "from trustpatrol import _native; print(_native.state())"
+
+
+def build_of(python: str, folder: Path) -> str:
+    """The build a tree's interpreter runs (``pure``, ``compiled``, ``stale``: docs/compiled.md; ``pure`` for a tree
+    from before the compiled build)."""
+    import subprocess
+
+    out = subprocess.run([python, "-c", BUILD_PROBE], cwd=folder, capture_output=True, text=True)
+    return out.stdout.strip() if out.returncode == 0 else "pure"
 
 
 def scenario_for(team: int, duration: float, scale: float, folder: Path, strategy: str = "central") -> Scenario:

@@ -38,6 +38,8 @@ from pathlib import Path
 
 import pytest
 
+from trustpatrol import _native
+
 pytest_plugins = ("pytester",)  # tests/test_markers.py runs the marking rules on synthetic test files
 
 REPO = Path(__file__).resolve().parents[1]
@@ -190,9 +192,12 @@ def is_e2e(item: pytest.Item) -> bool:
 
 @pytest.hookimpl(tryfirst=True)  # before ``-m`` deselects by mark
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    compiled = _native.state() == "compiled"
     for item in items:
         if item.get_closest_marker(E2E) is None and is_e2e(item):
             item.add_marker(E2E)
+        if compiled and item.get_closest_marker("pure_python") is not None:
+            item.add_marker(pytest.mark.skip(reason="needs Python-level access (a patch, a subclass, a stand-in, a wrong-typed argument) to a module this build runs compiled"))
     if os.environ.get("PYTEST_XDIST_WORKER") and config.pluginmanager.hasplugin("xdist"):  # a worker of ``-n N``
         for item in items:
             group = shared_fixture_group(item)

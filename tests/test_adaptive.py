@@ -406,6 +406,7 @@ def test_the_open_leg_s_clock_is_the_latest_visit_of_the_other_robots() -> None:
             assert legs._latest_other(r, -1.0) == max(others, default=-1.0)
 
 
+@pytest.mark.pure_python
 def test_the_open_leg_check_follows_a_route_change() -> None:
     """The routes the open-leg check reads are kept between checks, and taken afresh once the table changes."""
     from trustpatrol.authority.core.authority_core import AuthorityCore

@@ -47,6 +47,7 @@ def test_a_current_plan_that_cannot_be_beaten_is_kept() -> None:
                           RouteCache(world.graph)) is unbeatable
 
 
+@pytest.mark.pure_python
 def test_a_stalled_robot_keeping_more_than_one_node_is_not_planned(monkeypatch: pytest.MonkeyPatch) -> None:
     from trustpatrol.authority.core import replan
 

@@ -8,7 +8,6 @@ import networkx
 import pytest
 
 from trustpatrol.authority.core.central_monitor import (
-    Candidate,
     estimate_speed,
     judge,
     observe_period,
@@ -169,7 +168,8 @@ def test_plan_reassignment_by_hand() -> None:
     expected = {("r1", 2): 4.0, ("r1", 3): 6.0, ("r3", 2): 6.0, ("r3", 3): 4.0}
     assert {(c.helper, c.node): c.expected_helper_s for c in plan.candidates} == pytest.approx(expected)
     assert all(c.expected_robot_s == 0.0 for c in plan.candidates)
-    assert plan.choice == Candidate("r1", 2, pytest.approx(4.0), 0.0)  # tie with (r3, 3): first robot wins
+    assert plan.choice is not None and (plan.choice.helper, plan.choice.node) == ("r1", 2)  # tie with (r3, 3): r1 first
+    assert (plan.choice.expected_helper_s, plan.choice.expected_robot_s) == (pytest.approx(4.0), 0.0)
     only_r3 = plan_reassignment(g, owners, "r2", {"r3"}, 10.0, 1.0)
     assert (only_r3.choice.helper, only_r3.choice.node) == ("r3", 3)
 

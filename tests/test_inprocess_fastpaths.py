@@ -31,6 +31,7 @@ def test_acks_are_applied_at_once_and_leave_nothing_outstanding() -> None:
     assert run.counters["delivered"] >= run.acks_at_once + visits  # acks are counted as delivered
 
 
+@pytest.mark.pure_python
 def test_the_run_freezes_older_objects_only_while_it_runs() -> None:
     run = _short()
     seen: list[int] = []
@@ -42,6 +43,7 @@ def test_the_run_freezes_older_objects_only_while_it_runs() -> None:
     assert seen and min(seen) > 0  # the imports, the world and the cores were frozen during the run
 
 
+@pytest.mark.pure_python
 def test_the_run_holds_off_full_collections_only_while_it_runs() -> None:
     run = _short()
     seen: list[tuple[int, int, int]] = []
@@ -64,6 +66,7 @@ def test_a_caller_s_frozen_objects_stay_frozen() -> None:
 
 
 
+@pytest.mark.pure_python
 def test_a_heard_visit_that_returns_none_leaves_the_robot_s_deadline_as_it_was(monkeypatch: pytest.MonkeyPatch) -> None:
     fast = slow = 0
 
@@ -101,6 +104,7 @@ GENERAL = {"hear_copy": lambda monitor, msg, now: False, "hear_visit": lambda ro
            "take_ack": lambda robot, msg, now: robot.on_message(msg, now)}
 
 
+@pytest.mark.pure_python
 @pytest.mark.parametrize("shortcuts", [("hear_copy",), ("hear_copy", "hear_visit"), ("take_ack",)])
 def test_the_robots_fast_paths_give_the_same_run_as_on_message(shortcuts: tuple[str, ...],
                                                                 monkeypatch: pytest.MonkeyPatch) -> None:
@@ -133,6 +137,7 @@ def test_a_heard_visit_takes_the_full_path_while_a_check_waits_for_watermarks() 
     assert monitor.counters["checks"] == 1 and monitor.gate.waiting is None
 
 
+@pytest.mark.pure_python
 @pytest.mark.parametrize("strategy", ["central", "local", "adaptive"])
 def test_the_robot_s_remembered_next_event_is_the_one_it_would_compute(strategy: str,
                                                                         monkeypatch: pytest.MonkeyPatch) -> None:
@@ -177,6 +182,7 @@ def _queued(run: InProcessRun, sender: str, msg: VisitReport, route: list[str]) 
         run._messages.append((receiver, msg))
 
 
+@pytest.mark.pure_python
 @pytest.mark.parametrize("strategy,faults", [("central", []), ("local", []), ("adaptive", []),
                                              ("central", ["r2:partition@60+90", "r5:restart@200"]),
                                              ("local", ["r2:partition@60+90", "r5:restart@200"])])
@@ -196,6 +202,7 @@ def test_visits_delivered_at_once_give_the_same_run_as_queued_ones(strategy: str
     assert _fingerprint(fast) == _fingerprint(slow)
 
 
+@pytest.mark.pure_python
 def test_the_authority_s_visit_shortcut_gives_the_same_run_as_on_message(monkeypatch: pytest.MonkeyPatch) -> None:
     fast = _short("adaptive").run()
     monkeypatch.setattr(inprocess, "take_visit", lambda core, msg, now: core.on_message(msg, now))

@@ -36,6 +36,7 @@ def test_same_averages_as_the_refresh_tracker(seed: int) -> None:
                                                                    for v in (4, 0, 2)]
 
 
+@pytest.mark.pure_python
 def test_the_trackers_errors() -> None:
     history = NodeHistory(range(3), t0=5.0)
     with pytest.raises(UnknownNodeError):

@@ -33,6 +33,7 @@ def _run(updates: dict[str, Any], due_times: bool, monkeypatch: pytest.MonkeyPat
             [r.visit_log for r in run.robots.values()]), len(checks)
 
 
+@pytest.mark.pure_python
 @pytest.mark.parametrize("case", CASES)
 def test_skipped_checks_change_nothing(case: str, monkeypatch: pytest.MonkeyPatch) -> None:
     fast, made = _run(CASES[case], True, monkeypatch)

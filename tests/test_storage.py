@@ -59,6 +59,7 @@ def test_wal_mode_is_on(tmp_path: Path) -> None:
     store.close()
 
 
+@pytest.mark.pure_python
 @pytest.mark.parametrize("strategy", ["local", "central"])
 def test_replay_rebuilds_the_same_state(tmp_path: Path, strategy: str) -> None:
     run, store = durable_run(tmp_path, strategy, 900.0)
@@ -76,6 +77,7 @@ def test_replay_rebuilds_the_same_state(tmp_path: Path, strategy: str) -> None:
     again.close()
 
 
+@pytest.mark.pure_python
 def test_replay_includes_a_lost_robot(tmp_path: Path) -> None:
     run, store = durable_run(tmp_path, "central", 300.0)
     run.run()
@@ -91,6 +93,7 @@ def test_replay_includes_a_lost_robot(tmp_path: Path) -> None:
     again.close()
 
 
+@pytest.mark.pure_python
 def test_replay_includes_a_robot_that_came_back(tmp_path: Path) -> None:
     run, store = durable_run(tmp_path, "central", 300.0)
     run.run()

@@ -11,6 +11,7 @@ from trustpatrol.common.wire.messages import TrustReport, decode, encode
 from trustpatrol.deploy.inprocess import InProcessRun
 
 
+@pytest.mark.pure_python
 def test_reports_every_period_with_every_robot_and_the_new_changes_once() -> None:
     run = InProcessRun(override(load_scenario(default_scenario_path()), {"strategy": "central", "duration_s": 900.0}),
                         seq_only_reports=False)  # built, as the Zenoh authority does

@@ -443,6 +443,7 @@ class _OfferAlways(Watermarks):
         return 0
 
 
+@pytest.mark.pure_python
 def test_a_visit_returns_the_hole_it_leaves_and_moves_the_mark_as_offer_does() -> None:
     import random
 

@@ -16,6 +16,10 @@ from __future__ import annotations
 
 from typing import Any
 
+from trustpatrol import _native
+
+_native.use_current_sources()
+
 __version__ = "0.1.0"
 
 __all__ = ["ConfigError", "LaunchError", "ResultsSchemaError", "RunResult", "Scenario", "experiment", "run",
