@@ -38,6 +38,7 @@ from typing import Any
 from bench.measuring import decisions, hwm_kb, percentile, scenario_for
 from bench.processes import run_processes
 from trustpatrol import _native
+from trustpatrol.common.runtime.blas_threads import one_blas_thread
 
 #: Default time scale and sim duration of the multi-process run per team size.
 PROCESS_PLAN = {8: (300.0, 1800.0), 16: (100.0, 600.0), 32: (50.0, 400.0), 64: (20.0, 300.0)}
@@ -165,6 +166,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 
 def main(argv: list[str] | None = None) -> int:
+    one_blas_thread()  # as the trustpatrol command runs, for its child interpreters too
     args = parse_args(argv)
     if args.one is not None:
         print(json.dumps(one_inprocess(args.one, args.duration, args.strategy, Path(args.work))))

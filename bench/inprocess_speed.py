@@ -73,7 +73,7 @@ class Tree:
     def sample(self, strategy: str, inner: int) -> float:
         """One fresh interpreter's median sim s per CPU s."""
         code = (OLD_IMPORTS if self.old else NEW_IMPORTS) + BODY.format(strategy=strategy, inner=inner)
-        env = dict(os.environ)
+        env = {"OPENBLAS_NUM_THREADS": "1", **os.environ}  # as the trustpatrol command runs (blas_threads.py)
         env["PYTHONPATH"] = str(self.path) if self.old or self.python == sys.executable else ""
         out = subprocess.run([self.python, "-c", code], cwd=self.path, capture_output=True, text=True, env=env)
         if out.returncode:  # e.g. a tree from before that strategy: its column says n/a

@@ -15,6 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, NoReturn
 
+from trustpatrol.common.runtime.blas_threads import one_blas_thread
 from trustpatrol.deploy.errors import CliError, LaunchError
 
 if TYPE_CHECKING:
@@ -330,6 +331,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Parse ``argv`` (default: the command line), run the sub-command and return the exit code."""
+    one_blas_thread()  # before anything imports numpy; the processes the command starts inherit it
     try:
         parser = build_parser()  # imports the sub-commands' options: seconds on a loaded machine
     except KeyboardInterrupt:  # Ctrl-C right after starting: one line, as the processes' own (code 130)
