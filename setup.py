@@ -58,13 +58,13 @@ def _stage() -> list[str]:
     return [str(STAGE.joinpath(*module.split(".")).with_suffix(".py")) for module in COMPILED]
 
 
-def _remove_stale_extensions() -> None:
-    """Deletes the in-place extensions of modules no longer in ``COMPILED``: Python would load them first."""
-    keep = {*COMPILED, GROUP + "__mypyc"}
-    for package, folder in package_folder().items():
+def _remove_extensions() -> None:
+    """Deletes the in-place extensions and the manifest before a build: a build that fails leaves the pure package,
+    and a module no longer in ``COMPILED`` loses its extension (Python would load it before the source)."""
+    (ROOT / "trustpatrol" / MANIFEST).unlink(missing_ok=True)
+    for folder in package_folder().values():
         for path in (ROOT / folder).iterdir():
-            suffix = next((s for s in EXTENSION_SUFFIXES if path.name.endswith(s)), None)  # the longest first
-            if suffix is not None and f"{package}.{path.name[:-len(suffix)]}" not in keep:
+            if any(path.name.endswith(suffix) for suffix in EXTENSION_SUFFIXES):
                 path.unlink()
 
 
@@ -73,15 +73,15 @@ class BuildWithManifest(build_ext):
 
     def run(self) -> None:
         if self.inplace:
-            _remove_stale_extensions()
+            _remove_extensions()
         super().run()
         library = Path(self.get_ext_fullpath(GROUP + "__mypyc"))
         manifest = {}
         for module in COMPILED:
-            extension = Path(self.get_ext_fullpath(module))
-            source = ROOT / package_folder()[module.rpartition(".")[0]] / (module.rpartition(".")[2] + ".py")
-            manifest[module] = {"source": os.path.relpath(extension.with_name(source.name), library.parent),
-                                "sha256": hashlib.sha256(source.read_bytes()).hexdigest()}
+            compiled = STAGE.joinpath(*module.split(".")).with_suffix(".py")  # the bytes mypyc compiled
+            beside = Path(self.get_ext_fullpath(module)).with_name(compiled.name)  # the installed source
+            manifest[module] = {"source": os.path.relpath(beside, library.parent),
+                                "sha256": hashlib.sha256(compiled.read_bytes()).hexdigest()}
         (library.parent / MANIFEST).write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
 
 
