@@ -113,12 +113,13 @@ def main(argv: list[str] | None = None) -> int:
     print("builds: " + ", ".join(f"{t.name} {'pure' if t.old else build_of(t.python, t.path)}" for t in trees))
     print(f"museum, 8 robots, 1800 sim s: median of {args.runs} interpreters x median of {args.inner} runs, "
           "sim s per CPU s")
+    ratio_width = max([14] + [len(head.name) + len(r.name) + 3 for r in refs])
     print(f"{'strategy':10s}" + "".join(f"{t.name:>12s}" for t in trees)
-          + "".join(f"{head.name + '/' + r.name:>14s}" for r in refs))
+          + "".join(f"{head.name + '/' + r.name:>{ratio_width}s}" for r in refs))
     for strategy in strategies:
         med = {t.name: statistics.median(samples[(t.name, strategy)]) for t in trees}
         print(f"{strategy:10s}" + "".join(_cell(med[t.name], 12, ".0f") for t in trees)
-              + "".join(_cell(med[head.name] / med[r.name], 14, ".2f") for r in refs))
+              + "".join(_cell(med[head.name] / med[r.name], ratio_width, ".2f") for r in refs))
     return 0
 
 
