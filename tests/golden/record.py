@@ -7,7 +7,8 @@ of behaviour regenerates them in its own commit, saying which numbers moved and 
     python -m tests.golden.record --check    # compare, print what differs
 
 Each run is fingerprinted by the SHA-256 of its result files (visits, trust, monitor, team, the robots'
-visit logs and trajectories) and of the ``reassignments`` and ``transitions`` of its summary.
+visit logs and trajectories), of the robots' counters and of the ``reassignments``, ``transitions`` and
+``authority_counters`` of its summary (as written: a count of 3 written as 3.0 is a difference).
 """
 
 from __future__ import annotations
@@ -56,7 +57,9 @@ def fingerprint(name: str, updates: dict, work: Path) -> dict[str, str]:
     prints = {f: _digest((out / f).read_bytes()) for f in FILES if (out / f).exists()}
     for path in sorted((out / "robots").glob("*.csv")):
         prints[f"robots/{path.name}"] = _digest(path.read_bytes())
-    for field in ("reassignments", "transitions"):
+    for path in sorted((out / "robots").glob("*.json")):  # the counters as written: 3 and 3.0 differ
+        prints[f"robots/{path.name}.counters"] = _digest(json.dumps(json.loads(path.read_text())["counters"]).encode())
+    for field in ("reassignments", "transitions", "authority_counters"):
         prints[f"summary.{field}"] = _digest(json.dumps(summary[field], sort_keys=True).encode())
     return prints
 
