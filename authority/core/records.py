@@ -288,7 +288,7 @@ class SummaryState:
 
 
 def counter_section(
-    *, rejected: Counter[str], ignored: Counter[str], counters: Mapping[str, float], dedup: Deduplicator,
+    *, rejected: Counter[str], ignored: Counter[str], counters: Mapping[str, Any], dedup: Deduplicator,
     sender: ReliableSender,
 ) -> dict[str, Any]:
     """The summary's ``counters``: ``rejected`` by reason, ``duplicates``, ``late_visits``, ``first_sends``,
