@@ -6,7 +6,7 @@ of behaviour regenerates them in its own commit, saying which numbers moved and 
     python -m tests.golden.record            # rewrite tests/golden/manifest.json
     python -m tests.golden.record --check    # compare, print what differs
 
-Each run is fingerprinted by the SHA-256 of its result files (visits, trust, monitor, team, the robots'
+Each run is fingerprinted by the SHA-256 of its result files (visits, trust, monitor, team, authority, the robots'
 visit logs and trajectories), of the robots' counters and of the ``reassignments``, ``transitions`` and
 ``authority_counters`` of its summary (as written: a count of 3 written as 3.0 is a difference).
 """
@@ -28,7 +28,7 @@ DATA = Path(__file__).resolve().parents[1] / "data" / "patrolling_sim"
 STRATEGIES = ("naive", "central", "local", "all-perform", "threshold", "adaptive")
 SEEDS = (1, 2, 3, 4, 5)
 NOISE = {"robots.slowdown_rate_per_h": 4.0, "robots.slowdown_factor": 0.3, "robots.slowdown_duration_s": 120.0}
-FILES = ("visits.csv", "trust.csv", "monitor.csv", "team.csv", "reassignments.csv", "transitions.csv")
+FILES = ("visits.csv", "trust.csv", "monitor.csv", "team.csv", "reassignments.csv", "transitions.csv", "authority.json")
 
 
 def cases() -> dict[str, dict]:
