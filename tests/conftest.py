@@ -190,6 +190,11 @@ def is_e2e(item: pytest.Item) -> bool:
     return module is not None and any(spawns(v) for v in vars(module).values())
 
 
+#: Why a ``pure_python`` test is skipped when the build is compiled (docs/compiled.md).
+COMPILED_SKIP = ("needs Python-level access (a patch, a subclass, a stand-in, a wrong-typed argument) to a module this "
+                 "build runs compiled")
+
+
 @pytest.hookimpl(tryfirst=True)  # before ``-m`` deselects by mark
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     compiled = _native.state() == "compiled"
@@ -197,7 +202,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         if item.get_closest_marker(E2E) is None and is_e2e(item):
             item.add_marker(E2E)
         if compiled and item.get_closest_marker("pure_python") is not None:
-            item.add_marker(pytest.mark.skip(reason="needs Python-level access (a patch, a subclass, a stand-in, a wrong-typed argument) to a module this build runs compiled"))
+            item.add_marker(pytest.mark.skip(reason=COMPILED_SKIP))
     if os.environ.get("PYTEST_XDIST_WORKER") and config.pluginmanager.hasplugin("xdist"):  # a worker of ``-n N``
         for item in items:
             group = shared_fixture_group(item)
