@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from bench.measuring import build_of
+from trustpatrol.common.runtime.blas_threads import one_blas_thread
 
 ROOT = Path(__file__).resolve().parent.parent
 NEW_IMPORTS = ("from trustpatrol.common.model.config import default_scenario_path, load_scenario, override\n"
@@ -73,7 +74,7 @@ class Tree:
     def sample(self, strategy: str, inner: int) -> float:
         """One fresh interpreter's median sim s per CPU s."""
         code = (OLD_IMPORTS if self.old else NEW_IMPORTS) + BODY.format(strategy=strategy, inner=inner)
-        env = {"OPENBLAS_NUM_THREADS": "1", **os.environ}  # as the trustpatrol command runs (blas_threads.py)
+        env = dict(os.environ)
         env["PYTHONPATH"] = str(self.path) if self.old or self.python == sys.executable else ""
         out = subprocess.run([self.python, "-c", code], cwd=self.path, capture_output=True, text=True, env=env)
         if out.returncode:  # e.g. a tree from before that strategy: its column says n/a
@@ -99,6 +100,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 
 def main(argv: list[str] | None = None) -> int:
+    one_blas_thread()  # the samples run as the trustpatrol command does (common/runtime/blas_threads.py)
     args = parse_args(argv)
     specs = args.tree or [f"this={ROOT}"]
     trees = [Tree.parse(s) for s in specs]
