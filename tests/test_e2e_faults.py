@@ -141,8 +141,7 @@ def test_a_killed_and_resumed_authority_loses_no_visit_or_observation_and_trust_
     assert during, "no visit happened while the authority was away"
     assert any(r == "r2" and 1900.0 <= t < 2000.0 for r, _, t in truth)  # r2's visits while cut off: all recorded
     r2 = json.loads((tmp_path / "robots" / "r2.json").read_text())
-    assert r2["bus"]["partition_dropped"] > 0 and r2["counters"]["retransmissions"] > 0, (
-        r2["bus"]["partition_dropped"], r2["counters"]["retransmissions"], summary["faithful"], summary["faithful_reason"])
+    assert r2["bus"]["partition_dropped"] > 0 and r2["counters"]["retransmissions"] > 0
     # every observation a robot sent was processed once: the log holds each (sender, seq) of them
     sent = {}
     for rid in robots:
