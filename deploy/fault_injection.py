@@ -72,6 +72,7 @@ async def play(launch: Processes, faults: list[Fault]) -> None:
         entry.update(killed_at_s=sim_now(), exit_code=code)
         log.warning("fault %s: %s killed at sim %.1f s", fault.spec, fault.target, entry["killed_at_s"])
         if fault.action == "restart":
+            await asyncio.sleep(fault.span_s / scale)  # restart@T+D: down for D sim s (0: at once)
             if await launch.respawn(fault.target):
                 entry["back_at_s"] = sim_now()
                 log.warning("fault %s: %s started again, ready at sim %.1f s", fault.spec, fault.target,

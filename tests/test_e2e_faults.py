@@ -112,7 +112,7 @@ def test_a_killed_robot_is_marked_failed_and_its_nodes_are_covered_within_two_pe
 
 async def _authority_restarted(router: str, out: Path) -> dict:
     launch = launch_with(router, out, {"strategy": "local", "duration_s": 2400.0, "time_scale": 100.0},
-                         "fault-authority", ["authority:restart@300", "r2:partition@1900+100"])
+                         "fault-authority", ["authority:restart@300+30", "r2:partition@1900+100"])
     return await launch.run()
 
 
@@ -123,7 +123,7 @@ def test_a_killed_and_resumed_authority_loses_no_visit_or_observation_and_trust_
     assert all(p["exit_code"] == 0 for p in summary["processes"].values()), summary["processes"]
     assert [(d["process"], d["planned"]) for d in summary["deaths"]] == [("authority", True)]
     cut, fault = summary["faults"]
-    assert cut["spec"] == "r2:partition@1900+100" and fault["spec"] == "authority:restart@300"
+    assert cut["spec"] == "r2:partition@1900+100" and fault["spec"] == "authority:restart@300+30"
     t_kill, t_back = fault["killed_at_s"], fault["back_at_s"]
     restart_wall = (t_back - t_kill) / summary["time_scale"]
     authority = json.loads((tmp_path / "authority.json").read_text())

@@ -36,7 +36,7 @@ def test_good_specs_parse_into_faults_in_time_order() -> None:
     ("r6:kill@inf", "must be a finite number of sim seconds > 0"),
     ("r6:kill@1800", "is not inside the run (duration 1800 s)"),
     ("r8:partition@1200", "a partition needs its length"),
-    ("r8:kill@1200+150", "only a partition has a length"),
+    ("r8:kill@1200+150", "only a partition or a restart has a length"),
     ("r8:partition@1200+0", "length must be a finite number"),
     ("authority:kill@900", "killing the authority ends the run"),
 ])
@@ -60,6 +60,16 @@ def test_the_in_process_driver_injects_faults_of_robots_only() -> None:
         with pytest.raises(FaultError, match="the in-process driver injects kill, partition, restart of a robot only"):
             parse_fault(spec, TEAM, 1800.0, driver="inprocess")
     assert parse_fault("r6:restart@600", TEAM, 1800.0, driver="inprocess").action == "restart"
+    with pytest.raises(FaultError, match="the in-process driver restarts a robot at once"):
+        parse_fault("r6:restart@600+20", TEAM, 1800.0, driver="inprocess")
+
+
+def test_a_restart_may_stay_down_for_its_length() -> None:
+    down = parse_fault("authority:restart@300+20", TEAM, 1800.0)
+    assert (down.action, down.at_s, down.span_s, down.end_s, down.active(310.0)) == ("restart", 300.0, 20.0, 320.0,
+                                                                                      False)
+    with pytest.raises(FaultError, match="r6:kill@310: overlaps --fault r6:restart@300"):
+        parse_faults(["r6:restart@300+20", "r6:kill@310"], TEAM, 1800.0)
 
 
 def test_an_in_process_kill_fails_the_robot_at_its_instant_and_hands_its_nodes_over() -> None:

@@ -5,8 +5,9 @@ A spec is ``TARGET:ACTION@T`` or, for a partition, ``TARGET:partition@T+D``; ``T
 
 * ``kill``: the robot's process is killed (SIGKILL) at ``T`` and stays dead: the fault under study of the
   paper's fail-over (its nodes go to the others). Not for the authority: its death ends the run.
-* ``restart``: the process is killed at ``T`` and started again at once with the same command: a robot
-  rejoins its run (``authority/core/joins.py``), the authority resumes from its log (``--resume``).
+* ``restart``: the process is killed at ``T`` and started again with the same command, at once or, as
+  ``restart@T+D``, after ``D`` sim seconds down (Zenoh driver): a robot rejoins its run
+  (``authority/core/joins.py``), the authority resumes from its log (``--resume``).
 * ``partition``: the process is cut off the router from ``T`` to ``T + D``: everything it would send or
   receive in between is dropped (its reliable messages are resent after), its liveliness token stays.
 
@@ -40,7 +41,8 @@ class FaultError(ValueError):
 
 @dataclass(frozen=True, slots=True)
 class Fault:
-    """One fault: ``action`` on ``target`` at sim time ``at_s`` (for ``span_s`` sim seconds: a partition)."""
+    """One fault: ``action`` on ``target`` at sim time ``at_s`` (for ``span_s`` sim seconds: a partition, or the
+    time a restarted process stays down)."""
 
     target: str
     action: Action
@@ -50,7 +52,7 @@ class Fault:
 
     @property
     def end_s(self) -> float:
-        """When a partition ends (``at_s`` for the other actions)."""
+        """When a partition ends or a restart starts the process again (``at_s`` for a kill or an instant restart)."""
         return self.at_s + self.span_s
 
     def active(self, now: float) -> bool:
@@ -88,9 +90,10 @@ def parse_fault(spec: str, robots: Iterable[str], duration_s: float, *, driver: 
     at = _seconds(spec, "time", m["at"])
     if at >= duration_s:
         raise FaultError(f"--fault {spec}: time {at:g} s is not inside the run (duration {duration_s:g} s)")
-    if (action == "partition") != (span is not None):
-        raise FaultError(f"--fault {spec}: " + ("a partition needs its length: partition@T+D" if span is None
-                                                else f"only a partition has a length (+{span})"))
+    if action == "partition" and span is None:
+        raise FaultError(f"--fault {spec}: a partition needs its length: partition@T+D")
+    if action == "kill" and span is not None:
+        raise FaultError(f"--fault {spec}: only a partition or a restart has a length (+{span})")
     length = _seconds(spec, "length", span) if span is not None else 0.0
     if target == AUTHORITY and action == "kill":
         raise FaultError(f"--fault {spec}: killing the authority ends the run; authority:restart@T kills it and "
@@ -98,6 +101,8 @@ def parse_fault(spec: str, robots: Iterable[str], duration_s: float, *, driver: 
     if driver == "inprocess" and (target == AUTHORITY or action not in INPROCESS_ACTIONS):
         raise FaultError(f"--fault {spec}: the in-process driver injects {', '.join(sorted(INPROCESS_ACTIONS))} "
                          "of a robot only (no authority process to restart or cut off)")
+    if driver == "inprocess" and action == "restart" and span is not None:
+        raise FaultError(f"--fault {spec}: the in-process driver restarts a robot at once (no +{span})")
     return Fault(target, action, at, length, spec.strip())  # type: ignore[arg-type]
 
 
