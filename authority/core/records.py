@@ -16,7 +16,7 @@ import math
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import astuple, dataclass, field, fields
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple, TypeVar
 
 from trustpatrol.common.model.owners import OwnerTable  # imported, not only for the type checker: mypyc's
 from trustpatrol.common.model.refresh import RefreshTracker  # dataclasses (SummaryState) read their fields' types
@@ -55,8 +55,8 @@ class VisitRow(NamedTuple):
     """One accepted visit report: ``refresh_s`` is the time since the node's previous visit (or run start).
 
     A NamedTuple: one a visit, built in half the time of a frozen dataclass (which sets each field through
-    ``object.__setattr__``). The hot paths build rows with ``tuple.__new__(Row, values)``: a NamedTuple's own
-    ``__new__`` is an interpreted function, also in the compiled build (0.2 us a row)."""
+    ``object.__setattr__``). ``RunRecords`` keeps its hot tables' rows as plain tuples until they are read
+    (see ``_made``)."""
 
     t: float
     robot: str
@@ -187,18 +187,40 @@ def _values_of(row: object) -> Callable[[Any], tuple[Any, ...]]:
 
 @dataclass
 class RunRecords:
-    """Everything the authority records during a run (appended in processing order)."""
+    """Everything the authority records during a run (appended in processing order).
+
+    ``visits``, ``trust`` and ``monitor`` are the records' own lists: read them, do not change them.
+    """
 
     t0: float = 0.0
-    visits: list[VisitRow] = field(default_factory=list)
-    trust: list[TrustRow] = field(default_factory=list)
     reassignments: list[ReassignmentRow] = field(default_factory=list)
     transitions: list[TransitionRow] = field(default_factory=list)
-    monitor: list[MonitorRow] = field(default_factory=list)
     team: list[TeamRow] = field(default_factory=list)
     _node_times: dict[int, list[float]] = field(default_factory=dict, repr=False)
+    #: the rows of a visit, a trust state and a monitor line: made NamedTuples when read, plain tuples till then
+    _visits: list[VisitRow] = field(default_factory=list, repr=False)
+    _new_visits: list[tuple[Any, ...]] = field(default_factory=list, repr=False)
+    _trust: list[TrustRow] = field(default_factory=list, repr=False)
+    _new_trust: list[tuple[Any, ...]] = field(default_factory=list, repr=False)
+    _monitor: list[MonitorRow] = field(default_factory=list, repr=False)
+    _new_monitor: list[tuple[Any, ...]] = field(default_factory=list, repr=False)
 
-    def add_visit(self, t: float, robot: str, node: int) -> VisitRow:
+    @property
+    def visits(self) -> list[VisitRow]:
+        """Every accepted visit report, in processing order."""
+        return _made(self._visits, self._new_visits, VisitRow)
+
+    @property
+    def trust(self) -> list[TrustRow]:
+        """Every robot's trust state at every period tick (and at each change between ticks)."""
+        return _made(self._trust, self._new_trust, TrustRow)
+
+    @property
+    def monitor(self) -> list[MonitorRow]:
+        """A line per judged robot per monitor period."""
+        return _made(self._monitor, self._new_monitor, MonitorRow)
+
+    def add_visit(self, t: float, robot: str, node: int) -> None:
         """Log a visit; its refresh is ``t`` minus the latest logged visit of ``node`` at or before ``t``.
 
         A visit earlier than the node's latest logged visit is marked ``late``; a visit at exactly the same
@@ -215,9 +237,7 @@ class RunRecords:
         else:  # in time order, the common case
             previous = times[-1] if times else self.t0
             times.append(t)
-        row = tuple.__new__(VisitRow, (t, robot, node, t - previous, late))  # see VisitRow
-        self.visits.append(row)
-        return row
+        self._new_visits.append((t, robot, node, t - previous, late))
 
     def last_visit(self, node: int) -> float:
         """Latest logged visit time of ``node`` (``t0`` if none)."""
@@ -230,14 +250,14 @@ class RunRecords:
 
     def add_monitor(self, judgements: Iterable[RobotJudgement], t: float) -> None:
         """One central-monitor period: a row per judged robot."""
-        append = self.monitor.append  # a RobotJudgement has a MonitorRow's fields after t, in its order
+        append, head = self._new_monitor.append, (t,)  # a RobotJudgement has a MonitorRow's fields after t, in order
         for j in judgements:
-            append(tuple.__new__(MonitorRow, (t, *j)))
+            append(head + j)
 
     def add_trust(self, snapshots: Iterable[TrustSnapshot], t: float) -> None:
         """Every given robot's trust state at ``t``."""
         for s in snapshots:
-            self.trust.append(tuple.__new__(TrustRow, (t, s.robot, s.alpha, s.beta, s.tau, s.gamma, s.trusted)))
+            self._new_trust.append((t, s.robot, s.alpha, s.beta, s.tau, s.gamma, s.trusted))
 
     def add_transition(self, change: Transition, t: float, snapshot: TrustSnapshot | None = None) -> None:
         """A membership change; with ``snapshot`` (a change between ticks) also the robot's trust row."""
@@ -255,6 +275,20 @@ class RunRecords:
             "monitor.csv": list(to_csv_rows(self.monitor, MONITOR_COLUMNS)),
             "team.csv": list(to_csv_rows(self.team, TEAM_COLUMNS)),
         }
+
+
+_Row = TypeVar("_Row", bound=tuple)  # type: ignore[type-arg]
+
+
+def _made(rows: list[_Row], new: list[tuple[Any, ...]], row: type[_Row]) -> list[_Row]:
+    """``rows`` after the ``new`` plain tuples are made ``row``s and moved to it. Compiled, a plain tuple is built
+    in 170 ns, a NamedTuple in 440 (``tuple.__new__(row, values)``; its own ``__new__`` is interpreted, 0.2 us
+    more): a visit row each visit, the largest share of ``add_visit``."""
+    if new:
+        make = tuple.__new__
+        rows.extend([make(row, values) for values in new])
+        new.clear()
+    return rows
 
 
 def _num(x: float) -> float | None:
