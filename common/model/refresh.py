@@ -252,12 +252,7 @@ class RefreshTracker:
         return self._running_max(robot, self._check_now(now))
 
     def _running_max(self, robot: str, now: float) -> float:
-        window = self._windows.get(robot)
-        best = max([sample for _, _, sample in window]) if window else 0.0  # samples and open gaps are >= 0
-        if owned := self._owned.get(robot):  # the largest open gap: the oldest last visit's (rounding is monotonic)
-            gap = now - min(map(self._last.__getitem__, owned))
-            best = gap if gap > best else best
-        return best
+        return _largest_wait(self._windows.get(robot), self._owned.get(robot), self._last, now)
 
     def team_running_max(self, now: float) -> float:
         """M_k^R: the maximum of ``running_max`` over the robots (0.0 if there are none)."""
@@ -282,8 +277,10 @@ class RefreshTracker:
         nodes = self.nodes_of(robot)
         if not nodes:
             return 0.0
-        times, samples, last = self._times, self._refresh, self._last
-        return sum([window_average(times[v], samples[v], last[v], now, period) for v in nodes]) / len(nodes)
+        times, samples, last, total = self._times, self._refresh, self._last, 0.0
+        for v in nodes:
+            total += window_average(times[v], samples[v], last[v], now, period)
+        return total / len(nodes)
 
     def max_refresh_overall(self, now: float) -> float:
         """Max over every completed sample of the run and every node's open gap at ``now``."""
@@ -324,17 +321,37 @@ def robot_statistics(tracker: RefreshTracker, robots: Iterable[str], now: float,
     m = {r: tracker._running_max(r, now) for r in robots}
     a: dict[str, float] = {}
     for r in robots:
-        nodes = sorted(owned.get(r, ()))  # average_refresh's order of the sum
-        averages = [window_average(times[v], samples[v], last[v], now, period) for v in nodes]
-        a[r] = sum(averages) / len(nodes) if nodes else 0.0
+        nodes, total = sorted(owned.get(r, ())), 0.0  # average_refresh's order of the sum
+        for v in nodes:
+            total += window_average(times[v], samples[v], last[v], now, period)
+        a[r] = total / len(nodes) if nodes else 0.0
     return m, a
+
+
+def _largest_wait(window: deque[tuple[float, int, float]] | None, owned: set[int] | None, last: dict[int, float],
+                  now: float) -> float:
+    """M_k^r of a robot with the ``window`` of samples and the ``owned`` nodes (last visits in ``last``)."""
+    best = 0.0  # samples and open gaps are >= 0; loops, not max() and min(): generic calls when compiled
+    if window:
+        for entry in window:
+            if entry[2] > best:
+                best = entry[2]
+    if owned:  # the largest open gap: the oldest last visit's (rounding is monotonic)
+        oldest = math.inf
+        for node in owned:
+            if last[node] < oldest:
+                oldest = last[node]
+        gap = now - oldest
+        best = gap if gap > best else best
+    return best
 
 
 def window_average(times: list[float], samples: list[float], last: float, now: float, period: float) -> float:
     """A_k^v of a node whose visits at ``times`` (sorted) completed ``samples`` and whose last visit is ``last``."""
-    start = bisect.bisect_right(times, now - period)
-    values = samples[start:]
-    return (sum(values) + (now - last)) / (len(values) + 1)
+    start, total = bisect.bisect_right(times, now - period), 0.0
+    for i in range(start, len(samples)):  # sums in loops, not sum(): a generic call when compiled, and a
+        total += samples[i]  # compensated sum from Python 3.12 on; these are the same additions in every version
+    return (total + (now - last)) / (len(samples) - start + 1)
 
 
 def _insert_by_time(window: deque[tuple[float, int, float]], entry: tuple[float, int, float]) -> None:
