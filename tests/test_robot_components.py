@@ -106,6 +106,10 @@ def test_performance_draws_slowdowns_first_then_the_start_speed() -> None:
     a, _ = model.slowdowns[0]
     assert model.leg_speed(a) == pytest.approx(first * rc.slowdown_factor)
     assert a > 0.0 and model.leg_speed(0.0) == first
+    for k in range(150):  # after each visit the next draw, one by one (the model takes them in batches)
+        model.after_visit(float(k + 1))
+        draw = float(ref.normal(rc.poor_speed_mean, rc.poor_speed_std))
+        assert model.speed_log[-1] == (k + 1.0, min(max(draw, rc.poor_speed_min), rc.poor_speed_max))
 
 
 def test_poor_speed_is_the_papers_normal_clipped_to_the_museum_bounds() -> None:

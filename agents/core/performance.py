@@ -28,6 +28,9 @@ logger = logging.getLogger(__name__)
 __all__ = ["PerformanceModel", "robot_index"]
 
 _ROBOT_ID = re.compile(r"^r(\d+)$")
+#: Speed draws taken from the generator at once. The generator draws nothing else after the slowdowns (the order
+#: of the module docstring), so a batch gives the draws one by one would: a scalar draw is 3.6 k instructions.
+_NORMAL_BATCH = 64
 
 
 def robot_index(robot_id: str, team: list[str]) -> int:
@@ -56,6 +59,7 @@ class PerformanceModel:
         self.speed_log: list[tuple[float, float]] = []
         #: (onset, end) of every slowdown of the run
         self.slowdowns: list[tuple[float, float]] = []
+        self._normals: list[float] = []  # the poor performer's next speed draws, the next one last
 
     def start(self, t_start: float, duration: float) -> None:
         """Draw the run's slowdowns, then the poor performer's first speed if its onset has come."""
@@ -77,7 +81,9 @@ class PerformanceModel:
 
     def _resample_speed(self, t: float) -> None:
         rc = self.config
-        sample = float(self.rng.normal(rc.poor_speed_mean, rc.poor_speed_std))
+        if not self._normals:  # drawn _NORMAL_BATCH at a time: the same numbers as one by one, in the same order
+            self._normals = self.rng.normal(rc.poor_speed_mean, rc.poor_speed_std, _NORMAL_BATCH).tolist()[::-1]
+        sample = self._normals.pop()
         self.speed = float(min(max(sample, rc.poor_speed_min), rc.poor_speed_max))  # np.clip without its ~5 us
         self.speed_log.append((t, self.speed))
 
