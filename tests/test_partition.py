@@ -335,7 +335,7 @@ def test_partition_validation_and_speeds() -> None:
 @pytest.mark.parametrize("seed", range(4))
 def test_the_bisections_feasibility_test_is_the_uncapped_greedys(seed: int) -> None:
     """partition._feasible (the lean test the bisection calls) says what the uncapped greedy's last block end says."""
-    from trustpatrol.common.model.partition import _feasible, _greedy_blocks
+    from trustpatrol.common.model.chain_solver import _feasible, _greedy_blocks
 
     rng = np.random.default_rng(seed)
     n = 12
@@ -351,7 +351,7 @@ def test_the_bisections_feasibility_test_is_the_uncapped_greedys(seed: int) -> N
 def test_the_feasibility_test_on_exact_ties_and_a_chain_to_the_last_position(seed: int) -> None:
     """Whole-metre positions and speeds of powers of two: reaches land exactly on positions (side right counts
     them); and one chain ending at the last position, whose reaches past it are clipped."""
-    from trustpatrol.common.model.partition import _feasible, _greedy_blocks
+    from trustpatrol.common.model.chain_solver import _feasible, _greedy_blocks
 
     rng = np.random.default_rng(seed)
     n = 10

@@ -50,6 +50,7 @@ COMPILED = (
     "trustpatrol.common.model.plans",
     "trustpatrol.common.model.shortest",
     "trustpatrol.common.model.partition",
+    "trustpatrol.common.model.chain_solver",
     "trustpatrol.common.model.route",
     "trustpatrol.common.wire.contract",
     "trustpatrol.authority.core.authority_core",

@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from trustpatrol.common.model.chain_solver import best_cut, solve_chain
 from trustpatrol.common.model.route import plan_route, route_length
 
 if TYPE_CHECKING:
@@ -38,10 +39,6 @@ if TYPE_CHECKING:
 logger = logging.getLogger(__name__)
 
 STRATEGIES = ("room", "chain", "cyclic")
-#: Relative width at which the bisection in :func:`chain_cuts` stops (the result is then optimal up to
-#: floating-point rounding: the returned value is the max cost of real blocks, within this of the optimum).
-_BISECTION_RTOL = 1e-14
-_BISECTION_MAX_STEPS = 400
 _ROBOT_ID = re.compile(r"^r(\d+)$")
 
 
@@ -185,17 +182,16 @@ def chain_cuts(edge_lengths: Sequence[float], speeds: Sequence[float]) -> tuple[
         blocks = [(i, i + 1) for i in range(n)] + [(n, n)] * (m - n)
         return blocks, 0.0
     prefix = np.concatenate([[0.0], np.cumsum(edges)])
-    starts, ends, values = _solve_chains(prefix, np.array([0]), n, s)
-    blocks = [(int(starts[k, 0]), int(ends[k, 0])) for k in range(m)]
-    return blocks, float(values[0])
+    starts, ends, value = solve_chain(prefix.tolist(), 0, n, s.tolist())
+    return list(zip(starts, ends)), value
 
 
 def chain_partition(graph: PatrolGraph, robots: Sequence[str], speeds: Mapping[str, float]) -> Partition:
     """Chain partition of the paper (Section IV.A): best cut of one closed tour, split by :func:`chain_cuts`.
 
     The tour is :func:`~common.model.route.plan_route` over all nodes; chain edges are ``graph.distance``
-    between consecutive tour nodes. All ``n`` cuts are solved at once (vectorised over cuts); the cut with
-    the smallest optimal value wins (ties: the earliest cut). Blocks list their nodes in chain order.
+    between consecutive tour nodes. Every one of the ``n`` cuts is solved (``chain_solver.best_cut``); the cut
+    with the smallest optimal value wins (ties: the earliest cut). Blocks list their nodes in chain order.
 
     Raises:
         PartitionError: no robots, duplicate robots, or a missing or non-positive speed.
@@ -209,12 +205,9 @@ def chain_partition(graph: PatrolGraph, robots: Sequence[str], speeds: Mapping[s
     if n <= m:
         blocks: dict[str, tuple[int, ...]] = {r: ((tour[k],) if k < n else ()) for k, r in enumerate(robots)}
         return Partition("chain", blocks)
-    starts, ends, values = _solve_chains(prefix, np.arange(n), n, s)
-    best = int(np.argmin(values))
-    logger.debug("chain_partition: best cut before tour index %d, value %.6g", best, values[best])
-    blocks = {
-        r: tuple(tour[i % n] for i in range(int(starts[k, best]), int(ends[k, best]))) for k, r in enumerate(robots)
-    }
+    best, starts, ends = best_cut(prefix, n, s)
+    logger.debug("chain_partition: best cut before tour index %d", best)
+    blocks = {r: tuple(tour[i % n] for i in range(starts[k], ends[k])) for k, r in enumerate(robots)}
     return Partition("chain", blocks)
 
 
@@ -259,70 +252,6 @@ def cyclic_partition(graph: PatrolGraph, robots: Sequence[str]) -> Partition:
 
 # --------------------------------------------------------------------------------------------------
 # internals
-
-
-def _solve_chains(prefix: np.ndarray, starts: np.ndarray, n: int, s: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Solve chain_cuts on several chains of ``n`` nodes at once.
-
-    Chain ``c`` is the node indices ``starts[c] .. starts[c] + n - 1`` with positions ``prefix``
-    (non-decreasing). Requires ``n > len(s)``. Returns per-robot block starts and ends, shape ``(m, C)``,
-    and each chain's value, shape ``(C,)``.
-    """
-    starts = np.asarray(starts, dtype=np.int64)
-    ends = starts + n
-    span = prefix[ends - 1] - prefix[starts]
-    lo = np.zeros(len(starts))
-    hi = 2.0 * span / s.min()  # the slowest robot alone could sweep the whole chain (up to rounding)
-    for _ in range(_BISECTION_MAX_STEPS):
-        ok = _feasible(prefix, starts, ends, hi, s)
-        if ok.all():
-            break
-        hi = np.where(ok, hi, hi * (1.0 + 1e-12) + 1e-300)
-    free = _feasible(prefix, starts, ends, lo, s)  # zero-length chains (or coincident nodes)
-    hi = np.where(free, 0.0, hi)
-    for _ in range(_BISECTION_MAX_STEPS):
-        open_ = hi - lo > _BISECTION_RTOL * hi
-        if not open_.any():
-            break
-        mid = np.where(open_, 0.5 * (lo + hi), hi)
-        ok = _feasible(prefix, starts, ends, mid, s)
-        hi = np.where(ok, mid, hi)
-        lo = np.where(ok, lo, mid)
-    else:
-        logger.warning("chain_cuts: bisection stopped after %d steps", _BISECTION_MAX_STEPS)
-    block_starts, block_ends = _greedy_blocks(prefix, starts, ends, hi, s, cap=True)
-    costs = 2.0 * (prefix[block_ends - 1] - prefix[block_starts]) / s[:, None]
-    return block_starts, block_ends, costs.max(axis=0)
-
-
-def _greedy_blocks(
-    prefix: np.ndarray, starts: np.ndarray, ends: np.ndarray, value: np.ndarray, s: np.ndarray, cap: bool
-) -> tuple[np.ndarray, np.ndarray]:
-    """Each robot in turn takes the longest segment of cost <= value (capped to leave a node for each later robot)."""
-    m = s.size
-    pos = starts.copy()
-    out_start = np.empty((m, len(starts)), dtype=np.int64)
-    out_end = np.empty_like(out_start)
-    for k in range(m):
-        here = np.minimum(pos, ends - 1)
-        last = np.searchsorted(prefix, prefix[here] + 0.5 * value * s[k], side="right") - 1
-        last = np.minimum(last, ends - 1 - (m - 1 - k) if cap else ends - 1)
-        new_pos = np.maximum(last + 1, pos)
-        out_start[k], out_end[k] = pos, new_pos
-        pos = new_pos
-    return out_start, out_end
-
-
-def _feasible(prefix: np.ndarray, starts: np.ndarray, ends: np.ndarray, value: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Whether the uncapped greedy (:func:`_greedy_blocks`) covers each chain: its last block end only, with the same
-    arithmetic (the bisection calls it about 60 times per chain partition, and the blocks' bookkeeping was half its
-    numpy calls). The greedy's ``max(.., pos)`` is left out: a reach from ``prefix[here] + x``, x >= 0, is past
-    ``here`` (side right). Nor are reaches clamped to the chain's end: a reach at or past it stays there (prefix does
-    not fall), so ``pos >= ends`` is the same; ``take`` clips an index past the positions to the last one."""
-    pos, reach = starts, np.multiply.outer(s, 0.5 * value)  # reach[k] = 0.5 * value * s[k], as the greedy's
-    for k in range(s.size):
-        pos = prefix.searchsorted(prefix.take(pos, mode="clip") + reach[k], side="right")
-    return pos >= ends
 
 
 def _speed_array(speeds: Sequence[float], where: str) -> np.ndarray:
