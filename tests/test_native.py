@@ -32,7 +32,8 @@ def _manifest(here: Path, module: str, source: Path, text: str | None = None) ->
 
 @pytest.fixture
 def isolated_imports(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
-    monkeypatch.setattr(sys, "meta_path", list(sys.meta_path))
+    # without this checkout's own finder: a checkout whose build is stale has one, and the tests install theirs
+    monkeypatch.setattr(sys, "meta_path", [f for f in sys.meta_path if not isinstance(f, _native._SourceFinder)])
     monkeypatch.setattr(sys, "path", list(sys.path))
     before = set(sys.modules)
     yield

@@ -149,7 +149,7 @@ class TrustIntake:
         else:
             if self._windows.is_late(t):
                 self._counters["visits_after_close"] += 1
-            self._on_visit(visit)
+            self._on_visit(sender, visit.index, visit.node, t)
         return hole
 
     def ack(self, seq: int, msg: ReliableReport, now: float, hole: int = 0) -> Send:
@@ -164,17 +164,18 @@ class TrustIntake:
     def release(self, until: float | None) -> None:
         """Apply the held visits stamped at or before ``until`` (all for None): their window is open now."""
         for msg in self.held.release(until):
-            self._on_visit(msg)
+            self._on_visit(msg.sender, msg.index, msg.node, msg.t)
 
-    def _on_visit(self, msg: VisitReport) -> None:
-        node, t, sender, tracker = msg.node, msg.t, msg.sender, self._tracker
+    def _on_visit(self, sender: str, index: int, node: int, t: float) -> None:
+        """A visit report's fields, read once by the caller (a msgspec Struct's field is a lookup by name)."""
+        tracker = self._tracker
         if node not in self._nodes:
             self._rejected["unknown_node"] += 1
-            self._to_legs(sender, msg.index, None, t)  # no leg ends there, but the robot's count goes on
+            self._to_legs(sender, index, None, t)  # no leg ends there, but the robot's count goes on
             return
         if not 0.0 <= t < math.inf:  # finite and not negative (NaN fails)
             self._rejected["bad_time"] += 1
-            self._to_legs(sender, msg.index, None, -math.inf)
+            self._to_legs(sender, index, None, -math.inf)
             return
         if t < tracker.last_visit(node):
             self._counters["late_visits"] += 1  # inserted in time order by the tracker (common/model/refresh.py)
@@ -185,7 +186,7 @@ class TrustIntake:
         if t > self.latest:
             self.latest = t
         if self.legs is not None:
-            self._to_legs(sender, msg.index, node, t)
+            self._to_legs(sender, index, node, t)
 
     def _to_legs(self, sender: str, index: int, node: int | None, t: float) -> None:
         """Hand the leg test the visits of ``sender`` now in its order (``report_order.py``): a visit ahead of a

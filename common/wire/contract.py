@@ -18,7 +18,7 @@ the channel may be addressed to; an ``Ask`` names one of its asks.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol, TypeVar
+from typing import Any, Final, Protocol, TypeVar, final
 
 import msgspec
 
@@ -29,30 +29,52 @@ from trustpatrol.common.wire import channels
 _VALID_SENDS: set[tuple[str, str | None]] = set()
 
 
-class Send(msgspec.Struct, frozen=True):
-    """Publish ``msg`` on ``channel``; ``to`` names the receiver of a directed channel.
+@final
+class Send:
+    """Publish ``msg`` on ``channel``; ``to`` names the receiver of a directed channel. Immutable.
 
-    A frozen msgspec Struct, not a dataclass: built in 0.13 us instead of 0.56 (a run builds one per visit and ack).
+    A plain class (``docs/compiled.md``): a run builds one per visit and ack. Compiled, it is built without the
+    interpreter and its fields are read directly (a msgspec Struct's are looked up by name, about 190 instructions
+    a read); pure, it is built in 0.19 us (a frozen Struct with the same check: 0.16).
     """
 
-    channel: str
-    msg: Any
-    to: str | None = None
+    __slots__ = ("channel", "msg", "to")
+    channel: Final[str]
+    msg: Final[Any]
+    to: Final[str | None]
 
-    def __post_init__(self) -> None:
-        if (self.channel, self.to) in _VALID_SENDS:  # checked once per pair: a run builds a Send per visit and ack
-            return
-        chan = channels.CHANNELS.get(self.channel)
-        if chan is None:
-            raise ValueError(f"unknown channel {self.channel!r}")
-        if not chan.directed:
-            if self.to is not None:
-                raise ValueError(f"channel {self.channel!r} is a broadcast, got receiver {self.to!r}")
-        elif not self.to:
-            raise ValueError(f"channel {self.channel!r} needs a receiver")
-        elif channels.role_of(self.to) not in chan.addressed_to:
-            raise ValueError(f"channel {self.channel!r} is never addressed to {self.to!r}")
-        _VALID_SENDS.add((self.channel, self.to))
+    def __init__(self, channel: str, msg: Any, to: str | None = None) -> None:
+        self.channel = channel
+        self.msg = msg
+        self.to = to
+        if (channel, to) not in _VALID_SENDS:  # checked once per pair: the check depends on nothing else
+            _check_send(channel, to)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Send):
+            return NotImplemented
+        return self.channel == other.channel and self.msg == other.msg and self.to == other.to
+
+    def __hash__(self) -> int:
+        return hash((self.channel, self.msg, self.to))
+
+    def __repr__(self) -> str:
+        return f"Send(channel={self.channel!r}, msg={self.msg!r}, to={self.to!r})"
+
+
+def _check_send(channel: str, to: str | None) -> None:
+    """Raise ValueError unless the channel table allows a Send on ``channel`` to ``to``; remember it if so."""
+    chan = channels.CHANNELS.get(channel)
+    if chan is None:
+        raise ValueError(f"unknown channel {channel!r}")
+    if not chan.directed:
+        if to is not None:
+            raise ValueError(f"channel {channel!r} is a broadcast, got receiver {to!r}")
+    elif not to:
+        raise ValueError(f"channel {channel!r} needs a receiver")
+    elif channels.role_of(to) not in chan.addressed_to:
+        raise ValueError(f"channel {channel!r} is never addressed to {to!r}")
+    _VALID_SENDS.add((channel, to))
 
 
 @dataclass(frozen=True, slots=True)
