@@ -342,9 +342,12 @@ def _young_heap_only() -> Iterator[None]:
     collections). A run frees almost no cycles: none in a central or local museum run, 1,122 objects in an
     adaptive one; a cycle that outlives two young collections waits for the first full collection after the
     run. Both settings are restored when the run ends.
+
+    Young collections run every :data:`_YOUNG_THRESHOLD` allocations, not the default 700: callgrind counted 5.2 %
+    fewer instructions in an adaptive museum run (as many as with no collection at all), 3.0 % in a 256-robot grid.
     """
     thresholds = gc.get_threshold()
-    gc.set_threshold(thresholds[0], thresholds[1], _NO_FULL_COLLECTION)
+    gc.set_threshold(max(thresholds[0], _YOUNG_THRESHOLD), thresholds[1], _NO_FULL_COLLECTION)
     frozen = not gc.get_freeze_count()
     if frozen:
         gc.freeze()
@@ -358,3 +361,5 @@ def _young_heap_only() -> Iterator[None]:
 
 #: A third-generation threshold that a run never reaches (young collections between two full ones).
 _NO_FULL_COLLECTION = 2**30
+#: Allocations between two young collections while a run runs (at most some 10,000 young objects: about a MB).
+_YOUNG_THRESHOLD = 10_000

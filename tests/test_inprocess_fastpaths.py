@@ -44,7 +44,7 @@ def test_the_run_freezes_older_objects_only_while_it_runs() -> None:
 
 
 @pytest.mark.pure_python
-def test_the_run_holds_off_full_collections_only_while_it_runs() -> None:
+def test_the_run_holds_off_full_collections_and_spaces_young_ones_only_while_it_runs() -> None:
     run = _short()
     seen: list[tuple[int, int, int]] = []
     on_timer = run.authority.on_timer
@@ -52,7 +52,8 @@ def test_the_run_holds_off_full_collections_only_while_it_runs() -> None:
     before = gc.get_threshold()
     run.run()
     assert gc.get_threshold() == before
-    assert seen and all(t[:2] == before[:2] and t[2] > 1_000_000 for t in seen)  # young collections as before
+    assert before[0] < 10_000  # the interpreter's default, 700
+    assert seen and all(t == (10_000, before[1], 2**30) for t in seen)  # young collections every 10,000 allocations
 
 
 def test_a_caller_s_frozen_objects_stay_frozen() -> None:
