@@ -368,3 +368,15 @@ def test_stale_and_foreign_acks() -> None:
     core.on_message(Ack(sender="authority", seq=1, t=1.0, of_sender="r1", of_seq=999), 1.0)
     core.on_message(Ack(sender="authority", seq=2, t=1.0, of_sender="r2", of_seq=0), 1.0)
     assert core.counters["stale_acks"] == 1 and core.counters["ignored"] == 1
+
+
+def test_the_cores_of_one_world_share_its_team_set() -> None:
+    """One set of the team for every robot of a world (a set per robot grows with the team squared), and a core
+    built without the world still knows the same team."""
+    from trustpatrol.common.model.world import build_world
+
+    world = build_world(scenario())
+    cores = [RobotCore(r, world.graph, world.partition, scenario(), world=world) for r in ("r1", "r2")]
+    alone = RobotCore("r1", world.graph, world.partition, scenario())
+    assert cores[0]._team is cores[1]._team is world.team
+    assert alone._team == world.team == frozenset(world.partition.robots())

@@ -138,8 +138,8 @@ class RobotCore(RobotView):
         self.beat = WatermarkBeat(scenario.timing.heartbeat_interval_s, self.stamper)
         self.push = WindowPush(world.period if world is not None else math.nan, scenario.duration_s, AUTHORITY,
                                scenario.timing.central_lateness_s)
-        self.owner_table = owner_mirror(
-            partition.blocks, world.initial_owners if world is not None and world.partition is partition else None)
+        same = world if world is not None and world.partition is partition else None  # its tables are this run's
+        self.owner_table = owner_mirror(partition.blocks, same.initial_owners if same is not None else None)
         self.started = self.stopped = False
         self.t_start = 0.0
         self.monitor_ran = 0.0  # the latest local-monitor step (it reads the route)
@@ -148,7 +148,7 @@ class RobotCore(RobotView):
         # ignored: tasks and acks not for me; rejected: messages naming a node or robot not in this run
         self._counts = dict.fromkeys(("ignored", "rejected", "stale_acks"), 0)
         self._node_set = graph.node_set
-        self._team = frozenset(partition.robots())
+        self._team = same.team if same is not None else frozenset(partition.robots())
         self.monitor: LocalMonitor | None = None
         if self.policy.local_monitor:
             self.monitor = LocalMonitor(robot_id, graph, partition, scenario, self.stamper, self.reliable,

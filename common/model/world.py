@@ -36,6 +36,11 @@ class World:
         return self.partition.robots()
 
     @functools.cached_property
+    def team(self) -> frozenset[str]:
+        """The robots, one set for every core built from this world (a set per robot was 33 MB for 1,000)."""
+        return frozenset(self.partition.robots())
+
+    @functools.cached_property
     def initial_owners(self) -> OwnerTable:
         """The owner table of the initial partition, built once: a template for :meth:`OwnerTable.mirror`
         (never changed itself)."""
