@@ -56,6 +56,17 @@ def test_the_run_holds_off_full_collections_and_spaces_young_ones_only_while_it_
     assert seen and all(t == (10_000, before[1], 2**30) for t in seen)  # young collections every 10,000 allocations
 
 
+def test_what_a_run_keeps_leaves_it_in_the_old_generation() -> None:
+    """No young collection scans the run's rows after it: they are old when it returns (a full one still would)."""
+    run = _short("adaptive")
+    gc.collect()
+    run.run()
+    young = gc.get_objects(generation=0) + gc.get_objects(generation=1)
+    rows = {id(row) for row in run.authority.records._new_visits}
+    assert len(rows) > 100 and not any(id(obj) in rows for obj in young)
+    assert any(id(obj) in rows for obj in gc.get_objects(generation=2))
+
+
 def test_a_caller_s_frozen_objects_stay_frozen() -> None:
     gc.freeze()
     try:
