@@ -187,9 +187,11 @@ class ReliableSender:
         With ``now`` (the arrival time of the acknowledgement) a message sent only once gives a
         round-trip sample (Karn's rule: a resent one gives none).
         """
-        pending = self._pending.pop((receiver, seq), None)
+        key = (receiver, seq)
+        pending = self._pending.get(key)  # get and del, not pop(key, None): a generic method call compiled
         if pending is None:
             return False
+        del self._pending[key]
         if not self._pending:  # nothing is due any more: the next track sets the bound afresh
             self._soonest = math.inf
         if now is not None and pending.attempts == 1 and not pending.hurried:
