@@ -39,6 +39,7 @@ import logging
 import math
 from collections import deque
 from collections.abc import Iterable
+from typing import final
 
 import numpy as np
 
@@ -61,6 +62,25 @@ def _robot_id(robot: str) -> str:
     if not isinstance(robot, str) or not robot:
         raise RefreshError(f"{_WHERE}: robot id must be a non-empty str, got {robot!r}")
     return robot
+
+
+@final
+class RobotTotals:
+    """A robot's owned-visit samples over the whole run: their max, sum and count (one object, not three dicts)."""
+
+    __slots__ = ("max", "sum", "n")
+
+    def __init__(self) -> None:
+        self.max = 0.0
+        self.sum = 0.0
+        self.n = 0
+
+
+def _totals_of(totals: dict[str, RobotTotals], robot: str) -> RobotTotals:
+    found = totals.get(robot)
+    if found is None:
+        found = totals[robot] = RobotTotals()
+    return found
 
 
 class RefreshTracker:
@@ -95,9 +115,7 @@ class RefreshTracker:
         self._owner: dict[int, str | None] = {v: None for v in self._last}
         self._owned: dict[str, set[int]] = {}  # robot -> its nodes (the inverse of _owner, no empty sets)
         self._windows: dict[str, deque[tuple[float, int, float]]] = {}
-        self._robot_max: dict[str, float] = {}
-        self._robot_sum: dict[str, float] = {}
-        self._robot_n: dict[str, int] = {}
+        self._totals: dict[str, RobotTotals] = {}  # robot -> its whole-run owned-visit statistics
         self._max_sample = 0.0
         self._latest = self.t0
 
@@ -156,15 +174,15 @@ class RefreshTracker:
             window = self._windows.get(robot)
             if window is None:
                 window = self._windows[robot] = deque(maxlen=self.window_visits)
-                self._robot_max[robot], self._robot_sum[robot], self._robot_n[robot] = 0.0, 0.0, 0
             if window and window[-1][0] > t:  # in order for its node, not for its robot (it came after a later one)
                 _insert_by_time(window, (t, node, sample))
             else:
                 window.append((t, node, sample))
-            if sample > self._robot_max[robot]:
-                self._robot_max[robot] = sample
-            self._robot_sum[robot] += sample
-            self._robot_n[robot] += 1
+            totals = _totals_of(self._totals, robot)
+            if sample > totals.max:
+                totals.max = sample
+            totals.sum += sample
+            totals.n += 1
         return sample
 
     def _insert_late(self, node: int, robot: str, t: float) -> float:
@@ -185,17 +203,19 @@ class RefreshTracker:
                 if wt == times[i + 1] and wn == node:
                     window[j] = (wt, wn, new_next)  # type: ignore[index]
                     break
-            self._robot_sum[next_robot] += new_next - old_next
+            _totals_of(self._totals, next_robot).sum += new_next - old_next
         if owned:
             own_window = self._windows.get(robot)
             if own_window is None:
                 own_window = self._windows[robot] = deque(maxlen=self.window_visits)
             _insert_by_time(own_window, (t, node, sample))
-            self._robot_sum[robot] = self._robot_sum.get(robot, 0.0) + sample
-            self._robot_n[robot] = self._robot_n.get(robot, 0) + 1
+            totals = _totals_of(self._totals, robot)
+            totals.sum += sample
+            totals.n += 1
         for r in {who for who, changed in ((robot, owned), (next_robot, next_owned)) if changed and who is not None}:
-            self._robot_max[r] = max((x for v in self._times for x, (who, own) in
-                                      zip(self._refresh[v], self._visitor[v]) if own and who == r), default=0.0)
+            _totals_of(self._totals, r).max = max((x for v in self._times for x, (who, own) in
+                                                   zip(self._refresh[v], self._visitor[v]) if own and who == r),
+                                                  default=0.0)
         self._max_sample = max((max(x, default=0.0) for x in self._refresh.values()), default=0.0)
         return sample
 
@@ -295,7 +315,8 @@ class RefreshTracker:
         """
         now = self._check_now(now)
         gaps = (now - self._last[v] for v in self.nodes_of(robot))
-        return max(self._robot_max.get(robot, 0.0), max(gaps, default=0.0))
+        totals = self._totals.get(robot)
+        return max(totals.max if totals is not None else 0.0, max(gaps, default=0.0))
 
     def robot_avg_refresh_overall(self, robot: str, now: float) -> float:
         """Mean over the whole run of the robot's owned-visit samples.
@@ -304,9 +325,9 @@ class RefreshTracker:
         (so a robot that never moved does not look perfect); NaN if it also owns no node.
         """
         now = self._check_now(now)
-        n = self._robot_n.get(robot, 0)
-        if n:
-            return self._robot_sum[robot] / n
+        totals = self._totals.get(robot)
+        if totals is not None and totals.n:
+            return totals.sum / totals.n
         gaps = [now - self._last[v] for v in self.nodes_of(robot)]
         return sum(gaps) / len(gaps) if gaps else math.nan
 
