@@ -1,6 +1,6 @@
 """Instructions per in-process museum run, counted by callgrind: a figure that the machine's load does not move.
 
-    python -m bench.inprocess_instructions [--strategies central,local,adaptive] [--tree NAME=PATH] ...
+    python -m bench.inprocess_instructions [--strategies central,local,adaptive] [--gc] [--tree NAME=PATH] ...
 
 ``bench.inprocess_speed`` times CPU seconds, which on a shared 2-core machine moved by a third between
 two samples of the same tree (this tree against itself: 1.36x). Here every sample is the number of
@@ -9,8 +9,9 @@ builds and warms up the run and then runs it twice more, and one that stops afte
 Repeatable to about 0.1 %: OpenBLAS's worker threads are kept to one (idle, they spin, and their
 spinning was counted), hash randomisation and address randomisation are off, and the garbage collector
 is off after the warm-up (its collections fall wherever the heap crosses a threshold; what they cost is
-measured by ``gc.callbacks`` instead, see ``deploy/inprocess.py``). A sample takes about half a minute of
-one core. Needs ``valgrind`` on the PATH.
+measured by ``gc.callbacks`` instead, see ``deploy/inprocess.py``). ``--gc`` leaves it on and counts its
+collections too: what a run costs, repeatable as long as the runs' collections fall alike. A sample takes
+about half a minute of one core. Needs ``valgrind`` on the PATH.
 
 A tree is ``NAME=PATH`` and runs with ``PATH/.venv/bin/python`` (its editable install maps ``trustpatrol.*``
 to its own folders). Default: this tree alone; name others with ``--tree NAME=PATH``.
@@ -36,7 +37,8 @@ from trustpatrol.deploy.inprocess import InProcessRun
 s = override(load_scenario(default_scenario_path()), {"strategy": sys.argv[1]})
 InProcessRun(s).run()
 gc.collect()
-gc.disable()
+if sys.argv[3] == "off":
+    gc.disable()
 for _ in range(int(sys.argv[2])):
     InProcessRun(s).run()
 """
@@ -56,10 +58,10 @@ def instructions(python: str, folder: Path, script: Path, *args: object) -> int:
     raise SystemExit(f"inprocess_instructions: {folder} {list(args)}: no callgrind total: {out.stderr.strip()[-300:]}")
 
 
-def per_run(python: str, folder: Path, strategy: str, script: Path) -> float:
-    """Million instructions per run: (warm-up + RUNS runs - warm-up alone) / RUNS."""
-    runs, warm_up = instructions(python, folder, script, strategy, RUNS), instructions(python, folder, script, strategy, 0)
-    return (runs - warm_up) / RUNS / 1e6
+def per_run(python: str, folder: Path, strategy: str, script: Path, gc: str = "off") -> float:
+    """Million instructions per run: (warm-up + RUNS runs - warm-up alone) / RUNS (``gc``: "on" or "off")."""
+    runs = instructions(python, folder, script, strategy, RUNS, gc)
+    return (runs - instructions(python, folder, script, strategy, 0, gc)) / RUNS / 1e6
 
 
 def parse_tree(spec: str) -> tuple[str, Path, str]:
@@ -75,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--strategies", default="central,local,adaptive")
     p.add_argument("--tree", action="append", default=[], help="NAME=PATH; repeatable")
+    p.add_argument("--gc", action="store_true", help="leave the garbage collector on and count its collections")
     args = p.parse_args(argv)
     if not shutil.which("valgrind"):
         raise SystemExit("inprocess_instructions: valgrind is not on the PATH (apt-get install valgrind)")
@@ -83,11 +86,12 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         script = Path(tmp) / "runs.py"
         script.write_text(SCRIPT)
-        table = {(name, s): per_run(python, folder, s, script) for s in strategies for name, folder, python in trees}
+        gc = "on" if args.gc else "off"
+        table = {(name, s): per_run(python, folder, s, script, gc) for s in strategies for name, folder, python in trees}
         print(f"  measured {len(table)} cells", file=sys.stderr)
     head, refs = trees[0][0], [t[0] for t in trees[1:]]
     print("builds: " + ", ".join(f"{name} {build_of(python, folder)}" for name, folder, python in trees))
-    print("museum, 8 robots, 1800 sim s: million instructions per in-process run (callgrind Ir, gc off)")
+    print(f"museum, 8 robots, 1800 sim s: million instructions per in-process run (callgrind Ir, gc {gc})")
     ratio_width = max([14] + [len(head) + len(r) + 3 for r in refs])  # as bench.inprocess_speed's: labels fit
     print(f"{'strategy':10s}" + "".join(f"{t[0]:>12s}" for t in trees)
           + "".join(f"{head + '/' + r:>{ratio_width}s}" for r in refs))
