@@ -343,13 +343,14 @@ def _young_heap_only() -> Iterator[None]:
     adaptive one; a cycle that outlives two young collections waits for the first full collection after the
     run. Both settings are restored when the run ends.
 
-    Young collections run every :data:`_YOUNG_THRESHOLD` allocations, not the default 700, and what survives the
-    run goes to the old generation at its end without a young collection scanning it (the rows, which live on):
-    callgrind counted 5.2 % fewer instructions in an adaptive museum run (as many as with no collection at all),
-    3.0 % in a 256-robot grid.
+    Young collections run every :data:`_YOUNG_THRESHOLD` allocations (not the default 700; none if the caller set
+    the threshold to 0), and what survives the run goes to the old generation at its end without a young
+    collection scanning it (the rows, which live on): callgrind counted 5.2 % fewer instructions in an adaptive
+    museum run (as many as with no collection at all), 3.0 % in a 256-robot grid.
     """
     thresholds = gc.get_threshold()
-    gc.set_threshold(max(thresholds[0], _YOUNG_THRESHOLD), thresholds[1], _NO_FULL_COLLECTION)
+    young = max(thresholds[0], _YOUNG_THRESHOLD) if thresholds[0] else 0  # 0: the caller turned collection off
+    gc.set_threshold(young, thresholds[1], _NO_FULL_COLLECTION)
     frozen = not gc.get_freeze_count()
     if frozen:
         gc.freeze()

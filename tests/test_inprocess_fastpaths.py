@@ -56,6 +56,21 @@ def test_the_run_holds_off_full_collections_and_spaces_young_ones_only_while_it_
     assert seen and all(t == (10_000, before[1], 2**30) for t in seen)  # young collections every 10,000 allocations
 
 
+@pytest.mark.pure_python
+def test_a_caller_who_turned_collection_off_by_threshold_keeps_it_off() -> None:
+    run = _short()
+    seen: list[tuple[int, int, int]] = []
+    on_timer = run.authority.on_timer
+    run.authority.on_timer = lambda now: (seen.append(gc.get_threshold()), on_timer(now))[1]  # type: ignore[method-assign]
+    before = gc.get_threshold()
+    gc.set_threshold(0, before[1], before[2])
+    try:
+        run.run()
+    finally:
+        gc.set_threshold(*before)
+    assert seen and all(t[0] == 0 for t in seen)
+
+
 def test_what_a_run_keeps_leaves_it_in_the_old_generation() -> None:
     """No young collection scans the run's rows after it: they are old when it returns (a full one still would)."""
     run = _short("adaptive")
