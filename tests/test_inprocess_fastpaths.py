@@ -43,12 +43,18 @@ def test_the_run_freezes_older_objects_only_while_it_runs() -> None:
     assert seen and min(seen) > 0  # the imports, the world and the cores were frozen during the run
 
 
-@pytest.mark.pure_python
-def test_the_run_holds_off_full_collections_and_spaces_young_ones_only_while_it_runs() -> None:
-    run = _short()
+def _thresholds_seen(run: InProcessRun) -> list[tuple[int, int, int]]:
+    """The collector's thresholds at each of the authority's timer events of ``run``, once it has run."""
     seen: list[tuple[int, int, int]] = []
     on_timer = run.authority.on_timer
     run.authority.on_timer = lambda now: (seen.append(gc.get_threshold()), on_timer(now))[1]  # type: ignore[method-assign]
+    return seen
+
+
+@pytest.mark.pure_python
+def test_the_run_holds_off_full_collections_and_spaces_young_ones_only_while_it_runs() -> None:
+    run = _short()
+    seen = _thresholds_seen(run)
     before = gc.get_threshold()
     run.run()
     assert gc.get_threshold() == before
@@ -59,9 +65,7 @@ def test_the_run_holds_off_full_collections_and_spaces_young_ones_only_while_it_
 @pytest.mark.pure_python
 def test_a_caller_who_turned_collection_off_by_threshold_keeps_it_off() -> None:
     run = _short()
-    seen: list[tuple[int, int, int]] = []
-    on_timer = run.authority.on_timer
-    run.authority.on_timer = lambda now: (seen.append(gc.get_threshold()), on_timer(now))[1]  # type: ignore[method-assign]
+    seen = _thresholds_seen(run)
     before = gc.get_threshold()
     gc.set_threshold(0, before[1], before[2])
     try:
