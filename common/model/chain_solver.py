@@ -61,14 +61,14 @@ def solve_chain(prefix: list[float], start: int, n: int, speeds: list[float]) ->
     """One chain's blocks (starts, ends) and value, as :func:`solve_chains` gives them. Requires ``n > len(speeds)``."""
     end = start + n
     lo, hi = 0.0, 2.0 * (prefix[end - 1] - prefix[start]) / min(speeds)
+    here, reached = [0.0] * len(speeds), [0] * len(speeds)
     for _ in range(BISECTION_MAX_STEPS):
-        if _covers(prefix, start, end, hi, speeds):
+        if _probe(prefix, start, end, hi, speeds, here, reached):
             break
         hi = hi * (1.0 + 1e-12) + 1e-300
-    if _covers(prefix, start, end, lo, speeds):  # a chain of coincident nodes
+    if _probe(prefix, start, end, lo, speeds, here, reached):  # a chain of coincident nodes
         hi = 0.0
     below, above = lo, hi  # every test below ``below`` fails, every test from ``above`` passes
-    here, reached = [0.0] * len(speeds), [0] * len(speeds)
     for _ in range(BISECTION_MAX_STEPS):
         if not hi - lo > BISECTION_RTOL * hi:
             break
@@ -92,19 +92,10 @@ def solve_chain(prefix: list[float], start: int, n: int, speeds: list[float]) ->
     return _capped_blocks(prefix, start, end, hi, speeds)
 
 
-def _covers(prefix: list[float], start: int, end: int, value: float, speeds: list[float]) -> bool:
-    """:func:`_feasible` of one chain."""
-    pos, half = start, 0.5 * value
-    for s in speeds:  # a reach past the end stops there: the test's answer is the same
-        pos = bisect_right(prefix, prefix[pos] + s * half, pos, end)
-        if pos == end:
-            return True
-    return False
-
-
 def _probe(prefix: list[float], start: int, end: int, value: float, speeds: list[float], here: list[float],
            reached: list[int]) -> bool:
-    """:func:`_covers`, keeping where each robot started (``here``, a position) and the index it reached."""
+    """:func:`_feasible` of one chain, keeping where each robot started (``here``, a position) and the index it
+    reached (a reach past the end stops there: the test's answer is the same)."""
     pos, half = start, 0.5 * value
     for k in range(len(speeds)):
         at = prefix[pos]

@@ -294,13 +294,7 @@ class RefreshTracker:
         """A_k^r: mean of ``node_average_refresh`` over the robot's current nodes (0.0 if it has none)."""
         now = self._check_now(now)
         period = self._check_period(period)
-        nodes = self.nodes_of(robot)
-        if not nodes:
-            return 0.0
-        times, samples, last, total = self._times, self._refresh, self._last, 0.0
-        for v in nodes:
-            total += window_average(times[v], samples[v], last[v], now, period)
-        return total / len(nodes)
+        return _mean_average(self, self.nodes_of(robot), now, period)
 
     def max_refresh_overall(self, now: float) -> float:
         """Max over every completed sample of the run and every node's open gap at ``now``."""
@@ -337,16 +331,18 @@ def robot_statistics(tracker: RefreshTracker, robots: Iterable[str], now: float,
     """``tracker.running_max`` and ``average_refresh`` of each of ``robots``, the time and period checked once (a
     monitor period asks for every robot at one time; a function of this module: the class is at its size limit)."""
     now, period = tracker._check_now(now), tracker._check_period(period)
-    times, samples, last, owned = tracker._times, tracker._refresh, tracker._last, tracker._owned
-    robots = list(robots)
+    robots, owned = list(robots), tracker._owned
     m = {r: tracker._running_max(r, now) for r in robots}
-    a: dict[str, float] = {}
-    for r in robots:
-        nodes, total = sorted(owned.get(r, ())), 0.0  # average_refresh's order of the sum
-        for v in nodes:
-            total += window_average(times[v], samples[v], last[v], now, period)
-        a[r] = total / len(nodes) if nodes else 0.0
+    a = {r: _mean_average(tracker, sorted(owned.get(r, ())), now, period) for r in robots}  # average_refresh's order
     return m, a
+
+
+def _mean_average(tracker: RefreshTracker, nodes: list[int], now: float, period: float) -> float:
+    """The mean of ``window_average`` over ``nodes`` in their order (0.0 for none)."""
+    times, samples, last, total = tracker._times, tracker._refresh, tracker._last, 0.0
+    for v in nodes:
+        total += window_average(times[v], samples[v], last[v], now, period)
+    return total / len(nodes) if nodes else 0.0
 
 
 def _largest_wait(window: deque[tuple[float, int, float]] | None, owned: set[int] | None, last: dict[int, float],
