@@ -122,22 +122,25 @@ class InProcessRun:
         self.now = 0.0
         self.wall_s = 0.0
         self.acks_at_once = self.acks_to_authority = 0  # delivered by _apply_ack (and by _visit_at_once)
+        #: messages and asks the cores sent; plain ints while it runs (a ``Counter`` defines ``__delitem__``, so
+        #: ``counters[k] += 1`` went through a Python-level ``__setitem__``: 2.8 % of a central museum run, callgrind)
+        self.sent = self.asks_sent = 0
         self.visits_at_once = self.copies_at_once = 0  # delivered by _visit_at_once to the authority, to robots
         self.fault_core = FaultCore.install(self, self.faults) if self.faults else None
 
     # -- message plumbing -------------------------------------------------------------------------
     def _dispatch(self, sender: str, actions: list[Any]) -> None:
         """Queue the messages and asks ``sender`` just sent, for delivery at the current instant."""
-        routes, post, counters = self._routes, self._messages.append, self.counters
+        routes, post = self._routes, self._messages.append
         for action in actions:
             if type(action) is not Send:
                 if isinstance(action, Ask):  # answered after this instant's messages and timers (see _ask)
-                    counters["asks"] += 1
+                    self.asks_sent += 1
                     self._asks.append((sender, action))
                 else:  # a Reply: the answer to an ask the authority had deferred
                     post((action.to, action.msg))
                 continue
-            counters["published"] += 1
+            self.sent += 1
             msg = action.msg
             key = (action.channel, msg.sender, action.to)
             route = routes.get(key)
@@ -162,7 +165,7 @@ class InProcessRun:
         self.visits_at_once += 1
         more = take_visit(self.authority, msg, self.now)
         if more is None:  # a plain Ack, not built: applied to its receiver, whose deadline its caller reads
-            self.counters["published"] += 1
+            self.sent += 1
             self.acks_at_once += 1
             take_plain_ack(self.cores[sender], msg.sender, msg.seq, self.now)
         else:
@@ -295,7 +298,8 @@ class InProcessRun:
             else:
                 last_t, same_t = now, 0
         self.counters.update(delivered=delivered + self.acks_at_once + self.visits_at_once + self.copies_at_once,
-                             to_authority=to_authority + self.acks_to_authority + self.visits_at_once)
+                             to_authority=to_authority + self.acks_to_authority + self.visits_at_once,
+                             published=self.sent, asks=self.asks_sent)
         self.now = duration
         self.wall_s = time.perf_counter() - started
         return self
