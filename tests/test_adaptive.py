@@ -426,3 +426,28 @@ def test_the_open_leg_check_follows_a_route_change() -> None:
     assert [r for r, _ in seen] == ["r1", "r2"] * 3
     assert seen[0] == seen[2] and seen[1] == seen[3]
     assert node in seen[3][1] and node in seen[4][1] and node not in seen[5][1]  # r2 gave it to r1
+
+
+@pytest.mark.pure_python
+def test_a_period_whose_situation_did_not_change_searches_no_plan(monkeypatch: pytest.MonkeyPatch) -> None:
+    from trustpatrol.authority.core import adaptive_step
+    from trustpatrol.deploy.inprocess import InProcessRun
+
+    searched: list[tuple[dict, dict, dict]] = []
+    plans = 0
+    search, plan = adaptive_step.best_candidate, adaptive_step._plan
+
+    def counted_search(current, graph, owners, robots, speeds, anchors, *rest, **kw):  # type: ignore[no-untyped-def]
+        searched.append((dict(owners), dict(speeds), dict(anchors)))
+        return search(current, graph, owners, robots, speeds, anchors, *rest, **kw)
+
+    def counted_plan(*args, **kwargs):  # type: ignore[no-untyped-def]
+        nonlocal plans
+        plans += 1
+        return plan(*args, **kwargs)
+
+    monkeypatch.setattr(adaptive_step, "best_candidate", counted_search)
+    monkeypatch.setattr(adaptive_step, "_plan", counted_plan)
+    InProcessRun(Scenario.museum(strategy="adaptive", seed=1, duration_s=1800.0)).run()
+    assert searched and plans > 3 * len(searched)  # r3 is slow from early on: most periods repeat the last search's
+    assert all(a != b for a, b in zip(searched, searched[1:]))  # a search only for a situation not seen just before

@@ -29,7 +29,7 @@ import logging
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Final, cast
 
 from trustpatrol.authority.core.central_monitor import (
     CENTRAL_OBSERVER, NEGATIVE, NONE, POSITIVE, PeriodReport, RobotJudgement, period_statistics,
@@ -64,6 +64,8 @@ __all__ = ["REPLAN_GAIN", "AdaptiveMonitor", "AdaptiveStep", "ScheduledPlan", "a
 #: Choice: 10 %, the size of the bound's own slack (the turns it assumes at pi against the museum's pi/4 to
 #: 3 pi/4) so that a plan no better within the model's accuracy is not worth the robots' transit.
 REPLAN_GAIN = 0.10
+#: ``_plan``'s memo has no answer for the situation
+_UNSEEN: Final = object()
 
 
 @dataclass(frozen=True, slots=True)
@@ -156,9 +158,12 @@ def _plan(ledger: TrustLedger, tasks: TaskBoard, evidence: LegEvidence, world: W
                          routes=routes)
     speeds = {r: (evidence.tail_speed(r) if r in slow else speed) for r in live}
     anchors = {r: _heading(world, routes, tasks, r, evidence.anchor(r)) for r in slow}
-    key = (tuple(sorted(table.items())), tuple(sorted(speeds.items())), tuple(sorted(anchors.items())))
-    if key in memo:
-        return memo[key]
+    # frozensets: no sorting, and each hashes once (sorted tuples cost 3 sorts and 2 hashes of 32 pairs: 35 k
+    # instructions a period in the museum, compiled, about 1 % of an adaptive run)
+    key = (frozenset(table.items()), frozenset(speeds.items()), frozenset(anchors.items()))
+    remembered = memo.get(key, _UNSEEN)
+    if remembered is not _UNSEEN:
+        return cast("Plan | None", remembered)
     positions = {r: _heading(world, routes, tasks, r, evidence.anchor(r)) for r in live}
     if tasks.tour is not None:
         current = _current_tour(tasks.tour, slow, live, world, speeds, turn_rate)
