@@ -15,12 +15,12 @@ Zenoh authority answers local monitors' asks as of their stamps, which is this o
 (``authority/core/ask_order.py``); an ask it defers is answered by a ``Reply`` delivered as a message
 (here every ask finds its conditions met at its instant: none is deferred, ``counters["asks_deferred"]``).
 
-The event loop keeps the cores' deadlines in a heap and re-reads a core's ``next_deadline()`` only after
-calling it (a pure core changes only when called). Messages and asks in flight are all due at the current
-instant, so two FIFO queues hold them (a heap keyed by sending order gave the same order, at a log-n
-push and pop per delivery). Robots are run with ``batch_poses``: nobody receives poses, so their 1 Hz
-samples are no timer events; the robots record the same samples when they next run. Nobody receives the
-authority's period ``trust_report`` either: it is not built (``seq_only_reports``), only its sequence number taken.
+The event loop keeps the cores' deadlines in a ``TimerQueue`` (``deploy/timer_queue.py``) and re-reads a core's
+``next_deadline()`` only after calling it (a pure core changes only when called). Messages and asks in flight are
+all due at the current instant, so two FIFO queues hold them (a heap keyed by sending order gave the same order, at
+a log-n push and pop per delivery). Robots are run with ``batch_poses``: nobody receives poses, so their 1 Hz
+samples are no timer events; the robots record the same samples when they next run. Nobody receives the authority's
+period ``trust_report`` either: it is not built (``seq_only_reports``), only its sequence number taken.
 
 Acknowledgements are applied at once, not queued: when a core sends an ``Ack``, its receiver's
 ``on_message`` (a robot's: ``take_ack``, which leaves the pose samples due to its next event) gets it within
@@ -57,7 +57,6 @@ from __future__ import annotations
 
 import contextlib
 import gc
-import heapq
 import logging
 import os
 import time
@@ -77,6 +76,7 @@ from trustpatrol.common.wire.channels import AUTHORITY_ID
 from trustpatrol.common.wire.contract import DEFERRED, Ask, Send
 from trustpatrol.common.wire.messages import Ack, VisitReport
 from trustpatrol.deploy.inprocess_faults import FaultCore
+from trustpatrol.deploy.timer_queue import TimerQueue
 
 log = logging.getLogger(__name__)
 
@@ -117,8 +117,8 @@ class InProcessRun:
         #: (receiver, message) and (asker, ask) sent at the current instant, in sending order
         self._messages: deque[tuple[str, Any]] = deque()
         self._asks: deque[tuple[str, Ask]] = deque()
-        self._timers: list[tuple[float, int, str]] = []  # (deadline, core rank, core id); stale entries skipped
         self._deadline: dict[str, float | None] = {}  # each core's deadline as last read
+        self._timers = TimerQueue([], self._deadline)  # their entries, ties in core order (made again by _run)
         self.now = 0.0
         self.wall_s = 0.0
         self.acks_at_once = self.acks_to_authority = 0  # delivered by _apply_ack (and by _visit_at_once)
@@ -233,7 +233,7 @@ class InProcessRun:
         if deadline != self._deadline.get(core_id):
             self._deadline[core_id] = deadline
             if deadline is not None:
-                heapq.heappush(self._timers, (deadline, self._rank[core_id], core_id))
+                self._timers.push_key(deadline, deadline, self._rank[core_id])
 
     # -- the loop ---------------------------------------------------------------------------------
     def run(self) -> InProcessRun:
@@ -244,20 +244,19 @@ class InProcessRun:
     def _run(self) -> InProcessRun:
         started = time.perf_counter()
         duration = self.scenario.duration_s
+        self._timers = TimerQueue(sorted(self._rank, key=self._rank.__getitem__), self._deadline)  # a fault core too
         self._dispatch(AUTHORITY_ID, self.authority.announce(self.run_id, 0.0, 1.0))
         for core_id in self.cores:
             self._reschedule(core_id)
         messages, asks, cores = self._messages, self._asks, self.cores
-        timers, deadlines, rank = self._timers, self._deadline, self._rank
-        pop, push, replace, hear = heapq.heappop, heapq.heappush, heapq.heapreplace, hear_visit
+        timers, deadlines, rank, hear = self._timers, self._deadline, self._rank, hear_visit
         delivered = to_authority = 0
         last_t, same_t = -1.0, 0
         while True:
-            while timers and deadlines.get(timers[0][2]) != timers[0][0]:
-                pop(timers)  # stale: that core's deadline moved since (a lazy-deletion heap)
-            due = timers[0][0] if timers else None  # the earliest deadline, ties to the first core in order
+            first = timers.first()  # the core due first, ties to the first core in order (None: none)
+            due = timers.due  # its deadline
             now = self.now  # every message and ask in flight is due now (a stale deadline may be earlier)
-            if messages and (due is None or due >= now):
+            if messages and (first is None or due >= now):
                 core_id, msg = messages.popleft()
                 delivered += 1
                 if core_id == AUTHORITY_ID:
@@ -271,14 +270,14 @@ class InProcessRun:
                     self._reschedule(core_id)
                     continue
                 actions = cores[core_id].on_message(msg, now)
-            elif asks and (due is None or due > now):
+            elif asks and (first is None or due > now):
                 core_id = AUTHORITY_ID
                 to_authority += 1
                 actions = self._ask(*asks.popleft(), now)
-            elif due is not None:
+            elif first is not None:
                 if due > duration:
                     break
-                core_id = timers[0][2]
+                core_id = first
                 if due > now:
                     self.now = now = due
                 actions = cores[core_id].on_timer(now)
@@ -289,8 +288,8 @@ class InProcessRun:
             deadline = cores[core_id].next_deadline()  # _reschedule, inlined: it runs after every event
             if deadline != deadlines.get(core_id):
                 deadlines[core_id] = deadline
-                if deadline is not None:  # on top, the core's own entry is stale now: popped in the same sift
-                    (replace if timers and timers[0][2] == core_id else push)(timers, (deadline, rank[core_id], core_id))
+                if deadline is not None:  # its entry ahead, if it was the one due, is stale now
+                    timers.push_key(deadline, deadline, rank[core_id])
             if now == last_t:
                 same_t += 1
                 if same_t > MAX_EVENTS_AT_ONE_INSTANT:

@@ -17,6 +17,7 @@ from typing import Any
 #: The pure modules on the in-process run's hot paths (the profile of a museum run per strategy).
 COMPILED = (
     "trustpatrol.deploy.inprocess",
+    "trustpatrol.deploy.timer_queue",
     "trustpatrol.agents.core.robot_core",
     "trustpatrol.agents.core.robot_view",
     "trustpatrol.agents.core.patrol",
