@@ -233,7 +233,7 @@ class InProcessRun:
         if deadline != self._deadline.get(core_id):
             self._deadline[core_id] = deadline
             if deadline is not None:
-                self._timers.push_key(deadline, deadline, self._rank[core_id])
+                self._timers.push(deadline, self._rank[core_id])
 
     # -- the loop ---------------------------------------------------------------------------------
     def run(self) -> InProcessRun:
@@ -289,7 +289,7 @@ class InProcessRun:
             if deadline != deadlines.get(core_id):
                 deadlines[core_id] = deadline
                 if deadline is not None:  # its entry ahead, if it was the one due, is stale now
-                    timers.push_key(deadline, deadline, rank[core_id])
+                    timers.push(deadline, rank[core_id])
             if now == last_t:
                 same_t += 1
                 if same_t > MAX_EVENTS_AT_ONE_INSTANT:

@@ -50,12 +50,10 @@ class TimerQueue:
         #: the deadline of the core :meth:`first` returned
         self.due = 0.0
 
-    def push(self, deadline: float, rank: int) -> None:
-        """Add the entry of the core of ``rank`` due at ``deadline`` (its deadline just moved there)."""
-        self.push_key(deadline, deadline, rank)
-
-    def push_key(self, key: Any, deadline: float, rank: int) -> None:
-        """:meth:`push`, with ``key`` the float object of ``deadline`` (the driver's: no new one is made)."""
+    def push(self, key: Any, rank: int) -> None:
+        """Add the entry of the core of ``rank`` due at ``key``, a float (its deadline just moved there). The object
+        itself goes into the heap and the table: annotated ``float``, mypyc would make a new one for each."""
+        deadline: float = key
         front = self._front
         if front is not None and deadline != front.day and front.ranks[front.head] == rank:
             front.head += 1  # the core's own entry in front is stale now: taken at once (heapreplace did this)
