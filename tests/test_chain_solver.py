@@ -61,3 +61,36 @@ def test_the_chain_partitions_value_is_the_optimum_of_every_cut_by_brute_force()
             for cuts in combinations(range(1, n), m - 1)
         )
         assert solve_chain(prefix, 0, n, speeds)[2] == pytest.approx(best, rel=1e-12, abs=1e-12)
+
+
+def _every_cut(prefix: np.ndarray, n: int, s: np.ndarray) -> tuple[int, list[int], list[int]]:
+    """The best cut by solving all of them (the least value, ties to the earliest)."""
+    solved = [solve_chain(prefix.tolist(), cut, n, s.tolist()) for cut in range(n)]
+    best = min(range(n), key=lambda cut: (solved[cut][2], cut))
+    return best, solved[best][0], solved[best][1]
+
+
+def test_the_cuts_best_cut_skips_could_not_have_won() -> None:
+    """Cut by cut, a cut is solved only if it might beat the best so far: the answer is that of solving them all,
+    on rings with many exact ties (whole metres) and with micrometres beside kilometres."""
+    rng = np.random.default_rng(11)
+    for trial in range(200):
+        prefix, s = _ring(trial % 5, rng)
+        n = (len(prefix) - 1) // 2
+        assert best_cut(prefix, n, s, scalar_max_nodes=n) == _every_cut(prefix, n, s)
+
+
+@pytest.mark.pure_python  # counts the calls through the module's global
+def test_best_cut_solves_few_of_the_cuts_of_a_ring_of_random_edges(monkeypatch: pytest.MonkeyPatch) -> None:
+    from trustpatrol.common.model import chain_solver
+
+    solved = []
+    real = chain_solver.solve_chain
+    monkeypatch.setattr(chain_solver, "solve_chain", lambda *args: solved.append(args[1]) or real(*args))
+    rng = np.random.default_rng(5)
+    edges = rng.random(40)
+    prefix = np.concatenate([[0.0], np.cumsum(np.concatenate([edges, edges]))])
+    s = rng.random(6) + 0.5
+    best, _, _ = best_cut(prefix, 40, s)
+    assert best in solved
+    assert len(solved) < 40 // 2

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import logging
 from bisect import bisect_right
+from typing import Final
 
 import numpy as np
 
@@ -29,25 +30,32 @@ __all__ = ["SCALAR_MAX_NODES", "best_cut", "solve_chain", "solve_chains"]
 
 #: Relative width at which the bisection stops (the result is then optimal up to floating-point rounding: the
 #: value returned is the max cost of real blocks, within this of the optimum).
-BISECTION_RTOL = 1e-14
-BISECTION_MAX_STEPS = 400
+BISECTION_RTOL: Final = 1e-14
+BISECTION_MAX_STEPS: Final = 400
 #: :func:`best_cut` solves the cuts one by one for a tour of at most this many nodes (the museum has 32). Compiled,
 #: that is 2.4 times as fast as all at once on the museum, and pure 1.15 times as slow; at 64 nodes, pure, 2.3.
-SCALAR_MAX_NODES = 48
+SCALAR_MAX_NODES: Final = 48
 #: How far (relative to the position) a skip bound is moved away from the breakpoint it was computed for: 64 units
 #: in the last place, where a test's reach and the bound's own arithmetic are off by about 3 together.
-_MARGIN = 64 * float(np.finfo(float).eps)
+_MARGIN: Final = 64 * float(np.finfo(float).eps)
+#: :func:`best_cut` skips a cut whose greedy test fails at the best value so far grown by this much of itself (and
+#: each reach by as much of its position): some ten million times the rounding of the test's arithmetic. A cut
+#: within it of the best is solved in full.
+_SKIP_MARGIN: Final = 1e-9
 
 
 def best_cut(prefix: np.ndarray, n: int, s: np.ndarray, scalar_max_nodes: int = SCALAR_MAX_NODES,
              ) -> tuple[int, list[int], list[int]]:
     """The cut of a closed tour of ``n`` nodes (``prefix``: positions twice round) whose chain has the smallest
     value (ties: the earliest), with its blocks' starts and ends. Requires ``n > len(s)``. Solved one cut at a
-    time when ``n <= scalar_max_nodes``, else all at once."""
+    time when ``n <= scalar_max_nodes``, else all at once. One at a time, a cut whose greedy test fails just above
+    the best value so far is not solved: its value is larger (on a ring of random edges, most of the cuts)."""
     if n <= scalar_max_nodes:
         positions, speeds = prefix.tolist(), s.tolist()
         best, best_starts, best_ends, best_value = -1, [], [], 0.0
         for cut in range(n):
+            if best >= 0 and (best_value == 0.0 or _fails_beyond(positions, cut, cut + n, best_value, speeds)):
+                continue  # its value is above the best so far (none is below 0): it cannot be the answer
             starts, ends, value = solve_chain(positions, cut, n, speeds)
             if best < 0 or value < best_value:
                 best, best_starts, best_ends, best_value = cut, starts, ends, value
@@ -99,13 +107,36 @@ def _probe(prefix: list[float], start: int, end: int, value: float, speeds: list
     pos, half = start, 0.5 * value
     for k in range(len(speeds)):
         at = prefix[pos]
-        pos = bisect_right(prefix, at + speeds[k] * half, pos, end)
+        pos = _reach(prefix, at + speeds[k] * half, pos, end)
         here[k], reached[k] = at, pos
         if pos == end:
             for j in range(k + 1, len(speeds)):  # the robots after it have nothing to take
                 here[j], reached[j] = prefix[end - 1], end
             return True
     return False
+
+
+def _fails_beyond(prefix: list[float], start: int, end: int, value: float, speeds: list[float]) -> bool:
+    """Whether the greedy test fails even a little above ``value``: at ``value`` grown by :data:`_SKIP_MARGIN`,
+    each reach moved out by as much of its position. Then no split of the chain has blocks that all cost ``value``
+    or less, whatever the rounding of the solver's own arithmetic (some 1e-16 of a position): its value is above."""
+    grown = 1.0 + _SKIP_MARGIN
+    pos, half = start, 0.5 * value * grown
+    for k in range(len(speeds)):
+        pos = _reach(prefix, (prefix[pos] + speeds[k] * half) * grown, pos, end)
+        if pos == end:
+            return False
+    return True
+
+
+def _reach(prefix: list[float], limit: float, pos: int, end: int) -> int:
+    """``bisect_right(prefix, limit, pos, end)``, walked from ``pos``: a probe's robots walk the chain once between
+    them, a few nodes each. Compiled, a ``bisect_right`` call cost some 700 instructions (its arguments boxed and
+    parsed, a rich comparison a step): the museum's ``best_cut`` took 7.5 M instructions, walked 4.1 M (pure,
+    bisected 15 M, walked 20 M)."""
+    while pos < end and prefix[pos] <= limit:
+        pos += 1
+    return pos
 
 
 def _largest_cost(prefix: list[float], end: int, speeds: list[float], here: list[float], reached: list[int]) -> float:
