@@ -64,7 +64,7 @@ from collections import Counter, deque
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 from trustpatrol.agents.core.local_monitor import hear_copy
 from trustpatrol.agents.core.robot_core import RobotCore, hear_visit, take_ack, take_plain_ack
@@ -80,8 +80,13 @@ from trustpatrol.deploy.timer_queue import TimerQueue
 
 log = logging.getLogger(__name__)
 
+#: The message types the loop tests by identity, as Final names: compiled, a Final is a C static, an imported name
+#: a lookup in the module's globals per test.
+_ACK: Final = Ack
+_VISIT_REPORT: Final = VisitReport
+
 #: Safety valve: a core that keeps asking for the same instant is a bug, not a simulation.
-MAX_EVENTS_AT_ONE_INSTANT = 100_000
+MAX_EVENTS_AT_ONE_INSTANT: Final = 100_000
 
 
 @dataclass
@@ -147,11 +152,11 @@ class InProcessRun:
             if route is None:  # who hears it depends on channel, sender and receiver only (the channel table)
                 route = routes[key] = self._route(*key)
             kind = type(msg)
-            if kind is Ack and not msg.hole:  # applied at once, not queued (see the module docstring)
+            if kind is _ACK and not msg.hole:  # applied at once, not queued (see the module docstring)
                 for receiver in route:
                     self._apply_ack(receiver, msg)
                 continue
-            if (kind is VisitReport and route and route[0] == AUTHORITY_ID and not self._messages
+            if (kind is _VISIT_REPORT and route and route[0] == AUTHORITY_ID and not self._messages
                     and action is actions[-1] and type(self.cores[sender]) is RobotCore
                     and type(self.authority) is AuthorityCore):  # not a wrapper (a durable one records messages)
                 self._visit_at_once(sender, msg, route)
@@ -261,7 +266,7 @@ class InProcessRun:
                 delivered += 1
                 if core_id == AUTHORITY_ID:
                     to_authority += 1
-                elif type(msg) is VisitReport and type(cores[core_id]) is RobotCore:  # None: its deadline stayed
+                elif type(msg) is _VISIT_REPORT and type(cores[core_id]) is RobotCore:  # None: its deadline stayed
                     actions = hear(cores[core_id], msg, now)
                     if actions is None:
                         continue
@@ -367,6 +372,6 @@ def _young_heap_only() -> Iterator[None]:
 
 
 #: A third-generation threshold that a run never reaches (young collections between two full ones).
-_NO_FULL_COLLECTION = 2**30
+_NO_FULL_COLLECTION: Final = 2**30
 #: Allocations between two young collections while a run runs (at most some 10,000 young objects: about a MB).
-_YOUNG_THRESHOLD = 10_000
+_YOUNG_THRESHOLD: Final = 10_000

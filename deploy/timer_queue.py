@@ -15,8 +15,14 @@ A core may have several live entries of one deadline (its deadline moved away an
 from __future__ import annotations
 
 import bisect
-from heapq import heappop, heappush, heapreplace  # names, not heapq.x: mypyc reads a module's attribute per call
-from typing import Any
+import heapq
+from typing import Any, Final
+
+# Final names, not heapq.x (compiled, a module attribute read per call) nor imported names (a module global: a dict
+# lookup per call); a Final is a C static.
+heappop: Final = heapq.heappop
+heappush: Final = heapq.heappush
+heapreplace: Final = heapq.heapreplace
 
 
 class _Ranks:

@@ -28,10 +28,10 @@ __all__ = ["DWELL_ANGLE", "KinematicsError", "Pose2D", "Phase", "Leg", "LegShape
            "spin_shape", "wrap_angle"]
 
 #: Below this straight-line distance (metres) a waypoint counts as "where the robot already is".
-SAME_PLACE = 1e-9
+SAME_PLACE: Final = 1e-9
 #: A robot with a one-node route dwells on it by turning in place through this angle (a full
 #: look-around) between two visits, so it re-visits the node every ``DWELL_ANGLE / turn_rate`` seconds.
-DWELL_ANGLE = 2.0 * math.pi
+DWELL_ANGLE: Final = 2.0 * math.pi
 
 
 class KinematicsError(ValueError):

@@ -36,7 +36,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable, Iterable, Sequence
-from typing import Any
+from typing import Any, Final
 
 from trustpatrol.agents.core.check_gate import CheckGate
 from trustpatrol.agents.core.local_clock import LocalClock
@@ -69,7 +69,7 @@ logger = logging.getLogger(__name__)
 
 __all__ = ["LocalMonitor", "LocalMonitorError", "hear_copy"]
 
-AUTHORITY = "authority"
+AUTHORITY: Final = "authority"
 
 
 class LocalMonitorError(ValueError):

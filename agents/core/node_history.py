@@ -14,13 +14,14 @@ from __future__ import annotations
 import bisect
 import math
 from collections.abc import Iterable, Sequence
+from typing import Final
 
 from trustpatrol.common.model.refresh import OutOfOrderVisitError, RefreshError, UnknownNodeError, window_average
 
 __all__ = ["NodeHistory"]
 
-_WHERE = "agents/core/node_history.py"
-_INF = math.inf
+_WHERE: Final = "agents/core/node_history.py"
+_INF: Final = math.inf
 
 
 class NodeHistory:

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import logging
 import math
-from typing import Any, Literal, TypeVar
+from typing import Any, Final, Literal, TypeVar
 
 from trustpatrol.agents.core.kinematics import DWELL_ANGLE, Leg, LegShape, Pose2D, leg_shape, spin_shape
 from trustpatrol.common.model.route import Route, add_node, plan_route, remove_node, route_length
@@ -39,7 +39,7 @@ __all__ = ["Change", "Patrol"]
 #: A route edit: take a node into the route, or drop it.
 Change = Literal["add", "remove"]
 #: Leg shapes kept per robot; a poor performer draws a new speed per leg, so its shapes rarely repeat.
-SHAPE_CACHE_SIZE = 1024
+SHAPE_CACHE_SIZE: Final = 1024
 T = TypeVar("T")
 
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import logging
 import re
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 
@@ -27,10 +27,10 @@ logger = logging.getLogger(__name__)
 
 __all__ = ["PerformanceModel", "robot_index"]
 
-_ROBOT_ID = re.compile(r"^r(\d+)$")
+_ROBOT_ID: Final = re.compile(r"^r(\d+)$")
 #: Speed draws taken from the generator at once. The generator draws nothing else after the slowdowns (the order
 #: of the module docstring), so a batch gives the draws one by one would: a scalar draw is 3.6 k instructions.
-_NORMAL_BATCH = 64
+_NORMAL_BATCH: Final = 64
 
 
 def robot_index(robot_id: str, team: list[str]) -> int:

@@ -32,7 +32,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable, Iterable
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 
@@ -67,7 +67,7 @@ logger = logging.getLogger(__name__)
 
 __all__ = ["RobotCore", "RobotCoreError", "hear_visit", "names_known", "take_ack", "take_plain_ack"]
 
-AUTHORITY = "authority"
+AUTHORITY: Final = "authority"
 
 
 class RobotCoreError(ValueError):
@@ -372,7 +372,7 @@ def _counters(core: RobotCore) -> dict[str, float]:
 
 
 #: RobotCore.on_message's handler of each message type (any other type is not for a robot)
-_HANDLERS: dict[type, Callable[[RobotCore, Any, float], list[Action]]] = {
+_HANDLERS: Final[dict[type, Callable[[RobotCore, Any, float], list[Action]]]] = {
     RunStart: RobotCore._on_run_start, Ack: RobotCore._on_ack, ReassignTask: RobotCore._on_task,
     ReturnAllTasks: RobotCore._on_task, TourTask: RobotCore._on_task, Assignment: RobotCore._on_assignment,
     VisitReport: RobotCore._on_heard, Heartbeat: RobotCore._on_heard, TrustAnswer: RobotCore._on_answer,

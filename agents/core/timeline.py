@@ -7,13 +7,17 @@ comparisons, without building lists. Ties go to the earlier kind in :data:`KINDS
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Final
 
 __all__ = ["ARRIVAL", "CHANGE", "HEARTBEAT", "KINDS", "MONITOR", "POSE", "next_event"]
 
 #: kinds of timed events, in their tie order
-ARRIVAL, CHANGE, MONITOR, HEARTBEAT, POSE = range(5)
-KINDS = ("arrival", "change", "monitor", "heartbeat", "pose")
+ARRIVAL: Final = 0
+CHANGE: Final = 1
+MONITOR: Final = 2
+HEARTBEAT: Final = 3
+POSE: Final = 4
+KINDS: Final = ("arrival", "change", "monitor", "heartbeat", "pose")
 
 
 def next_event(leg: Any, tasks: Any, monitor: Any, beat: Any, poses: Any) -> tuple[float | None, int, float]:

@@ -50,6 +50,7 @@ one lossy run in 5 (r4's visit 11 of central seed 23, load 9: first copy 105 s a
 from __future__ import annotations
 
 import math
+from typing import Final
 
 from trustpatrol.common.wire.contract import Send
 from trustpatrol.common.wire.messages import VisitReport
@@ -59,9 +60,9 @@ __all__ = ["BACKLOG", "PUSHES", "WindowPush"]
 
 #: Push rounds per period end at most (5 left a visit lost once 1 time in 1,400 to its timers; under load, with
 #: rounds the 10 s of the spacing cap apart, a lost one came after its window 1 time in 5 lossy runs).
-PUSHES = 10
+PUSHES: Final = 10
 #: No push while more visit reports stamped up to the period end than this are outstanding.
-BACKLOG = 3
+BACKLOG: Final = 3
 
 
 class WindowPush:

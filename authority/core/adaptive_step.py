@@ -63,7 +63,7 @@ __all__ = ["REPLAN_GAIN", "AdaptiveMonitor", "AdaptiveStep", "ScheduledPlan", "a
 #: A new plan is carried out only if its expected max refresh is below (1 - gain) x the current one's.
 #: Choice: 10 %, the size of the bound's own slack (the turns it assumes at pi against the museum's pi/4 to
 #: 3 pi/4) so that a plan no better within the model's accuracy is not worth the robots' transit.
-REPLAN_GAIN = 0.10
+REPLAN_GAIN: Final = 0.10
 #: ``_plan``'s memo has no answer for the situation
 _UNSEEN: Final = object()
 

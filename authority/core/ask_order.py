@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import TYPE_CHECKING, Any, Final, NamedTuple
 
 from trustpatrol.authority.core.asks import assist_grant, trust_answer
 from trustpatrol.common.model.local_schedule import first_check, first_query, most_untrusted
@@ -42,7 +42,7 @@ if TYPE_CHECKING:
 
 __all__ = ["AskDesk", "AskOrder", "Waiting", "choice_of"]
 
-_EPS = 1e-9  # a margin only: both sides compute the stamps by the same additions
+_EPS: Final = 1e-9  # a margin only: both sides compute the stamps by the same additions
 
 
 class Waiting(NamedTuple):

@@ -33,7 +33,7 @@ from __future__ import annotations
 import logging
 import math
 from collections import Counter
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Final
 
 from trustpatrol.authority.core.announcer import RunAnnouncer
 from trustpatrol.authority.core.ask_order import AskDesk
@@ -71,8 +71,8 @@ logger = logging.getLogger(__name__)
 
 __all__ = ["AUTHORITY_ID", "AuthorityError", "AuthorityCore", "RobotBack", "RobotLost"]
 
-AUTHORITY_ID = "authority"
-_WHERE = "authority/core/authority_core.py"
+AUTHORITY_ID: Final = "authority"
+_WHERE: Final = "authority/core/authority_core.py"
 
 
 class AuthorityCore:

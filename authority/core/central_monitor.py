@@ -38,7 +38,7 @@ import logging
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Final, NamedTuple
 
 from trustpatrol.common.model.owners import neighbours
 from trustpatrol.common.model.leave_one_out import leave_one_out_thresholds
@@ -68,11 +68,11 @@ __all__ = [
 ]
 
 #: Observer name of the central monitor's observations in the trust ledger.
-CENTRAL_OBSERVER = "central"
+CENTRAL_OBSERVER: Final = "central"
 
-NEGATIVE = "negative"
-POSITIVE = "positive"
-NONE = "none"
+NEGATIVE: Final = "negative"
+POSITIVE: Final = "positive"
+NONE: Final = "none"
 
 
 class RobotJudgement(NamedTuple):

@@ -21,7 +21,7 @@ import math
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Final
 
 from trustpatrol.common.model.partition import robot_sort_key
 from trustpatrol.common.model.route import plan_route
@@ -34,7 +34,7 @@ logger = logging.getLogger(__name__)
 __all__ = ["EXACT_LIMIT", "FailoverPlan", "failover_helpers", "plan_failover"]
 
 #: Largest number of orphaned nodes searched exactly (3^8 * helpers subset pairs; beyond it, greedy).
-EXACT_LIMIT = 8
+EXACT_LIMIT: Final = 8
 
 
 @dataclass(frozen=True, slots=True)

@@ -29,7 +29,7 @@ import logging
 import math
 from collections import Counter
 from collections.abc import Callable, Mapping
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Final
 
 from trustpatrol.authority.core.records import RunRecords
 from trustpatrol.authority.core.report_order import ReportOrder
@@ -52,6 +52,8 @@ logger = logging.getLogger(__name__)
 __all__ = ["ReliableReport", "TrustIntake"]
 
 ReliableReport = VisitReport | TrustObservation | AssistingNeighbour
+#: compiled, a Final is a C static; an imported name is a lookup in the module's globals per use (docs/compiled.md)
+_VISIT_REPORT: Final = VisitReport
 
 
 class TrustIntake:
@@ -106,7 +108,7 @@ class TrustIntake:
 
     def on_watermarked(self, msg: VisitReport | Heartbeat, now: float) -> list[Action]:
         """A visit report (:meth:`on_report`) or a heartbeat (it only moves its sender's watermark)."""
-        if type(msg) is VisitReport:  # not isinstance: ~1 us on a msgspec type
+        if type(msg) is _VISIT_REPORT:  # not isinstance: ~1 us on a msgspec type
             return self.on_report(msg, now)
         self._marks.heartbeat(msg.sender, msg.visits, max(msg.t, msg.watermark))  # type: ignore[union-attr]
         return []
@@ -122,7 +124,7 @@ class TrustIntake:
         a visit's: ``Ack.hole``), None if the copy is not acknowledged."""
         sender, seq, dedup = msg.sender, msg.seq, self._dedup
         kind = type(msg)  # compared by identity: isinstance on a msgspec type costs ~1 us
-        if kind is not VisitReport:
+        if kind is not _VISIT_REPORT:
             if not dedup.first_time(sender, seq):
                 return 0  # a duplicate (counted)
             if kind is TrustObservation:

@@ -72,7 +72,7 @@ import math
 from collections import Counter, deque
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Final
 
 from trustpatrol.common.model.plans import leg_bound
 from trustpatrol.common.model.trust import confidence, expected_trust
@@ -85,7 +85,7 @@ logger = logging.getLogger(__name__)
 
 #: How rarely a chain of slowdowns may reach the CUSUM's alarm: per robot-hour (8 robots for 30 min: 0.4 %
 #: of runs). Choice: below the 1-in-20-runs scale at which the noise experiment (20 seeds) could see it.
-CHAIN_RATE = 1e-3
+CHAIN_RATE: Final = 1e-3
 
 __all__ = [
     "CHAIN_RATE", "DRIFT", "LegEvidence", "RobotLegs", "alarm_level", "alarm_weight", "drift_for", "slowdown_chain",
@@ -137,9 +137,9 @@ def slowdown_factor(robots: Any) -> float:
 
 
 #: The CUSUM's reference value, in units of a leg's bound (see the module docstring).
-DRIFT = 0.5
+DRIFT: Final = 0.5
 #: The speed, as a share of nominal, assumed for a leg not seen yet when a robot's slow tail is estimated.
-STALL = 1e-3
+STALL: Final = 1e-3
 
 
 @dataclass

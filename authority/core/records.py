@@ -16,7 +16,7 @@ import math
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import astuple, dataclass, field, fields
-from typing import TYPE_CHECKING, Any, NamedTuple, TypeVar
+from typing import TYPE_CHECKING, Any, Final, NamedTuple, TypeVar
 
 from trustpatrol.common.model.owners import OwnerTable  # imported, not only for the type checker: mypyc's
 from trustpatrol.common.model.refresh import RefreshTracker  # dataclasses (SummaryState) read their fields' types
@@ -133,12 +133,12 @@ class TeamRow:
     running_max_s: float
 
 
-VISIT_COLUMNS = ("t", "robot", "node", "refresh_s")
-TRUST_COLUMNS = ("t", "robot", "alpha", "beta", "tau", "gamma", "trusted")
-REASSIGNMENT_COLUMNS = ("t", "node", "from", "to", "reason")
-TRANSITION_COLUMNS = ("t", "robot", "to_trusted", "tau", "gamma")
-MONITOR_COLUMNS = MonitorRow._fields
-TEAM_COLUMNS = ("t", "running_max_s")
+VISIT_COLUMNS: Final = ("t", "robot", "node", "refresh_s")
+TRUST_COLUMNS: Final = ("t", "robot", "alpha", "beta", "tau", "gamma", "trusted")
+REASSIGNMENT_COLUMNS: Final = ("t", "node", "from", "to", "reason")
+TRANSITION_COLUMNS: Final = ("t", "robot", "to_trusted", "tau", "gamma")
+MONITOR_COLUMNS: Final = MonitorRow._fields
+TEAM_COLUMNS: Final = ("t", "running_max_s")
 
 
 def _cell(value: object) -> object:

@@ -31,7 +31,7 @@ from __future__ import annotations
 import logging
 import functools
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Final
 
 from trustpatrol.authority.core.failover import failover_helpers, plan_failover
 from trustpatrol.common.model.partition import robot_sort_key
@@ -47,7 +47,7 @@ logger = logging.getLogger(__name__)
 __all__ = ["KEEP", "best_candidate", "best_plan", "candidate_plans", "relieve_plan"]
 
 #: Placeholder owner of the nodes a slow robot keeps while the fail-over search hands out the others.
-KEEP = "\x00keep"
+KEEP: Final = "\x00keep"
 
 
 def _share(graph: PatrolGraph, nodes: Sequence[int], anchor: int | None, k: int) -> list[int]:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Iterable, Mapping, Sequence
+from typing import Final
 
 from trustpatrol.common.model.refresh import RefreshError
 
@@ -26,9 +27,9 @@ logger = logging.getLogger(__name__)
 
 __all__ = ["EXACT_LIMIT", "leave_one_out_threshold", "leave_one_out_thresholds", "mean_std"]
 
-_WHERE = "common/model/leave_one_out.py"
+_WHERE: Final = "common/model/leave_one_out.py"
 #: Largest reference set whose thresholds are computed per robot, exactly as numpy would.
-EXACT_LIMIT = 64
+EXACT_LIMIT: Final = 64
 
 
 def _finite(name: str, value: float) -> float:

@@ -26,7 +26,7 @@ import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Final
 
 import numpy as np
 
@@ -38,8 +38,8 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-STRATEGIES = ("room", "chain", "cyclic")
-_ROBOT_ID = re.compile(r"^r(\d+)$")
+STRATEGIES: Final = ("room", "chain", "cyclic")
+_ROBOT_ID: Final = re.compile(r"^r(\d+)$")
 
 
 class PartitionError(ValueError):

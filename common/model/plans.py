@@ -31,7 +31,7 @@ import logging
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, TypeVar
+from typing import TYPE_CHECKING, Final, TypeVar
 
 import numpy as np
 
@@ -47,7 +47,7 @@ __all__ = ["Plan", "RouteCache", "blocks_of", "chain_plan", "expected_cycle", "f
            "tour_plan"]
 
 #: Most routes a :class:`RouteCache` keeps (then it starts afresh).
-ROUTE_CACHE_SIZE = 200_000
+ROUTE_CACHE_SIZE: Final = 200_000
 T = TypeVar("T")
 #: A tour's node times and lap, per phase its slots (entry index, wait), and those as :func:`slot_arrays`:
 #: :func:`tour_slots`.

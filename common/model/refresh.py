@@ -39,7 +39,7 @@ import logging
 import math
 from collections import deque
 from collections.abc import Iterable
-from typing import final
+from typing import Final, final
 
 import numpy as np
 
@@ -47,8 +47,8 @@ from trustpatrol.common.model.model_errors import OutOfOrderVisitError, RefreshE
 
 logger = logging.getLogger(__name__)
 
-_WHERE = "common/refresh.py"
-_INF = math.inf
+_WHERE: Final = "common/refresh.py"
+_INF: Final = math.inf
 
 
 def _finite(name: str, value: float) -> float:

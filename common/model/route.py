@@ -17,7 +17,7 @@ import logging
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Final
 
 import numpy as np
 
@@ -30,16 +30,16 @@ logger = logging.getLogger(__name__)
 
 #: Largest node count planned exactly by Held-Karp (2**11 subsets x 11 x 11 at the limit: about 3 ms). Twelve
 #: covers a robot that patrols three museum rooms of four nodes, e.g. its own and two it assists.
-EXACT_LIMIT = 12
+EXACT_LIMIT: Final = 12
 #: Largest node count whose heuristic start tour is Christofides; larger sets start from nearest neighbour
 #: (Christofides' minimum-weight matching grows quickly: about 1 s at 256 scattered points).
-CHRISTOFIDES_LIMIT = 300
+CHRISTOFIDES_LIMIT: Final = 300
 #: Routes planned so far, per (graph fingerprint, sorted nodes, start). Planning is deterministic, and a run
 #: (a sweep of runs on one map even more) plans the same node sets again and again: every robot's block at
 #: set-up by the world, the robot and the authority, every candidate of a reassignment, every route edit.
-_PLANNED: dict[tuple[str, tuple[int, ...], int | None], Route] = {}
+_PLANNED: Final[dict[tuple[str, tuple[int, ...], int | None], Route]] = {}
 #: The cache is emptied when it holds this many routes (a bound on memory, not a tuning knob).
-PLANNED_LIMIT = 8192
+PLANNED_LIMIT: Final = 8192
 
 
 class RouteError(ValueError):

@@ -53,7 +53,7 @@ import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import NamedTuple
+from typing import Final, NamedTuple
 
 from scipy.special import betainc
 
@@ -61,11 +61,11 @@ from trustpatrol.common.model.model_errors import TrustError, UnknownRobotError
 
 logger = logging.getLogger(__name__)
 
-_WHERE = "common/trust.py"
-_NO_CELLS: Mapping[str, list[float]] = MappingProxyType({})  # the cell_map of a dimension nobody reported on
+_WHERE: Final = "common/trust.py"
+_NO_CELLS: Final[Mapping[str, list[float]]] = MappingProxyType({})  # the cell_map of a dimension nobody reported on
 
-DEFAULT_DIMENSION = "refresh"
-DEFAULT_OBSERVER = "authority"
+DEFAULT_DIMENSION: Final = "refresh"
+DEFAULT_OBSERVER: Final = "authority"
 
 
 def _positive_finite(name: str, value: float) -> float:

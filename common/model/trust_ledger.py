@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Iterable
+from typing import Final
 
 from trustpatrol.common.model.trust import (
     DEFAULT_DIMENSION, DEFAULT_OBSERVER, Transition, TrustError, TrustParams, TrustRecord, TrustSnapshot, UnknownRobotError,
@@ -16,7 +17,7 @@ from trustpatrol.common.model.trust import (
 
 logger = logging.getLogger(__name__)
 
-_WHERE = "common/model/trust_ledger.py"
+_WHERE: Final = "common/model/trust_ledger.py"
 
 
 class TrustLedger:

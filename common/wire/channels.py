@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Final, Literal
 
 from trustpatrol.common.model.strategy import StrategyPolicy
 from trustpatrol.common.wire.messages import (
@@ -35,7 +35,7 @@ from trustpatrol.common.wire.messages import (
 Role = Literal["authority", "robot"]
 Audience = Literal["authority", "robots", "local_monitors", "receiver"]
 
-AUTHORITY_ID = "authority"
+AUTHORITY_ID: Final = "authority"
 
 
 @dataclass(frozen=True, slots=True)

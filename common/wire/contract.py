@@ -26,7 +26,7 @@ from trustpatrol.common.wire import channels
 
 
 #: (channel, receiver) pairs a Send was built with and found valid (the check depends on nothing else)
-_VALID_SENDS: set[tuple[str, str | None]] = set()
+_VALID_SENDS: Final[set[tuple[str, str | None]]] = set()
 
 
 @final
@@ -108,7 +108,7 @@ class Deferred:
 
 
 #: What ``on_ask`` returns for an ask it answers later, with a :class:`Reply` among the actions of a later call.
-DEFERRED = Deferred()
+DEFERRED: Final = Deferred()
 
 Action = Send | Ask | Reply
 

@@ -27,7 +27,7 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Final
 
 import msgspec
 
@@ -38,10 +38,10 @@ from trustpatrol.common.wire.rto import RtoEstimator
 log = logging.getLogger(__name__)
 
 #: A message with a deadline is sent at least this many times before it (the first send included).
-DEADLINE_COPIES = 5
+DEADLINE_COPIES: Final = 5
 #: The resend channel of each reliable broadcast (channels.CHANNELS', looked up once per message)
-_RESEND = {name: c.resend for name, c in channels.CHANNELS.items() if c.resend}
-_NEVER = float("-inf")  # the deadline of a message without one
+_RESEND: Final = {name: c.resend for name, c in channels.CHANNELS.items() if c.resend}
+_NEVER: Final = float("-inf")  # the deadline of a message without one
 
 
 @dataclass(frozen=True, slots=True)

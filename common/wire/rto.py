@@ -22,10 +22,11 @@ RFC 6298 for one sender-receiver pair, in sim seconds:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Final
 
-ALPHA = 1 / 8
-BETA = 1 / 4
-K = 4
+ALPHA: Final = 1 / 8
+BETA: Final = 1 / 4
+K: Final = 4
 
 
 @dataclass(slots=True)
