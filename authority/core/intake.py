@@ -145,13 +145,14 @@ class TrustIntake:
             return None
         if not dedup.first_time(sender, seq):
             return self._marks.hole(sender)  # a duplicate (counted)
-        hole = self._marks.visit(sender, visit.index, t, visit.watermark)
+        index = visit.index  # each field read once: on a msgspec Struct a read is a lookup by name
+        hole = self._marks.visit(sender, index, t, visit.watermark)
         if self._windows.holds(t):
             self.held.hold(t, visit)
         else:
             if self._windows.is_late(t):
                 self._counters["visits_after_close"] += 1
-            self._on_visit(sender, visit.index, visit.node, t)
+            self._on_visit(sender, index, visit.node, t)
         return hole
 
     def ack(self, seq: int, msg: ReliableReport, now: float, hole: int = 0) -> Send:
