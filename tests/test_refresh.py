@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from trustpatrol.common.model.refresh import (
@@ -330,3 +331,19 @@ def test_robot_statistics_sums_a_robots_node_averages_in_node_order() -> None:
     tracker.record_visit(2, "r1", big - 1.0)
     _, a = robot_statistics(tracker, ["r1"], big, 0.5)
     assert a["r1"] == (1.0 + 1.0 + big) / 3 == tracker.average_refresh("r1", big, 0.5)
+
+
+def test_window_average_counts_the_samples_completed_after_now_minus_period() -> None:
+    """A_k^v from its definition (samples at times in (now - period, now], and the open gap), on visit times with
+    ties, a visit exactly at now - period (not counted) and none in the window."""
+    from trustpatrol.common.model.refresh import window_average
+
+    rng = np.random.default_rng(4)
+    for _ in range(300):
+        times = sorted(float(x) for x in rng.integers(0, 30, int(rng.integers(0, 12))))
+        samples = [float(x) for x in rng.random(len(times))]
+        last = times[-1] if times else 0.0
+        now, period = last + float(rng.integers(0, 3)), float(rng.integers(1, 20))
+        inside = [s for t, s in zip(times, samples) if now - period < t]
+        expected = (sum(inside) + (now - last)) / (len(inside) + 1)
+        assert window_average(times, samples, last, now, period) == pytest.approx(expected, rel=1e-12)

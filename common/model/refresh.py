@@ -365,7 +365,9 @@ def _largest_wait(window: deque[tuple[float, int, float]] | None, owned: set[int
 
 def window_average(times: list[float], samples: list[float], last: float, now: float, period: float) -> float:
     """A_k^v of a node whose visits at ``times`` (sorted) completed ``samples`` and whose last visit is ``last``."""
-    start, total = bisect.bisect_right(times, now - period), 0.0
+    cutoff, start, total = now - period, len(times), 0.0
+    while start > 0 and times[start - 1] > cutoff:  # bisect_right(times, cutoff), walked back over the window's
+        start -= 1  # visits, which the sum walks anyway (compiled, a bisect_right call is some 700 instructions)
     for i in range(start, len(samples)):  # sums in loops, not sum(): a generic call when compiled, and a
         total += samples[i]  # compensated sum from Python 3.12 on; these are the same additions in every version
     return (total + (now - last)) / (len(samples) - start + 1)
