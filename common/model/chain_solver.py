@@ -132,8 +132,8 @@ def _fails_beyond(prefix: list[float], start: int, end: int, value: float, speed
 def _reach(prefix: list[float], limit: float, pos: int, end: int) -> int:
     """``bisect_right(prefix, limit, pos, end)``, walked from ``pos``: a probe's robots walk the chain once between
     them, a few nodes each. Compiled, a ``bisect_right`` call cost some 700 instructions (its arguments boxed and
-    parsed, a rich comparison a step): the museum's ``best_cut`` took 7.5 M instructions, walked 4.1 M (pure,
-    bisected 15 M, walked 20 M)."""
+    parsed, a rich comparison a step): the museum's ``best_cut`` took 7.5 M instructions, 4.1 M walked and with this
+    module's constants ``Final`` (pure, bisected 15 M, walked 20 M)."""
     while pos < end and prefix[pos] <= limit:
         pos += 1
     return pos
